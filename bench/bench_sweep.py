@@ -34,19 +34,21 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import sympy as sp  # noqa: E402
 
+from idapbc_cli import points as pts  # noqa: E402
 from idapbc_cli import sweep as sw  # noqa: E402
+from idapbc_cli import writers as wr  # noqa: E402
 from idapbc_cli.spec import load_spec  # noqa: E402
 
 PENDUBOT = ROOT / "systems" / "pendubot.yaml"
 
 
-def pendubot_grids(side: int) -> tuple[sw.Grid, sw.Grid]:
-    return sw.parse_grid(f"k=100:100000:{side}:log"), sw.parse_grid(f"X0=26:126:{side}")
+def pendubot_grids(side: int) -> tuple[pts.Grid, pts.Grid]:
+    return pts.parse_grid(f"k=100:100000:{side}:log"), pts.parse_grid(f"X0=26:126:{side}")
 
 
 def numeric_stage(side: int, repeats: int) -> tuple[float, float, int]:
     """(prepare seconds, median points/s of evaluate over all chunks, points)."""
-    src = sw.GridPoints(pendubot_grids(side))
+    src = pts.GridPoints(pendubot_grids(side))
     t0 = time.perf_counter()
     first = {k: float(v[0]) for k, v in src.at(np.array([0])).items()}
     model = sw.prepare(load_spec(PENDUBOT), src.names, first_point=first)
@@ -62,7 +64,7 @@ def numeric_stage(side: int, repeats: int) -> tuple[float, float, int]:
     return prep, statistics.median(rates), src.total
 
 
-def whole_sweep(side: int, fmt: sw.Format = sw.Format.CSV) -> float:
+def whole_sweep(side: int, fmt: wr.Format = wr.Format.CSV) -> float:
     """Points per second of run_sweep streaming to /dev/null (no spot checks)."""
     req = sw.SweepRequest(path=PENDUBOT, grids=pendubot_grids(side), fmt=fmt, spot=0)
     with open(os.devnull, "w") as null:
@@ -119,8 +121,9 @@ def child_preparation(path: str) -> None:
     """Run in a fresh subprocess (cold caches): time the steps of sweep.prepare, then prepare."""
     import json
 
+    from idapbc_cli.checks import run_checks
     from idapbc_cli.condition import condition_matrices
-    from idapbc_cli.model import build_system, run_checks, with_annihilator
+    from idapbc_cli.model import build_system, with_annihilator
 
     t0 = time.perf_counter()
     spec = load_spec(path)

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import sympy as sp
 
+from .checks import Check, CheckStatus, run_checks
 from .classify import (
     Case,
     ExactBound,
@@ -37,7 +38,7 @@ from .classify import (
 from .condition import ConditionMatrices, condition_matrices
 from .errors import IdapbcError, UsageError
 from .exact import REL_TOL, fmt_num, is_exact, positive_definite, sign_of, to_numpy, within
-from .model import Check, CheckStatus, System, build_system, run_checks
+from .model import System, build_system
 from .spec import Claim, load_spec
 
 if TYPE_CHECKING:
@@ -541,7 +542,7 @@ def _nonzero_function(entries: list[sp.Expr]) -> bool | None:
     """
     import random
 
-    from .model import time_budget
+    from .exact import time_budget
 
     syms = sorted({x for e in entries for x in e.free_symbols}, key=str)
     rng = random.Random(7)

@@ -118,7 +118,7 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None) ->
     invariant_gradient, pde_full (with Vdn) and kinetic_pde.
     """
     from .check import load_system, parse_gain_args
-    from .model import CheckStatus, run_checks
+    from .checks import CheckStatus, run_checks
     from .render import to_json, validate_dict, validate_text
 
     with _guard():
@@ -439,15 +439,9 @@ def sweep(
     """
     from .check import parse_gain_args
     from .errors import UsageError
-    from .sweep import (
-        Format,
-        Require,
-        SweepRequest,
-        parse_grid,
-        parse_shard,
-        render_outcome,
-        run_sweep,
-    )
+    from .points import parse_grid, parse_shard
+    from .sweep import SweepRequest, render_outcome, run_sweep
+    from .writers import Format, Require
 
     with _guard():
         if fmt not in {f.value for f in Format}:
@@ -502,8 +496,8 @@ def merge(
 ) -> None:
     """Join the outputs of `sweep --shard I/N` into the output of one run (rows in index order)."""
     from .errors import UsageError
-    from .sweep import Require
-    from .sweep import merge as merge_files
+    from .merge import merge as merge_files
+    from .writers import Require
 
     with _guard():
         if require is not None and require not in {r.value for r in Require}:
@@ -538,7 +532,7 @@ def report(
     from .check import parse_gain_args
     from .errors import UsageError
     from .report import ReportOptions, make_report
-    from .sweep import atomic_output
+    from .writers import atomic_output
 
     with _guard():
         if not t > 0:

@@ -21,8 +21,8 @@ from rich.table import Table
 from rich.text import Text
 
 from .check import SCHEMA, CheckResult
+from .checks import Check, CheckStatus
 from .classify import RawClassification
-from .model import Check, CheckStatus
 
 VALIDATE_SCHEMA = "idapbc.validate/1"
 

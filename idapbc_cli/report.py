@@ -24,9 +24,10 @@ import numpy as np
 import sympy as sp
 
 from .check import CheckOptions, CheckResult, check_system, load_system
+from .checks import CheckStatus
 from .errors import IdapbcError
 from .exact import to_numpy
-from .model import CheckStatus, System, with_annihilator
+from .model import System, with_annihilator
 
 __all__ = [
     "BuiltReport",

@@ -1,9 +1,11 @@
-"""``idapbc sweep`` and ``idapbc merge``: condition (8) over many parameter and gain values.
+"""``idapbc sweep``: condition (8) over many parameter and gain values.
 
 This module owns batch evaluation of what ``idapbc check`` decides for one
-point: the grid and point-file syntax, the one-time symbolic preparation, the
-vectorized numeric figures, streaming output (csv, json, md) with atomic
-renaming, sharding and the merge of shard outputs.
+point: the one-time symbolic preparation, the vectorized numeric figures and
+the orchestration of a sweep.  The points themselves (grids, point files,
+shards) are :mod:`idapbc_cli.points`; the output (columns, writers, summaries,
+atomic files) is :mod:`idapbc_cli.writers`; joining shards is
+:mod:`idapbc_cli.merge`.
 
 Preparation (once per sweep)
     The swept parameters are set to ``null`` (``build_system(spec, overrides)``),
@@ -12,7 +14,7 @@ Preparation (once per sweep)
     M_d, G, G_perp and Jg at q_d as expressions of the swept symbols, compiled
     once by ``sympy.lambdify(..., cse=True)`` into one numpy function evaluated
     on whole chunks of points.  Gains enter no expression: alpha is per unit gain.
-    The list of model checks comes from :func:`~idapbc_cli.model.run_checks` at
+    The list of model checks comes from :func:`~idapbc_cli.checks.run_checks` at
     the first point (numbers, seeded sampling: the same in every shard), not on
     the free-symbol system, whose ``simplify`` runs under a time budget and may
     decide differently from one process to the next.
@@ -62,15 +64,8 @@ Ordering and sharding
 
 from __future__ import annotations
 
-import csv
-import heapq
-import json
 import math
-import os
-import re
-import tempfile
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from fractions import Fraction
@@ -80,305 +75,46 @@ from typing import IO, Any
 import numpy as np
 import sympy as sp
 
-from .errors import IdapbcError, Position, UsageError
+from .checks import CheckStatus, run_checks
+from .errors import IdapbcError, UsageError
 from .exact import REL_TOL
-from .model import CheckStatus, System, build_system, run_checks, with_annihilator
+from .model import System, build_system, with_annihilator
+from .points import CsvPoints, Grid, GridPoints, PointSource, _shard_count
 from .spec import SystemSpec
+from .writers import (
+    _STR_COLUMNS,
+    _WRITERS,
+    SCHEMA,
+    SHOWN_FAILURES,
+    VERDICTS,
+    Column,
+    Failure,
+    Format,
+    Require,
+    Summary,
+    _Failures,
+    _shortfalls,
+    atomic_output,
+    summary_line,
+)
 
 __all__ = [
     "DEFAULT_CHUNK",
-    "SCHEMA",
-    "Grid",
-    "GridPoints",
-    "CsvPoints",
-    "Format",
-    "Require",
     "SweepModel",
     "SweepOutcome",
     "SweepRequest",
-    "as_rows",
-    "atomic_output",
     "evaluate",
-    "merge",
-    "parse_grid",
-    "parse_shard",
     "prepare",
     "run_sweep",
 ]
 
-SCHEMA = "idapbc.sweep/1"
 #: Points evaluated together; memory is bounded by this, not by the number of points.
 DEFAULT_CHUNK = 65536
-#: Rows formatted at a time when writing (bounds the Python objects alive at once).
-_WRITE_SLICE = 4096
-#: Largest sweep accepted (indices must fit numpy's int64 comfortably).
-MAX_POINTS = 10**12
-#: Failing points printed by ``--require``.
-SHOWN_FAILURES = 20
 #: Largest real part of A_cl within this relative band of zero is re-decided at 50 digits.
 AMBIGUOUS_RTOL = math.sqrt(float(np.finfo(float).eps))
 
-_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-GRID_SYNTAX = "expected NAME=START:STOP:NUM or NAME=START:STOP:NUM:log"
 
 FloatArray = np.ndarray
-
-
-class Format(StrEnum):
-    """Output formats of ``sweep``."""
-
-    CSV = "csv"
-    JSON = "json"
-    MD = "md"
-
-
-class Require(StrEnum):
-    """What ``--require`` asks of every point."""
-
-    FEASIBLE = "feasible"
-    PASS = "pass"
-
-
-# ---------------------------------------------------------------------------
-# Grids, point files, shards
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Grid:
-    """One ``--grid NAME=START:STOP:NUM[:log]`` axis."""
-
-    name: str
-    start: float
-    stop: float
-    num: int
-    log: bool = False
-
-    def values(self) -> FloatArray:
-        """The NUM values, endpoints exact (NUM = 1 gives START)."""
-        if self.log:
-            v = np.geomspace(self.start, self.stop, self.num)
-        else:
-            v = np.linspace(self.start, self.stop, self.num)
-        v[0] = self.start
-        if self.num > 1:
-            v[-1] = self.stop
-        return v
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON form ``{name, start, stop, num, log}``."""
-        return {"name": self.name, "start": self.start, "stop": self.stop, "num": self.num, "log": self.log}
-
-    def describe(self) -> str:
-        """``k = 100..1e+05 (31 points, log)``."""
-        kind = ", log" if self.log else ""
-        return f"{self.name} = {self.start:.6g}..{self.stop:.6g} ({self.num} points{kind})"
-
-
-def parse_grid(text: str) -> Grid:
-    """Parse ``NAME=START:STOP:NUM`` or ``NAME=START:STOP:NUM:log``.
-
-    Raises
-    ------
-    UsageError
-        With the reason: malformed text, START/STOP not finite numbers, NUM not an
-        integer >= 1, a fourth field other than ``log``, or a log grid with
-        START <= 0 or STOP <= 0.
-    """
-    name, sep, rest = text.partition("=")
-    name = name.strip()
-    parts = rest.split(":")
-    if not sep or not _NAME.match(name) or len(parts) not in (3, 4):
-        raise UsageError(f"--grid {text!r}: {GRID_SYNTAX}")
-    try:
-        start, stop = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise UsageError(
-            f"--grid {text!r}: START and STOP must be numbers, got {parts[0].strip()!r} and {parts[1].strip()!r}"
-        ) from None
-    if not (math.isfinite(start) and math.isfinite(stop)):
-        raise UsageError(f"--grid {text!r}: START and STOP must be finite numbers")
-    try:
-        num = int(parts[2])
-    except ValueError:
-        num = 0
-    if num < 1:
-        raise UsageError(f"--grid {text!r}: NUM must be an integer >= 1, got {parts[2].strip()!r}")
-    log = False
-    if len(parts) == 4:
-        if parts[3].strip() != "log":
-            raise UsageError(
-                f"--grid {text!r}: the fourth field must be 'log' (leave it out for a linear grid),"
-                f" got {parts[3].strip()!r}"
-            )
-        if start <= 0 or stop <= 0:
-            raise UsageError(f"--grid {text!r}: a log grid needs START > 0 and STOP > 0")
-        log = True
-    return Grid(name, start, stop, num, log)
-
-
-def parse_shard(text: str) -> tuple[int, int]:
-    """Parse ``--shard I/N`` (0-based I, ``0 <= I < N``)."""
-    m = re.fullmatch(r"\s*(\d+)\s*/\s*(\d+)\s*", text)
-    if not m:
-        raise UsageError(f"--shard {text!r}: expected I/N with 0 <= I < N, e.g. 0/4")
-    i, n = int(m.group(1)), int(m.group(2))
-    if n < 1 or not 0 <= i < n:
-        raise UsageError(f"--shard {text!r}: need 0 <= I < N (I is 0-based), got I = {i}, N = {n}")
-    return i, n
-
-
-Chunk = tuple[np.ndarray, dict[str, FloatArray]]
-
-
-def _shard_count(total: int, shard: tuple[int, int]) -> int:
-    i, n = shard
-    return max(0, (total - i + n - 1) // n)
-
-
-class GridPoints:
-    """The Cartesian product of grids, last grid fastest, generated chunk by chunk."""
-
-    def __init__(self, grids: Sequence[Grid]) -> None:
-        if not grids:
-            raise UsageError("give at least one --grid NAME=START:STOP:NUM, or --points FILE")
-        seen: set[str] = set()
-        for g in grids:
-            if g.name in seen:
-                raise UsageError(f"--grid {g.name}: '{g.name}' is swept twice")
-            seen.add(g.name)
-        self.grids = tuple(grids)
-        self.names = tuple(g.name for g in grids)
-        self.total = math.prod(g.num for g in grids)
-        if self.total > MAX_POINTS:
-            raise UsageError(f"the grid has {self.total} points; at most {MAX_POINTS} are accepted")
-        self._values = [g.values() for g in grids]
-        self._shape = tuple(g.num for g in grids)
-
-    def describe(self) -> str:
-        """One line naming the axes."""
-        return " x ".join(g.describe() for g in self.grids)
-
-    def source_dict(self) -> dict[str, Any]:
-        """JSON form of the source."""
-        return {"grid": [g.as_dict() for g in self.grids]}
-
-    def at(self, index: np.ndarray) -> dict[str, FloatArray]:
-        """Values of the points with the given global indices."""
-        sub = np.unravel_index(index, self._shape)
-        return {g.name: self._values[j][sub[j]] for j, g in enumerate(self.grids)}
-
-    def chunks(self, shard: tuple[int, int], size: int) -> Iterator[Chunk]:
-        """``(indices, values)`` of the shard's points, ``size`` at a time."""
-        i, n = shard
-        count = _shard_count(self.total, shard)
-        for start in range(0, count, size):
-            pos = np.arange(start, min(count, start + size), dtype=np.int64)
-            idx = i + n * pos
-            yield idx, self.at(idx)
-
-
-class CsvPoints:
-    """``--points FILE``: a header of names, one point per row (read twice, never held)."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.names, self.total = self._scan()
-
-    def describe(self) -> str:
-        """One line naming the file."""
-        return f"{self.total} points from {self.path}"
-
-    def source_dict(self) -> dict[str, Any]:
-        """JSON form of the source."""
-        return {"points": str(self.path)}
-
-    def _open(self) -> IO[str]:
-        try:
-            return self.path.open(newline="", encoding="utf-8")
-        except OSError as exc:
-            raise UsageError(f"--points {self.path}: cannot read file: {exc.strerror}") from None
-
-    def _pos(self, line: int) -> Position:
-        return Position(str(self.path), line, 1)
-
-    def _rows(self, fh: IO[str]) -> Iterator[tuple[int, list[str]]]:
-        reader = csv.reader(fh)
-        for row in reader:
-            if not row or all(not c.strip() for c in row):
-                continue
-            yield reader.line_num, row
-
-    def _scan(self) -> tuple[tuple[str, ...], int]:
-        with self._open() as fh:
-            try:
-                rows = self._rows(fh)
-                first = next(rows, None)
-                if first is None:
-                    raise UsageError("--points: the file is empty; expected a header of names", self._pos(1))
-                line, header = first
-                names = tuple(h.strip() for h in header)
-                for nm in names:
-                    if not _NAME.match(nm):
-                        raise UsageError(f"--points: header entry {nm!r} is not a name", self._pos(line))
-                dup = [nm for k, nm in enumerate(names) if nm in names[:k]]
-                if dup:
-                    raise UsageError(f"--points: '{dup[0]}' appears twice in the header", self._pos(line))
-                total = 0
-                for line, row in rows:
-                    self._parse_row(line, row, names)
-                    total += 1
-            except (csv.Error, UnicodeDecodeError) as exc:
-                raise UsageError(f"--points: not a CSV file ({exc})", self._pos(1)) from None
-        if total == 0:
-            raise UsageError("--points: the file has a header but no points", self._pos(1))
-        if total > MAX_POINTS:
-            raise UsageError(f"--points: {total} points; at most {MAX_POINTS} are accepted", self._pos(1))
-        return names, total
-
-    def _parse_row(self, line: int, row: list[str], names: tuple[str, ...]) -> list[float]:
-        if len(row) != len(names):
-            raise UsageError(
-                f"--points: the row has {len(row)} values, the header has {len(names)} names",
-                self._pos(line),
-            )
-        out = []
-        for nm, text in zip(names, row, strict=True):
-            try:
-                v = float(text)
-            except ValueError:
-                raise UsageError(f"--points: value {text.strip()!r} of '{nm}' is not a number", self._pos(line)) from None
-            if not math.isfinite(v):
-                raise UsageError(f"--points: value {text.strip()!r} of '{nm}' is not finite", self._pos(line))
-            out.append(v)
-        return out
-
-    def chunks(self, shard: tuple[int, int], size: int) -> Iterator[Chunk]:
-        """``(indices, values)`` of the shard's points, ``size`` at a time."""
-        i, n = shard
-        idx: list[int] = []
-        vals: list[list[float]] = []
-
-        def flush() -> Chunk:
-            arr = np.array(vals, dtype=float).reshape(len(vals), len(self.names))
-            return np.array(idx, dtype=np.int64), {nm: arr[:, j].copy() for j, nm in enumerate(self.names)}
-
-        with self._open() as fh:
-            rows = self._rows(fh)
-            next(rows)
-            for r, (line, row) in enumerate(rows):
-                if r % n != i:
-                    continue
-                idx.append(r)
-                vals.append(self._parse_row(line, row, self.names))
-                if len(idx) == size:
-                    yield flush()
-                    idx, vals = [], []
-        if idx:
-            yield flush()
-
-
-PointSource = GridPoints | CsvPoints
 
 
 # ---------------------------------------------------------------------------
@@ -954,7 +690,6 @@ def per_gain_infimum_np(alphas: Sequence[FloatArray], B: FloatArray) -> list[flo
 # Evaluation of one chunk
 # ---------------------------------------------------------------------------
 
-VERDICTS = ("pass", "fail", "inconclusive")
 #: Reasons other than ``model:<id>`` (see the module docstring).
 REASONS = (
     "infeasible", "lmi-inconclusive", "gains-violate", "hurwitz", "marginal-exact",
@@ -969,28 +704,6 @@ CASES_CATS = tuple(";".join(nm for k, nm in enumerate(_CASE_NAMES) if b >> k & 1
 _FIRST_CASE = np.array([-1] + [min(k for k in range(5) if b >> k & 1) for b in range(1, 32)], dtype=np.int16)
 _WARNING_NAMES = ("eta-not-exact", "alpha-diagonal-zero")  # bit k
 WARNING_CATS = tuple(";".join(nm for k, nm in enumerate(_WARNING_NAMES) if b >> k & 1) for b in range(1, 4))
-_STR_COLUMNS = frozenset(
-    {"verdict", "reason", "case", "cases", "lmi", "linearization", "failed_check", "warnings", "unchecked"}
-)
-
-
-@dataclass
-class Column:
-    """One output column of a chunk.
-
-    ``kind`` is ``int``, ``float`` (NaN = missing), ``tri`` (int8: -1 missing,
-    0 false, 1 true) or ``cat`` (integer codes into ``cats``, -1 missing).
-    """
-
-    name: str
-    kind: str
-    values: np.ndarray
-    cats: tuple[str, ...] = ()
-
-    def texts(self) -> list[str | None]:
-        """A ``cat`` column as strings (None where missing)."""
-        table = np.array([None, *self.cats], dtype=object)
-        return list(table[np.asarray(self.values, dtype=np.int64) + 1].tolist())
 
 
 def column_names(model: SweepModel) -> list[str]:
@@ -1388,316 +1101,6 @@ def _linearize(
 
 
 # ---------------------------------------------------------------------------
-# Writers
-# ---------------------------------------------------------------------------
-
-
-def _fmt_float(v: float) -> str:
-    return repr(v) if v == v else ""
-
-
-def _float_texts(vals: np.ndarray) -> list[str]:
-    """``repr`` of each float ('' for NaN), formatting each distinct value once when few."""
-    n = len(vals)
-    if n > 64:
-        uniq, inv = np.unique(vals, return_inverse=True)
-        if len(uniq) * 4 < n:
-            table = np.array([_fmt_float(v) for v in uniq.tolist()], dtype=object)
-            return list(table[inv].tolist())
-    if not np.isnan(vals).any():
-        return list(map(float.__repr__, vals.tolist()))
-    return [_fmt_float(v) for v in vals.tolist()]
-
-
-def _csv_cells(col: Column) -> list[str]:
-    vals = col.values
-    if col.kind == "int":
-        return list(map(str, vals.tolist()))
-    if col.kind == "float":
-        return _float_texts(vals)
-    if col.kind == "tri":
-        table = np.array(["", "false", "true"], dtype=object)
-        return list(table[np.asarray(vals, dtype=np.int64) + 1].tolist())
-    table = np.array(["", *col.cats], dtype=object)
-    return list(table[np.asarray(vals, dtype=np.int64) + 1].tolist())
-
-
-_CSV_SPECIAL = re.compile(r'[",\r\n]')
-
-
-def _json_cells(col: Column) -> list[Any]:
-    vals = col.values
-    if col.kind == "int":
-        return [int(v) for v in vals.tolist()]
-    if col.kind == "float":
-        return [v if v == v else None for v in vals.tolist()]
-    if col.kind == "tri":
-        return [None if v < 0 else bool(v) for v in vals.tolist()]
-    return col.texts()
-
-
-def _md_cells(col: Column) -> list[str]:
-    if col.kind == "float":
-        return [f"{v:.6g}" if v == v else "" for v in col.values.tolist()]
-    return _csv_cells(col)
-
-
-def as_rows(cols: Sequence[Column]) -> list[dict[str, Any]]:
-    """A chunk as one dict per point (the JSON row objects)."""
-    cells = [_json_cells(c) for c in cols]
-    names = [c.name for c in cols]
-    return [dict(zip(names, r, strict=True)) for r in zip(*cells, strict=True)]
-
-
-def _slice(col: Column, s: int) -> Column:
-    return Column(col.name, col.kind, col.values[s : s + _WRITE_SLICE], col.cats)
-
-
-class _Writer:
-    """Streams a sweep: ``begin`` once, ``rows`` per chunk, ``end`` once."""
-
-    def __init__(self, out: IO[str], columns: Sequence[str]) -> None:
-        self.out = out
-        self.columns = list(columns)
-
-    def begin(self, meta: Mapping[str, Any]) -> None:
-        """Write what precedes the rows."""
-
-    def rows(self, cols: Sequence[Column]) -> None:
-        """Write one chunk of rows."""
-
-    def end(self, summary: Mapping[str, Any]) -> None:
-        """Write what follows the rows."""
-
-
-class CsvWriter(_Writer):
-    """A header line, then one line per point (``\\n`` line ends)."""
-
-    def begin(self, meta: Mapping[str, Any]) -> None:
-        self._w = csv.writer(self.out, lineterminator="\n")
-        self._w.writerow(self.columns)
-        self._plain = True  # no cell can need quoting: join rows directly (as csv.writer would)
-
-    def rows(self, cols: Sequence[Column]) -> None:
-        if self._plain and any(_CSV_SPECIAL.search(t) for c in cols for t in c.cats):
-            self._plain = False
-        self._rows(cols)
-
-    def _rows(self, cols: Sequence[Column]) -> None:
-        N = len(cols[0].values)
-        for s in range(0, N, _WRITE_SLICE):
-            part = [_csv_cells(_slice(c, s)) for c in cols]
-            if self._plain:
-                self.out.write("".join(f"{line}\n" for line in map(",".join, zip(*part, strict=True))))
-            else:
-                self._w.writerows(zip(*part, strict=True))
-
-
-class JsonWriter(_Writer):
-    """One JSON object: metadata, ``rows`` (one object per line), ``summary``."""
-
-    def begin(self, meta: Mapping[str, Any]) -> None:
-        self.out.write("{\n")
-        for k, v in meta.items():
-            self.out.write(f"  {json.dumps(k)}: {json.dumps(v, allow_nan=False)},\n")
-        self.out.write('  "rows": [')
-        self._first = True
-
-    def rows(self, cols: Sequence[Column]) -> None:
-        N = len(cols[0].values)
-        for s in range(0, N, _WRITE_SLICE):
-            part = [_json_cells(_slice(c, s)) for c in cols]
-            self.dict_rows(dict(zip(self.columns, r, strict=True)) for r in zip(*part, strict=True))
-
-    def dict_rows(self, rows: Iterable[Mapping[str, Any]]) -> None:
-        """Rows given as dicts (merge)."""
-        buf = []
-        for r in rows:
-            buf.append(("\n    " if self._first else ",\n    ") + json.dumps(r, allow_nan=False))
-            self._first = False
-        self.out.write("".join(buf))
-
-    def end(self, summary: Mapping[str, Any]) -> None:
-        self.out.write("\n  ],\n" if not self._first else "],\n")
-        self.out.write(f'  "summary": {json.dumps(summary)}\n}}\n')
-
-
-class MdWriter(_Writer):
-    """A markdown table for people (6 significant digits), then the summary."""
-
-    def begin(self, meta: Mapping[str, Any]) -> None:
-        self.out.write(f"# Sweep of {meta['system']} (`{meta['file']}`)\n\n")
-        self.out.write(f"{meta['points']} points: {meta['description']}\n\n")
-        if meta.get("fixed"):
-            fixed = ", ".join(f"{k} = {v}" for k, v in meta["fixed"].items())
-            self.out.write(f"Fixed: {fixed}\n\n")
-        per = [c["id"] for c in meta["checks"] if c["kind"] == Kind.VECTOR.value]
-        spot = list(dict.fromkeys(c["id"] for c in meta["checks"] if c["kind"] == Kind.SPOT.value))
-        self.out.write(f"Model checks per point: {', '.join(per) or 'none (decided once)'}")
-        if spot:
-            self.out.write(f"; at spot points only: {', '.join(spot)}")
-        self.out.write(f".  Linearization: {'on' if meta['linearize'] else 'off'}.\n\n")
-        self.out.write("| " + " | ".join(self.columns) + " |\n")
-        self.out.write("|" + "|".join("---:" if c not in _STR_COLUMNS else "---" for c in self.columns) + "|\n")
-
-    def rows(self, cols: Sequence[Column]) -> None:
-        N = len(cols[0].values)
-        for s in range(0, N, _WRITE_SLICE):
-            part = [_md_cells(_slice(c, s)) for c in cols]
-            cells = (" | ".join(x.replace("|", "\\|") for x in r) for r in zip(*part, strict=True))
-            self.out.write("".join(f"| {r} |\n" for r in cells))
-
-    def end(self, summary: Mapping[str, Any]) -> None:
-        self.out.write("\n" + summary_line(summary) + "\n")
-
-
-_WRITERS: dict[Format, type[_Writer]] = {Format.CSV: CsvWriter, Format.JSON: JsonWriter, Format.MD: MdWriter}
-
-
-# ---------------------------------------------------------------------------
-# Summaries and --require
-# ---------------------------------------------------------------------------
-
-
-class Summary:
-    """Counts over the rows written (the same from columns and from merged rows)."""
-
-    def __init__(self) -> None:
-        self.points = 0
-        self.verdicts = dict.fromkeys(VERDICTS, 0)
-        self.feasible = 0
-        self.model_failed = 0
-        self.cases: dict[str, int] = {}
-
-    def add(self, verdict: str | None, feasible: bool | None, failed: str | None, case: str | None) -> None:
-        """Count one row."""
-        self.points += 1
-        if verdict is not None:
-            self.verdicts[verdict] += 1
-        if feasible:
-            self.feasible += 1
-        if failed:
-            self.model_failed += 1
-        if case:
-            self.cases[case] = self.cases.get(case, 0) + 1
-
-    def add_columns(self, cols: Sequence[Column]) -> None:
-        """Count a chunk."""
-        by = {c.name: c for c in cols}
-        vt = np.asarray(by["verdict"].values, dtype=np.int64)
-        self.points += len(vt)
-        counts = np.bincount(vt[vt >= 0], minlength=len(VERDICTS))
-        for k, v in enumerate(VERDICTS):
-            self.verdicts[v] += int(counts[k])
-        self.feasible += int(np.sum(by["feasible"].values == 1))
-        self.model_failed += int(np.sum(by["failed_check"].values >= 0))
-        if "case" in by and by["case"].cats:
-            cv = np.asarray(by["case"].values, dtype=np.int64)
-            counts = np.bincount(cv[cv >= 0], minlength=len(by["case"].cats))
-            for k, name in enumerate(by["case"].cats):
-                if counts[k]:
-                    self.cases[name] = self.cases.get(name, 0) + int(counts[k])
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON form (keys in a fixed order)."""
-        return {
-            "points": self.points,
-            "verdicts": dict(self.verdicts),
-            "feasible": self.feasible,
-            "model_failed": self.model_failed,
-            "cases": {k: self.cases[k] for k in sorted(self.cases)},
-        }
-
-
-def summary_line(summary: Mapping[str, Any]) -> str:
-    """``1000 points: 10 pass, 980 fail, 10 inconclusive; 990 feasible; ...``."""
-    v = summary["verdicts"]
-    text = (
-        f"{summary['points']} points: {v['pass']} pass, {v['fail']} fail, {v['inconclusive']} inconclusive;"
-        f" {summary['feasible']} feasible; {summary['model_failed']} failed a model check"
-    )
-    if summary.get("cases"):
-        text += "; cases " + ", ".join(f"{k} {n}" for k, n in summary["cases"].items())
-    return text
-
-
-@dataclass(frozen=True)
-class Failure:
-    """A point that falls short of ``--require``."""
-
-    index: int
-    values: tuple[tuple[str, float], ...]
-    verdict: str
-    reason: str
-    feasible: bool | None
-
-    def describe(self) -> str:
-        """``point 12 (k = 100, a1 = 2): fail (infeasible)``."""
-        vals = ", ".join(f"{k} = {v:.6g}" for k, v in self.values)
-        feas = {True: "feasible", False: "not feasible", None: "feasibility undecided"}[self.feasible]
-        return f"point {self.index} ({vals}): {self.verdict} ({self.reason}; {feas})"
-
-
-def _shortfalls(cols: Sequence[Column], require: Require) -> np.ndarray:
-    by = {c.name: c for c in cols}
-    if require is Require.FEASIBLE:
-        return np.asarray(by["feasible"].values != 1)
-    return np.asarray(by["verdict"].values != VERDICTS.index("pass"))
-
-
-class _Failures:
-    def __init__(self) -> None:
-        self.count = 0
-        self.shown: list[Failure] = []
-
-
-# ---------------------------------------------------------------------------
-# Atomic output
-# ---------------------------------------------------------------------------
-
-
-@contextmanager
-def atomic_output(path: Path | None, stdout: IO[str] | None = None) -> Iterator[IO[str]]:
-    """A text stream that becomes ``path`` only when the body completes.
-
-    The text goes to a temporary file in the same directory, renamed over
-    ``path`` with :func:`os.replace` at the end; on any exception (also
-    KeyboardInterrupt) the temporary file is removed and ``path`` is left as it
-    was.  With ``path`` None the stream is ``stdout``.
-    """
-    if path is None:
-        import sys
-
-        yield stdout if stdout is not None else sys.stdout
-        return
-    directory = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise UsageError(f"-o {path}: cannot write in {directory}: {exc.strerror}") from None
-    ok = False
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        try:
-            os.replace(tmp, path)
-        except OSError as exc:
-            raise UsageError(f"-o {path}: cannot replace it: {exc.strerror}") from None
-        ok = True
-    finally:
-        if not ok:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-
-
-# ---------------------------------------------------------------------------
 # Orchestration
 # ---------------------------------------------------------------------------
 
@@ -1878,191 +1281,6 @@ def _collect(cols: Sequence[Column], model: SweepModel, require: Require, failur
                 feasible=None if f < 0 else bool(f),
             )
         )
-
-
-# ---------------------------------------------------------------------------
-# Merge
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class MergeOutcome:
-    """What ``merge`` joined."""
-
-    files: int
-    rows: int
-    fmt: Format
-    summary: dict[str, Any] | None
-    failures: tuple[str, ...]
-    failure_count: int
-
-    @property
-    def exit_code(self) -> int:
-        """1 when ``--require`` is not met, else 0."""
-        return 1 if self.failure_count else 0
-
-
-def _detect(path: Path) -> Format:
-    try:
-        with path.open(encoding="utf-8") as fh:
-            head = fh.read(64).lstrip()
-    except OSError as exc:
-        raise UsageError(f"merge: cannot read {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise UsageError(f"merge: {path} is not a text file") from None
-    if head.startswith("{"):
-        return Format.JSON
-    if head.startswith("#") or head.startswith("|"):
-        raise UsageError(f"merge: {path} is markdown; merge joins csv or json sweep outputs")
-    return Format.CSV
-
-
-def merge(
-    paths: Sequence[Path],
-    output: Path | None = None,
-    *,
-    require: Require | None = None,
-    stdout: IO[str] | None = None,
-) -> MergeOutcome:
-    """Join shard outputs of one sweep into the output of a single run.
-
-    Rows are put back in index order (csv: streamed, k-way; json: loaded).  The
-    headers (csv) or metadata (json) must agree; a point index given twice or
-    missing from the range is an error, as is a mix of formats.
-
-    Raises
-    ------
-    UsageError
-        For inputs that are not shards of one sweep.
-    """
-    if not paths:
-        raise UsageError("merge: give the shard outputs to join")
-    fmts = {_detect(p) for p in paths}
-    if len(fmts) > 1:
-        raise UsageError("merge: the files mix csv and json")
-    fmt = fmts.pop()
-    if fmt is Format.JSON:
-        return _merge_json(paths, output, require, stdout)
-    return _merge_csv(paths, output, require, stdout)
-
-
-def _check_sequence(prev: int, ix: int, where: str) -> None:
-    if ix == prev:
-        raise UsageError(f"merge: point {ix} appears twice ({where})")
-    if ix != prev + 1:
-        missing = f"{prev + 1}" if ix == prev + 2 else f"{prev + 1}..{ix - 1}"
-        raise UsageError(f"merge: points {missing} are missing (is a shard missing?)")
-
-
-def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | None, stdout: IO[str] | None) -> MergeOutcome:
-    handles = []
-    try:
-        readers = []
-        header: list[str] | None = None
-        for p in paths:
-            fh = p.open(newline="", encoding="utf-8")
-            handles.append(fh)
-            rd = csv.reader(fh)
-            h = next(rd, None)
-            if h is None or not h or h[0] != "index":
-                raise UsageError(f"merge: {p} is not a sweep csv (its first column is not 'index')")
-            if header is None:
-                header = h
-            elif h != header:
-                raise UsageError(f"merge: {p} has other columns than {paths[0]}")
-            readers.append(_keyed(rd, p))
-        assert header is not None
-        col = {nm: k for k, nm in enumerate(header)}
-        fails: list[str] = []
-        count = 0
-        rows = 0
-        prev = -1
-        with atomic_output(output, stdout) as out:
-            w = csv.writer(out, lineterminator="\n")
-            w.writerow(header)
-            for ix, where, row in heapq.merge(*readers, key=lambda t: t[0]):
-                _check_sequence(prev, ix, where)
-                prev = ix
-                w.writerow(row)
-                rows += 1
-                if require is not None and _row_short(row, col, require):
-                    count += 1
-                    if len(fails) < SHOWN_FAILURES:
-                        fails.append(_row_text(row, header, col))
-        return MergeOutcome(len(paths), rows, Format.CSV, None, tuple(fails), count)
-    except csv.Error as exc:
-        raise UsageError(f"merge: not a CSV file ({exc})") from None
-    except OSError as exc:
-        raise UsageError(f"merge: cannot read {exc.filename}: {exc.strerror}") from None
-    finally:
-        for fh in handles:
-            fh.close()
-
-
-def _keyed(rd: Any, path: Path) -> Iterator[tuple[int, str, list[str]]]:
-    prev = -1
-    for row in rd:
-        try:
-            ix = int(row[0])
-        except (ValueError, IndexError):
-            raise UsageError(f"merge: {path}:{rd.line_num}: the index {row[:1]} is not an integer") from None
-        if ix <= prev:
-            raise UsageError(f"merge: {path}:{rd.line_num}: rows are not in index order")
-        prev = ix
-        yield ix, f"{path}:{rd.line_num}", row
-
-
-def _row_short(row: Sequence[str], col: Mapping[str, int], require: Require) -> bool:
-    if require is Require.FEASIBLE:
-        return row[col["feasible"]] != "true"
-    return row[col["verdict"]] != "pass"
-
-
-def _row_text(row: Sequence[str], header: Sequence[str], col: Mapping[str, int]) -> str:
-    end = col["verdict"]
-    vals = ", ".join(f"{h} = {v}" for h, v in zip(header[1:end], row[1:end], strict=True))
-    return f"point {row[0]} ({vals}): {row[col['verdict']]} ({row[col['reason']]})"
-
-
-def _merge_json(paths: Sequence[Path], output: Path | None, require: Require | None, stdout: IO[str] | None) -> MergeOutcome:
-    docs = []
-    for p in paths:
-        try:
-            with p.open(encoding="utf-8") as fh:
-                d = json.load(fh)
-        except (OSError, json.JSONDecodeError) as exc:
-            raise UsageError(f"merge: cannot read {p} as JSON ({exc})") from None
-        if not isinstance(d, dict) or d.get("schema") != SCHEMA or not isinstance(d.get("rows"), list):
-            raise UsageError(f"merge: {p} is not an {SCHEMA} document")
-        docs.append(d)
-    meta = {k: v for k, v in docs[0].items() if k not in ("rows", "summary")}
-    for p, d in zip(paths[1:], docs[1:], strict=True):
-        if {k: v for k, v in d.items() if k not in ("rows", "summary")} != meta:
-            raise UsageError(f"merge: {p} is a shard of another sweep than {paths[0]}")
-    rows = sorted((r for d in docs for r in d["rows"]), key=lambda r: r["index"])
-    prev = -1
-    summary = Summary()
-    fails: list[str] = []
-    count = 0
-    header = meta.get("columns", [])
-    col = {nm: k for k, nm in enumerate(header)}
-    for r in rows:
-        _check_sequence(prev, int(r["index"]), "json rows")
-        prev = int(r["index"])
-        summary.add(r.get("verdict"), r.get("feasible"), r.get("failed_check"), r.get("case"))
-        if require is not None:
-            short = r.get("feasible") is not True if require is Require.FEASIBLE else r.get("verdict") != "pass"
-            if short:
-                count += 1
-                if len(fails) < SHOWN_FAILURES:
-                    cells = ["" if r.get(h) is None else str(r.get(h)) for h in header]
-                    fails.append(_row_text(cells, header, col))
-    with atomic_output(output, stdout) as out:
-        w = JsonWriter(out, header)
-        w.begin(meta)
-        w.dict_rows(rows)
-        w.end(summary.as_dict())
-    return MergeOutcome(len(paths), len(rows), Format.JSON, summary.as_dict(), tuple(fails), count)
 
 
 def render_outcome(outcome: SweepOutcome, shard: tuple[int, int]) -> str:

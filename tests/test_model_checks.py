@@ -1,4 +1,4 @@
-"""Tests of the model checks of ``idapbc validate`` (idapbc_cli.model.run_checks).
+"""Tests of the model checks of ``idapbc validate`` (idapbc_cli.checks.run_checks).
 
 Each check id has a passing fixture and a failing one under tests/data/ (the header
 of each file gives the hand derivation).  Expected eigenvalues come from numpy on the
@@ -17,13 +17,8 @@ import pytest
 import sympy as sp
 
 from idapbc_cli.check import load_system
-from idapbc_cli.model import (
-    Check,
-    CheckStatus,
-    build_system,
-    run_checks,
-    with_annihilator,
-)
+from idapbc_cli.checks import Check, CheckStatus, run_checks
+from idapbc_cli.model import build_system, with_annihilator
 from idapbc_cli.spec import parse_spec
 
 DATA = Path(__file__).parent / "data"

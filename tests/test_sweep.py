@@ -29,7 +29,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from idapbc_cli import points as pts
 from idapbc_cli import sweep as sw
+from idapbc_cli import writers as wr
 from idapbc_cli.check import CheckOptions, check_system
 from idapbc_cli.cli import app
 from idapbc_cli.errors import IdapbcError, UsageError
@@ -57,12 +59,12 @@ def exact(x: float) -> str:
 def rows_of(path: str, names: list[str], model_kw: dict | None = None, grids: list[str] | None = None,
             linearize: bool = False) -> tuple[sw.SweepModel, list[dict]]:
     spec = load_spec(path)
-    src = sw.GridPoints([sw.parse_grid(g) for g in grids or []])
+    src = pts.GridPoints([pts.parse_grid(g) for g in grids or []])
     first = next(iter(src.chunks((0, 1), 1)))[1]
     model = sw.prepare(spec, src.names, linearize=linearize,
                        first_point={k: float(v[0]) for k, v in first.items()}, **(model_kw or {}))
     idx, vals = next(src.chunks((0, 1), 10**6))
-    return model, sw.as_rows(sw.evaluate(model, idx, vals))
+    return model, wr.as_rows(sw.evaluate(model, idx, vals))
 
 
 # ---------------------------------------------------------------------------- grid syntax
@@ -81,7 +83,7 @@ def rows_of(path: str, names: list[str], model_kw: dict | None = None, grids: li
     ],
 )
 def test_grid_parsing_valid(text: str, name: str, values: list[float]) -> None:
-    g = sw.parse_grid(text)
+    g = pts.parse_grid(text)
     assert g.name == name
     np.testing.assert_allclose(g.values(), values, rtol=1e-15)
     assert g.values()[0] == values[0] and g.values()[-1] == values[-1]  # endpoints exact
@@ -109,7 +111,7 @@ def test_grid_parsing_valid(text: str, name: str, values: list[float]) -> None:
 )
 def test_grid_parsing_errors(text: str, message: str) -> None:
     with pytest.raises(UsageError) as exc:
-        sw.parse_grid(text)
+        pts.parse_grid(text)
     assert exc.value.message == message
 
 
@@ -125,14 +127,14 @@ def test_grid_parsing_errors(text: str, message: str) -> None:
 )
 def test_shard_parsing_errors(text: str, message: str) -> None:
     with pytest.raises(UsageError) as exc:
-        sw.parse_shard(text)
+        pts.parse_shard(text)
     assert exc.value.message == message
-    assert sw.parse_shard("3/4") == (3, 4)
+    assert pts.parse_shard("3/4") == (3, 4)
 
 
 def test_grid_order_last_fastest_and_shards_partition() -> None:
-    grids = [sw.parse_grid("a=1:3:3"), sw.parse_grid("b=10:20:2"), sw.parse_grid("c=0:1:2")]
-    src = sw.GridPoints(grids)
+    grids = [pts.parse_grid("a=1:3:3"), pts.parse_grid("b=10:20:2"), pts.parse_grid("c=0:1:2")]
+    src = pts.GridPoints(grids)
     expected = list(itertools.product([1.0, 2.0, 3.0], [10.0, 20.0], [0.0, 1.0]))
     got = []
     for idx, vals in src.chunks((0, 1), 5):  # several chunks
@@ -161,7 +163,7 @@ def test_bad_names_are_usage_errors() -> None:
         sw.prepare(spec, ["X0"], set_={"X0": "30"}, first_point={"X0": 30.0})
     assert exc.value.message == "--grid X0: 'X0' is both swept and fixed by --set"
     with pytest.raises(UsageError, match=r"--grid k: 'k' is swept twice"):
-        sw.GridPoints([sw.parse_grid("k=1:2:2"), sw.parse_grid("k=3:4:2")])
+        pts.GridPoints([pts.parse_grid("k=1:2:2"), pts.parse_grid("k=3:4:2")])
 
 
 def test_null_parameter_not_swept_and_partial_gains(tmp_path: Path) -> None:
@@ -195,7 +197,7 @@ def test_points_file_errors(tmp_path: Path, content: str, message: str) -> None:
     p = tmp_path / "pts.csv"
     p.write_text(content)
     with pytest.raises(UsageError) as exc:
-        sw.CsvPoints(p)
+        pts.CsvPoints(p)
     assert exc.value.problems[0].format().replace(str(tmp_path) + os.sep, "") == message
 
 
@@ -297,12 +299,12 @@ def test_exact_bound_batch_against_bisection() -> None:
 
 def _compare(path: Path, grids: list[str], pick: list[int], *, linearize: bool = True, set_: dict | None = None) -> int:
     spec = load_spec(path)
-    src = sw.GridPoints([sw.parse_grid(g) for g in grids])
+    src = pts.GridPoints([pts.parse_grid(g) for g in grids])
     first = next(iter(src.chunks((0, 1), 1)))[1]
     model = sw.prepare(spec, src.names, set_=set_ or {}, linearize=linearize,
                        first_point={k: float(v[0]) for k, v in first.items()})
     idx, vals = next(src.chunks((0, 1), 10**6))
-    rows = sw.as_rows(sw.evaluate(model, idx, vals))
+    rows = wr.as_rows(sw.evaluate(model, idx, vals))
     compared = 0
     for k in pick:
         row = rows[k]
@@ -470,15 +472,15 @@ def test_merge_require(tmp_path: Path) -> None:
 def test_atomic_output_on_interrupt(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     out = tmp_path / "sweep.csv"
     calls = {"n": 0}
-    original = sw.CsvWriter.rows
+    original = wr.CsvWriter.rows
 
-    def interrupted(self: sw.CsvWriter, cols: list) -> None:
+    def interrupted(self: wr.CsvWriter, cols: list) -> None:
         calls["n"] += 1
         if calls["n"] == 2:
             raise KeyboardInterrupt
         original(self, cols)
 
-    monkeypatch.setattr(sw.CsvWriter, "rows", interrupted)
+    monkeypatch.setattr(wr.CsvWriter, "rows", interrupted)
     r = run("sweep", str(PENDUBOT), "--grid", "k=100:2000:12", "--chunk", "4", "-o", str(out))
     assert r.exit_code == 130 and "interrupted" in r.stderr
     assert calls["n"] == 2
@@ -495,11 +497,11 @@ def test_atomic_output_on_interrupt(tmp_path: Path, monkeypatch: pytest.MonkeyPa
 def test_atomic_output_on_error_and_success(tmp_path: Path) -> None:
     target = tmp_path / "x.txt"
     with pytest.raises(IdapbcError):
-        with sw.atomic_output(target) as fh:
+        with wr.atomic_output(target) as fh:
             fh.write("half")
             raise UsageError("boom")
     assert os.listdir(tmp_path) == []
-    with sw.atomic_output(target) as fh:
+    with wr.atomic_output(target) as fh:
         fh.write("whole\n")
     assert target.read_text() == "whole\n" and os.listdir(tmp_path) == ["x.txt"]
     umask = os.umask(0)
@@ -509,7 +511,7 @@ def test_atomic_output_on_error_and_success(tmp_path: Path) -> None:
 
 def test_stdout_stream_and_json_rows_parse() -> None:
     buf = io.StringIO()
-    req = sw.SweepRequest(path=PENDUBOT, grids=(sw.parse_grid("k=1000:3000:3"),), fmt=sw.Format.JSON, spot=0)
+    req = sw.SweepRequest(path=PENDUBOT, grids=(pts.parse_grid("k=1000:3000:3"),), fmt=wr.Format.JSON, spot=0)
     outcome = sw.run_sweep(req, stdout=buf)
     doc = json.loads(buf.getvalue())
     assert [r["k"] for r in doc["rows"]] == [1000.0, 2000.0, 3000.0]

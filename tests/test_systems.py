@@ -8,7 +8,7 @@ import pytest
 import sympy as sp
 
 from idapbc_cli.check import load_system, run_check
-from idapbc_cli.model import CheckStatus, run_checks
+from idapbc_cli.checks import CheckStatus, run_checks
 from idapbc_cli.render import TABLE_BEGIN, TABLE_END, systems_table
 
 SYSTEMS = Path(__file__).resolve().parents[1] / "systems"

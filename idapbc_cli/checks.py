@@ -1,0 +1,574 @@
+"""Model checks: is a system file a usable design?
+
+This module owns the checks of ``idapbc validate`` (and the first stage of
+``check``) and their results: dimensions, symmetry, positive definiteness of
+M, M_d and Kv, the ranks of G and G_perp, the equilibrium (G_perp grad V = 0
+at q_d), the homogeneous PDE (6) for each invariant and its gradient, the
+full PDE (5) with a particular solution, and the kinetic PDE (4).  Checks
+never raise: an entry that is not defined (or not real) at ``q_d`` is a failed
+check naming it.  Residuals are decided by 30-digit values at seeded points
+near ``q_d`` unless free parameters remain in them (then ``simplify`` under a
+time budget); see docs/method.md, "Model checks".
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+
+import sympy as sp
+
+from .exact import defect, eigenvalues_at, fmt_num, positive_definite, sign_of, time_budget
+from .model import (
+    System,
+    _entries,
+    _real,
+    _undefined_at_qd,
+    inverse,
+    with_annihilator,
+)
+
+# ---------------------------------------------------------------------------
+# Results
+# ---------------------------------------------------------------------------
+
+
+class CheckStatus(StrEnum):
+    """Outcome of one model check."""
+
+    PASS = "pass"
+    FAIL = "fail"
+    SKIP = "skip"
+    UNDECIDED = "undecided"
+    WARN = "warn"  # decided, informative, not a failure (e.g. (4) without J2)
+
+
+@dataclass(frozen=True)
+class Check:
+    """One model check: a stable ``id``, a status and a one-line detail."""
+
+    id: str
+    status: CheckStatus
+    detail: str
+
+    @property
+    def ok(self) -> bool | None:
+        """True/False for pass/fail, None when skipped or undecided."""
+        if self.status is CheckStatus.PASS:
+            return True
+        if self.status is CheckStatus.FAIL:
+            return False
+        return None
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON form ``{id, ok, status, detail}``."""
+        return {"id": self.id, "ok": self.ok, "status": self.status.value, "detail": self.detail}
+
+
+
+# ---------------------------------------------------------------------------
+# Model checks
+# ---------------------------------------------------------------------------
+
+
+def _is_zero_symbolic(e: sp.Expr, budget: float) -> bool | None:
+    """True if ``e`` simplifies to 0 within ``budget`` seconds, None if undecided."""
+    e = sp.expand(e)
+    if e == 0:
+        return True
+    with time_budget(budget) as enforced:
+        if not enforced:
+            return None
+        try:
+            return bool(sp.simplify(e) == 0) or None
+        except TimeoutError:
+            return None
+        except Exception:  # noqa: BLE001 - sympy internals; treat as undecided
+            return None
+
+
+def _free_params(s: System, exprs: Iterable[sp.Expr]) -> set[sp.Basic]:
+    """Parameter symbols left in grounded ``exprs``, or in ``q_d`` (sampling needs it)."""
+    qp = set(s.q) | set(s.p)
+    out: set[sp.Basic] = set()
+    for e in exprs:
+        out |= e.free_symbols - qp
+    for v in s.qd:
+        out |= v.xreplace(s.param_values).free_symbols
+    return out
+
+
+def _numeric_sampler(
+    exprs: Sequence[sp.Expr], syms: Sequence[sp.Symbol]
+) -> Callable[[Sequence[float]], list[complex]]:
+    fn = sp.lambdify(list(syms), list(exprs), modules="mpmath")
+
+    def call(point: Sequence[float]) -> list[complex]:
+        import mpmath
+
+        with mpmath.workdps(30):
+            vals = fn(*[mpmath.mpf(x) for x in point])
+            return [complex(v) for v in vals]
+
+    return call
+
+
+def _qd_floats(s: System) -> list[float]:
+    return [_real(v) for v in s.ground(sp.Matrix(s.qd), at_qd=False)]
+
+
+def _points_near_qd(s: System, seed: int) -> Iterator[list[float]]:
+    """q_d itself, then seeded points within 0.3 of q_d in each coordinate."""
+    qd = _qd_floats(s)
+    rng = random.Random(seed)
+    yield list(qd)
+    while True:
+        yield [x + rng.uniform(-0.3, 0.3) for x in qd]
+
+
+@dataclass(frozen=True)
+class _Sampled:
+    """The worst relative residual over the points where it could be evaluated."""
+
+    worst: float
+    where: tuple[float, ...]
+    values: tuple[complex, ...]  # the residual entries at ``where``
+    used: int
+
+
+def _sampled_residual(
+    s: System, residual: Sequence[sp.Expr], scale: sp.Expr, *, points: int, seed: int
+) -> _Sampled:
+    """``max |residual| / |scale|`` at 30 digits over seeded points near q_d.
+
+    Points where an entry cannot be evaluated, is not finite or is not real
+    (outside the domain of the model) are skipped; at most ``10 * points`` are
+    tried to find ``points`` usable ones.  No free parameter may remain.
+    """
+    try:
+        fn = _numeric_sampler([*residual, scale], s.q)
+    except Exception:  # noqa: BLE001 - lambdify cannot translate it: nothing evaluated
+        return _Sampled(0.0, (), (), 0)
+    worst, used = 0.0, 0
+    where: tuple[float, ...] = ()
+    at: tuple[complex, ...] = ()
+    for tries, pt in enumerate(_points_near_qd(s, seed)):
+        if used >= points or tries >= 10 * points:
+            break
+        try:
+            vals = fn(pt)
+        except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+            continue
+        if any(not math.isfinite(abs(v)) or abs(v.imag) > 1e-20 * (1 + abs(v.real)) for v in vals):
+            continue
+        r = max((abs(v) for v in vals[:-1]), default=0.0) / (abs(vals[-1]) or 1.0)
+        used += 1
+        if r > worst or not where:
+            worst, where, at = r, tuple(pt), tuple(vals[:-1])
+    return _Sampled(worst, where, at, used)
+
+
+def _fmt_eigs(Mx: sp.Matrix) -> str:
+    return ", ".join(fmt_num(x, 4) for x in eigenvalues_at(Mx))
+
+
+def _sym_zero(Mx: sp.Matrix) -> bool:
+    return all(sp.expand(e) == 0 for e in Mx)
+
+
+def _norm(Mx: sp.Matrix) -> sp.Expr:
+    return sp.sqrt(sum(e**2 for e in Mx))
+
+
+def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12) -> list[Check]:
+    """Run the model checks of ``idapbc validate`` on a built system.
+
+    Parameters
+    ----------
+    system
+        The system (``G_perp`` is computed when absent).
+    symbolic_budget
+        Seconds allowed to ``sympy.simplify`` per residual when free parameters
+        remain; without them residuals are evaluated at seeded points near
+        ``q_d`` (30 digits), so that the outcome does not depend on the load of
+        the machine.
+    points
+        Number of random points for the numeric residual checks.
+
+    Returns
+    -------
+    list of Check
+        In a stable order: dimensions, symmetry, M_pd, Md_pd, G_rank, G_perp,
+        equilibrium, then ``pde`` and ``invariant_gradient`` per invariant.  A
+        value that is not defined (or not real) at ``q_d`` is a failed check
+        naming it, never an exception.
+    """
+    s = system
+    n, m = s.n, s.m
+    checks: list[Check] = []
+
+    def add(cid: str, status: CheckStatus, detail: str) -> None:
+        checks.append(Check(cid, status, detail))
+
+    # -- dimensions ---------------------------------------------------------
+    problems = []
+    Md_any = s.Md if s.Md is not None else s.Md_inv
+    md_name = "Md" if s.Md is not None else "Md_inv"
+    if s.M.shape != (n, n):
+        problems.append(f"M is {s.M.shape[0]}x{s.M.shape[1]}, expected {n}x{n}")
+    if Md_any is not None and Md_any.shape != (n, n):
+        problems.append(f"{md_name} is {Md_any.shape[0]}x{Md_any.shape[1]}, expected {n}x{n}")
+    if s.G.shape[0] != n:
+        problems.append(f"G has {s.G.shape[0]} rows, expected {n} (one per coordinate)")
+    elif not 1 <= m <= n:
+        problems.append(f"G has {m} columns, expected between 1 and {n}")
+    elif m == n:
+        problems.append(f"G is {n}x{m}: the system is fully actuated, nothing to shape")
+    if s.G_perp is not None and s.G.shape[0] == n and s.G_perp.shape != (n - m, n):
+        problems.append(f"G_perp is {s.G_perp.shape[0]}x{s.G_perp.shape[1]}, expected {n - m}x{n}")
+    if s.Kv is not None and s.Kv.shape != (m, m):
+        problems.append(f"Kv is {s.Kv.shape[0]}x{s.Kv.shape[1]}, expected {m}x{m}")
+    if s.J2 is not None and s.J2.shape != (n, n):
+        problems.append(f"J2 is {s.J2.shape[0]}x{s.J2.shape[1]}, expected {n}x{n}")
+    if problems:
+        add("dimensions", CheckStatus.FAIL, "; ".join(problems))
+        for cid in ("symmetry", "M_pd", "Md_pd", "G_rank", "G_perp", "equilibrium"):
+            add(cid, CheckStatus.SKIP, "skipped: dimensions do not match")
+        return checks
+    add("dimensions", CheckStatus.PASS, f"n = {n}, m = {m}, {len(s.invariants)} invariant(s)")
+
+    s = with_annihilator(s)
+    assert s.G_perp is not None and Md_any is not None
+    pv = s.param_values
+
+    # -- symmetry -----------------------------------------------------------
+    asym = []
+    for label, Mx in (("M", s.M), (md_name, Md_any)):
+        for i in range(n):
+            for j in range(i + 1, n):
+                if sp.expand(Mx[i, j] - Mx[j, i]) != 0:
+                    asym.append(f"{label}[{i + 1},{j + 1}] = {Mx[i, j]} but {label}[{j + 1},{i + 1}] = {Mx[j, i]}")
+    if s.J2 is not None and not _sym_zero(s.J2 + s.J2.T):
+        asym.append("J2 is not skew-symmetric")
+    if asym:
+        add("symmetry", CheckStatus.FAIL, asym[0] + (f" (and {len(asym) - 1} more)" if len(asym) > 1 else ""))
+    else:
+        add("symmetry", CheckStatus.PASS, f"M and {md_name} are symmetric")
+
+    # -- positive definiteness at q_d ----------------------------------------
+    def pd_check(cid: str, label: str, name: str, raw: sp.Matrix) -> None:
+        bad = _undefined_at_qd(s, _entries(name, raw))
+        if bad is not None:
+            add(cid, CheckStatus.FAIL, bad)
+            return
+        g = sp.Matrix(s.ground((raw + raw.T) / 2 if name == "Kv" else raw))
+        res = positive_definite(g)
+        symbolic = any(e.free_symbols for e in g)
+        if res is None:
+            add(cid, CheckStatus.UNDECIDED, f"{label} at q_d depends on free parameters; sign undecided")
+        elif res:
+            how = "leading principal minors are positive" if symbolic else f"eigenvalues {_fmt_eigs(g)}"
+            add(cid, CheckStatus.PASS, f"{label} is positive definite at q_d: {how}")
+        else:
+            how = (
+                f"its [1,1] entry {_short_expr(g[0, 0])} is not positive"
+                if symbolic
+                else f"eigenvalues {_fmt_eigs(g)}"
+            )
+            add(cid, CheckStatus.FAIL, f"{label} is not positive definite at q_d: {how}")
+
+    pd_check("M_pd", "M", "M", s.M)
+    pd_check("Md_pd", "M_d" if s.Md is not None else "M_d^-1", md_name, Md_any)
+    if s.Kv is not None:
+        pd_check("Kv_pd", "Kv", "Kv", s.Kv)
+
+    # -- G rank and G_perp ---------------------------------------------------
+    bad = _undefined_at_qd(s, _entries("G", s.G))
+    if bad is not None:
+        add("G_rank", CheckStatus.FAIL, bad)
+    else:
+        rank_G = sp.Matrix(s.ground(s.G)).rank(simplify=True)
+        if rank_G == m:
+            add("G_rank", CheckStatus.PASS, f"G has rank {m} at q_d")
+        else:
+            add("G_rank", CheckStatus.FAIL, f"G has rank {rank_G} at q_d, expected {m}")
+    add(*_g_perp_check(s, symbolic_budget, points))
+
+    # -- equilibrium -----------------------------------------------------------
+    gradV = sp.Matrix([sp.diff(s.V, x) for x in s.q])
+    bad = _undefined_at_qd(s, [("V", s.V), *((f"dV/d{x}", d) for x, d in zip(s.q, gradV, strict=True))])
+    at = list(s.ground(s.G_perp * gradV))
+    if bad is None and any(defect(v) for v in at):
+        bad = "G_perp grad V is not defined at q_d (G_perp is not)"
+    if bad is not None:
+        add("equilibrium", CheckStatus.FAIL, bad)
+    else:
+        scale = max([1.0] + [abs(_real(v)) for v in s.ground(gradV) if not v.free_symbols])
+        signs = [sign_of(v, scale) for v in at]
+        if any(sg is None for sg in signs):
+            add("equilibrium", CheckStatus.UNDECIDED, "G_perp grad V at q_d depends on free parameters")
+        elif all(sg == 0 for sg in signs):
+            add("equilibrium", CheckStatus.PASS, "q_d is assignable: G_perp grad V = 0 at q_d")
+        else:
+            shown = ", ".join(fmt_num(v) for v in at)
+            add("equilibrium", CheckStatus.FAIL, f"q_d is not an assignable equilibrium: G_perp grad V = ({shown}) at q_d, expected 0")
+
+    # -- PDE (6) per invariant ------------------------------------------------
+    # Residual up to nonzero scalar factors: G_perp adj(Md^-1) adj(M) grad z, or with Md given.
+    left = s.G_perp * (s.Md if s.Md is not None else s.Md_inv.adjugate()) * s.M.adjugate()  # type: ignore[union-attr]
+    for i, inv in enumerate(s.invariants):
+        label = f"invariant {i + 1} ({inv.gain}: {inv.text})"
+        grad = sp.Matrix([sp.diff(inv.expr, x) for x in s.q])
+        residual = list(left * grad)
+        checks.append(_pde_check(s, label, residual, left, grad, symbolic_budget, points))
+        bad = _undefined_at_qd(s, [("z", inv.expr), *((f"dz/d{x}", d) for x, d in zip(s.q, grad, strict=True))])
+        if bad is not None:
+            add("invariant_gradient", CheckStatus.FAIL, f"{label}: {bad}")
+            continue
+        gq = [sign_of(v) for v in s.ground(grad)]
+        if any(v is None for v in gq):
+            add("invariant_gradient", CheckStatus.UNDECIDED, f"{label}: grad z at q_d depends on free parameters")
+        elif all(v == 0 for v in gq):
+            add("invariant_gradient", CheckStatus.FAIL, f"{label}: grad z is zero at q_d, so its term adds nothing to (8)")
+        else:
+            shown = ", ".join(fmt_num(v) for v in s.ground(grad))
+            add("invariant_gradient", CheckStatus.PASS, f"{label}: grad z(q_d) = ({shown})")
+    # -- full PDE (5) with a particular solution, and the kinetic PDE (4) -------
+    if s.Vdn is not None:
+        checks.append(_pde5_check(s, gradV.xreplace(pv), points))
+    checks.append(kinetic_check(s, points))
+    return checks
+
+
+def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStatus, str]:
+    """``G_perp G = 0`` and ``rank G_perp(q_d) = n - m``.
+
+    Without free parameters ``G_perp G`` is evaluated at seeded points near q_d
+    (30 digits; max |G_perp G| / (|G_perp| |G|) <= 1e-20 passes), so the result
+    is the same on every machine; ``simplify`` under a time budget decides it
+    only when free parameters remain.
+    """
+    assert s.G_perp is not None
+    n, m = s.n, s.m
+    origin = "given" if s.G_perp_given else "computed"
+    bad = _undefined_at_qd(s, _entries("G_perp", s.G_perp))
+    if bad is not None:
+        return "G_perp", CheckStatus.FAIL, bad if s.G_perp_given else f"computed {bad}"
+    pv = s.param_values
+    prod = (s.G_perp * s.G).xreplace(pv)
+    entries = [(i, j) for i in range(prod.shape[0]) for j in range(prod.shape[1])]
+    how = ""
+    zero: bool | None
+    worst: tuple[int, int] | None = None
+    if _sym_zero(prod):
+        zero = True
+    else:
+        scale = _norm(s.G_perp.xreplace(pv)) * _norm(s.G.xreplace(pv))
+        if _free_params(s, [*prod, scale]):
+            decided = [_is_zero_symbolic(e, budget) for e in prod]
+            zero = True if all(d is True for d in decided) else None
+        else:
+            res = _sampled_residual(s, list(prod), scale, points=points, seed=20240602)
+            if res.used == 0:
+                zero = None
+            elif res.worst <= 1e-20:
+                zero = True
+                how = f" numerically (max relative residual {res.worst:.1e} at {res.used} seeded points near q_d)"
+            else:
+                zero = False
+                k = max(range(len(res.values)), key=lambda t: abs(res.values[t]))
+                worst = entries[k]
+                at = ", ".join(f"{x:.3g}" for x in res.where)
+                how = f" (relative residual {res.worst:.3g} at q = ({at}))"
+    if zero is False:
+        assert worst is not None
+        e = prod[worst]
+        shown = fmt_num(e) if not (e.free_symbols & set(s.q)) else _short_expr(e) + how
+        return "G_perp", CheckStatus.FAIL, f"G_perp G is not zero: entry [{worst[0] + 1},{worst[1] + 1}] = {shown}"
+    rank_p = sp.Matrix(s.ground(s.G_perp)).rank(simplify=True)
+    if rank_p != n - m:
+        return "G_perp", CheckStatus.FAIL, f"G_perp ({origin}) has rank {rank_p} at q_d, expected {n - m}"
+    if zero is None:
+        why = "depends on free parameters and" if _free_params(s, prod) else "could not be evaluated near q_d, so it"
+        return "G_perp", CheckStatus.UNDECIDED, f"G_perp ({origin}) G {why} was not shown to be 0"
+    return (
+        "G_perp",
+        CheckStatus.PASS,
+        f"G_perp ({origin}) = {_short(s.G_perp.tolist())} annihilates G{how}, rank {n - m}",
+    )
+
+
+def _sample_points(s: System, count: int, *, seed: int, momenta: bool) -> list[list[float]]:
+    """Seeded points near q_d (and random momenta) for numeric residual checks."""
+    qd = _qd_floats(s)
+    rng = random.Random(seed)
+    pts = []
+    for i in range(count):
+        q = [x + (rng.uniform(-0.3, 0.3) if i else 0.0) for x in qd]
+        p = [rng.uniform(-1.0, 1.0) for _ in qd] if momenta else []
+        pts.append(q + p)
+    return pts
+
+
+def _pde5_check(s: System, gradV: sp.Matrix, points: int) -> Check:
+    """Residual of the full potential PDE (5) for ``V_d = Vdn`` (the classical route).
+
+    ``gradV`` is grad V with the parameter values substituted.
+    """
+    assert s.G_perp is not None and s.Vdn is not None
+    pv = s.param_values
+    grad_vdn = sp.Matrix([sp.diff(s.Vdn, x) for x in s.q])
+    bad = _undefined_at_qd(s, [("Vdn", s.Vdn), *((f"dVdn/d{x}", d) for x, d in zip(s.q, grad_vdn, strict=True))])
+    if bad is not None:
+        return Check("pde_full", CheckStatus.FAIL, bad)
+    try:
+        M_inv = inverse(s.M.xreplace(pv))
+        Md = s.Md.xreplace(pv) if s.Md is not None else inverse(s.Md_inv.xreplace(pv))  # type: ignore[union-attr]
+    except (ValueError, ZeroDivisionError):
+        return Check("pde_full", CheckStatus.UNDECIDED, "Vdn: M or M_d is singular, the residual of (5) is not checked")
+    residual = list(s.G_perp.xreplace(pv) * (gradV - Md * M_inv * grad_vdn.xreplace(pv)))
+    scale = _norm(gradV) + 1
+    if _free_params(s, [*residual, scale]):
+        return Check("pde_full", CheckStatus.UNDECIDED, "Vdn: the residual of (5) depends on free parameters and is not checked")
+    res = _sampled_residual(s, residual, scale, points=points, seed=5)
+    if res.used == 0:
+        return Check("pde_full", CheckStatus.UNDECIDED, "Vdn: the residual of (5) could not be evaluated near q_d")
+    if res.worst <= 1e-20:
+        return Check("pde_full", CheckStatus.PASS, f"Vdn solves the full PDE (5) (max relative residual {res.worst:.1e} at {res.used} points)")
+    return Check("pde_full", CheckStatus.FAIL, f"Vdn does not solve the full PDE (5): relative residual {res.worst:.3g}")
+
+
+def _mp_finite_real(values: Iterable[object]) -> bool:
+    import mpmath
+
+    return all(mpmath.isfinite(x) and mpmath.im(x) == 0 for x in values)
+
+
+def kinetic_check(system: System, points: int = 8) -> Check:
+    """The kinetic-energy PDE (4), checked at seeded points (q near q_d, random p).
+
+    ``G_perp {grad_q(p^T M^-1 p) - M_d M^-1 grad_q(p^T M_d^-1 p) + 2 J2 M_d^-1 p} = 0``,
+    evaluated at 30 digits without a symbolic inverse:
+    ``d/dq_j (p^T M^-1 p) = -(M^-1 p)^T (dM/dq_j) (M^-1 p)``.
+    With J2 given its failure is a failed check; without J2 the check says
+    whether ``J2 = 0`` satisfies (4) (status ``warn`` when it does not, since
+    the file then makes no claim about (4)).  Points where a matrix is
+    singular or not defined are skipped.
+    """
+    import mpmath
+
+    s = with_annihilator(system)
+    assert s.G_perp is not None
+    n = s.n
+    pv = s.param_values
+    bad = _undefined_at_qd(s, _entries("J2", s.J2)) if s.J2 is not None else None
+    if bad is not None:
+        return Check("kinetic_pde", CheckStatus.FAIL, bad)
+    Mdx = s.Md_inv if s.Md_inv is not None else s.Md
+    assert Mdx is not None
+    Mdx = Mdx.xreplace(pv)
+    M = s.M.xreplace(pv)
+    J2 = s.J2.xreplace(pv) if s.J2 is not None else sp.zeros(n, n)
+    Gp = s.G_perp.xreplace(pv)
+    if _free_params(s, [*Mdx, *M, *J2, *Gp]):
+        return Check("kinetic_pde", CheckStatus.SKIP, "(4) is not checked: M, M_d or J2 depend on free parameters")
+    qset = set(s.q)
+    constant = all(not (e.free_symbols & qset) for e in [*Mdx, *M])
+    with_j2 = "with the given J2" if s.J2 is not None else "with J2 = 0"
+    if s.J2 is None and constant:
+        return Check("kinetic_pde", CheckStatus.PASS, "M and M_d are constant: (4) holds with J2 = 0")
+    qs = list(s.q)
+    pieces = [M, *[M.diff(x) for x in qs], Mdx, *[Mdx.diff(x) for x in qs], Gp]
+    try:
+        f_q = sp.lambdify(qs, pieces, modules="mpmath")
+        f_j2 = sp.lambdify([*qs, *s.p], J2, modules="mpmath")
+    except Exception:  # noqa: BLE001 - lambdify cannot translate it: nothing evaluated
+        return Check("kinetic_pde", CheckStatus.UNDECIDED, "(4) could not be evaluated near q_d")
+    worst, used = 0.0, 0
+    for pt in _sample_points(s, points, seed=4, momenta=True):
+        with mpmath.workdps(30):
+            try:
+                qv = [mpmath.mpf(x) for x in pt[:n]]
+                pm = [mpmath.mpf(x) for x in pt[n:]]
+                vals = [mpmath.matrix(v) for v in f_q(*qv)]
+                J2v = mpmath.matrix(f_j2(*qv, *pm))
+                if not _mp_finite_real([x for v in [*vals, J2v] for x in v]):
+                    continue
+                p = mpmath.matrix(pm)
+                Mv, dM, X, dX, Gpv = vals[0], vals[1 : n + 1], vals[n + 1], vals[n + 2 : 2 * n + 2], vals[2 * n + 2]
+                if s.Md_inv is not None:
+                    Mdinv, dMdinv = X, dX
+                else:
+                    Mdinv = mpmath.inverse(X)
+                    dMdinv = [-Mdinv * d * Mdinv for d in dX]
+                v = mpmath.lu_solve(Mv, p)
+                g1 = mpmath.matrix([-(v.T * d * v)[0] for d in dM])
+                g2 = mpmath.matrix([(p.T * d * p)[0] for d in dMdinv])
+                t1 = Gpv * g1
+                t2 = Gpv * (mpmath.inverse(Mdinv) * mpmath.lu_solve(Mv, g2))
+                t3 = Gpv * (2 * (J2v * (Mdinv * p)))
+            except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+                continue
+            res = t1 - t2 + t3
+            if not _mp_finite_real(res):
+                continue
+            scale = max(abs(x) for t in (t1, t2, t3) for x in t)
+            used += 1
+            if scale != 0:
+                worst = max(worst, float(max(abs(x) for x in res) / scale))
+    if used == 0:
+        return Check("kinetic_pde", CheckStatus.UNDECIDED, "(4) could not be evaluated near q_d")
+    if worst <= 1e-20:
+        return Check("kinetic_pde", CheckStatus.PASS, f"(4) holds {with_j2} (max relative residual {worst:.1e} at {used} points near q_d)")
+    status = CheckStatus.FAIL if s.J2 is not None else CheckStatus.WARN
+    extra = "" if s.J2 is not None else "; give a J2 that solves (4), or the closed loop is not (10) away from p = 0 (the linearization is unaffected)"
+    return Check("kinetic_pde", status, f"(4) does not hold {with_j2}: relative residual {worst:.3g}{extra}")
+
+
+def _short(rows: list[list[sp.Expr]], limit: int = 60) -> str:
+    text = "[" + ", ".join("[" + ", ".join(str(e) for e in r) + "]" for r in rows) + "]"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _short_expr(e: sp.Expr, limit: int = 60) -> str:
+    text = str(e)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _pde_check(
+    s: System,
+    label: str,
+    residual: list[sp.Expr],
+    left: sp.Matrix,
+    grad: sp.Matrix,
+    budget: float,
+    points: int,
+) -> Check:
+    """PDE (6) residual check: 30-digit values at seeded points near q_d, or
+    ``simplify`` within a budget when free parameters remain in the residual."""
+    pv = s.param_values
+    grounded = [r.xreplace(pv) for r in residual]
+    if all(sp.expand(r) == 0 for r in grounded):
+        return Check("pde", CheckStatus.PASS, f"{label} solves (6) identically (symbolic)")
+    # Numeric: scale-free residual |G_perp Md M^-1 grad z| / (|left| |grad z|) near q_d.
+    scale = _norm(left.xreplace(pv)) * _norm(grad.xreplace(pv))
+    if _free_params(s, [*grounded, scale]):
+        sym = [_is_zero_symbolic(r, budget) for r in grounded]
+        if all(v is True for v in sym):
+            return Check("pde", CheckStatus.PASS, f"{label} solves (6) identically (symbolic)")
+        return Check("pde", CheckStatus.UNDECIDED, f"{label}: residual of (6) not simplified to 0 with free parameters")
+    res = _sampled_residual(s, grounded, scale, points=points, seed=20240601)
+    if res.used == 0:
+        return Check("pde", CheckStatus.UNDECIDED, f"{label}: the residual of (6) could not be evaluated near q_d")
+    if res.worst <= 1e-20:
+        how = f"numerically (max relative residual {res.worst:.1e} at {res.used} seeded points within 0.3 of q_d, 30 digits)"
+        return Check("pde", CheckStatus.PASS, f"{label} solves (6) {how}")
+    at = ", ".join(f"{x:.3g}" for x in res.where)
+    return Check(
+        "pde",
+        CheckStatus.FAIL,
+        f"{label} does not solve (6): relative residual |G_perp M_d M^-1 grad z| = {res.worst:.3g} at q = ({at})",
+    )

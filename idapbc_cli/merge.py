@@ -1,0 +1,205 @@
+"""``idapbc merge``: joining the shard outputs of one sweep into the output of a single run.
+
+This module owns the merge: csv shards are streamed and joined k-way in point
+index order, json shards are loaded; headers or metadata must agree, and a
+point given twice or missing is an error.
+"""
+
+from __future__ import annotations
+
+import csv
+import heapq
+import json
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from .errors import UsageError
+from .writers import SCHEMA, SHOWN_FAILURES, Format, JsonWriter, Require, Summary, atomic_output
+
+# ---------------------------------------------------------------------------
+# Merge
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MergeOutcome:
+    """What ``merge`` joined."""
+
+    files: int
+    rows: int
+    fmt: Format
+    summary: dict[str, Any] | None
+    failures: tuple[str, ...]
+    failure_count: int
+
+    @property
+    def exit_code(self) -> int:
+        """1 when ``--require`` is not met, else 0."""
+        return 1 if self.failure_count else 0
+
+
+def _detect(path: Path) -> Format:
+    try:
+        with path.open(encoding="utf-8") as fh:
+            head = fh.read(64).lstrip()
+    except OSError as exc:
+        raise UsageError(f"merge: cannot read {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise UsageError(f"merge: {path} is not a text file") from None
+    if head.startswith("{"):
+        return Format.JSON
+    if head.startswith("#") or head.startswith("|"):
+        raise UsageError(f"merge: {path} is markdown; merge joins csv or json sweep outputs")
+    return Format.CSV
+
+
+def merge(
+    paths: Sequence[Path],
+    output: Path | None = None,
+    *,
+    require: Require | None = None,
+    stdout: IO[str] | None = None,
+) -> MergeOutcome:
+    """Join shard outputs of one sweep into the output of a single run.
+
+    Rows are put back in index order (csv: streamed, k-way; json: loaded).  The
+    headers (csv) or metadata (json) must agree; a point index given twice or
+    missing from the range is an error, as is a mix of formats.
+
+    Raises
+    ------
+    UsageError
+        For inputs that are not shards of one sweep.
+    """
+    if not paths:
+        raise UsageError("merge: give the shard outputs to join")
+    fmts = {_detect(p) for p in paths}
+    if len(fmts) > 1:
+        raise UsageError("merge: the files mix csv and json")
+    fmt = fmts.pop()
+    if fmt is Format.JSON:
+        return _merge_json(paths, output, require, stdout)
+    return _merge_csv(paths, output, require, stdout)
+
+
+def _check_sequence(prev: int, ix: int, where: str) -> None:
+    if ix == prev:
+        raise UsageError(f"merge: point {ix} appears twice ({where})")
+    if ix != prev + 1:
+        missing = f"{prev + 1}" if ix == prev + 2 else f"{prev + 1}..{ix - 1}"
+        raise UsageError(f"merge: points {missing} are missing (is a shard missing?)")
+
+
+def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | None, stdout: IO[str] | None) -> MergeOutcome:
+    handles = []
+    try:
+        readers = []
+        header: list[str] | None = None
+        for p in paths:
+            fh = p.open(newline="", encoding="utf-8")
+            handles.append(fh)
+            rd = csv.reader(fh)
+            h = next(rd, None)
+            if h is None or not h or h[0] != "index":
+                raise UsageError(f"merge: {p} is not a sweep csv (its first column is not 'index')")
+            if header is None:
+                header = h
+            elif h != header:
+                raise UsageError(f"merge: {p} has other columns than {paths[0]}")
+            readers.append(_keyed(rd, p))
+        assert header is not None
+        col = {nm: k for k, nm in enumerate(header)}
+        fails: list[str] = []
+        count = 0
+        rows = 0
+        prev = -1
+        with atomic_output(output, stdout) as out:
+            w = csv.writer(out, lineterminator="\n")
+            w.writerow(header)
+            for ix, where, row in heapq.merge(*readers, key=lambda t: t[0]):
+                _check_sequence(prev, ix, where)
+                prev = ix
+                w.writerow(row)
+                rows += 1
+                if require is not None and _row_short(row, col, require):
+                    count += 1
+                    if len(fails) < SHOWN_FAILURES:
+                        fails.append(_row_text(row, header, col))
+        return MergeOutcome(len(paths), rows, Format.CSV, None, tuple(fails), count)
+    except csv.Error as exc:
+        raise UsageError(f"merge: not a CSV file ({exc})") from None
+    except OSError as exc:
+        raise UsageError(f"merge: cannot read {exc.filename}: {exc.strerror}") from None
+    finally:
+        for fh in handles:
+            fh.close()
+
+
+def _keyed(rd: Any, path: Path) -> Iterator[tuple[int, str, list[str]]]:
+    prev = -1
+    for row in rd:
+        try:
+            ix = int(row[0])
+        except (ValueError, IndexError):
+            raise UsageError(f"merge: {path}:{rd.line_num}: the index {row[:1]} is not an integer") from None
+        if ix <= prev:
+            raise UsageError(f"merge: {path}:{rd.line_num}: rows are not in index order")
+        prev = ix
+        yield ix, f"{path}:{rd.line_num}", row
+
+
+def _row_short(row: Sequence[str], col: Mapping[str, int], require: Require) -> bool:
+    if require is Require.FEASIBLE:
+        return row[col["feasible"]] != "true"
+    return row[col["verdict"]] != "pass"
+
+
+def _row_text(row: Sequence[str], header: Sequence[str], col: Mapping[str, int]) -> str:
+    end = col["verdict"]
+    vals = ", ".join(f"{h} = {v}" for h, v in zip(header[1:end], row[1:end], strict=True))
+    return f"point {row[0]} ({vals}): {row[col['verdict']]} ({row[col['reason']]})"
+
+
+def _merge_json(paths: Sequence[Path], output: Path | None, require: Require | None, stdout: IO[str] | None) -> MergeOutcome:
+    docs = []
+    for p in paths:
+        try:
+            with p.open(encoding="utf-8") as fh:
+                d = json.load(fh)
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UsageError(f"merge: cannot read {p} as JSON ({exc})") from None
+        if not isinstance(d, dict) or d.get("schema") != SCHEMA or not isinstance(d.get("rows"), list):
+            raise UsageError(f"merge: {p} is not an {SCHEMA} document")
+        docs.append(d)
+    meta = {k: v for k, v in docs[0].items() if k not in ("rows", "summary")}
+    for p, d in zip(paths[1:], docs[1:], strict=True):
+        if {k: v for k, v in d.items() if k not in ("rows", "summary")} != meta:
+            raise UsageError(f"merge: {p} is a shard of another sweep than {paths[0]}")
+    rows = sorted((r for d in docs for r in d["rows"]), key=lambda r: r["index"])
+    prev = -1
+    summary = Summary()
+    fails: list[str] = []
+    count = 0
+    header = meta.get("columns", [])
+    col = {nm: k for k, nm in enumerate(header)}
+    for r in rows:
+        _check_sequence(prev, int(r["index"]), "json rows")
+        prev = int(r["index"])
+        summary.add(r.get("verdict"), r.get("feasible"), r.get("failed_check"), r.get("case"))
+        if require is not None:
+            short = r.get("feasible") is not True if require is Require.FEASIBLE else r.get("verdict") != "pass"
+            if short:
+                count += 1
+                if len(fails) < SHOWN_FAILURES:
+                    cells = ["" if r.get(h) is None else str(r.get(h)) for h in header]
+                    fails.append(_row_text(cells, header, col))
+    with atomic_output(output, stdout) as out:
+        w = JsonWriter(out, header)
+        w.begin(meta)
+        w.dict_rows(rows)
+        w.end(summary.as_dict())
+    return MergeOutcome(len(paths), len(rows), Format.JSON, summary.as_dict(), tuple(fails), count)
+
+

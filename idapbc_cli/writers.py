@@ -1,0 +1,385 @@
+"""Sweep output: columns, the csv/json/md writers, summaries, ``--require`` and atomic files.
+
+This module owns how evaluated sweep points become text: a chunk of points is
+a list of typed :class:`Column` objects; a writer streams them (``begin`` once,
+``rows`` per chunk, ``end`` once); :class:`Summary` counts verdicts the same
+way from columns and from merged rows; :func:`atomic_output` makes ``-o FILE``
+appear only when the output is complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from .errors import UsageError
+
+SCHEMA = "idapbc.sweep/1"
+#: Rows formatted at a time when writing (bounds the Python objects alive at once).
+_WRITE_SLICE = 4096
+#: Failing points printed by ``--require``.
+SHOWN_FAILURES = 20
+_STR_COLUMNS = frozenset(
+    {"verdict", "reason", "case", "cases", "lmi", "linearization", "failed_check", "warnings", "unchecked"}
+)
+
+VERDICTS = ("pass", "fail", "inconclusive")
+
+
+class Format(StrEnum):
+    """Output formats of ``sweep``."""
+
+    CSV = "csv"
+    JSON = "json"
+    MD = "md"
+
+
+class Require(StrEnum):
+    """What ``--require`` asks of every point."""
+
+    FEASIBLE = "feasible"
+    PASS = "pass"
+
+
+@dataclass
+class Column:
+    """One output column of a chunk.
+
+    ``kind`` is ``int``, ``float`` (NaN = missing), ``tri`` (int8: -1 missing,
+    0 false, 1 true) or ``cat`` (integer codes into ``cats``, -1 missing).
+    """
+
+    name: str
+    kind: str
+    values: np.ndarray
+    cats: tuple[str, ...] = ()
+
+    def texts(self) -> list[str | None]:
+        """A ``cat`` column as strings (None where missing)."""
+        table = np.array([None, *self.cats], dtype=object)
+        return list(table[np.asarray(self.values, dtype=np.int64) + 1].tolist())
+
+
+
+
+# ---------------------------------------------------------------------------
+# Writers
+# ---------------------------------------------------------------------------
+
+
+def _fmt_float(v: float) -> str:
+    return repr(v) if v == v else ""
+
+
+def _float_texts(vals: np.ndarray) -> list[str]:
+    """``repr`` of each float ('' for NaN), formatting each distinct value once when few."""
+    n = len(vals)
+    if n > 64:
+        uniq, inv = np.unique(vals, return_inverse=True)
+        if len(uniq) * 4 < n:
+            table = np.array([_fmt_float(v) for v in uniq.tolist()], dtype=object)
+            return list(table[inv].tolist())
+    if not np.isnan(vals).any():
+        return list(map(float.__repr__, vals.tolist()))
+    return [_fmt_float(v) for v in vals.tolist()]
+
+
+def _csv_cells(col: Column) -> list[str]:
+    vals = col.values
+    if col.kind == "int":
+        return list(map(str, vals.tolist()))
+    if col.kind == "float":
+        return _float_texts(vals)
+    if col.kind == "tri":
+        table = np.array(["", "false", "true"], dtype=object)
+        return list(table[np.asarray(vals, dtype=np.int64) + 1].tolist())
+    table = np.array(["", *col.cats], dtype=object)
+    return list(table[np.asarray(vals, dtype=np.int64) + 1].tolist())
+
+
+_CSV_SPECIAL = re.compile(r'[",\r\n]')
+
+
+def _json_cells(col: Column) -> list[Any]:
+    vals = col.values
+    if col.kind == "int":
+        return [int(v) for v in vals.tolist()]
+    if col.kind == "float":
+        return [v if v == v else None for v in vals.tolist()]
+    if col.kind == "tri":
+        return [None if v < 0 else bool(v) for v in vals.tolist()]
+    return col.texts()
+
+
+def _md_cells(col: Column) -> list[str]:
+    if col.kind == "float":
+        return [f"{v:.6g}" if v == v else "" for v in col.values.tolist()]
+    return _csv_cells(col)
+
+
+def as_rows(cols: Sequence[Column]) -> list[dict[str, Any]]:
+    """A chunk as one dict per point (the JSON row objects)."""
+    cells = [_json_cells(c) for c in cols]
+    names = [c.name for c in cols]
+    return [dict(zip(names, r, strict=True)) for r in zip(*cells, strict=True)]
+
+
+def _slice(col: Column, s: int) -> Column:
+    return Column(col.name, col.kind, col.values[s : s + _WRITE_SLICE], col.cats)
+
+
+class _Writer:
+    """Streams a sweep: ``begin`` once, ``rows`` per chunk, ``end`` once."""
+
+    def __init__(self, out: IO[str], columns: Sequence[str]) -> None:
+        self.out = out
+        self.columns = list(columns)
+
+    def begin(self, meta: Mapping[str, Any]) -> None:
+        """Write what precedes the rows."""
+
+    def rows(self, cols: Sequence[Column]) -> None:
+        """Write one chunk of rows."""
+
+    def end(self, summary: Mapping[str, Any]) -> None:
+        """Write what follows the rows."""
+
+
+class CsvWriter(_Writer):
+    """A header line, then one line per point (``\\n`` line ends)."""
+
+    def begin(self, meta: Mapping[str, Any]) -> None:
+        self._w = csv.writer(self.out, lineterminator="\n")
+        self._w.writerow(self.columns)
+        self._plain = True  # no cell can need quoting: join rows directly (as csv.writer would)
+
+    def rows(self, cols: Sequence[Column]) -> None:
+        if self._plain and any(_CSV_SPECIAL.search(t) for c in cols for t in c.cats):
+            self._plain = False
+        self._rows(cols)
+
+    def _rows(self, cols: Sequence[Column]) -> None:
+        N = len(cols[0].values)
+        for s in range(0, N, _WRITE_SLICE):
+            part = [_csv_cells(_slice(c, s)) for c in cols]
+            if self._plain:
+                self.out.write("".join(f"{line}\n" for line in map(",".join, zip(*part, strict=True))))
+            else:
+                self._w.writerows(zip(*part, strict=True))
+
+
+class JsonWriter(_Writer):
+    """One JSON object: metadata, ``rows`` (one object per line), ``summary``."""
+
+    def begin(self, meta: Mapping[str, Any]) -> None:
+        self.out.write("{\n")
+        for k, v in meta.items():
+            self.out.write(f"  {json.dumps(k)}: {json.dumps(v, allow_nan=False)},\n")
+        self.out.write('  "rows": [')
+        self._first = True
+
+    def rows(self, cols: Sequence[Column]) -> None:
+        N = len(cols[0].values)
+        for s in range(0, N, _WRITE_SLICE):
+            part = [_json_cells(_slice(c, s)) for c in cols]
+            self.dict_rows(dict(zip(self.columns, r, strict=True)) for r in zip(*part, strict=True))
+
+    def dict_rows(self, rows: Iterable[Mapping[str, Any]]) -> None:
+        """Rows given as dicts (merge)."""
+        buf = []
+        for r in rows:
+            buf.append(("\n    " if self._first else ",\n    ") + json.dumps(r, allow_nan=False))
+            self._first = False
+        self.out.write("".join(buf))
+
+    def end(self, summary: Mapping[str, Any]) -> None:
+        self.out.write("\n  ],\n" if not self._first else "],\n")
+        self.out.write(f'  "summary": {json.dumps(summary)}\n}}\n')
+
+
+class MdWriter(_Writer):
+    """A markdown table for people (6 significant digits), then the summary."""
+
+    def begin(self, meta: Mapping[str, Any]) -> None:
+        self.out.write(f"# Sweep of {meta['system']} (`{meta['file']}`)\n\n")
+        self.out.write(f"{meta['points']} points: {meta['description']}\n\n")
+        if meta.get("fixed"):
+            fixed = ", ".join(f"{k} = {v}" for k, v in meta["fixed"].items())
+            self.out.write(f"Fixed: {fixed}\n\n")
+        per = [c["id"] for c in meta["checks"] if c["kind"] == "per-point"]
+        spot = list(dict.fromkeys(c["id"] for c in meta["checks"] if c["kind"] == "spot"))
+        self.out.write(f"Model checks per point: {', '.join(per) or 'none (decided once)'}")
+        if spot:
+            self.out.write(f"; at spot points only: {', '.join(spot)}")
+        self.out.write(f".  Linearization: {'on' if meta['linearize'] else 'off'}.\n\n")
+        self.out.write("| " + " | ".join(self.columns) + " |\n")
+        self.out.write("|" + "|".join("---:" if c not in _STR_COLUMNS else "---" for c in self.columns) + "|\n")
+
+    def rows(self, cols: Sequence[Column]) -> None:
+        N = len(cols[0].values)
+        for s in range(0, N, _WRITE_SLICE):
+            part = [_md_cells(_slice(c, s)) for c in cols]
+            cells = (" | ".join(x.replace("|", "\\|") for x in r) for r in zip(*part, strict=True))
+            self.out.write("".join(f"| {r} |\n" for r in cells))
+
+    def end(self, summary: Mapping[str, Any]) -> None:
+        self.out.write("\n" + summary_line(summary) + "\n")
+
+
+_WRITERS: dict[Format, type[_Writer]] = {Format.CSV: CsvWriter, Format.JSON: JsonWriter, Format.MD: MdWriter}
+
+
+# ---------------------------------------------------------------------------
+# Summaries and --require
+# ---------------------------------------------------------------------------
+
+
+class Summary:
+    """Counts over the rows written (the same from columns and from merged rows)."""
+
+    def __init__(self) -> None:
+        self.points = 0
+        self.verdicts = dict.fromkeys(VERDICTS, 0)
+        self.feasible = 0
+        self.model_failed = 0
+        self.cases: dict[str, int] = {}
+
+    def add(self, verdict: str | None, feasible: bool | None, failed: str | None, case: str | None) -> None:
+        """Count one row."""
+        self.points += 1
+        if verdict is not None:
+            self.verdicts[verdict] += 1
+        if feasible:
+            self.feasible += 1
+        if failed:
+            self.model_failed += 1
+        if case:
+            self.cases[case] = self.cases.get(case, 0) + 1
+
+    def add_columns(self, cols: Sequence[Column]) -> None:
+        """Count a chunk."""
+        by = {c.name: c for c in cols}
+        vt = np.asarray(by["verdict"].values, dtype=np.int64)
+        self.points += len(vt)
+        counts = np.bincount(vt[vt >= 0], minlength=len(VERDICTS))
+        for k, v in enumerate(VERDICTS):
+            self.verdicts[v] += int(counts[k])
+        self.feasible += int(np.sum(by["feasible"].values == 1))
+        self.model_failed += int(np.sum(by["failed_check"].values >= 0))
+        if "case" in by and by["case"].cats:
+            cv = np.asarray(by["case"].values, dtype=np.int64)
+            counts = np.bincount(cv[cv >= 0], minlength=len(by["case"].cats))
+            for k, name in enumerate(by["case"].cats):
+                if counts[k]:
+                    self.cases[name] = self.cases.get(name, 0) + int(counts[k])
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (keys in a fixed order)."""
+        return {
+            "points": self.points,
+            "verdicts": dict(self.verdicts),
+            "feasible": self.feasible,
+            "model_failed": self.model_failed,
+            "cases": {k: self.cases[k] for k in sorted(self.cases)},
+        }
+
+
+def summary_line(summary: Mapping[str, Any]) -> str:
+    """``1000 points: 10 pass, 980 fail, 10 inconclusive; 990 feasible; ...``."""
+    v = summary["verdicts"]
+    text = (
+        f"{summary['points']} points: {v['pass']} pass, {v['fail']} fail, {v['inconclusive']} inconclusive;"
+        f" {summary['feasible']} feasible; {summary['model_failed']} failed a model check"
+    )
+    if summary.get("cases"):
+        text += "; cases " + ", ".join(f"{k} {n}" for k, n in summary["cases"].items())
+    return text
+
+
+@dataclass(frozen=True)
+class Failure:
+    """A point that falls short of ``--require``."""
+
+    index: int
+    values: tuple[tuple[str, float], ...]
+    verdict: str
+    reason: str
+    feasible: bool | None
+
+    def describe(self) -> str:
+        """``point 12 (k = 100, a1 = 2): fail (infeasible)``."""
+        vals = ", ".join(f"{k} = {v:.6g}" for k, v in self.values)
+        feas = {True: "feasible", False: "not feasible", None: "feasibility undecided"}[self.feasible]
+        return f"point {self.index} ({vals}): {self.verdict} ({self.reason}; {feas})"
+
+
+def _shortfalls(cols: Sequence[Column], require: Require) -> np.ndarray:
+    by = {c.name: c for c in cols}
+    if require is Require.FEASIBLE:
+        return np.asarray(by["feasible"].values != 1)
+    return np.asarray(by["verdict"].values != VERDICTS.index("pass"))
+
+
+class _Failures:
+    def __init__(self) -> None:
+        self.count = 0
+        self.shown: list[Failure] = []
+
+
+# ---------------------------------------------------------------------------
+# Atomic output
+# ---------------------------------------------------------------------------
+
+
+@contextmanager
+def atomic_output(path: Path | None, stdout: IO[str] | None = None) -> Iterator[IO[str]]:
+    """A text stream that becomes ``path`` only when the body completes.
+
+    The text goes to a temporary file in the same directory, renamed over
+    ``path`` with :func:`os.replace` at the end; on any exception (also
+    KeyboardInterrupt) the temporary file is removed and ``path`` is left as it
+    was.  With ``path`` None the stream is ``stdout``.
+    """
+    if path is None:
+        import sys
+
+        yield stdout if stdout is not None else sys.stdout
+        return
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise UsageError(f"-o {path}: cannot write in {directory}: {exc.strerror}") from None
+    ok = False
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise UsageError(f"-o {path}: cannot replace it: {exc.strerror}") from None
+        ok = True
+    finally:
+        if not ok:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+
+
