@@ -8,7 +8,7 @@ linearized closed loop and the overall verdict.  It renders nothing: see
 
 The verdict is never "pass" on condition (8) alone (unless ``theorem_only``):
 when the skew part of J is not zero, eta is not a function and Theorem 1's
-Lyapunov argument fails, so the linearization decides (MATH.md).
+Lyapunov argument fails, so the linearization decides (docs/method.md).
 """
 
 from __future__ import annotations
@@ -619,7 +619,7 @@ def _verdict(
 def _probe(
     gains: tuple[str, ...], bounds: Mapping[str, GainBound], lmi_res: LmiResult | None
 ) -> dict[str, float]:
-    """Twice the lower bound, or 1 where the bound is 0 (MATH.md / the issue's probe)."""
+    """Twice the lower bound, or 1 where the bound is 0 (docs/method.md / the issue's probe)."""
     if lmi_res is not None and lmi_res.gains is not None and len(gains) > 1:
         return {g: (2 * k if k > 1e-9 else 1.0) for g, k in zip(gains, lmi_res.gains, strict=True)}
     out = {}

@@ -1,7 +1,7 @@
 """Cases A1/A2/A3, rho, the bound (15), the exact one-gain bound and Finsler's test.
 
 This module owns the decisions on condition (8), ``sum_i k_i alpha_i + beta > 0``,
-that need no SDP solver (MATH.md "Feasibility before choosing gains", "Exact
+that need no SDP solver (docs/method.md "Feasibility before choosing gains", "Exact
 bound for one gain, any n" and "Formula (15) and the cases, exactly"):
 
 * :func:`finsler` -- some gains exist iff beta is positive definite on the

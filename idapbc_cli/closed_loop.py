@@ -1,7 +1,7 @@
 """Numeric analysis of the linearized closed loop at the desired equilibrium.
 
 This module owns everything that works on *numbers* at ``q_d`` once the model
-has been evaluated there (see MATH.md, "Linearized closed loop" and "When
+has been evaluated there (see docs/method.md, "Linearized closed loop" and "When
 Theorem 1 does not hold"):
 
 * :func:`linearize` builds the ``2n x 2n`` matrix ``A_cl`` of the closed loop
@@ -275,7 +275,7 @@ def linearize(
     """Build the linearization of the closed loop (10) at ``(q_d, 0)``.
 
     ``A_cl = [[0, M^-1], [-(Md M^-1 H + D), -G Kv G^T Md^-1]]`` with
-    ``D = Gperp^T (Gperp Gperp^T)^-1 Jg`` (MATH.md, "Linearized closed loop").
+    ``D = Gperp^T (Gperp Gperp^T)^-1 Jg`` (docs/method.md, "Linearized closed loop").
     It holds for any ``J2`` linear in ``p`` and any ``Md(q)``.
 
     Parameters
@@ -359,7 +359,7 @@ def eta_skew(J: ArrayLike) -> float:
     """Frobenius norm of the skew part ``S = (J - J^T)/2``.
 
     When it is not zero, ``grad eta`` is not a gradient and condition (8) is
-    not sufficient for stability (MATH.md, "When Theorem 1 does not hold").
+    not sufficient for stability (docs/method.md, "When Theorem 1 does not hold").
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Condition (8) at q_d: the matrices alpha_i, beta and the Jacobian J of grad eta.
 
-This module owns the formulas of MATH.md "What to compute at q_d":
+This module owns the formulas of docs/method.md "What to compute at q_d":
 
 * ``alpha_i = grad z_i grad z_i^T`` at q_d (the Hessian of 1/2 (z_i - z_i*)^2);
   invariants that share a gain are summed into one alpha per gain;

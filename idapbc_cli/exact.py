@@ -1,6 +1,6 @@
 """Decisions on numbers: exact for rationals, tolerant for the rest.
 
-MATH.md asks that boundaries (beta_1 = 0, rho = 0, positive definiteness) be
+docs/method.md asks that boundaries (beta_1 = 0, rho = 0, positive definiteness) be
 decided exactly when every input is rational and with a tolerance relative to
 the scale of the data otherwise; free symbols leave a decision open (None).
 This module owns that policy and nothing else.

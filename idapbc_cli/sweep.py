@@ -853,7 +853,7 @@ def _sign(x: FloatArray, scale: FloatArray | float) -> FloatArray:
 
 
 def exact_bound_batch(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The null-space / Schur-complement bound of MATH.md on a stack of pairs.
+    """The null-space / Schur-complement bound of docs/method.md on a stack of pairs.
 
     Returns ``(feasible, kstar)``: ``kA + B > 0`` iff ``k > kstar`` where feasible
     (``kstar`` is NaN where not).  Points are grouped by the numerical rank of A

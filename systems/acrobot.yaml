@@ -23,7 +23,7 @@ parameters:
   g: "981/100"   # not printed: gravity 9.81, exact
   mu: "-1/(1 + sqrt(c1/c2))"      # paper (d2006further); needed for (6) to hold identically
   a1: 1          # not printed: free design constant, a1 > 0
-  a2: "mu*a1/(1 + 2*mu)"          # required by (6) (MATH.md); negative when c1 > c2
+  a2: "mu*a1/(1 + 2*mu)"          # required by (6) (docs/method.md); negative when c1 > c2
   a3: 2          # not printed: free design constant with a3 > a2/(1 - sqrt(c1/c2)) (= 1 here), so M_d > 0
 M:
   - ["c1 + c2 + 2*c3*cos(q2)", "c2 + c3*cos(q2)"]

@@ -1,7 +1,7 @@
 """Tests of idapbc_cli.lmi against figures derived by hand or from the paper.
 
 Every expected number here comes from a closed form (diagonal LMIs, the one-gain
-2x2 bound of MATH.md, the 2x2 eigenvalue formula), never from the code under test.
+2x2 bound of docs/method.md, the 2x2 eigenvalue formula), never from the code under test.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ intended change of the report or of ``check``'s wording, run
 and review the diff of tests/golden/*.md.  The other tests check figures
 derived independently: the paper's Pendubot (alpha, beta, rho = 560/81,
 k > 16900*81/560 = 68445/28, case A1) and cable robot (beta = diag(0, 0, -m g/y_d),
-any k1, k2 > 0), as MATH.md states them.
+any k1, k2 > 0), as docs/method.md states them.
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def test_pendubot_report_has_the_papers_figures(entries: dict[str, ReportEntry])
     assert r"$$M(q) = \left[\begin{matrix}c_{1} + c_{2} + 2 c_{3} \cos{\left(q_{2} \right)}" in text
     assert "$$M_d^{-1}(q) = " in text and r"(\text{gain } k)$$" in text
     assert text.count("$$") % 2 == 0
-    # the linearization decides (MATH.md: unstable just above the bound), and the plots are linked
+    # the linearization decides (docs/method.md: unstable just above the bound), and the plots are linked
     assert "### Linearized closed loop" in text and "Eigenvalues: " in text
     assert "](report-1-pendubot-min-eig.png)" in text and "](report-1-pendubot-simulation.png)" in text
     assert "**FAIL** (exit code 1)" in text

@@ -1,7 +1,7 @@
 """`idapbc simulate`: the nonlinear closed loop (1)+(3), independent of the linearization code.
 
 The vector field in simulate.py is assembled numerically from M, dM/dq, V, G and
-the invariants; closed_loop.linearize is the MATH.md formula. Their agreement at
+the invariants; closed_loop.linearize is the docs/method.md formula. Their agreement at
 (q_d, 0) to 1e-8 is a check of both.
 """
 

@@ -3,9 +3,9 @@
 Expected figures come from elsewhere than the code under test:
 
 * the paper's Pendubot (IV.C, reproduced by systems/pendubot.yaml with X0 = 27):
-  rho = 560/81, k > 16900*81/560 = 68445/28, case A1; MATH.md: beta depends on
+  rho = 560/81, k > 16900*81/560 = 68445/28, case A1; docs/method.md: beta depends on
   X0 linearly, and the (15) bound equals the exact bound;
-* the cable robot (IV.A, MATH.md): beta = diag(0, 0, -m g / y_d), J symmetric,
+* the cable robot (IV.A, docs/method.md): beta = diag(0, 0, -m g / y_d), J symmetric,
   k1 > 0 and k2 > 0, feasible iff y_d < 0;
 * ``idapbc check`` itself (check_system, sympy with exact rationals) at sampled
   points, as the second method for every vectorized figure;
@@ -234,7 +234,7 @@ def test_pendubot_paper_figures_over_k() -> None:
 
 
 def test_pendubot_beta_linear_in_X0() -> None:
-    """beta = [[-550, -420], [-420, -290]] at X0 = 27 and moves linearly with X0 (MATH.md:
+    """beta = [[-550, -420], [-420, -290]] at X0 = 27 and moves linearly with X0 (docs/method.md:
     the second row of M_d is proportional to [-b1, a1]); so do rho and the (15) bound's det."""
     _, rows = rows_of(str(PENDUBOT), ["X0"], grids=["X0=26:35:10"])
     rhos = [r["rho"] for r in rows]
