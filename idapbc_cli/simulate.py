@@ -11,7 +11,8 @@ no symbolic inverse of M is ever formed:
 
 with ``H = 1/2 p^T M^-1 p + V`` and ``H_d = 1/2 p^T M_d^-1 p + V_dh``,
 ``V_dh = sum_i k_i/2 (z_i - z_i*)^2`` (7).  The unmatched gravity stays in the
-loop, as in (10).  Integration is ``scipy.integrate.solve_ivp`` with LSODA
+loop, as in (10).  With a constant exactness correction C (m x n) the law is
+``u_C = u - C (q - q_d)`` (``compile_field(..., correction=C)``).  Integration is ``scipy.integrate.solve_ivp`` with LSODA
 (switches to a stiff method by itself) in segments, so that an interrupted
 run keeps what it already wrote.
 """
@@ -60,6 +61,8 @@ class ClosedLoopField:
     z_star: tuple[float, ...]
     Kv: FloatArray
     qd: FloatArray
+    #: Constant m x n exactness correction C: the law becomes u - C (q - q_d); None for none.
+    correction: FloatArray | None = None
 
     def _parts(self, q: FloatArray) -> dict[str, Any]:
         n = self.n
@@ -103,6 +106,8 @@ class ClosedLoopField:
             J2p = J2 @ Mdinv_p
         inner = dH - Md @ np.linalg.solve(M, dHd) + J2p
         u = np.linalg.solve(G.T @ G, G.T @ inner) - self.Kv @ (G.T @ Mdinv_p)
+        if self.correction is not None:
+            u = u - self.correction @ (q - self.qd)
         qdot = Minv_p
         pdot = -dH + G @ u
         Hd = 0.5 * p @ Mdinv_p + 0.5 * float(np.sum(k * dz * dz))
@@ -118,7 +123,13 @@ def _gain_values(system: System, gains: Mapping[str, float]) -> tuple[float, ...
     return tuple(float(gains[inv.gain]) for inv in system.invariants)
 
 
-def compile_field(system: System, gains: Mapping[str, float], Kv: FloatArray | None = None) -> ClosedLoopField:
+def compile_field(
+    system: System,
+    gains: Mapping[str, float],
+    Kv: FloatArray | None = None,
+    *,
+    correction: FloatArray | None = None,
+) -> ClosedLoopField:
     """Compile the closed loop of ``system`` at the given gains.
 
     Parameters
@@ -129,6 +140,9 @@ def compile_field(system: System, gains: Mapping[str, float], Kv: FloatArray | N
         Gain name to value.
     Kv
         Damping gain (m x m); the file's or identity when None.
+    correction
+        A constant m x n matrix C (the exactness correction): the law becomes
+        ``u_C(q, p) = u(q, p) - C (q - q_d)``.  None (the default) leaves (3) as it is.
     """
     s = with_annihilator(system)
     if s.free:
@@ -161,7 +175,10 @@ def compile_field(system: System, gains: Mapping[str, float], Kv: FloatArray | N
     z_star = tuple(float(sp.N(z.xreplace(dict(zip(q, s.qd, strict=True))).xreplace(pv), 30)) for z in zs)
     if Kv is None:
         Kv = np.eye(m) if s.Kv is None else np.array(s.Kv.xreplace(pv).evalf(30).tolist(), float)
-    return ClosedLoopField(n, m, f_q, f_qp, s.Md_inv is not None, _gain_values(s, gains), z_star, Kv, qd)
+    C = None
+    if correction is not None:
+        C = np.array(correction, dtype=float).reshape(m, n)
+    return ClosedLoopField(n, m, f_q, f_qp, s.Md_inv is not None, _gain_values(s, gains), z_star, Kv, qd, C)
 
 
 @dataclass(frozen=True)
