@@ -558,3 +558,59 @@ def report(
     if output is not None:
         _err(f"wrote {output}" + (f" and {len(built.images)} image(s)" if built.images else ""))
     raise typer.Exit(worst(built.exit_codes))
+
+
+@app.command()
+def controller(
+    file: Annotated[Path, typer.Argument(help="System file (YAML).", show_default=False)],
+    lang: Annotated[str, typer.Option("--lang", help="Output language: python (numpy module), c (C99 file + header) or latex.")] = "python",
+    output: Annotated[
+        Path | None,
+        typer.Option("-o", "--output", help="Write here (default stdout). With --lang c, OUT.c also gets OUT.h beside it."),
+    ] = None,
+    gain: GainOpt = None,
+    set_: SetOpt = None,
+    kv: Annotated[float | None, typer.Option("--kv", help="Scalar damping: Kv = KV * I (default: the file's Kv or I).")] = None,
+    name: Annotated[str | None, typer.Option("--name", help="Prefix of the C symbols, NAME_u (default: the system name).")] = None,
+    allow_fail: Annotated[
+        bool, typer.Option("--allow-fail", help="Export even when check's verdict at these gains is fail.")
+    ] = False,
+) -> None:
+    """Export the control law u(q, p) that `simulate` integrates, as Python, C99 or LaTeX.
+
+    Gains, parameters, Kv and q_d are folded in as constants; the output opens with a
+    comment giving the system, the sha256 of its file, the gains, Kv, whether the law is
+    corrected, and check's verdict at exactly these gains. A law whose verdict is fail is
+    refused (exit 1) unless --allow-fail. Gains default to the file's, else the probe of
+    `check`. Exit 0 when the code was written.
+    """
+    import numpy as np
+
+    from .check import load_system, parse_gain_args
+    from .controller import Lang, default_gains, generate_controller, header_path
+    from .errors import UsageError
+    from .sweep import atomic_output
+
+    with _guard():
+        if lang not in {x.value for x in Lang}:
+            raise UsageError(f"--lang {lang!r}: expected python, c or latex")
+        hpath = header_path(output) if output is not None and lang == Lang.C.value else None
+        system = load_system(file, parse_gain_args(set_ or [], "--set"))
+        gains = default_gains(system, parse_gain_args(gain or [], "--gain"))
+        Kv = None if kv is None else kv * np.eye(system.m)
+        code = generate_controller(system, gains, Kv=Kv, lang=Lang(lang), name=name)
+        if not code.exportable:
+            at = ", ".join(f"{k} = {v:.6g}" for k, v in code.gains.items())
+            if not allow_fail:
+                _err(f"{file}: refusing to export the law at {at}: its verdict is fail: {code.verdict.summary}")
+                _err("give --allow-fail to export it anyway")
+                raise typer.Exit(1)
+            _err(f"{file}: warning: exporting the law at {at} although its verdict is fail (--allow-fail)")
+        with atomic_output(output) as fh:
+            fh.write(code.source)
+        if hpath is not None and code.header is not None:
+            with atomic_output(hpath) as fh:
+                fh.write(code.header)
+    if output is not None:
+        _err(f"wrote {output}" + (f" and {hpath}" if hpath is not None else ""))
+    raise typer.Exit(0)

@@ -91,6 +91,16 @@ class LawVerdict:
     check_verdict: Verdict
     corrected: CorrectedLinearization | None = None
 
+    @property
+    def summary(self) -> str:
+        """One sentence for a refusal: ``check``'s reason, or the corrected linearization's verdict."""
+        if self.corrected is None:
+            return self.reason
+        return (
+            f"the corrected law's linearization at these gains is {self.corrected.verdict}"
+            f" (max Re = {self.corrected.max_real_part:.6g})"
+        )
+
     def lines(self) -> list[str]:
         """The verdict as header lines."""
         if self.corrected is None:

@@ -1,0 +1,361 @@
+"""`idapbc controller`: the exported code is the law that `simulate` integrates.
+
+The reference is :meth:`idapbc_cli.simulate.ClosedLoopField.evaluate` (lambdified
+model terms, numpy solves and inverses).  The generated Python module is written
+to a file and imported; the generated C is compiled with ``cc -std=c99 -Wall
+-Wextra -Werror`` and called through ctypes.  Each must agree with the other
+path at 200 seeded random points near (q_d, 0), with and without a seeded
+random correction C, to 1e-12 relative.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import importlib.util
+import shutil
+import subprocess
+from functools import cache
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.integrate import solve_ivp
+from typer.testing import CliRunner, Result
+
+from idapbc_cli.check import CheckOptions, check_system, load_system
+from idapbc_cli.cli import app
+from idapbc_cli.controller import (
+    ControllerCode,
+    Lang,
+    c_identifier,
+    default_gains,
+    generate_controller,
+)
+from idapbc_cli.model import System
+from idapbc_cli.simulate import ClosedLoopField, compile_field
+
+ROOT = Path(__file__).resolve().parents[1]
+SYSTEMS = ROOT / "systems"
+FILES = sorted(SYSTEMS.glob("*.yaml"))
+POINTS = 200
+REL = 1e-12
+CC = shutil.which("cc") or shutil.which("gcc")
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
+
+
+def invoke(*args: str | Path) -> Result:
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert "Traceback" not in result.output
+    return result
+
+
+@cache
+def _system(path: Path) -> System:
+    return load_system(path)
+
+
+@cache
+def _gains(path: Path) -> tuple[tuple[str, float], ...]:
+    return tuple(default_gains(_system(path), {}).items())
+
+
+def _correction(system: System, seed: int = 11) -> np.ndarray:
+    return np.random.default_rng(seed).normal(size=(system.m, system.n))
+
+
+@cache
+def _code(path: Path, corrected: bool, lang: Lang) -> ControllerCode:
+    s = _system(path)
+    C = _correction(s) if corrected else None
+    return generate_controller(s, dict(_gains(path)), correction=C, lang=lang)
+
+
+def _import(code: ControllerCode, tmp: Path, stem: str) -> ModuleType:
+    path = tmp / f"{stem}.py"
+    path.write_text(code.source)
+    spec = importlib.util.spec_from_file_location(stem, path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _points(field: ClosedLoopField, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    n = field.n
+    return [(field.qd + rng.uniform(-0.2, 0.2, n), rng.uniform(-0.2, 0.2, n)) for _ in range(POINTS)]
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+def _field(path: Path, corrected: bool) -> ClosedLoopField:
+    s = _system(path)
+    return compile_field(s, dict(_gains(path)), correction=_correction(s) if corrected else None)
+
+
+@pytest.mark.parametrize("corrected", [False, True], ids=["plain", "corrected"])
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_python_export_equals_simulate_law(path: Path, corrected: bool, tmp_path: Path) -> None:
+    code = _code(path, corrected, Lang.PYTHON)
+    assert "sympy" not in code.source and "linalg.inv" not in code.source
+    mod = _import(code, tmp_path, f"{path.stem}_law")
+    field = _field(path, corrected)
+    worst = max(_rel(mod.u(q, p), field.evaluate(np.concatenate([q, p]))[1]) for q, p in _points(field, 1))
+    assert worst <= REL
+    assert mod.CORRECTED is corrected and mod.SYSTEM == _system(path).name
+    assert mod.GAINS == dict(_gains(path))
+    if corrected:
+        assert np.array_equal(mod.C, _correction(_system(path)))
+    else:
+        assert not np.any(mod.C)
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_correction_is_minus_c_times_offset(path: Path, tmp_path: Path) -> None:
+    # Two exports, one with C: their difference is -C (q - q_d) at every point.
+    plain = _import(_code(path, False, Lang.PYTHON), tmp_path, f"{path.stem}_plain")
+    corr = _import(_code(path, True, Lang.PYTHON), tmp_path, f"{path.stem}_corr")
+    C = _correction(_system(path))
+    for q, p in _points(_field(path, False), 2)[:20]:
+        diff = corr.u(q, p) - plain.u(q, p)
+        expect = -C @ (q - plain.Q_D)
+        assert np.allclose(diff, expect, rtol=1e-9, atol=1e-12 * np.max(np.abs(plain.u(q, p))))
+
+
+def _build_c(code: ControllerCode, tmp: Path) -> ctypes.CDLL:
+    assert CC is not None
+    src = tmp / f"{code.name}.c"
+    src.write_text(code.source)
+    assert code.header is not None
+    (tmp / f"{code.name}.h").write_text(code.header)
+    lib = tmp / f"lib{code.name}.so"
+    res = subprocess.run([CC, *CFLAGS, "-O2", "-shared", "-fPIC", "-o", str(lib), str(src), "-lm"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    # The header's declarations agree with the definitions (one translation unit).
+    driver = tmp / "driver.c"
+    driver.write_text(f'#include "{code.name}.h"\n#include "{code.name}.c"\nint main(void) {{ return 0; }}\n')
+    res = subprocess.run([CC, *CFLAGS, "-fsyntax-only", str(driver)], capture_output=True, text=True, cwd=tmp)
+    assert res.returncode == 0, res.stderr
+    return ctypes.CDLL(str(lib))
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")
+@pytest.mark.parametrize("corrected", [False, True], ids=["plain", "corrected"])
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_c_export_compiles_and_equals_python(path: Path, corrected: bool, tmp_path: Path) -> None:
+    code = _code(path, corrected, Lang.C)
+    assert "#include <math.h>" in code.source and "malloc" not in code.source
+    assert [line for line in code.source.splitlines() if line.startswith("#include")] == ["#include <math.h>"]
+    lib = _build_c(code, tmp_path)
+    fn = getattr(lib, f"{code.name}_u")
+    fn.restype = None
+    mod = _import(_code(path, corrected, Lang.PYTHON), tmp_path, f"{path.stem}_py")
+    s = _system(path)
+    D = ctypes.c_double
+    worst = 0.0
+    for q, p in _points(_field(path, corrected), 3):
+        out = (D * s.m)()
+        fn((D * s.n)(*q), (D * s.n)(*p), out)
+        worst = max(worst, _rel(np.array(out[:]), mod.u(q, p)))
+    assert worst <= REL
+    # The constants are exported with the function.
+    K = (D * len(s.invariants)).in_dll(lib, f"{code.name}_K")
+    assert list(K) == [dict(_gains(path))[inv.gain] for inv in s.invariants]
+
+
+def _plant_rhs(field: ClosedLoopField, law: object) -> object:
+    """The plant (1) with the exported law in place of the internal one."""
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        n = field.n
+        q, p = x[:n], x[n:]
+        P = field._parts(q)
+        a = np.linalg.solve(P["M"], p)
+        dH = np.array([-0.5 * a @ P["dM"][j] @ a for j in range(n)]) + P["gradV"]
+        return np.concatenate([a, -dH + P["G"] @ law.u(q, p)])  # type: ignore[attr-defined]
+
+    return rhs
+
+
+@pytest.mark.parametrize("corrected", [False, True], ids=["plain", "corrected"])
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_closed_loop_with_exported_law_follows_the_same_trajectory(path: Path, corrected: bool, tmp_path: Path) -> None:
+    mod = _import(_code(path, corrected, Lang.PYTHON), tmp_path, f"{path.stem}_sim")
+    field = _field(path, corrected)
+    x0 = np.concatenate([field.qd + 0.02, np.full(field.n, 0.01)])
+    t = np.linspace(0.0, 1.0, 51)
+    opts = {"method": "LSODA", "t_eval": t, "rtol": 1e-10, "atol": 1e-12}
+    ref = solve_ivp(field.rhs, (0.0, 1.0), x0, **opts)  # type: ignore[arg-type]
+    exp = solve_ivp(_plant_rhs(field, mod), (0.0, 1.0), x0, **opts)  # type: ignore[arg-type]
+    assert ref.success and exp.success
+    moved = np.max(np.abs(ref.y - x0[:, None]))
+    assert moved > 1e-3  # the states do move: the comparison is not of constants
+    assert np.max(np.abs(exp.y - ref.y)) <= 1e-7 * np.max(np.abs(ref.y))
+
+
+def test_kv_is_folded_in(tmp_path: Path) -> None:
+    path = SYSTEMS / "vtol.yaml"
+    s = _system(path)
+    Kv = np.array([[2.0, 0.5], [0.5, 3.0]])
+    code = generate_controller(s, dict(_gains(path)), Kv=Kv)
+    mod = _import(code, tmp_path, "vtol_kv")
+    field = compile_field(s, dict(_gains(path)), Kv)
+    for q, p in _points(field, 4)[:50]:
+        assert _rel(mod.u(q, p), field.evaluate(np.concatenate([q, p]))[1]) <= REL
+    assert "# Kv: [[2.0, 0.5], [0.5, 3.0]]" in code.source.splitlines()
+
+
+def _fd_max_real(field: ClosedLoopField, h: float = 1e-6) -> float:
+    n2 = 2 * field.n
+    x0 = np.concatenate([field.qd, np.zeros(field.n)])
+    J = np.zeros((n2, n2))
+    for i in range(n2):
+        e = np.zeros(n2)
+        e[i] = h
+        J[:, i] = (field.rhs(0.0, x0 + e) - field.rhs(0.0, x0 - e)) / (2 * h)
+    return float(np.max(np.linalg.eigvals(J).real))
+
+
+def test_corrected_verdict_is_the_corrected_linearization(tmp_path: Path) -> None:
+    # The paper's Pendubot with the min-norm correction C = [12753/530, -114777/2650]
+    # at k = 2 * 36855/53 (twice the corrected bound), Kv = 1.
+    path = SYSTEMS / "pendubot.yaml"
+    s = _system(path)
+    C = sp.Matrix([[sp.Rational(12753, 530), sp.Rational(-114777, 2650)]])
+    k = 2 * 36855 / 53
+    code = generate_controller(s, {"k": k}, correction=C)
+    v = code.verdict
+    assert v.corrected is not None and v.corrected.verdict == "hurwitz"
+    assert v.verdict.value == "pass" and v.check_verdict.value == "fail" and code.exportable
+    Cf = np.array(C.evalf(30).tolist(), dtype=float)
+    # Second method: eigenvalues of a finite-difference Jacobian of simulate's corrected field.
+    assert v.corrected.max_real_part == pytest.approx(_fd_max_real(compile_field(s, {"k": k}, correction=Cf)), rel=1e-5)
+    assert v.corrected.max_real_part < 0 < _fd_max_real(compile_field(s, {"k": k}))
+    lines = code.source.splitlines()
+    assert f"# corrected: yes, u_C = u - C (q - q_d) with C = [[{float(Cf[0, 0])!r}, {float(Cf[0, 1])!r}]]" in lines
+    assert any(line.startswith("# corrected law: linearization at these gains hurwitz") for line in lines)
+
+
+# ---------------------------------------------------------------------------
+# The command
+# ---------------------------------------------------------------------------
+
+
+def _reason(path: Path) -> str:
+    gains = {g: repr(v) for g, v in _gains(path)}
+    return check_system(_system(path), CheckOptions(gains=gains)).reason
+
+
+def _unwrapped_header(text: str, marker: str) -> list[str]:
+    """The opening comment, continuation lines joined back to their line."""
+    out: list[str] = []
+    lines = text.splitlines()
+    for line in lines[1:] if lines[0] == "/*" else lines:
+        if not line.startswith(marker):
+            break
+        body = line[len(marker) :].strip()
+        if line.startswith(marker + "    ") and out:
+            out[-1] += " " + body
+        else:
+            out.append(body)
+    return out
+
+
+def test_cli_refuses_a_failing_law_without_allow_fail(tmp_path: Path) -> None:
+    path = SYSTEMS / "pendubot.yaml"
+    out = tmp_path / "law.py"
+    (gain, value), = _gains(path)
+    r = invoke("controller", path, "--lang", "python", "-o", out)
+    assert r.exit_code == 1
+    assert r.stderr.splitlines() == [
+        f"{path}: refusing to export the law at {gain} = {value:.6g}: its verdict is fail: {_reason(path)}",
+        "give --allow-fail to export it anyway",
+    ]
+    assert not out.exists() and r.stdout == ""
+
+
+def test_cli_allow_fail_writes_the_header(tmp_path: Path) -> None:
+    path = SYSTEMS / "pendubot.yaml"
+    out = tmp_path / "law.py"
+    (gain, value), = _gains(path)
+    r = invoke("controller", path, "--lang", "python", "-o", out, "--allow-fail")
+    assert r.exit_code == 0, r.output
+    head = _unwrapped_header(out.read_text(), "#")
+    assert head == [
+        "idapbc controller: the IDA-PBC control law u(q, p), (3) with V_d = V_dh",
+        "system: pendubot",
+        f"file: {path}",
+        f"sha256: {hashlib.sha256(path.read_bytes()).hexdigest()}",
+        f"gains: {gain} = {value!r}",
+        "Kv: [[1.0]]",
+        "corrected: no",
+        f"check at these gains: fail: {_reason(path)}",
+        "generated by idapbc 0.1.0 (idapbc controller --lang python); do not edit",
+    ]
+    assert "although its verdict is fail (--allow-fail)" in r.stderr
+
+
+def test_cli_passing_law_needs_no_flag_and_c_writes_its_header(tmp_path: Path) -> None:
+    path = SYSTEMS / "cable_robot.yaml"
+    out = tmp_path / "cable.c"
+    r = invoke("controller", path, "--lang", "c", "-o", out)
+    assert r.exit_code == 0, r.output
+    assert r.stderr.splitlines() == [f"wrote {out} and {out.with_suffix('.h')}"]
+    for f in (out, out.with_suffix(".h")):
+        head = _unwrapped_header(f.read_text(), " *")
+        assert f"sha256: {hashlib.sha256(path.read_bytes()).hexdigest()}" in head
+        assert "gains: k1 = 10.0, k2 = 10.0" in head and "corrected: no" in head
+        assert f"check at these gains: pass: {_reason(path)}" in head
+    assert "void cable_robot_u(const double q[3], const double p[3], double u[2]);" in out.with_suffix(".h").read_text()
+
+
+def test_cli_latex_and_kv(tmp_path: Path) -> None:
+    path = SYSTEMS / "cable_robot.yaml"
+    r = invoke("controller", path, "--lang", "latex", "--kv", "2")
+    assert r.exit_code == 0, r.output
+    head = _unwrapped_header(r.stdout, "%")
+    assert "Kv: [[2.0, 0.0], [0.0, 2.0]]" in head
+    assert "\\begin{align}" in r.stdout and "\\end{align}" in r.stdout
+    assert "C\\,(q - q_d)" not in r.stdout  # not corrected
+    # The verdict is check's at Kv = 2 I.
+    import dataclasses
+
+    s2 = dataclasses.replace(_system(path), Kv=sp.Matrix([[2, 0], [0, 2]]))
+    reason = check_system(s2, CheckOptions(gains={"k1": "10", "k2": "10"})).reason
+    assert any(line.endswith(reason) for line in head)
+
+
+@pytest.mark.parametrize(
+    ("args", "line"),
+    [
+        (["--lang", "rust"], "--lang 'rust': expected python, c or latex"),
+        (["--gain", "kk=1"], "--gain kk: unknown gain 'kk' (gains of pendubot: k)"),
+        (["--lang", "c", "-o", "law.h"], "-o law.h: name the C file (e.g. law.c); its header is written beside it"),
+        (["--name", "1x", "--allow-fail"], "--name '1x': expected an identifier such as pendubot (letters, digits, _)"),
+    ],
+)
+def test_cli_bad_usage_exits_2(args: list[str], line: str) -> None:
+    r = invoke("controller", SYSTEMS / "pendubot.yaml", *args)
+    assert r.exit_code == 2
+    assert r.stderr.splitlines() == [line]
+
+
+def test_cli_bad_file_exits_2_with_position(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    text = (SYSTEMS / "inertia_wheel.yaml").read_text().replace('V: "m3*(cos(q1) - 1)"', 'V: "m3*(cos(q1) - 1"')
+    bad.write_text(text)
+    r = invoke("controller", bad)
+    assert r.exit_code == 2
+    line = next(i for i, t in enumerate(text.splitlines(), 1) if t.startswith("V: "))
+    assert r.stderr.startswith(f"{bad}:{line}:")
+
+
+def test_c_identifier() -> None:
+    assert c_identifier("cart-pole 2") == "cart_pole_2"
+    assert c_identifier("2dof") == "_2dof"
