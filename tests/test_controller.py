@@ -359,3 +359,36 @@ def test_cli_bad_file_exits_2_with_position(tmp_path: Path) -> None:
 def test_c_identifier() -> None:
     assert c_identifier("cart-pole 2") == "cart_pole_2"
     assert c_identifier("2dof") == "_2dof"
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")
+def test_every_whitelisted_function_prints_in_python_and_c(tmp_path: Path) -> None:
+    # Every function the expression parser accepts, in V (so in grad V: their
+    # derivatives) and in the invariant (the functions themselves), plus pi and E,
+    # which C99's math.h does not define.  The design is no longer valid (verdict
+    # fail), but the law is still the law: both exports must equal simulate's.
+    funcs = (
+        "sec(q1) + csc(q1 + 2) + cot(q1 + 1) + asin(q1/3) + acos(q1/3) + atan(q1) + atan2(q1, 2)"
+        " + sinh(q1) + cosh(q1) + tanh(q1) + asinh(q1) + acosh(q1 + 3) + atanh(q1/3) + exp(q1)"
+        " + log(q1 + 2) + sqrt(q1 + 2) + abs(q1 + 5) + pi*E*q1"
+    )
+    text = (SYSTEMS / "inertia_wheel.yaml").read_text()
+    text = text.replace('V: "m3*(cos(q1) - 1)"', f'V: "m3*(cos(q1) - 1) + ({funcs})/100"')
+    text = text.replace('expr: "q2 + gam1*q1"', f'expr: "q2 + gam1*q1 + ({funcs})/1000"')
+    assert text.count(funcs) == 2
+    path = tmp_path / "funcs.yaml"
+    path.write_text(text)
+    s = load_system(path)
+    gains = {"k": 3.0}
+    py = generate_controller(s, gains, lang=Lang.PYTHON)
+    assert not py.exportable  # q_d is no longer an equilibrium: the caller must allow it
+    mod = _import(py, tmp_path, "funcs_law")
+    lib = _build_c(generate_controller(s, gains, lang=Lang.C, name="funcs"), tmp_path)
+    field = compile_field(s, gains)
+    D = ctypes.c_double
+    for q, p in _points(field, 5):
+        ue = mod.u(q, p)
+        assert _rel(ue, field.evaluate(np.concatenate([q, p]))[1]) <= REL
+        out = (D * 1)()
+        lib.funcs_u((D * 2)(*q), (D * 2)(*p), out)
+        assert _rel(np.array(out[:]), ue) <= REL
