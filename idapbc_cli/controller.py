@@ -191,12 +191,18 @@ def default_gains(system: System, gain_args: Mapping[str, str]) -> dict[str, flo
     UsageError
         When no gains can be found (e.g. no gain satisfies (8)).
     """
+    _require_numbers(system)
     res = check_system(system, CheckOptions(gains=dict(gain_args)))
     if res.given_gains is not None:
         return dict(res.given_gains)
     if res.linearization is not None:
         return dict(res.linearization.gains)
     raise UsageError(f"{system.spec.path}: no gains to export ({res.reason}); give --gain NAME=VALUE")
+
+
+def _require_numbers(system: System) -> None:
+    if system.free:
+        raise UsageError(f"cannot export with free parameters {', '.join(map(str, system.free))}: give values with --set")
 
 
 def _gain_vector(system: System, gains: Mapping[str, float]) -> dict[str, float]:
@@ -361,8 +367,7 @@ def _rewrite(e: sp.Expr) -> sp.Expr:
 
 def _build_law(system: System, gains: Mapping[str, float], Kv: FloatArray, C: FloatArray) -> _Law:
     s = system
-    if s.free:
-        raise UsageError(f"cannot export with free parameters {', '.join(map(str, s.free))}: give values with --set")
+    _require_numbers(s)
     pv = s.param_values
     n, m = s.n, s.m
     # Fresh symbols: the generated code never uses a name from the file.
@@ -998,6 +1003,7 @@ def generate_controller(
         if keyword.iskeyword(name) or name in _C_KEYWORDS:
             name += "_"
     _check_name(name)
+    _require_numbers(system)
     g = _gain_vector(system, gains)
     Kv_arr = _float_matrix(Kv, m, m, "Kv") if Kv is not None else None
     sys_k = _with_kv(system, Kv_arr)
