@@ -46,6 +46,7 @@ from sympy.printing.numpy import NumPyPrinter
 
 from . import __version__
 from .check import CheckOptions, CheckResult, Verdict, check_system
+from .closed_loop import Stability
 from .errors import UsageError
 from .model import System
 
@@ -62,9 +63,17 @@ class Lang(StrEnum):
 
 @dataclass(frozen=True)
 class CorrectedLinearization:
-    """The linearized closed loop of the corrected law at the exported gains."""
+    """The linearized closed loop of the corrected law at the exported gains.
 
-    verdict: str
+    Attributes
+    ----------
+    stability : Stability
+        hurwitz, marginal or unstable (decided at 50 digits).
+    max_real_part : float
+        The largest real part of its eigenvalues.
+    """
+
+    stability: Stability
     max_real_part: float
 
 
@@ -97,17 +106,24 @@ class LawVerdict:
         if self.corrected is None:
             return self.reason
         return (
-            f"the corrected law's linearization at these gains is {self.corrected.verdict}"
+            f"the corrected law's linearization at these gains is {self.corrected.stability.value}"
             f" (max Re = {self.corrected.max_real_part:.6g})"
         )
 
     def lines(self) -> list[str]:
-        """The verdict as header lines."""
+        """The verdict as header lines (unwrapped).
+
+        Returns
+        -------
+        list of str
+            One line without a correction; with one, check's line and the
+            corrected linearization's line.
+        """
         if self.corrected is None:
             return [f"check at these gains: {self.check_verdict.value}: {self.reason}"]
         return [
             f"check (uncorrected law) at these gains: {self.check_verdict.value}: {self.reason}",
-            f"corrected law: linearization at these gains {self.corrected.verdict}"
+            f"corrected law: linearization at these gains {self.corrected.stability.value}"
             f" (max Re = {self.corrected.max_real_part:.6g}), verdict {self.verdict.value};"
             " the full verdict of the corrected design is computed by check --correct",
         ]
@@ -296,6 +312,23 @@ def corrected_verdict(
     exactness correction"); hurwitz is pass (Lyapunov's indirect method),
     unstable is fail, marginal is inconclusive.  The uncorrected verdict is
     kept beside it.
+
+    Parameters
+    ----------
+    system
+        The exported system (its ``Kv`` is used).
+    res
+        ``check``'s result for the uncorrected law at ``gains``.
+    gains
+        The exported gains.
+    correction
+        C, m x n.
+
+    Returns
+    -------
+    LawVerdict
+        With ``corrected`` set, unless ``check`` stopped before forming the
+        matrices of (8) (a failed model check), whose verdict then stands.
     """
     from .closed_loop import assess, linearize
     from .exact import to_numpy
@@ -312,9 +345,8 @@ def corrected_verdict(
     n = system.n
     A[n:, :n] -= G @ correction
     lin = assess(A, gains, Kv)
-    v = lin.verdict.value
-    verdict = {"hurwitz": Verdict.PASS, "marginal": Verdict.INCONCLUSIVE}.get(v, Verdict.FAIL)
-    return LawVerdict(verdict, res.reason, res.verdict, CorrectedLinearization(v, lin.max_real_part))
+    verdict = {Stability.HURWITZ: Verdict.PASS, Stability.MARGINAL: Verdict.INCONCLUSIVE}.get(lin.verdict, Verdict.FAIL)
+    return LawVerdict(verdict, res.reason, res.verdict, CorrectedLinearization(lin.verdict, lin.max_real_part))
 
 
 # ---------------------------------------------------------------------------
@@ -476,6 +508,11 @@ def header_lines(
         :func:`law_verdict` at these gains.
     lang
         The target language (named in the last line).
+
+    Returns
+    -------
+    list of str
+        Lines wrapped at 96 characters, continuations indented by four spaces.
     """
     lines = [
         "idapbc controller: the IDA-PBC control law u(q, p), (3) with V_d = V_dh",
@@ -683,7 +720,18 @@ static void {name}_solve(int n, double *a, double *b)
 
 
 def c_identifier(name: str) -> str:
-    """``name`` as a C identifier: other characters become ``_``; a leading digit gets a ``_``."""
+    """``name`` as a C identifier: other characters become ``_``; a leading digit gets a ``_``.
+
+    Parameters
+    ----------
+    name
+        Any text (a system name).
+
+    Returns
+    -------
+    str
+        Matches ``[A-Za-z_][A-Za-z0-9_]*``.
+    """
     ident = re.sub(r"[^A-Za-z0-9_]", "_", name) or "system"
     if ident[0].isdigit():
         ident = "_" + ident
@@ -1036,7 +1084,23 @@ def generate_controller(
 
 
 def header_path(out: Path) -> Path:
-    """Where the C header goes for ``-o OUT``: ``OUT`` with its suffix replaced by ``.h``."""
+    """Where the C header goes for ``-o OUT``: ``OUT`` with its suffix replaced by ``.h``.
+
+    Parameters
+    ----------
+    out
+        The ``-o`` path of the C file.
+
+    Returns
+    -------
+    Path
+        ``OUT.h`` for ``OUT.c`` (or for ``OUT`` without a suffix).
+
+    Raises
+    ------
+    UsageError
+        When ``out`` itself ends in ``.h``.
+    """
     if out.suffix == ".h":
         raise UsageError(f"-o {out}: name the C file (e.g. {out.with_suffix('.c')}); its header is written beside it")
     return out.with_suffix(".h")

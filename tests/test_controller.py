@@ -27,6 +27,7 @@ from typer.testing import CliRunner, Result
 
 from idapbc_cli.check import CheckOptions, check_system, load_system
 from idapbc_cli.cli import app
+from idapbc_cli.closed_loop import Stability
 from idapbc_cli.controller import (
     ControllerCode,
     Lang,
@@ -231,7 +232,7 @@ def test_corrected_verdict_is_the_corrected_linearization(tmp_path: Path) -> Non
     k = 2 * 36855 / 53
     code = generate_controller(s, {"k": k}, correction=C)
     v = code.verdict
-    assert v.corrected is not None and v.corrected.verdict == "hurwitz"
+    assert v.corrected is not None and v.corrected.stability is Stability.HURWITZ
     assert v.verdict.value == "pass" and v.check_verdict.value == "fail" and code.exportable
     Cf = np.array(C.evalf(30).tolist(), dtype=float)
     # Second method: eigenvalues of a finite-difference Jacobian of simulate's corrected field.
