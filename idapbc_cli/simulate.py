@@ -12,9 +12,9 @@ no symbolic inverse of M is ever formed:
 with ``H = 1/2 p^T M^-1 p + V`` and ``H_d = 1/2 p^T M_d^-1 p + V_dh``,
 ``V_dh = sum_i k_i/2 (z_i - z_i*)^2`` (7).  The unmatched gravity stays in the
 loop, as in (10).  With a constant exactness correction C (m x n) the law is
-``u_C = u - C (q - q_d)`` (``compile_field(..., correction=C)``).  Integration is ``scipy.integrate.solve_ivp`` with LSODA
-(switches to a stiff method by itself) in segments, so that an interrupted
-run keeps what it already wrote.
+``u_C = u - C (q - q_d)`` (``compile_field(..., correction=C)``).  Integration
+is ``scipy.integrate.solve_ivp`` with LSODA (switches to a stiff method by
+itself) in segments, so that an interrupted run keeps what it already wrote.
 """
 
 from __future__ import annotations
