@@ -271,12 +271,16 @@ def linearize(
     Jg: ArrayLike,
     H: ArrayLike,
     Kv: ArrayLike,
+    *,
+    C: ArrayLike | None = None,
 ) -> FloatArray:
     """Build the linearization of the closed loop (10) at ``(q_d, 0)``.
 
     ``A_cl = [[0, M^-1], [-(Md M^-1 H + D), -G Kv G^T Md^-1]]`` with
     ``D = Gperp^T (Gperp Gperp^T)^-1 Jg`` (MATH.md, "Linearized closed loop").
-    It holds for any ``J2`` linear in ``p`` and any ``Md(q)``.
+    It holds for any ``J2`` linear in ``p`` and any ``Md(q)``.  With an
+    exactness correction ``u_C = u - C (q - q_d)`` the lower-left block is
+    ``-(Md M^-1 H + D + G C)`` (docs/method.md, "The exactness correction").
 
     Parameters
     ----------
@@ -292,6 +296,9 @@ def linearize(
         ``sum_i k_i alpha_i``, the Hessian of ``V_dh`` at ``q_d``.
     Kv : array_like, shape (m, m)
         Damping injection gain.
+    C : array_like, shape (m, n), optional
+        Constant gain of the exactness correction ``c(q) = C (q - q_d)``;
+        None (the default) is the uncorrected law.
 
     Returns
     -------
@@ -321,6 +328,8 @@ def linearize(
     Mdinv = _solve("Md", Md_, eye)
     D = _unmatched_jacobian(Gp, Jg_, n)
     lower_left = -(Md_ @ Minv @ H_ + D)
+    if C is not None:
+        lower_left = lower_left - G_ @ _matrix("C", C, m, n)
     lower_right = -(G_ @ Kv_ @ G_.T @ Mdinv)
     return np.block([[np.zeros((n, n)), Minv], [lower_left, lower_right]])
 
