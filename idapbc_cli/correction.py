@@ -50,7 +50,7 @@ from .classify import (
 )
 from .condition import ConditionMatrices
 from .errors import UsageError
-from .exact import is_exact, to_numpy
+from .exact import REL_TOL, is_exact, to_numpy
 
 if TYPE_CHECKING:
     from .closed_loop import Linearization
@@ -716,12 +716,17 @@ class CorrectedCondition:
         return out
 
 
-def _clip(bound: sp.Expr | float | None) -> sp.Expr | float | None:
+def _clip(bound: sp.Expr | float | None, alpha: sp.Matrix, beta: sp.Matrix) -> sp.Expr | float | None:
+    """The infimum clipped at 0; a float bound within rounding of 0 (in units of |beta|/|alpha|) is 0."""
     if bound is None:
         return None
     v = float(sp.N(bound, 30)) if isinstance(bound, sp.Basic) else float(bound)
     if v <= 0:
         return sp.S.Zero
+    if not (isinstance(bound, sp.Basic) and is_exact(bound)):
+        a = float(np.max(np.abs(to_numpy(alpha)))) or 1.0
+        if v <= REL_TOL * max(float(np.max(np.abs(to_numpy(beta)))), 1e-300) / a:
+            return sp.S.Zero
     return bound
 
 
@@ -760,7 +765,7 @@ def judge(cm: ConditionMatrices, correction: Correction) -> CorrectedCondition:
     if len(cm.gains) == 1:
         g = cm.gains[0]
         ex = exact_bound(alphas[0], beta)
-        lower[g] = _clip(ex.bound) if ex.feasible else None
+        lower[g] = _clip(ex.bound, alphas[0], beta) if ex.feasible else None
         feasible = ex.feasible
         if beta.shape == (2, 2):
             tbt = classify_2x2(alphas[0], beta)
@@ -774,8 +779,8 @@ def judge(cm: ConditionMatrices, correction: Correction) -> CorrectedCondition:
                     )
     else:
         infima = tuple(per_gain_infimum(alphas, beta))
-        for g, inf in zip(cm.gains, infima, strict=True):
-            lower[g] = _clip(inf.bound) if inf.feasible and inf.bound is not None else None
+        for g, a, inf in zip(cm.gains, alphas, infima, strict=True):
+            lower[g] = _clip(inf.bound, a, beta) if inf.feasible and inf.bound is not None else None
         if fin.feasible:
             from .lmi import solve_lmi
 

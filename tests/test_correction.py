@@ -1,0 +1,454 @@
+"""Tests of idapbc_cli.correction: the exactness correction u_C = u - C (q - q_d).
+
+Expected figures are derived here, independently of the module: the Pendubot's
+by hand from the paper's numbers (M, M_d and Jg at q_d written out, the one
+symmetry equation solved by Lagrange multipliers, rho and (15) by the paper's
+formulas); the n = 4 fixture's in the comments of its YAML file; closed-loop
+spectra from matrices built here with numpy; random designs by construction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from idapbc_cli.check import load_system
+from idapbc_cli.classify import Case, finsler
+from idapbc_cli.closed_loop import Stability, linearize
+from idapbc_cli.condition import ConditionMatrices, condition_matrices
+from idapbc_cli.correction import (
+    CorrectionSource,
+    CorrectionStatus,
+    batched_correction,
+    corrected_linearization,
+    existence_matrix,
+    judge,
+    min_norm_correction,
+    target_inertia,
+    validate_correction,
+)
+from idapbc_cli.errors import UsageError
+
+ROOT = Path(__file__).resolve().parent.parent
+SYSTEMS = sorted(glob.glob(str(ROOT / "systems" / "*.yaml")))
+FIXTURE_4DOF = ROOT / "tests" / "data" / "coupled_4dof_no_correction.yaml"
+R = sp.Rational
+
+
+def cm_of(path: str | Path) -> ConditionMatrices:
+    return condition_matrices(load_system(path))
+
+
+def f(Mx: sp.Matrix) -> np.ndarray:
+    return np.array(Mx.evalf(30).tolist(), dtype=float)
+
+
+def a_cl(M, Md, G, D, H, Kv, C=None) -> np.ndarray:
+    """The (corrected) linearization written out here, not through closed_loop."""
+    M, Md, G, D, H, Kv = (np.asarray(x, dtype=float) for x in (M, Md, G, D, H, Kv))
+    n = M.shape[0]
+    Minv, Mdinv = np.linalg.inv(M), np.linalg.inv(Md)
+    K = Md @ Minv @ H + D + (0 if C is None else G @ np.asarray(C, dtype=float))
+    return np.block([[np.zeros((n, n)), Minv], [-K, -G @ Kv @ G.T @ Mdinv]])
+
+
+# ----------------------------------------------------------------------------- the Pendubot, by hand
+
+
+def pendubot_by_hand(g: sp.Expr) -> dict[str, object]:
+    """The paper's numeric Pendubot at q_d = 0, derived without the package.
+
+    c1 = 4, c2 = 1, c3 = 3/2, c5 = 2: M(0) = [[c1 + c2 + 2 c3, c2 + c3], [c2 + c3, c2]].
+    M_d^-1(0) = [[a1, b1], [b1, X0]] = [[1, -5], [-5, 27]].  G = e1, G_perp = [0, 1],
+    V = c4 g cos q1 + c5 g cos(q1 + q2): Jg = d(dV/dq2)/dq at 0 = [-c5 g, -c5 g].
+    """
+    M = sp.Matrix([[8, R(5, 2)], [R(5, 2), 1]])
+    Mdinv = sp.Matrix([[1, -5], [-5, 27]])
+    G = sp.Matrix([[1], [0]])
+    D = sp.Matrix([[0, 0], [-2 * g, -2 * g]])  # G_perp^T (G_perp G_perp^T)^-1 Jg
+    c1, c2, lam = sp.symbols("c1 c2 lam")
+    JC = M * Mdinv * (D + G * sp.Matrix([[c1, c2]]))
+    eq = sp.expand(JC[0, 1] - JC[1, 0])  # the one condition: J_C symmetric
+    # min c1^2 + c2^2 subject to eq = 0 (Lagrange): 2 c = lam grad(eq), eq = 0.
+    sol = sp.solve(
+        [2 * c1 - lam * sp.diff(eq, c1), 2 * c2 - lam * sp.diff(eq, c2), eq], [c1, c2, lam], dict=True
+    )[0]
+    C = sp.Matrix([[sol[c1], sol[c2]]])
+    betaC = JC.subs(sol)
+    J = M * Mdinv * D
+    return {"M": M, "Md": Mdinv.inv(), "G": G, "D": D, "J": J, "C": C, "betaC": betaC, "eq": eq, "c": (c1, c2)}
+
+
+def test_pendubot_hand_derivation_matches_paper_beta():
+    hand = pendubot_by_hand(sp.Integer(10))
+    J = hand["J"]
+    assert isinstance(J, sp.Matrix)
+    # The paper's printed beta = sym(J): the hand matrices are the paper's design.
+    assert (J + J.T) / 2 == sp.Matrix([[-550, -420], [-420, -290]])
+
+
+def test_pendubot_min_norm_correction_exact():
+    hand = pendubot_by_hand(sp.Integer(10))
+    corr = min_norm_correction(cm_of(ROOT / "systems" / "pendubot.yaml"))
+    assert corr.status is CorrectionStatus.EXACT and corr.exists
+    assert corr.source is CorrectionSource.MIN_NORM
+    assert corr.exact
+    assert corr.C == hand["C"] == sp.Matrix([[R(1300, 53), R(-2340, 53)]])
+    assert corr.C_text() == [["1300/53", "-2340/53"]]
+    beta_C = sp.Matrix([[R(-35000, 53), R(-18620, 53)], [R(-18620, 53), R(-9520, 53)]])
+    assert hand["betaC"] == beta_C
+    assert corr.beta == beta_C and corr.J == beta_C  # J_C is symmetric, so beta_C = J_C
+    assert corr.skew_residual == 0.0 and corr.asymmetry == 0.0
+
+
+def test_brief_figure_for_C_belongs_to_g_981_over_100():
+    # The issue's C = [12753/530, -114777/2650] is the hand solution with g = 9.81,
+    # i.e. 0.981 times the g = 10 one; with the file's g = 10 (which reproduces the
+    # paper's beta) it leaves J_C non-symmetric.
+    hand = pendubot_by_hand(R(981, 100))
+    brief_C = sp.Matrix([[R(12753, 530), R(-114777, 2650)]])
+    assert hand["C"] == brief_C
+    hand10 = pendubot_by_hand(sp.Integer(10))
+    c1, c2 = hand10["c"]  # type: ignore[misc]
+    eq = hand10["eq"]
+    assert isinstance(eq, sp.Expr)
+    residual_eq = eq.subs({c1: brief_C[0], c2: brief_C[1]})
+    assert residual_eq == R(-247, 50)
+    v = validate_correction(cm_of(ROOT / "systems" / "pendubot.yaml"), brief_C)
+    assert v.status is CorrectionStatus.NOT_SYMMETRIC and not v.exists
+    assert v.source is CorrectionSource.GIVEN
+    # skew(J_C) = +-eq/2 off the diagonal: Frobenius norm |eq| / sqrt(2).
+    assert v.skew_residual == pytest.approx(float(abs(residual_eq)) / np.sqrt(2), rel=1e-12)
+    assert v.reason is not None and "non-symmetric" in v.reason
+
+
+def test_pendubot_corrected_condition_8():
+    cm = cm_of(ROOT / "systems" / "pendubot.yaml")
+    cc = judge(cm, min_norm_correction(cm))
+    # By hand: alpha = [[1, 5/9], [5/9, 25/81]] (printed), beta_C as above.
+    a1, a2, a3 = 1, R(5, 9), R(25, 81)
+    b1, b2, b3 = R(-35000, 53), R(-18620, 53), R(-9520, 53)
+    rho = a1 * b3 + a3 * b1 - 2 * a2 * b2
+    assert rho == R(560, 81)  # unchanged by the correction
+    assert b1 <= 0 and b3 <= 0 and b1 * b3 - b2**2 <= 0  # case A1
+    bound = max(-b1 / a1, -b3 / a3, (b2**2 - b1 * b3) / rho)  # (15) for A1
+    assert bound == R(36855, 53)
+    assert cc.two_by_two is not None
+    assert cc.two_by_two.cases == (Case.A1,)
+    assert cc.two_by_two.rho == rho
+    assert cc.two_by_two.bound15 == bound
+    assert cc.exact is not None and cc.exact.bound == bound
+    assert cc.lower == {"k": bound}
+    assert cc.feasible is True
+    assert float(bound) == pytest.approx(695.377, abs=1e-3)
+    assert cc.probe() == {"k": pytest.approx(2 * 36855 / 53, rel=1e-15)}
+
+
+def test_pendubot_corrected_linearization_is_hurwitz_uncorrected_unstable():
+    hand = pendubot_by_hand(sp.Integer(10))
+    cm = cm_of(ROOT / "systems" / "pendubot.yaml")
+    corr = min_norm_correction(cm)
+    k = 2 * 36855 / 53
+    H = k * np.array([[1, 5 / 9], [5 / 9, 25 / 81]])
+    Kv = np.eye(1)
+    args = (f(hand["M"]), f(hand["Md"]), f(hand["G"]), f(hand["D"]), H, Kv)  # type: ignore[arg-type]
+    mre_hand = float(np.max(np.linalg.eigvals(a_cl(*args, C=f(hand["C"]))).real))  # type: ignore[arg-type]
+    mre_hand_unc = float(np.max(np.linalg.eigvals(a_cl(*args)).real))
+    lin = corrected_linearization(cm, corr, {"k": k}, Kv)
+    assert lin.verdict is Stability.HURWITZ
+    assert lin.max_real_part == pytest.approx(mre_hand, rel=1e-9)
+    # Measured: -0.0979 (the issue says about -0.0998; no variant of g or C reproduces that).
+    assert lin.max_real_part == pytest.approx(-0.09794, abs=1e-4)
+    # The uncorrected loop at the same gain: unstable, max Re about +4.04.
+    from idapbc_cli.closed_loop import assess
+
+    A = linearize(f(cm.M), f(cm.Md), f(cm.G), f(cm.G_perp), f(cm.Jg), H, Kv)
+    unc = assess(A, {"k": k}, Kv)
+    assert unc.verdict is Stability.UNSTABLE
+    assert unc.max_real_part == pytest.approx(mre_hand_unc, rel=1e-9)
+    assert unc.max_real_part == pytest.approx(4.04, abs=0.01)
+
+
+# ----------------------------------------------------------------------------- linearize(C=...)
+
+
+def test_linearize_C_keyword_changes_only_the_stiffness_block():
+    rng = np.random.default_rng(3)
+    n, m = 3, 2
+    L = rng.normal(size=(n, n))
+    M = L @ L.T + n * np.eye(n)
+    Md = M + np.eye(n)
+    G = rng.normal(size=(n, m))
+    Gp = np.cross(G[:, 0], G[:, 1])[None, :]
+    Jg, H, Kv, C = rng.normal(size=(1, n)), np.eye(n), np.eye(m), rng.normal(size=(m, n))
+    A0 = linearize(M, Md, G, Gp, Jg, H, Kv)
+    assert np.array_equal(A0, linearize(M, Md, G, Gp, Jg, H, Kv, C=None))
+    A1 = linearize(M, Md, G, Gp, Jg, H, Kv, C=C)
+    expected = A0.copy()
+    expected[n:, :n] -= G @ C
+    assert np.allclose(A1, expected, rtol=0, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- every benchmark design
+
+
+@pytest.mark.parametrize("path", SYSTEMS, ids=lambda p: Path(p).stem)
+def test_benchmark_corrected_design_passes(path: str):
+    system = load_system(path)
+    cm = condition_matrices(system)
+    alphas = [cm.alpha[g] for g in cm.gains]
+    fin0 = finsler(alphas, cm.beta)
+    if not fin0.feasible:
+        pytest.skip("the design does not pass Finsler's test")
+    corr = min_norm_correction(cm)
+    assert corr.exists
+    # Independent: J_C = M Md^-1 (D + G C), written out here, is symmetric.
+    JC = f(cm.M) @ np.linalg.inv(f(cm.Md)) @ (f(cm.D) + f(cm.G) @ corr.C_float())
+    assert np.allclose(JC, JC.T, rtol=0, atol=1e-9 * max(1.0, np.abs(JC).max()))
+    cc = judge(cm, corr)
+    assert cc.feasible is True
+    # A full set of invariants: Finsler's restricted eigenvalues (and rho) do not move.
+    assert cc.finsler.restricted_eigenvalues == pytest.approx(fin0.restricted_eigenvalues, rel=1e-9, abs=1e-12)
+    probe = cc.probe()
+    assert probe is not None
+    # The probe satisfies the corrected (8): sum k_i alpha_i + beta_C > 0 (numpy).
+    Ck = f(corr.beta) + sum(probe[g] * f(cm.alpha[g]) for g in cm.gains)
+    assert np.linalg.eigvalsh(Ck)[0] > 0
+    Kv = np.eye(system.m) if system.Kv is None else f(sp.Matrix(system.ground(system.Kv)))
+    lin = corrected_linearization(cm, corr, probe, Kv)
+    H = sum(probe[g] * f(cm.alpha[g]) for g in cm.gains)
+    mre = float(np.max(np.linalg.eigvals(a_cl(f(cm.M), f(cm.Md), f(cm.G), f(cm.D), H, Kv, C=corr.C_float())).real))
+    if Path(path).stem == "cable_robot":
+        # eta is already exact there: C = 0, and the undamped out-of-plane swing stays marginal.
+        assert corr.C == sp.zeros(2, 3)
+        assert lin.verdict is Stability.MARGINAL
+    else:
+        assert lin.verdict is Stability.HURWITZ
+        assert mre < 0
+    if len(cm.gains) == 1:
+        # The corrected one-gain bound is sharp: just above it (8) holds, just below it fails.
+        lo = float(sp.N(cc.lower[cm.gains[0]], 30))  # type: ignore[arg-type]
+        a = f(cm.alpha[cm.gains[0]])
+        assert np.linalg.eigvalsh(f(corr.beta) + lo * (1 + 1e-6) * a)[0] > 0
+        if lo > 0:
+            assert np.linalg.eigvalsh(f(corr.beta) + lo * (1 - 1e-6) * a)[0] < 0
+        if cc.two_by_two is not None:
+            # rho is unchanged: the hand formula on the original beta.
+            al, b = cm.alpha[cm.gains[0]], cm.beta
+            rho0 = al[0, 0] * b[1, 1] + al[1, 1] * b[0, 0] - 2 * al[0, 1] * b[0, 1]
+            assert sp.simplify(cc.two_by_two.rho - rho0) == 0
+
+
+@pytest.mark.parametrize(
+    "path", [ROOT / "systems" / "cable_robot.yaml", ROOT / "tests" / "data" / "coupled_stable.yaml"], ids=lambda p: p.stem
+)
+def test_symmetric_J_gets_zero_correction(path: Path):
+    cm = cm_of(path)
+    assert all(e == 0 for e in cm.skew)  # the premise
+    corr = min_norm_correction(cm)
+    n, m = cm.G.shape
+    assert corr.exists and corr.exact
+    assert corr.C == sp.zeros(m, n)
+    assert corr.beta == cm.beta
+    # The corrected linearization is the uncorrected one.
+    H = sum(f(a) for a in cm.alpha.values())
+    A0 = linearize(f(cm.M), f(cm.Md), f(cm.G), f(cm.G_perp), f(cm.Jg), H, np.eye(m))
+    A1 = linearize(f(cm.M), f(cm.Md), f(cm.G), f(cm.G_perp), f(cm.Jg), H, np.eye(m), C=corr.C_float())
+    assert np.array_equal(A0, A1)
+
+
+# ----------------------------------------------------------------------------- exact vs batched float
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-300))
+
+
+@pytest.mark.parametrize("path", [*SYSTEMS, str(FIXTURE_4DOF)], ids=lambda p: Path(p).stem)
+def test_batched_route_agrees_with_exact_route(path: str):
+    cm = cm_of(path)
+    corr = min_norm_correction(cm, with_target=False)
+    N = 3  # the same design three times: the batch must not mix rows
+    stack = [np.repeat(f(x)[None], N, axis=0) for x in (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg)]
+    b = batched_correction(*stack)
+    for i in range(N):
+        assert _rel(b.C[i], corr.C_float()) <= 1e-9 or np.abs(corr.C_float()).max() == 0 == np.abs(b.C[i]).max()
+        assert _rel(b.beta[i], f(corr.beta)) <= 1e-9
+        assert bool(b.exists[i]) is corr.exists
+        assert b.asymmetry[i] == pytest.approx(corr.asymmetry, rel=1e-9, abs=1e-12)
+
+
+def test_inexact_inputs_take_the_float_route_and_agree():
+    cm = cm_of(ROOT / "systems" / "pendubot.yaml")
+    fl = dataclasses.replace(
+        cm,
+        **{k: getattr(cm, k).applyfunc(lambda e: sp.Float(e, 30)) for k in ("M", "Md", "Md_inv", "G", "G_perp", "Jg", "D", "J")},
+    )
+    c_float = min_norm_correction(fl)
+    c_exact = min_norm_correction(cm)
+    assert not c_float.exact and c_float.exists and c_float.C_text() is None
+    assert _rel(c_float.C_float(), c_exact.C_float()) <= 1e-9
+    assert _rel(f(c_float.beta), f(c_exact.beta)) <= 1e-9
+
+
+# ----------------------------------------------------------------------------- n = 4, m = 2: no C exists
+
+
+def test_4dof_fixture_has_no_correction_and_a_target_inertia():
+    cm = cm_of(FIXTURE_4DOF)
+    # Hand (see the YAML comments): X = 3 B - 2 I = [[1, -3], [3, 1]].
+    assert existence_matrix(cm) == sp.Matrix([[1, -3], [3, 1]])
+    assert finsler([cm.alpha[g] for g in cm.gains], cm.beta).feasible is True  # sym(X) = I > 0
+    corr = min_norm_correction(cm)
+    assert corr.status is CorrectionStatus.NONE_EXISTS and not corr.exists
+    assert corr.asymmetry == pytest.approx(3 * np.sqrt(2), rel=1e-12)  # |[[0, -3], [3, 0]]|_F
+    assert corr.skew_residual > 0
+    assert corr.reason is not None and "no C makes J_C symmetric" in corr.reason
+    with pytest.raises(ValueError, match="exact correction"):
+        judge(cm, corr)
+    t = corr.target
+    assert t is not None and t.found, t
+    Md = np.array(t.Md)
+    # Independent verification of the stated conditions.
+    Jg, M, Gp = f(cm.Jg), f(cm.M), f(cm.G_perp)
+    X = Jg @ np.linalg.inv(M) @ Md @ Gp.T
+    assert np.allclose(Md, Md.T, rtol=0, atol=1e-12)
+    assert np.linalg.eigvalsh(Md)[0] > 0
+    assert np.linalg.norm(X - X.T) <= 1e-9 * np.linalg.norm(X)
+    assert np.linalg.eigvalsh((X + X.T) / 2)[0] > 0
+    # Hand optimum: B -> sym(B) = I, i.e. M_d = [[4 I, I], [I, 2 I]], distance 2.
+    I2 = np.eye(2)
+    assert np.allclose(Md, np.block([[4 * I2, I2], [I2, 2 * I2]]), rtol=0, atol=1e-4)
+    assert t.distance == pytest.approx(2.0, rel=1e-6)
+    # At the target a correction exists (the float route).
+    Mdinv = np.linalg.inv(Md)
+    J_t = M @ Mdinv @ f(cm.D)
+    cm_t = dataclasses.replace(
+        cm,
+        Md=sp.Matrix(Md.tolist()),
+        Md_inv=sp.Matrix(Mdinv.tolist()),
+        J=sp.Matrix(J_t.tolist()),
+        beta=sp.Matrix(((J_t + J_t.T) / 2).tolist()),
+        skew=sp.Matrix(((J_t - J_t.T) / 2).tolist()),
+    )
+    corr_t = min_norm_correction(cm_t)
+    assert corr_t.exists, corr_t.reason
+    b = batched_correction(M[None], Md[None], f(cm.G)[None], Gp[None], Jg[None])
+    assert bool(b.exists[0])
+    assert json.dumps(corr.as_dict(), allow_nan=False)
+
+
+def test_4dof_target_infeasible_when_unmatched_field_cannot_grow():
+    cm = cm_of(FIXTURE_4DOF)
+    # By hand: with Jg = [0 | -I] (no spring coupling, pendulums hanging down),
+    # X = Jg M^-1 M_d G_perp^T = -E, minus the lower-right block of M_d, which is
+    # negative definite for every M_d > 0: no target exists.
+    Jg = sp.Matrix([[0, 0, -1, 0], [0, 0, 0, -1]])
+    D = cm.G_perp.T * (cm.G_perp * cm.G_perp.T).inv() * Jg
+    J = cm.M * cm.Md_inv * D
+    bad = dataclasses.replace(cm, Jg=Jg, D=D, J=J, beta=(J + J.T) / 2, skew=(J - J.T) / 2)
+    t = target_inertia(bad)
+    assert not t.found and t.Md is None
+    assert "no M_d(q_d)" in t.reason
+
+
+def test_validate_correction_cases():
+    cm = cm_of(ROOT / "systems" / "pendubot.yaml")
+    base = min_norm_correction(cm)
+    # Another valid C: add lam G^T M_d^-1 M (then P C adds lam P P^T, symmetric).
+    P = cm.M * cm.Md_inv * cm.G
+    lam = R(1, 7)
+    v = validate_correction(cm, base.C + lam * P.T)
+    assert v.status is CorrectionStatus.EXACT and v.exact
+    assert v.beta == base.beta + lam * P * P.T
+    # A float C is judged in floats.
+    vf = validate_correction(cm, base.C_float())
+    assert vf.exists and not vf.exact
+    with pytest.raises(UsageError, match="1 x 2"):
+        validate_correction(cm, sp.Matrix([[1, 2, 3]]))
+    # n = 4 fixture: a given C cannot help.
+    cm4 = cm_of(FIXTURE_4DOF)
+    v4 = validate_correction(cm4, sp.zeros(2, 4))
+    assert v4.status is CorrectionStatus.NONE_EXISTS
+    assert v4.target is None  # only on request
+
+
+def test_free_parameters_are_a_usage_error():
+    cm = condition_matrices(load_system(ROOT / "systems" / "pendubot.yaml", {"X0": "null"}))
+    with pytest.raises(UsageError, match="X0"):
+        min_norm_correction(cm)
+
+
+# ----------------------------------------------------------------------------- random designs, n - m = 1
+
+
+@st.composite
+def designs(draw: st.DrawFn) -> tuple[ConditionMatrices, np.ndarray, float]:
+    n = draw(st.integers(2, 4))
+    m = n - 1
+    ints = st.integers(-2, 2)
+
+    def mat(r: int, c: int) -> sp.Matrix:
+        return sp.Matrix(r, c, [draw(ints) for _ in range(r * c)])
+
+    L, Ld = mat(n, n), mat(n, n)
+    M = L * L.T + sp.eye(n)
+    Md = Ld * Ld.T + sp.eye(n)
+    G = mat(n, m)
+    if G.rank() < m:
+        G = G + sp.eye(n)[:, :m] * 3
+    if G.rank() < m:
+        G = sp.eye(n)[:, :m]
+    Gp = G.T.nullspace()[0].T
+    Gp = Gp * sp.lcm([sp.fraction(e)[1] for e in Gp])
+    Jg = mat(1, n)
+    X = (Jg * M.inv() * Md * Gp.T)[0, 0]
+    if X == 0:
+        Jg = Gp * Md.inv() * M  # X = Gp Gp^T > 0
+        X = (Jg * M.inv() * Md * Gp.T)[0, 0]
+    if X < 0:
+        Jg = -Jg  # the unmatched gravity must grow where V_dh cannot act
+    Mdinv = Md.inv()
+    D = Gp.T * (Gp * Gp.T).inv() * Jg
+    J = M * Mdinv * D
+    # A full set of invariants, one shared gain: grad z_i = columns of M M_d^-1 G.
+    grads = [(M * Mdinv * G)[:, i] for i in range(m)]
+    alpha = sum((g * g.T for g in grads), sp.zeros(n, n))
+    cm = ConditionMatrices(
+        gains=("k",), alpha={"k": alpha}, grad_z=tuple(grads), beta=(J + J.T) / 2, skew=(J - J.T) / 2,
+        J=J, Jg=Jg, D=D, M=M, Md=Md, Md_inv=Mdinv, G=G, G_perp=Gp,
+    )
+    Kv = np.diag([draw(st.sampled_from([0.5, 1.0, 3.0])) for _ in range(m)])
+    factor = draw(st.sampled_from([1.05, 1.5, 3.0, 30.0]))
+    return cm, Kv, factor
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(designs())
+def test_random_corrected_designs_are_never_unstable(design: tuple[ConditionMatrices, np.ndarray, float]):
+    cm, Kv, factor = design
+    assert finsler([cm.alpha["k"]], cm.beta).feasible  # by construction
+    corr = min_norm_correction(cm)
+    assert corr.exists and corr.exact  # n - m = 1: always
+    JC = f(cm.M) @ np.linalg.inv(f(cm.Md)) @ (f(cm.D) + f(cm.G) @ corr.C_float())
+    assert np.allclose(JC, JC.T, rtol=0, atol=1e-9 * max(1.0, np.abs(JC).max()))
+    b = batched_correction(*(f(x)[None] for x in (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg)))
+    assert _rel(b.C[0], corr.C_float()) <= 1e-9 or np.abs(corr.C_float()).max() == 0
+    assert _rel(b.beta[0], f(corr.beta)) <= 1e-9
+    cc = judge(cm, corr)
+    assert cc.feasible
+    lo = cc.lower["k"]
+    assert lo is not None
+    lo_f = float(sp.N(lo, 30)) if isinstance(lo, sp.Basic) else float(lo)
+    k = factor * lo_f if lo_f > 0 else factor
+    assert np.linalg.eigvalsh(f(corr.beta) + k * f(cm.alpha["k"]))[0] > 0
+    lin = corrected_linearization(cm, corr, {"k": k}, Kv)
+    assert lin.verdict is not Stability.UNSTABLE
