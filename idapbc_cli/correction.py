@@ -64,6 +64,7 @@ __all__ = [
     "CorrectionStatus",
     "TargetInertia",
     "batched_correction",
+    "correct",
     "corrected_linearization",
     "existence_matrix",
     "judge",
@@ -454,6 +455,33 @@ def validate_correction(
     return _finish(cm, Cm, CorrectionSource.GIVEN, exact, with_target=with_target, margin_rel=margin_rel)
 
 
+def correct(
+    cm: ConditionMatrices,
+    C: sp.Matrix | ArrayLike | None = None,
+    *,
+    with_target: bool = True,
+    margin_rel: float = TARGET_MARGIN_REL,
+) -> Correction:
+    """One entry point for callers: the minimum-norm C, or the validation of a given one.
+
+    Parameters
+    ----------
+    cm
+        Condition matrices at q_d (numeric).
+    C
+        None (``correction: min-norm``) or the user's m x n matrix.
+    with_target, margin_rel
+        Solve for a target M_d(q_d) when no C can exist (see :func:`target_inertia`).
+
+    Returns
+    -------
+    Correction
+    """
+    if C is None:
+        return min_norm_correction(cm, with_target=with_target, margin_rel=margin_rel)
+    return validate_correction(cm, C, with_target=with_target, margin_rel=margin_rel)
+
+
 # --------------------------------------------------------------------------- batched route
 
 
@@ -694,6 +722,22 @@ class CorrectedCondition:
     lmi: LmiResult | None
     feasible: bool | None
     lower: dict[str, sp.Expr | float | None]
+
+    def bounds_as_dict(self) -> dict[str, dict[str, Any]]:
+        """Gain -> ``{lower, upper, strict, exact}``, the form of check's top-level ``bounds``.
+
+        ``lower`` is None when no value is admissible; ``exact`` is the rational
+        bound as text (``'36855/53'``, ``'0'``) or None when it is a float.
+        """
+        out: dict[str, dict[str, Any]] = {}
+        for g, lo in self.lower.items():
+            if lo is None:
+                out[g] = {"lower": None, "upper": None, "strict": True, "exact": None}
+                continue
+            v = float(sp.N(lo, 30)) if isinstance(lo, sp.Basic) else float(lo)
+            txt = str(lo) if isinstance(lo, sp.Basic) and is_exact(lo) else None
+            out[g] = {"lower": v, "upper": None, "strict": True, "exact": txt}
+        return out
 
     def probe(self) -> dict[str, float] | None:
         """Twice each lower bound (1 where it is 0); for several gains twice the LMI's gains.

@@ -28,6 +28,7 @@ from idapbc_cli.correction import (
     CorrectionSource,
     CorrectionStatus,
     batched_correction,
+    correct,
     corrected_linearization,
     existence_matrix,
     judge,
@@ -452,3 +453,59 @@ def test_random_corrected_designs_are_never_unstable(design: tuple[ConditionMatr
     assert np.linalg.eigvalsh(f(corr.beta) + k * f(cm.alpha["k"]))[0] > 0
     lin = corrected_linearization(cm, corr, {"k": k}, Kv)
     assert lin.verdict is not Stability.UNSTABLE
+
+
+def test_correct_dispatches_and_bounds_have_check_form():
+    cm = cm_of(ROOT / "systems" / "pendubot.yaml")
+    assert correct(cm).C == min_norm_correction(cm).C
+    given_C = sp.Matrix([[1, 2]])
+    assert correct(cm, given_C).source is CorrectionSource.GIVEN
+    cc = judge(cm, correct(cm))
+    assert cc.bounds_as_dict() == {"k": {"lower": 36855 / 53, "upper": None, "strict": True, "exact": "36855/53"}}
+    vtol = cm_of(ROOT / "systems" / "vtol.yaml")
+    b = judge(vtol, correct(vtol)).bounds_as_dict()
+    assert b["k2"]["exact"] == "0" and b["k2"]["lower"] == 0.0
+    assert json.dumps(b, allow_nan=False)
+
+
+def _random_rational_cm(seed: int, n: int, m: int) -> ConditionMatrices:
+    """A random design with small integer data (invariants are not needed here)."""
+    rng = np.random.default_rng(seed)
+
+    def mat(r: int, c: int) -> sp.Matrix:
+        return sp.Matrix(rng.integers(-3, 4, size=(r, c)).tolist())
+
+    L, Ld = mat(n, n), mat(n, n)
+    M, Md = L * L.T + sp.eye(n), Ld * Ld.T + sp.eye(n)
+    G = mat(n, m) + sp.eye(n)[:, :m] * 5  # diagonally dominant columns: rank m
+    Gp = sp.Matrix.hstack(*G.T.nullspace()).T
+    Jg = mat(n - m, n)
+    Mdinv = Md.inv()
+    D = Gp.T * (Gp * Gp.T).inv() * Jg
+    J = M * Mdinv * D
+    return ConditionMatrices(
+        gains=(), alpha={}, grad_z=(), beta=(J + J.T) / 2, skew=(J - J.T) / 2,
+        J=J, Jg=Jg, D=D, M=M, Md=Md, Md_inv=Mdinv, G=G, G_perp=Gp,
+    )
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize(("n", "m"), [(2, 1), (3, 2), (4, 3), (3, 1), (4, 2)])
+def test_batched_agrees_with_exact_on_random_designs(seed: int, n: int, m: int):
+    cm = _random_rational_cm(seed, n, m)
+    corr = min_norm_correction(cm, with_target=False)
+    b = batched_correction(*(f(x)[None] for x in (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg)))
+    assert _rel(b.C[0], corr.C_float()) <= 1e-9
+    assert _rel(b.J[0], f(corr.J)) <= 1e-9
+    assert bool(b.exists[0]) is corr.exists
+    # Existence is exactly the symmetry of X = Jg M^-1 M_d G_perp^T (computed here).
+    X = cm.Jg * cm.M.inv() * cm.Md * cm.G_perp.T
+    assert corr.exists is (X == X.T)
+    if n - m == 1:
+        assert corr.exists
+    # Minimum norm: C is Frobenius-orthogonal to the kernel of C -> skew(P C), which is
+    # {S P^T : S symmetric m x m} (P C symmetric with P of full column rank), i.e.
+    # tr(S P^T C^T) = 0 for every symmetric S: sym(C P) = 0.
+    P = cm.M * cm.Md_inv * cm.G
+    CP = corr.C * P
+    assert (CP + CP.T).applyfunc(sp.expand) == sp.zeros(m, m)
