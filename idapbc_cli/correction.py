@@ -555,7 +555,12 @@ def batched_correction(
         A[:, r, :, ii] -= np.moveaxis(P[:, jj, :], 1, 0)
         A2 = A.reshape(N, len(rows), m * n)
         b = J[:, jj, ii] - J[:, ii, jj]
-        x = np.linalg.pinv(A2, rcond=PINV_RTOL) @ b[..., None]
+        if n - m == 1:
+            # A has full row rank (every skew matrix is reachable): x = A^T (A A^T)^-1 b.
+            A2t = np.swapaxes(A2, 1, 2)
+            x = A2t @ np.linalg.solve(A2 @ A2t, b[..., None])
+        else:
+            x = np.linalg.pinv(A2, rcond=PINV_RTOL) @ b[..., None]
         C = x.reshape(N, m, n)
     JC = J + P @ C
     skew = (JC - np.swapaxes(JC, 1, 2)) / 2
@@ -760,8 +765,24 @@ class CorrectedCondition:
         return out
 
 
+def _psd(beta: sp.Matrix) -> bool:
+    """``beta >= 0``: every principal minor >= 0 (exact for rationals), else numerically."""
+    n = beta.shape[0]
+    if all(is_exact(e) for e in beta):
+        from itertools import combinations
+
+        return all(beta.extract(list(ix), list(ix)).det() >= 0 for r in range(1, n + 1) for ix in combinations(range(n), r))
+    ev = np.linalg.eigvalsh(to_numpy(beta))
+    return bool(ev[0] >= -REL_TOL * max(float(np.max(np.abs(ev))), 1e-300))
+
+
 def _clip(bound: sp.Expr | float | None, alpha: sp.Matrix, beta: sp.Matrix) -> sp.Expr | float | None:
-    """The infimum clipped at 0; a float bound within rounding of 0 (in units of |beta|/|alpha|) is 0."""
+    """The infimum clipped at 0, with float rounding noise of a zero bound removed.
+
+    A float bound (classify's route for an alpha of rank > 1) is 0 when beta is
+    positive semidefinite: then, given Finsler's test, every k > 0 satisfies (8)
+    (``v^T (k alpha + beta) v = 0`` forces v into null(alpha) where beta > 0).
+    """
     if bound is None:
         return None
     v = float(sp.N(bound, 30)) if isinstance(bound, sp.Basic) else float(bound)
@@ -769,7 +790,8 @@ def _clip(bound: sp.Expr | float | None, alpha: sp.Matrix, beta: sp.Matrix) -> s
         return sp.S.Zero
     if not (isinstance(bound, sp.Basic) and is_exact(bound)):
         a = float(np.max(np.abs(to_numpy(alpha)))) or 1.0
-        if v <= REL_TOL * max(float(np.max(np.abs(to_numpy(beta)))), 1e-300) / a:
+        tiny = v <= math.sqrt(REL_TOL) * max(float(np.max(np.abs(to_numpy(beta)))), 1e-300) / a
+        if tiny and _psd(beta):
             return sp.S.Zero
     return bound
 

@@ -509,3 +509,30 @@ def test_batched_agrees_with_exact_on_random_designs(seed: int, n: int, m: int):
     P = cm.M * cm.Md_inv * cm.G
     CP = corr.C * P
     assert (CP + CP.T).applyfunc(sp.expand) == sp.zeros(m, m)
+
+
+def test_zero_bound_is_not_rounding_noise_for_rank_two_alpha():
+    # Found by the property test: alpha has rank 2 (two invariants, one gain), so the
+    # bound comes from classify's float route, which returned 2.35e-14 for a true 0.
+    # beta = J is symmetric of rank one with positive trace, so beta >= 0, and Finsler's
+    # test holds (beta > 0 on null(alpha)): then every k > 0 satisfies (8), the bound is 0.
+    M = sp.Matrix([[4, -1, 0], [-1, 4, 2], [0, 2, 3]])
+    Md = sp.Matrix([[2, 2, -1], [2, 9, -6], [-1, -6, 6]])
+    G = sp.Matrix([[0, 1], [1, -2], [0, -1]])
+    Gp = sp.Matrix([[1, 0, 1]])
+    Jg = sp.Matrix([[56, 23, 41]]) / 27
+    Mdinv = Md.inv()
+    D = Gp.T * (Gp * Gp.T).inv() * Jg
+    J = M * Mdinv * D
+    grads = [(M * Mdinv * G)[:, i] for i in range(2)]
+    alpha = sum((g * g.T for g in grads), sp.zeros(3, 3))
+    cm = ConditionMatrices(
+        gains=("k",), alpha={"k": alpha}, grad_z=tuple(grads), beta=(J + J.T) / 2, skew=(J - J.T) / 2,
+        J=J, Jg=Jg, D=D, M=M, Md=Md, Md_inv=Mdinv, G=G, G_perp=Gp,
+    )
+    beta = (J + J.T) / 2
+    assert beta.rank() == 1 and beta.trace() > 0  # so beta >= 0
+    assert (J - J.T) == sp.zeros(3, 3)
+    cc = judge(cm, min_norm_correction(cm))
+    assert cc.lower == {"k": 0}
+    assert cc.probe() == {"k": 1.0}
