@@ -338,11 +338,17 @@ def _finish(
     if symmetric:
         return Correction(CorrectionStatus.EXACT, source, C, JC, beta, 0.0 if exact else residual, exact, asym)
     if asym_zero:
-        if source is CorrectionSource.MIN_NORM:
+        if source is CorrectionSource.MIN_NORM and exact:
             raise RuntimeError(
-                "the minimum-norm correction leaves J_C non-symmetric although"
-                " Jg M^-1 M_d G_perp^T is symmetric; please report this"
+                "internal error: the exact minimum-norm correction leaves J_C non-symmetric"
+                " although Jg M^-1 M_d G_perp^T is symmetric; please report this"
             )
+        if source is CorrectionSource.MIN_NORM:
+            reason = (
+                f"the float least-norm solve left |skew J_C| = {residual:.4g}, above its tolerance"
+                " (ill-conditioned data): no correction is claimed"
+            )
+            return Correction(CorrectionStatus.NOT_SYMMETRIC, source, C, JC, beta, residual, exact, asym, reason)
         reason = (
             f"the given C leaves J_C = M M_d^-1 (D + G C) non-symmetric at q_d"
             f" (|skew J_C| = {residual:.4g}); the minimum-norm C would make it symmetric"
