@@ -536,3 +536,85 @@ def test_zero_bound_is_not_rounding_noise_for_rank_two_alpha():
     cc = judge(cm, min_norm_correction(cm))
     assert cc.lower == {"k": 0}
     assert cc.probe() == {"k": 1.0}
+
+
+# ----------------------------------------------------------------------------- the nonlinear corrected law
+
+
+def pendubot_corrected_loop(x: np.ndarray, k: float, C: np.ndarray | None, kv: float = 1.0) -> np.ndarray:
+    """Plant (1) under u_C = u - C (q - q_d), u the law (3), written out here.
+
+    The Pendubot of the paper (c1 = 4, c2 = 1, c3 = 3/2, c5 = 2, g = 10, a1 = 1,
+    b1 = -5, X0 = 27) with M_d held at its q_d value and J2 = 0: neither enters
+    the linearization at (q_d, 0), and q_d = 0 stays an equilibrium.
+    """
+    q, p = x[:2], x[2:]
+    c3, c5, g, c4 = 1.5, 2.0, 10.0, 5.0
+    cq = np.cos(q[1])
+    M = np.array([[5 + 2 * c3 * cq, 1 + c3 * cq], [1 + c3 * cq, 1.0]])
+    Minv = np.linalg.inv(M)
+    Mdinv = np.array([[1.0, -5.0], [-5.0, 27.0]])
+    Md = np.linalg.inv(Mdinv)
+    s = np.sin(q[1])
+    dM = np.array([[-2 * c3 * s, -c3 * s], [-c3 * s, 0.0]])
+    v = Minv @ p
+    grad_H = np.array(
+        [-c4 * g * np.sin(q[0]) - c5 * g * np.sin(q[0] + q[1]), -0.5 * v @ dM @ v - c5 * g * np.sin(q[0] + q[1])]
+    )
+    # z = q1 + 8/9 log(sec q2 + tan q2) - q2/3 (the file's invariant with delta1/delta4 = -8/9).
+    z = q[0] + 8 / 9 * np.log(1 / np.cos(q[1]) + np.tan(q[1])) - q[1] / 3
+    grad_Hd = k * z * np.array([1.0, 8 / 9 / np.cos(q[1]) - 1 / 3])
+    G = np.array([[1.0], [0.0]])
+    u = np.linalg.solve(G.T @ G, G.T @ (grad_H - Md @ Minv @ grad_Hd)) - kv * G.T @ Mdinv @ p
+    if C is not None:
+        u = u - C @ q
+    return np.concatenate([Minv @ p, -grad_H + G @ u])
+
+
+def test_corrected_linearization_matches_finite_difference_jacobian():
+    cm = cm_of(ROOT / "systems" / "pendubot.yaml")
+    corr = min_norm_correction(cm)
+    C = corr.C_float()
+    k = 2 * 36855 / 53
+    x0 = np.zeros(4)
+    assert np.all(pendubot_corrected_loop(x0, k, C) == 0.0)
+    h = 1e-6
+    cols = []
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = h
+        cols.append((pendubot_corrected_loop(x0 + e, k, C) - pendubot_corrected_loop(x0 - e, k, C)) / (2 * h))
+    A_fd = np.column_stack(cols)
+    H = k * f(cm.alpha["k"])
+    A = linearize(f(cm.M), f(cm.Md), f(cm.G), f(cm.G_perp), f(cm.Jg), H, np.eye(1), C=C)
+    assert np.linalg.norm(A_fd - A) <= 1e-8 * np.linalg.norm(A)
+
+
+def test_corrected_pendubot_converges_and_uncorrected_diverges():
+    from scipy.integrate import solve_ivp
+
+    cm = cm_of(ROOT / "systems" / "pendubot.yaml")
+    corr = min_norm_correction(cm)
+    k = 2 * 36855 / 53
+    lin = corrected_linearization(cm, corr, {"k": k})
+    tau = 1 / -lin.max_real_part  # slowest time constant, about 10.2 s
+    x0 = np.array([0.02, 0.02, 0.0, 0.0])
+    horizon = 10 * tau
+    sol = solve_ivp(
+        lambda t, x: pendubot_corrected_loop(x, k, corr.C_float()), (0, horizon), x0,
+        method="LSODA", rtol=1e-8, atol=1e-11,
+    )
+    assert sol.success
+    # The slowest mode decays by e^-10 = 4.5e-5 over the horizon; the modes are far
+    # from orthogonal, so allow a factor of about 200 (measured: 2.2e-3 of the start).
+    assert np.linalg.norm(sol.y[:, -1]) <= 1e-2 * np.linalg.norm(x0)
+    # Without the correction the same start leaves the neighbourhood (max Re = +4.04).
+    def away(t: float, x: np.ndarray) -> float:
+        return float(np.linalg.norm(x[:2]) - 0.5)
+
+    away.terminal = True  # type: ignore[attr-defined]
+    bad = solve_ivp(
+        lambda t, x: pendubot_corrected_loop(x, k, None), (0, horizon), x0, method="LSODA",
+        rtol=1e-8, atol=1e-11, events=away,
+    )
+    assert bad.t_events[0].size == 1 and bad.t_events[0][0] < 5.0
