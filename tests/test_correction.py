@@ -303,6 +303,14 @@ def test_inexact_inputs_take_the_float_route_and_agree():
 # ----------------------------------------------------------------------------- n = 4, m = 2: no C exists
 
 
+def test_4dof_fixture_is_a_valid_design():
+    from idapbc_cli.model import CheckStatus, run_checks
+
+    checks = run_checks(load_system(FIXTURE_4DOF))
+    assert [c.id for c in checks if c.status is CheckStatus.FAIL] == []
+    assert {c.id for c in checks} >= {"M_pd", "Md_pd", "equilibrium", "pde"}
+
+
 def test_4dof_fixture_has_no_correction_and_a_target_inertia():
     cm = cm_of(FIXTURE_4DOF)
     # Hand (see the YAML comments): X = 3 B - 2 I = [[1, -3], [3, 1]].
