@@ -561,11 +561,16 @@ def batched_correction(
         A[:, r, :, ii] -= np.moveaxis(P[:, jj, :], 1, 0)
         A2 = A.reshape(N, len(rows), m * n)
         b = J[:, jj, ii] - J[:, ii, jj]
+        x = None
         if n - m == 1:
-            # A has full row rank (every skew matrix is reachable): x = A^T (A A^T)^-1 b.
+            # A has full row rank when G has (every skew matrix is reachable):
+            # x = A^T (A A^T)^-1 b, faster than an SVD per point.
             A2t = np.swapaxes(A2, 1, 2)
-            x = A2t @ np.linalg.solve(A2 @ A2t, b[..., None])
-        else:
+            try:
+                x = A2t @ np.linalg.solve(A2 @ A2t, b[..., None])
+            except np.linalg.LinAlgError:  # a rank-deficient point in the batch
+                x = None
+        if x is None:
             x = np.linalg.pinv(A2, rcond=PINV_RTOL) @ b[..., None]
         C = x.reshape(N, m, n)
     JC = J + P @ C

@@ -626,3 +626,12 @@ def test_corrected_pendubot_converges_and_uncorrected_diverges():
         rtol=1e-8, atol=1e-11, events=away,
     )
     assert bad.t_events[0].size == 1 and bad.t_events[0][0] < 5.0
+
+
+def test_batched_route_survives_a_degenerate_point():
+    cm = cm_of(ROOT / "systems" / "pendubot.yaml")
+    stack = [np.repeat(f(x)[None], 2, axis=0) for x in (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg)]
+    stack[2][1] = 0.0  # G = 0 at the second point: nothing can be corrected there
+    b = batched_correction(*stack)
+    assert _rel(b.C[0], min_norm_correction(cm).C_float()) <= 1e-9
+    assert np.all(b.C[1] == 0) and not bool(b.exists[1])
