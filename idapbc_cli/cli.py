@@ -249,6 +249,22 @@ def classify(
     raise typer.Exit(0 if res.feasible else (3 if res.feasible is None else 1))
 
 
+@app.command()
+def schema(
+    name: Annotated[
+        str,
+        typer.Argument(help="check, validate or sweep (or the full id, e.g. idapbc.check/1).", show_default=False),
+    ],
+) -> None:
+    """Print the JSON Schema of a JSON output: idapbc.check/1, idapbc.validate/1 or idapbc.sweep/1."""
+    from .schema import schema_text
+
+    with _guard():
+        text = schema_text(name)
+    _out(text)
+    raise typer.Exit(0)
+
+
 def main() -> None:
     """Console-script entry point; an unexpected exception is reported in one line."""
     import os
