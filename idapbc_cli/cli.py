@@ -12,12 +12,15 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import typer
 
 from . import __version__
 from .errors import IdapbcError
+
+if TYPE_CHECKING:
+    from .junit import Invalid
 
 T = TypeVar("T")
 
@@ -108,10 +111,39 @@ SetOpt = Annotated[
 GainOpt = Annotated[
     list[str] | None, typer.Option("--gain", help="Gain value to check: NAME=VALUE (repeatable).")
 ]
+JunitOpt = Annotated[
+    Path | None,
+    typer.Option("--junit", help="Also write JUnit XML here (one test case per file; see the README's CI section)."),
+]
+
+
+def _write_junit(path: Path | None, text: Callable[[], str]) -> None:
+    """Write the JUnit XML ``text()`` to ``path`` (atomically) when ``--junit`` was given."""
+    if path is None:
+        return
+    from .writers import atomic_output
+
+    with _guard(), atomic_output(path) as fh:
+        fh.write(text())
+
+
+@contextmanager
+def _junit_on_error(path: Path | None, name: str, text: Callable[[Invalid], str]) -> Iterator[None]:
+    """On invalid input in the body, write ``text(the problems)`` to ``--junit`` and re-raise."""
+    try:
+        yield
+    except IdapbcError as exc:
+        if path is not None:
+            from .junit import invalid
+            from .writers import atomic_output
+
+            with atomic_output(path) as fh:
+                fh.write(text(invalid(name, exc)))
+        raise
 
 
 @app.command()
-def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None) -> None:
+def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None, junit: JunitOpt = None) -> None:
     """Run the model checks on system files.
 
     Checks: dimensions, symmetry, M_pd, Md_pd, Kv_pd, G_rank, G_perp, equilibrium, pde,
@@ -119,20 +151,24 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None) ->
     """
     from .check import load_system, parse_gain_args
     from .checks import CheckStatus, run_checks
+    from .junit import Validated, invalid, validate_junit
     from .render import to_json, validate_dict, validate_text
 
     with _guard():
         overrides = parse_gain_args(set_ or [], "--set")
     codes: list[int] = []
     docs: list[dict[str, object]] = []
+    found: list[Validated | Invalid] = []
     for f in files:
         res = _attempt(lambda f=f: load_system(f, overrides))  # type: ignore[misc]
         if isinstance(res, IdapbcError):
             report_error(res)
+            found.append(invalid(str(f), res))
             docs.append({"schema": "idapbc.validate/1", "file": str(f), "errors": [p.as_dict() for p in res.problems]})
             codes.append(2)
             continue
         checks = run_checks(res)
+        found.append(Validated(res.name, str(f), tuple(checks)))
         code = 1 if any(c.status is CheckStatus.FAIL for c in checks) else (3 if any(c.status is CheckStatus.UNDECIDED for c in checks) else 0)
         codes.append(code)
         if json_out:
@@ -141,6 +177,7 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None) ->
             _out(validate_text(res.name, str(f), checks, color=_color()))
     if json_out:
         _out(to_json(docs[0] if len(docs) == 1 else docs))
+    _write_junit(junit, lambda: validate_junit(found))
     raise typer.Exit(worst(codes))
 
 
@@ -163,14 +200,16 @@ def check(
         str | None, typer.Option("--scan-range", help="Range for --scan as LO:HI (default: bound/100 to bound*1e4).")
     ] = None,
     latex: Annotated[bool, typer.Option("--latex", help="Also print alpha and beta as LaTeX.")] = False,
+    junit: JunitOpt = None,
 ) -> None:
     """Decide whether V_dh alone can stabilise each system, and for which gains.
 
     Reports condition (8) of Theorem 1, the case A1/A2/A3, rho and the bound (15) or the
     LMI gains, and the linearized closed loop, which decides when eta is not exact.
     """
-    from .check import CheckOptions, check_system, load_system, parse_gain_args
+    from .check import CheckOptions, CheckResult, check_system, load_system, parse_gain_args
     from .errors import UsageError
+    from .junit import check_junit, invalid
     from .render import check_dict, check_text, summary_table, to_json
 
     with _guard():
@@ -197,6 +236,7 @@ def check(
         )
     results: list[object] = []
     codes: list[int] = []
+    found: list[CheckResult | Invalid] = []
     for f in files:
         def one(f: Path = f) -> object:
             return check_system(load_system(f, opts.set), opts)
@@ -206,9 +246,11 @@ def check(
             report_error(res)
             codes.append(2)
             results.append((str(f), 2, res.message))
+            found.append(invalid(str(f), res))
             continue
         codes.append(res.exit_code)  # type: ignore[attr-defined]
         results.append(res)
+        found.append(res)  # type: ignore[arg-type]
         if not json_out:
             _out(check_text(res, color=_color()))  # type: ignore[arg-type]
             if latex and res.matrices is not None:  # type: ignore[attr-defined]
@@ -221,6 +263,7 @@ def check(
         _out(to_json(docs[0] if len(files) == 1 else docs))
     elif len(files) > 1:
         _out(summary_table(results, color=_color()))  # type: ignore[arg-type]
+    _write_junit(junit, lambda: check_junit(found))
     raise typer.Exit(worst(codes))
 
 
@@ -447,6 +490,13 @@ def sweep(
         int,
         typer.Option("--spot-checks", help="Points (first, ..., last) where checks with no vectorized form run with sympy."),
     ] = 3,
+    junit: Annotated[
+        Path | None,
+        typer.Option(
+            "--junit",
+            help="Also write JUnit XML here: a test case per point short of --require (the first 20), then a summary case.",
+        ),
+    ] = None,
 ) -> None:
     """Sweep parameters and gains: condition (8), case, rho and bounds per point, vectorized.
 
@@ -455,11 +505,13 @@ def sweep(
     """
     from .check import parse_gain_args
     from .errors import UsageError
+    from .junit import sweep_junit
     from .points import parse_grid, parse_shard
     from .sweep import SweepRequest, render_outcome, run_sweep
     from .writers import Format, Require
 
-    with _guard():
+    on_error = _junit_on_error(junit, str(file), lambda inv: sweep_junit(str(file), None, require, error=inv))
+    with _guard(), on_error:
         if fmt not in {f.value for f in Format}:
             raise UsageError(f"--format {fmt!r}: expected csv, json or md")
         if require is not None and require not in {r.value for r in Require}:
@@ -499,6 +551,7 @@ def sweep(
         _err(f"--require {req.require.value}: {outcome.failure_count} point(s) fall short; the first {len(outcome.failures)}:")
         for f in outcome.failures:
             _err("  " + f.describe())
+    _write_junit(junit, lambda: sweep_junit(str(file), outcome, require))
     raise typer.Exit(outcome.exit_code)
 
 
