@@ -592,6 +592,14 @@ def report(
         bool, typer.Option("--plots/--no-plots", help="Save PNG plots beside the report (needs matplotlib and -o).")
     ] = True,
     t: Annotated[float, typer.Option("--t", help="Simulated time of the simulation plot, in seconds.")] = 10.0,
+    github: Annotated[
+        bool,
+        typer.Option(
+            "--github",
+            help="Append the report to the job summary file named by GITHUB_STEP_SUMMARY (GitHub Actions);"
+            " then stdout stays empty unless -o is given. Without that variable: as if not given, with a note.",
+        ),
+    ] = False,
 ) -> None:
     """Write a markdown report for a pull request, with plots.
 
@@ -600,7 +608,13 @@ def report(
     """
     from .check import parse_gain_args
     from .errors import UsageError
-    from .report import ReportOptions, make_report
+    from .report import (
+        ReportOptions,
+        append_step_summary,
+        make_report,
+        render_report,
+        step_summary_path,
+    )
     from .writers import atomic_output
 
     with _guard():
@@ -613,11 +627,22 @@ def report(
             t_sim=t,
         )
         built = make_report(files, output, opts)
-        with atomic_output(output) as fh:
-            fh.write(built.text)
+        summary = step_summary_path() if github else None
+        if github and summary is None:
+            _err("--github: GITHUB_STEP_SUMMARY is not set (not in GitHub Actions?); writing the report as without --github")
+        if summary is not None:
+            # images are linked relative to -o, which the summary page cannot reach: none there
+            note = append_step_summary(summary, render_report(built.entries, images={}))
+            if note:
+                _err(note)
+        if output is not None or summary is None:
+            with atomic_output(output) as fh:
+                fh.write(built.text)
     for entry in built.entries:
         if entry.error is not None:
             _err(entry.error)
     if output is not None:
         _err(f"wrote {output}" + (f" and {len(built.images)} image(s)" if built.images else ""))
+    if summary is not None:
+        _err(f"appended the report to the job summary ({summary})")
     raise typer.Exit(worst(built.exit_codes))

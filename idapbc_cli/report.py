@@ -8,13 +8,20 @@ matplotlib is installed; :func:`make_report` ties them together for the CLI.
 
 The text is deterministic: no timestamps, numbers to 6 significant digits
 (exact rationals as ``p/q`` next to them), LaTeX from ``sympy.latex`` in
-``$$`` blocks, which GitHub renders.
+``$$`` blocks, which GitHub renders.  It is made to be read where CI puts it
+(a pull-request comment, a job summary): the long sections (the system's
+definition, the model checks, the eigenvalues) sit in ``<details>`` blocks
+whose one-line summary says what is inside, so the page stays short.
+:func:`append_step_summary` appends a report to GitHub's job summary file
+(``$GITHUB_STEP_SUMMARY``).
 """
 
 from __future__ import annotations
 
+import html
 import importlib.util
 import math
+import os
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,13 +37,16 @@ from .exact import to_numpy
 from .model import System, with_annihilator
 
 __all__ = [
+    "STEP_SUMMARY_LIMIT",
     "BuiltReport",
     "ReportEntry",
     "ReportOptions",
     "make_images",
     "make_report",
+    "append_step_summary",
     "min_eig_curve",
     "render_report",
+    "step_summary_path",
 ]
 
 #: Simulated time of the simulation plot (seconds) unless asked otherwise.
@@ -125,6 +135,18 @@ def _sym_tex(name: str) -> str:
 
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]+", "-", text).strip("-") or "system"
+
+
+def _details(summary: str, body: Sequence[str]) -> list[str]:
+    """``body`` in a collapsed ``<details>`` block titled ``summary`` (plain text).
+
+    GitHub renders markdown inside the block only after a blank line, so the
+    body is framed by blank lines.
+    """
+    lines = list(body)
+    while lines and not lines[-1]:
+        lines.pop()
+    return ["<details>", f"<summary>{html.escape(summary, quote=False)}</summary>", "", *lines, "", "</details>", ""]
 
 
 def _eig(z: complex) -> str:
@@ -227,7 +249,7 @@ def _system_section(s: System) -> list[str]:
     sw = with_annihilator(s)
     q = ", ".join(_tex(x) for x in s.q)
     qd = ", ".join(_tex(v) for v in s.qd)
-    out = ["### System", "", f"Coordinates $q = ({q})$, desired equilibrium $q_d = ({qd})$.", ""]
+    out = [f"Coordinates $q = ({q})$, desired equilibrium $q_d = ({qd})$.", ""]
     if s.spec.parameters:
         out += ["| parameter | given | value |", "|---|---|---|"]
         syms = {str(p): p for p in s.params}
@@ -252,16 +274,27 @@ def _system_section(s: System) -> list[str]:
     out += ["Invariants of (6), $V_{dh} = \\sum_i \\frac{k_i}{2} (z_i - z_i^*)^2$:", ""]
     for j, inv in enumerate(s.invariants, start=1):
         out += [f"$$z_{{{j}}}(q) = {_tex(inv.expr)} \\qquad (\\text{{gain }} {_sym_tex(inv.gain)})$$", ""]
-    return out
+    parts = [f"{len(s.spec.parameters)} parameter(s)"] if s.spec.parameters else []
+    parts += ["M, V, G" + (", M_d" if s.Md is not None else ", M_d^-1")]
+    parts += ["J_2"] if s.J2 is not None else []
+    parts += ["K_v"] if s.Kv is not None else []
+    parts += [f"{len(s.invariants)} invariant(s)"]
+    return ["### System", "", *_details(f"n = {s.n}: " + ", ".join(parts), out)]
 
 
 def _checks_section(r: CheckResult) -> list[str]:
-    out = ["### Model checks", "", "| check | status | detail |", "|---|---|---|"]
+    table = ["| check | status | detail |", "|---|---|---|"]
     for c in r.checks:
         status = _STATUS.get(c.status, c.status.value)
-        out.append(f"| `{c.id}` | {status} | {_cell(c.detail)} |")
-    out.append("")
-    return out
+        table.append(f"| `{c.id}` | {status} | {_cell(c.detail)} |")
+    counts: dict[str, int] = {}
+    for c in r.checks:
+        counts[c.status.value] = counts.get(c.status.value, 0) + 1
+    order = ["fail", "undecided", "warn", "skip", "pass"]
+    told = ", ".join(f"{counts[k]} {k}" for k in order if k in counts)
+    failed = [c.id for c in r.checks if c.status is CheckStatus.FAIL]
+    title = f"{len(r.checks)} check(s): {told}" + (f" (failed: {', '.join(failed)})" if failed else "")
+    return ["### Model checks", "", *_details(title, table)]
 
 
 def _condition_section(r: CheckResult) -> list[str]:
@@ -335,8 +368,7 @@ def _linearization_section(r: CheckResult) -> list[str]:
         f"At {gains}, Kv = [{kv}]: **{lin.verdict.value}** (max Re = {_f(lin.max_real_part)};"
         " signs decided at 50 digits).",
         "",
-        "Eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues),
-        "",
+        *_details(f"{len(lin.eigenvalues)} eigenvalues", ["Eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues)]),
     ]
     if r.scan is not None:
         out += [f"Scan: {r.scan.describe()}", ""]
@@ -518,3 +550,44 @@ def make_report(paths: Sequence[Path], output: Path | None, opts: ReportOptions)
                 images[e.path] = links
                 written += [directory / v for v in links.values()]
     return BuiltReport(render_report(entries, images=images), tuple(entries), tuple(written), codes)
+
+
+# ---------------------------------------------------------------------------
+# GitHub's job summary
+# ---------------------------------------------------------------------------
+
+#: GitHub shows at most 1 MiB of summary per step.
+STEP_SUMMARY_LIMIT = 1024 * 1024
+
+
+def step_summary_path(environ: Mapping[str, str] | None = None) -> Path | None:
+    """The job summary file GitHub Actions names in ``GITHUB_STEP_SUMMARY`` (None when unset or empty)."""
+    value = (os.environ if environ is None else environ).get("GITHUB_STEP_SUMMARY", "")
+    return Path(value) if value else None
+
+
+def append_step_summary(path: Path, text: str) -> str | None:
+    """Append ``text`` to the job summary file ``path``.
+
+    Returns
+    -------
+    str or None
+        A warning when the text is over GitHub's 1 MiB limit per step (it is
+        appended all the same), else None.
+
+    Raises
+    ------
+    UsageError
+        When the file cannot be opened for appending.
+    """
+    from .errors import UsageError
+
+    try:
+        with path.open("a", encoding="utf-8", newline="") as fh:
+            fh.write(text if text.endswith("\n") else text + "\n")
+    except OSError as exc:
+        raise UsageError(f"--github: cannot append to GITHUB_STEP_SUMMARY={path}: {exc.strerror}") from None
+    size = len(text.encode("utf-8"))
+    if size > STEP_SUMMARY_LIMIT:
+        return f"--github: the report is {size} bytes; GitHub shows at most {STEP_SUMMARY_LIMIT} per step"
+    return None
