@@ -217,15 +217,17 @@ def sweep_junit(
     Returns
     -------
     str
-        One case per short point the outcome kept (named ``point INDEX``,
+        A suite named ``idapbc sweep PATH`` (class name ``idapbc.sweep``) with
+        one case per short point the outcome kept (named ``point INDEX``,
         message :meth:`~idapbc_cli.writers.Failure.describe`), then the
         summary case ``summary``: a failure with the count of every short
         point (also those beyond the kept ones) when there are any.
     """
-    classname = f"idapbc.sweep.{path}"
+    classname = "idapbc.sweep"  # dots only: Jenkins reads a class name as a package path
+    title = f"idapbc sweep {path}"
     if outcome is None:
         assert error is not None
-        return render(Suite("idapbc sweep", (_error_case(classname, error),)))
+        return render(Suite(title, (_error_case(classname, error),)))
     from .writers import summary_line
 
     summary = summary_line(outcome.summary)
@@ -243,4 +245,4 @@ def sweep_junit(
     else:
         ok = f"--require {require}: all {outcome.evaluated} point(s) meet it\n{summary}"
         cases.append(Case(classname, "summary", output=ok))
-    return render(Suite("idapbc sweep", tuple(cases)))
+    return render(Suite(title, tuple(cases)))

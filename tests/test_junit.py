@@ -161,7 +161,9 @@ def test_sweep_require_feasible_lists_the_infeasible_points(tmp_path: Path) -> N
     got = cases(out)
     assert [c.name for c in got] == [f"point {i}" for i in short] + ["summary"]
     assert all(outcome(c) == "failure" for c in got)
-    assert all(c.classname == f"idapbc.sweep.{SYSTEMS / 'cable_robot.yaml'}" for c in got)
+    assert all(c.classname == "idapbc.sweep" for c in got)
+    (suite,) = list(JUnitXml.fromfile(str(out)))
+    assert suite.name == f"idapbc sweep {SYSTEMS / 'cable_robot.yaml'}"
     for i, c in zip(short, got, strict=False):
         msg = c.result[0].message
         assert msg == f"point {i} (y_d = {CABLE_Y[i]:.6g}): fail (infeasible; not feasible)", msg
