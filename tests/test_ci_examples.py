@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 from typer.testing import CliRunner
@@ -299,3 +300,30 @@ def test_pre_commit_try_repo(tmp_path: Path) -> None:
         pytest.skip("pre-commit could not install the hook's environment (no package index reachable)")
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.search(r"idapbc validate\.+Passed", r.stdout), r.stdout
+
+
+@pytest.mark.parametrize("fmt", ["csv", "json"])
+@pytest.mark.parametrize("require", ["feasible", "pass"])
+def test_merge_require_means_what_sweep_require_means(tmp_path: Path, fmt: str, require: str) -> None:
+    # cable robot: feasible iff y_d < 0 (IV.A); at y_d = 0 G loses rank (a model check fails).
+    # The shards are merged with --require and compared with the unsharded sweep --require.
+    grid = ["--grid", "y_d=-2:2:9", "--grid", "k1=1:10:2", "--format", fmt]
+    system = str(ROOT / "systems" / "cable_robot.yaml")
+    runner = CliRunner()
+    whole = runner.invoke(app, ["sweep", system, *grid, "--require", require, "-o", str(tmp_path / f"all.{fmt}")])
+    parts = []
+    for i in range(SHARDS):
+        part = tmp_path / f"s{i}.{fmt}"
+        assert runner.invoke(app, ["sweep", system, *grid, "--shard", f"{i}/{SHARDS}", "-o", str(part)]).exit_code == 0
+        parts.append(str(part))
+    merged = runner.invoke(app, ["merge", *parts, "--require", require, "-o", str(tmp_path / f"m.{fmt}")])
+
+    def short(stderr: str) -> tuple[int, list[int]]:
+        (count,) = re.findall(rf"--require {require}: (\d+) point\(s\) fall short", stderr)
+        return int(count), [int(i) for i in re.findall(r"^  point (\d+) ", stderr, flags=re.M)]
+
+    assert whole.exit_code == merged.exit_code == 1
+    assert short(whole.stderr) == short(merged.stderr)
+    # y_d < 0: feasible, and J is symmetric (eta exact), so those points pass too; y_d >= 0 fall short
+    y = np.linspace(-2, 2, 9)
+    assert short(whole.stderr)[0] == 2 * int(np.sum(y >= 0))  # both k1 at each y_d >= 0
