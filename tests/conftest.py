@@ -99,8 +99,12 @@ def _invoke(self: CliRunner, app: Any, args: Any = None, *rest: Any, **kwargs: A
     argv = [args] if isinstance(args, str) else list(args or [])
     _validate_text(result.stdout, f"stdout of idapbc {' '.join(map(str, argv))}")
     for path in _outputs(argv):
-        if path.is_file() and path.stat().st_size < 50_000_000:
-            _validate_text(path.read_text(encoding="utf-8", errors="replace"), str(path))
+        if not path.is_file():
+            continue
+        with path.open(encoding="utf-8", errors="replace") as fh:
+            if fh.read(1) not in ("{", "["):
+                continue  # csv, markdown: not JSON
+        _validate_text(path.read_text(encoding="utf-8", errors="replace"), str(path))
     return result
 
 
