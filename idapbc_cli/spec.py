@@ -57,6 +57,8 @@ KEYS: tuple[str, ...] = (
     "claim",
 )
 REQUIRED: tuple[str, ...] = ("name", "coordinates", "M", "V", "G", "invariants", "equilibrium")
+#: What a missing or empty ``invariants`` key adds to its error: the tool can derive them.
+DERIVE_HINT = "`idapbc invariants FILE -o NEW.yaml` can derive them from (6)"
 RESERVED_NAMES = frozenset({"pi", "E"})
 # Tags the composer assigns to plain values; explicit tags such as !!python/... are refused.
 _ALLOWED_TAGS = frozenset(
@@ -391,7 +393,9 @@ def _iter_nodes(node: yaml.Node) -> Iterator[yaml.Node]:
                 stack.extend((v, k))
 
 
-def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> SystemSpec:
+def parse_spec(
+    text: str, path: str = "<string>", *, partial: bool = False, require_invariants: bool = True
+) -> SystemSpec:
     """Read system-file text into a :class:`SystemSpec`.
 
     Parameters
@@ -404,6 +408,9 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
         When true, problems that leave the required values readable are
         returned in ``SystemSpec.problems`` instead of raised, so that
         :func:`~idapbc_cli.model.build_system` reports them together with its own.
+    require_invariants
+        When false, ``invariants`` may be missing or empty (``idapbc invariants``
+        derives them); when true, either is an error that says so.
 
     Returns
     -------
@@ -452,7 +459,9 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
         key_pos[key] = rd.pos(k)
     top = Position(path, root.start_mark.line + 1, root.start_mark.column + 1)
     for key in REQUIRED:
-        if key not in nodes:
+        if key == "invariants" and key not in nodes and require_invariants:
+            rd.error(top, f"missing required key 'invariants'; {DERIVE_HINT}")
+        elif key not in nodes and key != "invariants":
             rd.error(top, f"missing required key '{key}'")
     if "Md" in nodes and "Md_inv" in nodes:
         rd.error(key_pos["Md_inv"], "give exactly one of 'Md' and 'Md_inv', not both")
@@ -492,8 +501,11 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
     invariants: list[InvariantSpec] = []
     if "invariants" in nodes:
         seq = rd.sequence(nodes["invariants"], "invariants")
-        if seq is not None and not seq:
-            rd.error(nodes["invariants"], "invariants: the list is empty; give at least one z_i(q)")
+        if seq is not None and not seq and require_invariants:
+            rd.error(
+                nodes["invariants"],
+                f"invariants: the list is empty; give at least one z_i(q), or {DERIVE_HINT}",
+            )
         for i, inode in enumerate(seq or []):
             what = f"invariants[{i + 1}]"
             if isinstance(inode, yaml.ScalarNode):
@@ -573,7 +585,9 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
     )
 
 
-def load_spec(path: str | Path, *, partial: bool = False) -> SystemSpec:
+def load_spec(
+    path: str | Path, *, partial: bool = False, require_invariants: bool = True
+) -> SystemSpec:
     """Read a system file from disk; see :func:`parse_spec`.
 
     Raises
@@ -592,7 +606,7 @@ def load_spec(path: str | Path, *, partial: bool = False) -> SystemSpec:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SpecError([Problem(f"file is not UTF-8 text (byte {exc.start})", Position(str(path), 1, 1))]) from None
-    return parse_spec(text, str(path), partial=partial)
+    return parse_spec(text, str(path), partial=partial, require_invariants=require_invariants)
 
 
 def override_scalar(name: str, text: str) -> Scalar:

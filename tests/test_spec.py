@@ -166,7 +166,8 @@ def test_each_required_key_is_required(key: str) -> None:
         if not x.startswith(f"{key}:") and not (key == "invariants" and i == 9)
     ]
     assert len(kept) < len(lines)
-    assert spec_problems("".join(kept)) == [f"f.yaml:1:1: missing required key '{key}'"]
+    hint = "; `idapbc invariants FILE -o NEW.yaml` can derive them from (6)" if key == "invariants" else ""
+    assert spec_problems("".join(kept)) == [f"f.yaml:1:1: missing required key '{key}'{hint}"]
 
 
 def test_missing_key_is_located_at_the_first_key_after_comments() -> None:
@@ -463,7 +464,8 @@ def test_invariant_entry_errors(entry: str, expected: str) -> None:
 def test_empty_invariants_list() -> None:
     text = variant('invariants:\n  - {expr: "3*q1 - q2", gain: k}', "invariants: []")
     assert spec_problems(text) == [
-        "f.yaml:9:13: invariants: the list is empty; give at least one z_i(q)"
+        "f.yaml:9:13: invariants: the list is empty; give at least one z_i(q),"
+        " or `idapbc invariants FILE -o NEW.yaml` can derive them from (6)"
     ]
 
 
