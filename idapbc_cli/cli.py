@@ -249,6 +249,35 @@ def classify(
     raise typer.Exit(0 if res.feasible else (3 if res.feasible is None else 1))
 
 
+@app.command()
+def invariants(
+    file: Annotated[Path, typer.Argument(help="System file (YAML); it may omit `invariants:`.", show_default=False)],
+    output: Annotated[
+        Path | None,
+        typer.Option("-o", "--output", help="Write the complete file with the invariants filled in (atomically)."),
+    ] = None,
+    json_out: JsonOpt = False,
+    set_: SetOpt = None,
+    budget: Annotated[float, typer.Option("--budget", help="Seconds allowed to each symbolic step.")] = 5.0,
+) -> None:
+    """Derive the invariants z_i of the homogeneous PDE (6) for a design.
+
+    Methods, in order: Gamma = G_perp M_d M^-1 constant up to a factor (linear invariants);
+    Gamma_i/Gamma_j depending on q_j alone (z_i = q_i - integral); n - m = 1 in general
+    (first integrals of dq/ds = Gamma^T by dsolve); otherwise a Frobenius report and the
+    characteristic system (exit 3). Every invariant passes the pde and invariant_gradient
+    checks before it is shown.
+    """
+    from .check import parse_gain_args
+    from .invariants import invariants_dict, invariants_text, run_invariants
+    from .render import to_json
+
+    with _guard():
+        res = run_invariants(file, overrides=parse_gain_args(set_ or [], "--set"), budget=budget, output=output)
+    _out(to_json(invariants_dict(res)) if json_out else invariants_text(res))
+    raise typer.Exit(res.exit_code)
+
+
 def main() -> None:
     """Console-script entry point; an unexpected exception is reported in one line."""
     import os

@@ -92,7 +92,7 @@ class InvMethod(StrEnum):
     NONE = "none"
 
     @property
-    def title(self) -> str:
+    def heading(self) -> str:
         """The method's number and name as the report prints it."""
         return {
             "constant": "method 1, Gamma constant up to a factor: linear invariants from null(Gamma(q_d))",
@@ -352,14 +352,22 @@ def vanishes(s: System, exprs: Sequence[sp.Expr], scale: Sequence[sp.Expr], budg
         return True
     if _free(s, [*exprs, *scale]):
         for e in exprs:
-            res = bounded(budget, lambda e=e: sp.simplify(e) == 0)
+            res = bounded(budget, _simplifies_to_zero(e))
             if not res.ok or not res.value:
-                return None if not res.ok else False
+                return None  # simplify not finding 0 does not show the expression is not 0
         return True
     got = sampled_residual(s, exprs, _norm(scale) or sp.S.One, points=POINTS, seed=20261215)
     if got.used == 0:
         return None
     return got.worst <= ZERO_TOL
+
+
+def _simplifies_to_zero(e: sp.Expr) -> Callable[[], bool]:
+    return lambda: bool(sp.simplify(e) == 0)
+
+
+def _solver(e: sp.Expr, C: sp.Symbol) -> Callable[[], list[sp.Expr]]:
+    return lambda: list(sp.solve(e, C))
 
 
 def _real_branch(e: sp.Expr, at: dict[sp.Symbol, sp.Expr]) -> sp.Expr:
@@ -457,7 +465,8 @@ def _method_constant(s: System, gamma: sp.Matrix, budget: float) -> _Candidates:
         if not zero:
             shown = ", ".join(sp.sstr(sp.nsimplify(x)) for x in v)
             how = "is not zero" if zero is False else "was not shown to vanish"
-            return _Candidates(None, f"Gamma(q) v {how} for v = ({shown}) in null(Gamma(q_d)): Gamma(q) is not phi(q) Gamma(q_d)")
+            what = "Gamma(q) is not phi(q) Gamma(q_d)" if gamma.shape[0] == 1 else "the null space of Gamma(q) is not constant"
+            return _Candidates(None, f"Gamma(q) v {how} for v = ({shown}) in null(Gamma(q_d)): {what}")
     zs = tuple(sp.expand(sum((c * x for c, x in zip(v, s.q, strict=True)), sp.S.Zero)) for v in basis)
     return _Candidates(zs, f"Gamma(q) v = 0 identically for the {len(basis)} vector(s) v spanning null(Gamma(q_d))")
 
@@ -554,11 +563,11 @@ def _first_integral(
     for sol in sols:
         e = (sol.lhs - sol.rhs).subs(f(qj), qi)
         consts = sorted((c for c in e.free_symbols if c.name.startswith("C") and c not in s.q and c not in s.params), key=str)
-        if len(consts) != 1 or e.has(sp.Function("f")):
+        if len(consts) != 1 or e.has(f):
             whys.append("the solution has no single integration constant")
             continue
         C = consts[0]
-        got = bounded(budget, lambda e=e, C=C: sp.solve(e, C))
+        got = bounded(budget, _solver(e, C))
         if not got.ok or not got.value:
             whys.append(f"solving for the constant: {got.why or 'no solution'}")
             continue
@@ -712,12 +721,18 @@ def _dependencies(grads: sp.Matrix, labels: Sequence[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _check_invariants(s: System, zs: Sequence[sp.Expr], gains: Sequence[str]) -> list[tuple[Check, ...]]:
-    """The ``pde`` and ``invariant_gradient`` checks of each candidate, in order."""
+def _check_invariants(
+    s: System, zs: Sequence[sp.Expr], gains: Sequence[str], budget: float
+) -> list[tuple[Check, ...]]:
+    """The ``pde`` and ``invariant_gradient`` checks of each candidate, in order.
+
+    ``budget`` is the time the checks may spend simplifying a residual that
+    still has free parameters in it.
+    """
     pos = s.spec.key_pos.get("invariants", Position(s.spec.path, 1, 1))
     invs = tuple(Invariant(z, g, expression_text(z), pos) for z, g in zip(zs, gains, strict=True))
     trial = dataclasses.replace(s, invariants=invs)
-    checks = [c for c in run_checks(trial) if c.id in ("pde", "invariant_gradient")]
+    checks = [c for c in run_checks(trial, symbolic_budget=budget) if c.id in ("pde", "invariant_gradient")]
     pde = [c for c in checks if c.id == "pde"]
     grad = [c for c in checks if c.id == "invariant_gradient"]
     if len(pde) != len(zs) or len(grad) != len(zs):
@@ -852,7 +867,7 @@ def derive_invariants(system: System, *, budget: float = DEFAULT_BUDGET) -> Inva
             continue
         zs = [_tidy(z, budget) for z in cand.exprs]
         texts = [expression_text(z) for z in zs]
-        checks = _check_invariants(s, zs, gains)
+        checks = _check_invariants(s, zs, gains, budget)
         failed = [c for cs in checks for c in cs if c.status is CheckStatus.FAIL]
         if failed:
             attempts.append(Attempt(method, False, f"{cand.detail}, but a model check failed: {failed[0].detail}"))
@@ -879,9 +894,9 @@ def derive_invariants(system: System, *, budget: float = DEFAULT_BUDGET) -> Inva
         attempts.append(Attempt(method, True, cand.detail))
         status = InvStatus.UNVERIFIED if undecided else InvStatus.FOUND
         reason = (
-            f"{m} invariant(s) by {method.title.split(',')[0]}; every pde and invariant_gradient check passes"
+            f"{m} invariant(s) by {method.heading.split(',')[0]}; every pde and invariant_gradient check passes"
             if not undecided
-            else f"{m} invariant(s) by {method.title.split(',')[0]}, but a check is undecided with free parameters"
+            else f"{m} invariant(s) by {method.heading.split(',')[0]}, but a check is undecided with free parameters"
         )
         return InvariantsResult(
             **base, gamma=gamma_text, method=method, status=status,  # type: ignore[arg-type]
@@ -891,11 +906,10 @@ def derive_invariants(system: System, *, budget: float = DEFAULT_BUDGET) -> Inva
     if best is not None:
         return dataclasses.replace(best, attempts=tuple(attempts), frobenius=frobenius(s, gamma, budget))
     fro = frobenius(s, gamma, budget)
-    attempts.append(Attempt(InvMethod.NONE, False, fro.detail))
     if fro.involutive is False:
         status, reason = InvStatus.NOT_INTEGRABLE, "no full set of invariants exists: " + fro.detail
     else:
-        status, reason = InvStatus.NOT_FOUND, "no closed form found; the characteristic system below is left to solve"
+        status, reason = InvStatus.NOT_FOUND, "the characteristic system below is left to solve"
     return InvariantsResult(
         **base, gamma=gamma_text, method=InvMethod.NONE, status=status,  # type: ignore[arg-type]
         attempts=tuple(attempts), invariants=(), rank_at_qd=None, dependencies=(),
@@ -1138,7 +1152,7 @@ def invariants_text(res: InvariantsResult) -> str:
         out.append(f"  [{', '.join(r)}]")
     for a in res.attempts:
         mark = "found" if a.succeeded else "no"
-        out.append(f"{a.method.title}: {mark}")
+        out.append(f"{a.method.heading}: {mark}")
         out.append(f"  {a.detail}")
     if res.invariants:
         out.append("invariants:")
@@ -1152,19 +1166,21 @@ def invariants_text(res: InvariantsResult) -> str:
         for d in res.dependencies:
             out.append(f"  {d}")
     if res.comparison is not None:
-        c = res.comparison
-        if c.same_functions is None:
+        cmp = res.comparison
+        if cmp.same_functions is None:
             out.append("the file's invariants: not compared (free parameters, or not evaluable near q_d)")
         else:
-            same = "functions of each other" if c.same_functions else "NOT functions of each other"
+            same = "functions of each other" if cmp.same_functions else "NOT functions of each other"
             out.append(
                 f"the file's invariants and these are {same}: rank of d(z_given, z_derived)/dq"
-                f" = {c.rank} at {c.points} seeded points near q_d"
+                f" = {cmp.rank} at {cmp.points} seeded points near q_d"
             )
     if res.frobenius is not None:
-        out.append(f"Frobenius: {res.frobenius.detail}")
+        out.append(f"{InvMethod.NONE.heading}:")
+        out.append(f"  Frobenius: {res.frobenius.detail}")
     if res.status in (InvStatus.NOT_FOUND, InvStatus.NOT_INTEGRABLE, InvStatus.DEPENDENT):
-        out.append("characteristic system (what is left to solve):")
+        left = "" if res.status is InvStatus.NOT_INTEGRABLE else " (what is left to solve)"
+        out.append(f"characteristic system{left}:")
         out.extend(f"  {line}" for line in res.characteristic)
     verdict = {
         InvStatus.FOUND: "found",

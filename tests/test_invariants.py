@@ -1,0 +1,383 @@
+"""Tests of ``idapbc invariants`` (idapbc_cli.invariants): the invariants of (6), derived.
+
+Every bundled design is stripped of its invariants, and the command must find
+invariants of the same function class.  They are compared as functions, not as
+strings: at 50 seeded points near q_d the Jacobian of (z_given, z_derived) must
+have rank m, computed here with sympy's diff and numpy's SVD.  ``idapbc check`` on
+the written file must give the same Finsler verdict as the original; with one gain
+the same k*·|grad z(q_d)|^2 (the bound scales with the parametrization of z), with
+several gains gradients at q_d that span the same space.  The expected method of
+each design comes from how systems/DERIVATIONS.md derived its invariant (linear
+from a constant Gamma, log terms by reduction to one coordinate, the cable robot's
+x and y^2 + z^2 by characteristics); the method-4 and Frobenius fixtures carry
+their hand derivation in their headers.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import os
+import random
+import stat
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+from typer.testing import CliRunner, Result
+
+from idapbc_cli.check import load_system, run_check
+from idapbc_cli.cli import app
+from idapbc_cli.errors import IdapbcError
+from idapbc_cli.invariants import (
+    _dependencies,
+    bounded,
+    fill_invariants,
+    function_class,
+    FunctionClass,
+)
+
+ROOT = Path(__file__).parent.parent
+SYSTEMS = sorted((ROOT / "systems").glob("*.yaml"))
+DATA = Path(__file__).parent / "data"
+HINT = "`idapbc invariants FILE -o NEW.yaml` can derive them from (6)"
+
+#: How systems/DERIVATIONS.md derived each design's invariants, as the issue's methods.
+EXPECTED_METHOD = {
+    "acrobot": "constant",  # z = q1 - mu q2 with constant M_d (the issue's example of method 1)
+    "ball_beam": "constant",  # Gamma proportional to the constant row [1, kap]
+    "inertia_wheel": "constant",  # constant M and M_d
+    "pendubot": "one-coordinate",  # Gamma depends on q2 alone: log(sec q2 + tan q2)
+    "cart_pole": "one-coordinate",  # Gamma depends on q1 alone
+    "vtol": "one-coordinate",  # v(q3) = M_d G_perp^T depends on q3 alone
+    "cable_robot": "characteristics",  # Gamma ~ (0, -z, y): x and y^2 + z^2
+}
+
+
+def invoke(*args: str | Path) -> Result:
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert "Traceback" not in result.output
+    return result
+
+
+def strip_invariants(text: str) -> str:
+    """The system file without its ``invariants`` block (the bundled files write it in flow style)."""
+    lines = text.splitlines(keepends=True)
+    out, skipping = [], False
+    for line in lines:
+        if line.startswith("invariants:"):
+            skipping = True
+            continue
+        if skipping and line.startswith("  - {expr"):
+            continue
+        skipping = False
+        out.append(line)
+    assert len(out) < len(lines)
+    return "".join(out)
+
+
+def independent_class(z: sp.Expr, q: tuple[sp.Symbol, ...]) -> str:
+    """Linear (zero Hessian), polynomial, or other: decided without the module under test."""
+    if all(sp.expand(sp.diff(z, a, b)) == 0 for a in q for b in q):
+        return "linear"
+    return "polynomial" if z.is_polynomial(*q) else "other"
+
+
+def gradients(exprs: list[sp.Expr], q: tuple[sp.Symbol, ...]) -> list[list[sp.Expr]]:
+    return [[sp.diff(z, x) for x in q] for z in exprs]
+
+
+def seeded_points(qd: list[float], count: int, seed: int = 13) -> list[list[float]]:
+    rng = random.Random(seed)
+    return [[x + rng.uniform(-0.25, 0.25) for x in qd] for _ in range(count)]
+
+
+def numeric_rank(A: np.ndarray) -> int:
+    sv = np.linalg.svd(A, compute_uv=False)
+    return int(np.sum(sv > 1e-9 * max(1.0, sv[0])))
+
+
+def grounded_invariants(path: Path) -> tuple[list[sp.Expr], tuple[sp.Symbol, ...], list[float], int]:
+    s = load_system(path)
+    zs = [inv.expr.xreplace(s.param_values) for inv in s.invariants]
+    qd = [float(sp.N(v.xreplace(s.param_values), 30)) for v in s.qd]
+    return zs, s.q, qd, s.m
+
+
+@pytest.fixture(scope="module")
+def derived(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, dict[str, object], str]]:
+    """Each bundled design stripped of its invariants, then completed by the command."""
+    out: dict[str, tuple[Path, dict[str, object], str]] = {}
+    tmp = tmp_path_factory.mktemp("derived")
+    for path in SYSTEMS:
+        stripped = tmp / f"{path.stem}_stripped.yaml"
+        stripped.write_text(strip_invariants(path.read_text()))
+        new = tmp / f"{path.stem}_new.yaml"
+        res = invoke("invariants", stripped, "-o", new, "--json")
+        assert res.exit_code == 0, res.stdout + res.stderr
+        out[path.stem] = (new, json.loads(res.stdout), stripped.read_text())
+    return out
+
+
+@pytest.mark.parametrize("path", SYSTEMS, ids=lambda p: p.stem)
+def test_each_design_gets_invariants_of_the_same_class_by_the_expected_method(
+    path: Path, derived: dict[str, tuple[Path, dict[str, object], str]]
+) -> None:
+    new, doc, _ = derived[path.stem]
+    assert doc["status"] == "found"
+    assert doc["method"] == EXPECTED_METHOD[path.stem]
+    given, q, _, m = grounded_invariants(path)
+    got, _, _, _ = grounded_invariants(new)
+    assert len(got) == m
+    assert sorted(independent_class(z, q) for z in got) == sorted(independent_class(z, q) for z in given)
+
+
+@pytest.mark.parametrize("path", SYSTEMS, ids=lambda p: p.stem)
+def test_derived_invariants_are_functions_of_the_given_ones(
+    path: Path, derived: dict[str, tuple[Path, dict[str, object], str]]
+) -> None:
+    new, _, _ = derived[path.stem]
+    given, q, qd, m = grounded_invariants(path)
+    got, _, _, _ = grounded_invariants(new)
+    both = sp.lambdify(q, gradients([*given, *got], q), modules="numpy")
+    for pt in seeded_points(qd, 50):
+        A = np.array(both(*pt), dtype=float)
+        assert numeric_rank(A[:m]) == m  # the given ones are independent here
+        assert numeric_rank(A[m:]) == m  # so are the derived ones
+        assert numeric_rank(A) == m  # and together they span no more: the same functions
+
+
+@pytest.mark.parametrize("path", SYSTEMS, ids=lambda p: p.stem)
+def test_check_on_the_written_file_gives_the_same_finsler_verdict_and_bound(
+    path: Path, derived: dict[str, tuple[Path, dict[str, object], str]]
+) -> None:
+    new, _, _ = derived[path.stem]
+    before, after = run_check(path), run_check(new)
+    assert before.finsler is not None and after.finsler is not None
+    assert after.finsler.feasible == before.finsler.feasible
+    given, q, qd, m = grounded_invariants(path)
+    got, _, _, _ = grounded_invariants(new)
+    at = dict(zip(q, [sp.nsimplify(x) for x in qd], strict=True))
+    g_old = np.array([[float(sp.N(e.xreplace(at), 30)) for e in r] for r in gradients(given, q)])
+    g_new = np.array([[float(sp.N(e.xreplace(at), 30)) for e in r] for r in gradients(got, q)])
+    if m == 1:
+        (k_old,) = before.bounds.values()
+        (k_new,) = after.bounds.values()
+        assert k_old.lower is not None and k_new.lower is not None
+        lhs = k_old.lower * float(g_old[0] @ g_old[0])
+        rhs = k_new.lower * float(g_new[0] @ g_new[0])
+        assert lhs == pytest.approx(rhs, rel=1e-9, abs=1e-12)
+    else:
+        assert numeric_rank(g_old) == numeric_rank(g_new) == m
+        assert numeric_rank(np.vstack([g_old, g_new])) == m
+
+
+@pytest.mark.parametrize("path", SYSTEMS, ids=lambda p: p.stem)
+def test_the_written_file_only_adds_the_invariants_lines(
+    path: Path, derived: dict[str, tuple[Path, dict[str, object], str]]
+) -> None:
+    new, doc, stripped = derived[path.stem]
+    ops = difflib.SequenceMatcher(None, stripped.splitlines(), new.read_text().splitlines()).get_opcodes()
+    changed = [op for op in ops if op[0] != "equal"]
+    assert [op[0] for op in changed] == ["insert"]
+    added = new.read_text().splitlines()[changed[0][3] : changed[0][4]]
+    assert added[0] == "invariants:"
+    invs = doc["invariants"]
+    assert isinstance(invs, list)
+    assert added[1:] == [f'  - {{expr: {json.dumps(i["expr"])}, gain: {i["gain"]}}}' for i in invs]
+    # right after the Md / Md_inv value, as in the documented key order
+    assert new.read_text().index("invariants:") > new.read_text().index("\nMd")
+
+
+def test_a_file_that_keeps_its_invariants_gets_only_those_lines_replaced(tmp_path: Path) -> None:
+    src = ROOT / "systems" / "pendubot.yaml"
+    new = tmp_path / "p.yaml"
+    res = invoke("invariants", src, "-o", new)
+    assert res.exit_code == 0, res.stdout
+    old_lines, new_lines = src.read_text().splitlines(), new.read_text().splitlines()
+    diff = [op for op in difflib.SequenceMatcher(None, old_lines, new_lines).get_opcodes() if op[0] != "equal"]
+    assert len(diff) == 1 and diff[0][0] == "replace"
+    assert old_lines[diff[0][1]].startswith("  - {expr")
+    assert new_lines[diff[0][3]].startswith("  - {expr")
+    assert "the file's invariants and these are functions of each other" in res.stdout
+
+
+def test_the_pendubot_invariant_has_the_papers_gradient() -> None:
+    # DERIVATIONS.md: grad z(0) = (1, c2 (c1 - c3)/(c3 (c1 - c2))) = (1, 5/9) for the paper's numbers,
+    # up to the scale of z; the tool's z has coefficient 1 on q1.
+    res = invoke("invariants", ROOT / "systems" / "pendubot.yaml", "--json")
+    doc = json.loads(res.stdout)
+    (inv,) = doc["invariants"]
+    assert inv["grad_at_qd"] == pytest.approx([1.0, 5 / 9], rel=1e-12)
+    assert inv["gain"] == "k"
+    assert [c["status"] for c in inv["checks"]] == ["pass", "pass"]
+    assert [c["id"] for c in inv["checks"]] == ["pde", "invariant_gradient"]
+
+
+def test_free_parameters_stay_symbols() -> None:
+    # VTOL (DERIVATIONS.md): z2 = q2 + (m22/m13) log(...), so with m22 free the derived
+    # invariant is linear in m22 and its q3-derivative is proportional to m22.
+    res = invoke("invariants", ROOT / "systems" / "vtol.yaml", "--set", "m22=null", "--json")
+    assert res.exit_code == 0, res.stdout
+    doc = json.loads(res.stdout)
+    texts = [i["expr"] for i in doc["invariants"]]
+    assert "m22" not in texts[0] and "m22" in texts[1]
+    assert doc["status"] == "found"
+
+
+def test_method_4_gives_exit_3_and_the_characteristic_system() -> None:
+    res = invoke("invariants", DATA / "no_closed_form.yaml", "--budget", "0.5")
+    assert res.exit_code == 3, res.stdout
+    lines = [line.strip() for line in res.stdout.splitlines()]
+    assert "dq1/ds = sin(q1*q2) + 2" in lines
+    assert "dq2/ds = 1" in lines
+    assert "i.e. dq1/dq2 = sin(q1*q2) + 2" in lines
+    assert lines[-1] == "result: no closed form found: the characteristic system below is left to solve"
+    doc = json.loads(invoke("invariants", DATA / "no_closed_form.yaml", "--budget", "0.5", "--json").stdout)
+    assert doc["status"] == "not-found" and doc["method"] == "none" and doc["invariants"] == []
+    assert doc["frobenius"]["involutive"] is True
+    assert [a["method"] for a in doc["attempts"]] == ["constant", "one-coordinate", "characteristics"]
+
+
+def test_method_4_is_not_written(tmp_path: Path) -> None:
+    out = tmp_path / "out.yaml"
+    res = invoke("invariants", DATA / "no_closed_form.yaml", "--budget", "0.5", "-o", out)
+    assert res.exit_code == 3
+    assert not out.exists()
+    assert f"{out} not written: the characteristic system below is left to solve" in res.stdout
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_distribution_that_is_not_involutive_fails() -> None:
+    # Header of tests/data/not_involutive.yaml: [X1, X2] = (0, 0, -2) is not in span(X1, X2) at 0.
+    res = invoke("invariants", DATA / "not_involutive.yaml", "--json", "--budget", "1")
+    assert res.exit_code == 1
+    doc = json.loads(res.stdout)
+    assert doc["status"] == "not-integrable"
+    assert doc["frobenius"]["involutive"] is False
+    assert doc["frobenius"]["rank"] == 3
+
+
+def test_check_without_invariants_points_at_the_command(tmp_path: Path) -> None:
+    f = tmp_path / "p.yaml"
+    f.write_text(strip_invariants((ROOT / "systems" / "pendubot.yaml").read_text()))
+    for cmd in ("check", "validate"):
+        res = invoke(cmd, f)
+        assert res.exit_code == 2
+        assert res.stderr.strip().splitlines() == [f"{f}:1:1: missing required key 'invariants'; {HINT}"]
+
+
+def test_invalid_input_is_a_located_error() -> None:
+    res = invoke("invariants", "nope.yaml")
+    assert res.exit_code == 2
+    assert res.stderr.strip() == "nope.yaml:1:1: cannot read file: No such file or directory"
+    res = invoke("invariants", DATA / "toy.yaml", "--budget", "0")
+    assert res.exit_code == 2
+    assert res.stderr.strip() == "--budget 0.0: expected a positive number of seconds"
+
+
+def test_output_onto_a_device_is_written_into_it_not_replaced() -> None:
+    res = invoke("invariants", DATA / "toy.yaml", "-o", "/dev/null")
+    assert res.exit_code == 0
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+
+
+def test_output_through_a_symlink_replaces_the_target(tmp_path: Path) -> None:
+    target = tmp_path / "real.yaml"
+    target.write_text("old\n")
+    target.chmod(0o640)
+    link = tmp_path / "link.yaml"
+    link.symlink_to(target)
+    res = invoke("invariants", DATA / "toy.yaml", "-o", link)
+    assert res.exit_code == 0, res.stdout
+    assert link.is_symlink()
+    assert "invariants:" in target.read_text()
+    assert stat.S_IMODE(target.stat().st_mode) == 0o640
+    assert sorted(os.listdir(tmp_path)) == ["link.yaml", "real.yaml"]
+
+
+def test_toy_invariant_matches_the_hand_derivation(tmp_path: Path) -> None:
+    # tests/data/toy.yaml: Gamma ~ [1, c] with c = 3 constant, so z = 3*q1 - q2 up to scale.
+    doc = json.loads(invoke("invariants", DATA / "toy.yaml", "--json").stdout)
+    assert doc["method"] == "constant"
+    (inv,) = doc["invariants"]
+    g = inv["grad_at_qd"]
+    assert g[0] * -1 == pytest.approx(3 * g[1])
+    assert inv["class"] == "linear"
+
+
+def test_fill_invariants_keeps_comments_and_block_style_entries() -> None:
+    text = (
+        "name: t  # a name\n"
+        "coordinates: [q1, q2]\n"
+        "Md: [[1, 0], [0, 1]]\n"
+        "invariants:\n"
+        "    - expr: q1\n"
+        "      gain: k\n"
+        "# a comment after the invariants\n"
+        "equilibrium: {q1: 0, q2: 0}\n"
+    )
+    new = fill_invariants(text, [("q1 + 2*q2", "k")])
+    assert new == (
+        "name: t  # a name\n"
+        "coordinates: [q1, q2]\n"
+        "Md: [[1, 0], [0, 1]]\n"
+        "invariants:\n"
+        '    - {expr: "q1 + 2*q2", gain: k}\n'
+        "# a comment after the invariants\n"
+        "equilibrium: {q1: 0, q2: 0}\n"
+    )
+
+
+def test_fill_invariants_refuses_a_flow_mapping_file() -> None:
+    with pytest.raises(IdapbcError, match="not a block mapping"):
+        fill_invariants("{name: t, Md: [[1]]}\n", [("q1", "k")])
+
+
+def test_function_classes() -> None:
+    x, y = sp.symbols("x y", real=True)
+    assert function_class(3 * x - y / 2, (x, y)) is FunctionClass.LINEAR
+    assert function_class(y**2 + x**2, (x, y)) is FunctionClass.POLYNOMIAL
+    assert function_class(x / (1 + y**2), (x, y)) is FunctionClass.RATIONAL
+    assert function_class(x + sp.log(sp.cos(y)), (x, y)) is FunctionClass.TRANSCENDENTAL
+
+
+def test_dependencies_name_the_relation() -> None:
+    grads = sp.Matrix([[1, 2, 0], [2, 4, 0]])
+    (rel,) = _dependencies(grads, ["z1", "z2"])
+    assert rel == "-2*grad z1 + 1*grad z2 = 0 at q_d"
+
+
+def test_budget_stops_a_step_that_swallows_the_timeout() -> None:
+    swallowed = []
+
+    def stubborn() -> str:
+        # Swallows the first three TimeoutErrors, as a broad `except Exception` in sympy
+        # would; a one-shot alarm would then never stop it (here it would give up at 20 s).
+        end = time.monotonic() + 20
+        while time.monotonic() < end:
+            try:
+                while time.monotonic() < end:
+                    pass
+            except Exception:  # noqa: BLE001
+                swallowed.append(1)
+                if len(swallowed) > 3:
+                    raise
+        return "ran to the end"
+
+    res = bounded(0.1, stubborn)
+    assert not res.ok and res.value is None
+    assert res.why == "no answer within 0.1 s"
+    assert len(swallowed) >= 3
+
+
+def test_budget_reports_what_sympy_raised() -> None:
+    def fails() -> None:
+        raise NotImplementedError("cannot solve")
+
+    res = bounded(1.0, fails)
+    assert not res.ok
+    assert res.why == "sympy gave up (NotImplementedError: cannot solve)"
