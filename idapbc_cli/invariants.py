@@ -756,13 +756,17 @@ def _roundtrip_ok(s: System, z: sp.Expr, text: str) -> str | None:
     return None
 
 
-def gain_names_for(s: System, m: int) -> tuple[str, ...]:
-    """One gain name per invariant: the file's own names when it has m, else k or k1..km."""
+def gain_names_for(s: System, m: int, given: Sequence[str] = ()) -> tuple[str, ...]:
+    """One gain name per invariant: the file's own when it has m of them, else k or k1..km.
+
+    The file's own names are those of its invariants, else those of its
+    ``gains`` key (``given``), so that the written file's ``gains`` still match.
+    """
     own = list(dict.fromkeys(inv.gain for inv in s.invariants))
     if len(own) == m and len(s.invariants) == m:
         return tuple(own)
-    if s.spec.gains is not None and len(s.spec.gains) == m:
-        return tuple(name for name, _, _ in s.spec.gains)
+    if len(given) == m:
+        return tuple(given)
     taken = {str(x) for x in s.q} | {str(p) for p in s.params} | {f"p{i + 1}" for i in range(s.n)}
     base = ["k"] if m == 1 else [f"k{i + 1}" for i in range(m)]
     out = []
@@ -815,7 +819,9 @@ def compare_with_given(s: System, zs: Sequence[sp.Expr], points: int = 50) -> Co
 # ---------------------------------------------------------------------------
 
 
-def derive_invariants(system: System, *, budget: float = DEFAULT_BUDGET) -> InvariantsResult:
+def derive_invariants(
+    system: System, *, budget: float = DEFAULT_BUDGET, gain_names: Sequence[str] = ()
+) -> InvariantsResult:
     """Derive m functionally independent invariants of (6) for a built system.
 
     Parameters
@@ -824,6 +830,9 @@ def derive_invariants(system: System, *, budget: float = DEFAULT_BUDGET) -> Inva
         The system (its own ``invariants``, if any, are only compared with).
     budget
         Seconds allowed to each symbolic step.
+    gain_names
+        The names of the file's ``gains`` key, used for the invariants when
+        there are m of them (see :func:`gain_names_for`).
 
     Returns
     -------
@@ -851,7 +860,7 @@ def derive_invariants(system: System, *, budget: float = DEFAULT_BUDGET) -> Inva
             frobenius=None, comparison=None,
             reason="Gamma = G_perp M_d M^-1 is not defined at q_d; run `idapbc validate`",
         )
-    gains = gain_names_for(s, m)
+    gains = gain_names_for(s, m, gain_names)
     attempts: list[Attempt] = []
     methods: list[tuple[InvMethod, Callable[[System, sp.Matrix, float], _Candidates]]] = [
         (InvMethod.CONSTANT, _method_constant),
@@ -917,8 +926,13 @@ def derive_invariants(system: System, *, budget: float = DEFAULT_BUDGET) -> Inva
     )
 
 
-def load_for_invariants(path: str | Path, overrides: dict[str, str] | None = None) -> System:
-    """Read a system file that may lack ``invariants`` (its ``gains`` are ignored).
+def load_for_invariants(
+    path: str | Path, overrides: dict[str, str] | None = None
+) -> tuple[System, tuple[str, ...]]:
+    """Read a system file that may lack ``invariants``.
+
+    Returns the system built without the file's ``gains`` (their names need
+    not match any invariant yet) and the names of those gains.
 
     Raises
     ------
@@ -926,8 +940,8 @@ def load_for_invariants(path: str | Path, overrides: dict[str, str] | None = Non
         For invalid input, located by line and column.
     """
     spec = load_spec(path, partial=True, require_invariants=False)
-    spec = dataclasses.replace(spec, gains=None)
-    return build_system(spec, overrides or {})
+    names = tuple(name for name, _, _ in spec.gains or ())
+    return build_system(dataclasses.replace(spec, gains=None), overrides or {}), names
 
 
 def run_invariants(
@@ -964,8 +978,8 @@ def run_invariants(
     """
     if not budget > 0 or not math.isfinite(budget):
         raise UsageError(f"--budget {budget}: expected a positive number of seconds")
-    system = load_for_invariants(path, overrides)
-    res = derive_invariants(system, budget=budget)
+    system, gain_names = load_for_invariants(path, overrides)
+    res = derive_invariants(system, budget=budget, gain_names=gain_names)
     if output is None:
         return res
     if res.status is not InvStatus.FOUND:

@@ -381,3 +381,15 @@ def test_budget_reports_what_sympy_raised() -> None:
     res = bounded(1.0, fails)
     assert not res.ok
     assert res.why == "sympy gave up (NotImplementedError: cannot solve)"
+
+
+def test_the_files_gain_names_are_kept(tmp_path: Path) -> None:
+    text = strip_invariants((DATA / "toy.yaml").read_text()).replace("gains: {k: 5}", "gains: {ka: 5}")
+    src = tmp_path / "toy.yaml"
+    src.write_text(text)
+    out = tmp_path / "new.yaml"
+    assert invoke("invariants", src, "-o", out).exit_code == 0
+    assert 'gain: ka}' in out.read_text()
+    res = invoke("check", out, "--json")
+    assert res.exit_code in (0, 1), res.stderr
+    assert json.loads(res.stdout)["given_gains"] == {"ka": 5.0}
