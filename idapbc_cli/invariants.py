@@ -398,14 +398,6 @@ def _real_at_qd(e: sp.Expr, at: dict[sp.Symbol, sp.Expr]) -> bool:
     return defect(v) is None
 
 
-def _tidy(e: sp.Expr, budget: float) -> sp.Expr:
-    """A shorter equivalent form when one is found quickly (else ``e``)."""
-    res = bounded(min(budget, 2.0), lambda: sp.simplify(e))
-    if res.ok and sp.count_ops(res.value) < sp.count_ops(e) and not res.value.has(sp.I):
-        return res.value  # type: ignore[no-any-return]
-    return e
-
-
 # ---------------------------------------------------------------------------
 # Gamma
 # ---------------------------------------------------------------------------
@@ -874,7 +866,7 @@ def derive_invariants(
         if cand.exprs is None:
             attempts.append(Attempt(method, False, cand.detail))
             continue
-        zs = [_tidy(z, budget) for z in cand.exprs]
+        zs = list(cand.exprs)  # as derived: sympy's simplify took half the time and shortened none
         texts = [expression_text(z) for z in zs]
         checks = _check_invariants(s, zs, gains, budget)
         failed = [c for cs in checks for c in cs if c.status is CheckStatus.FAIL]

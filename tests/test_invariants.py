@@ -32,11 +32,11 @@ from idapbc_cli.check import load_system, run_check
 from idapbc_cli.cli import app
 from idapbc_cli.errors import IdapbcError
 from idapbc_cli.invariants import (
+    FunctionClass,
     _dependencies,
     bounded,
     fill_invariants,
     function_class,
-    FunctionClass,
 )
 
 ROOT = Path(__file__).parent.parent
@@ -228,6 +228,13 @@ def test_free_parameters_stay_symbols() -> None:
     assert doc["status"] == "found"
 
 
+# The time budget interrupts sympy with SIGALRM; when the signal lands inside a garbage
+# collector callback (hypothesis installs one) Python reports the exception as unraisable
+# and the budget's repeating timer raises it again 50 ms later, as designed.
+UNRAISABLE = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+
+
+@UNRAISABLE
 def test_method_4_gives_exit_3_and_the_characteristic_system() -> None:
     res = invoke("invariants", DATA / "no_closed_form.yaml", "--budget", "0.5")
     assert res.exit_code == 3, res.stdout
@@ -242,6 +249,7 @@ def test_method_4_gives_exit_3_and_the_characteristic_system() -> None:
     assert [a["method"] for a in doc["attempts"]] == ["constant", "one-coordinate", "characteristics"]
 
 
+@UNRAISABLE
 def test_method_4_is_not_written(tmp_path: Path) -> None:
     out = tmp_path / "out.yaml"
     res = invoke("invariants", DATA / "no_closed_form.yaml", "--budget", "0.5", "-o", out)
@@ -251,6 +259,7 @@ def test_method_4_is_not_written(tmp_path: Path) -> None:
     assert os.listdir(tmp_path) == []
 
 
+@UNRAISABLE
 def test_a_distribution_that_is_not_involutive_fails() -> None:
     # Header of tests/data/not_involutive.yaml: [X1, X2] = (0, 0, -2) is not in span(X1, X2) at 0.
     res = invoke("invariants", DATA / "not_involutive.yaml", "--json", "--budget", "1")
@@ -351,6 +360,7 @@ def test_dependencies_name_the_relation() -> None:
     assert rel == "-2*grad z1 + 1*grad z2 = 0 at q_d"
 
 
+@UNRAISABLE
 def test_budget_stops_a_step_that_swallows_the_timeout() -> None:
     swallowed = []
 
