@@ -50,7 +50,7 @@ import sympy as sp
 from sympy.printing.str import StrPrinter
 
 from . import expr as expr_mod
-from .errors import ExpressionError, IdapbcError, Position, UsageError
+from .errors import ExpressionError, IdapbcError, Position, Problem, SpecError, UsageError
 from .exact import defect, fmt_num
 from .model import (
     Check,
@@ -237,6 +237,10 @@ class Bounded:
     why: str
 
 
+#: Non-empty while a :func:`bounded` step runs (nested steps run under its timer).
+_ACTIVE: list[bool] = []
+
+
 def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
     """Run ``fn()`` for at most ``seconds`` (main thread), never letting it hang.
 
@@ -248,6 +252,15 @@ def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
     """
     if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
         return Bounded(None, False, "not run: no time budget can be enforced off the main thread")
+    if _ACTIVE:
+        # Nested inside another bounded step: that step's timer keeps running and applies,
+        # so its TimeoutError goes up to it; other failures are this step's answer.
+        try:
+            return Bounded(fn(), True, "")
+        except TimeoutError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - as below
+            return Bounded(None, False, f"sympy gave up ({type(exc).__name__})")
     armed = [True]
 
     def _raise(signum: int, frame: object) -> None:
@@ -264,6 +277,7 @@ def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
                 continue
 
     old = signal.signal(signal.SIGALRM, _raise)
+    _ACTIVE.append(True)
     try:
         try:
             try:
@@ -271,6 +285,7 @@ def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
                 value = fn()
             finally:
                 _disarm()
+                _ACTIVE.pop()
         except TimeoutError:
             return Bounded(None, False, f"no answer within {seconds:g} s")
         except RecursionError:
@@ -362,6 +377,12 @@ def vanishes(s: System, exprs: Sequence[sp.Expr], scale: Sequence[sp.Expr], budg
     return got.worst <= ZERO_TOL
 
 
+def _quick(fn: Callable[[sp.Expr], sp.Expr], e: sp.Expr, seconds: float = 2.0) -> sp.Expr:
+    """``fn(e)`` (a cancel, an expansion) within ``seconds``, else ``e`` unchanged."""
+    res = bounded(seconds, lambda: fn(e))
+    return res.value if res.ok else e  # type: ignore[no-any-return]
+
+
 def _simplifies_to_zero(e: sp.Expr) -> Callable[[], bool]:
     return lambda: bool(sp.simplify(e) == 0)
 
@@ -414,7 +435,7 @@ def gamma_matrix(s: System) -> sp.Matrix:
     assert s.G_perp is not None
     Md_part = s.Md if s.Md is not None else s.Md_inv.adjugate()  # type: ignore[union-attr]
     left = s.G_perp * Md_part * s.M.adjugate()
-    return left.xreplace(s.param_values).applyfunc(sp.expand)
+    return left.xreplace(s.param_values).applyfunc(lambda e: _quick(sp.expand, e))
 
 
 def characteristic_system(s: System, gamma: sp.Matrix) -> tuple[str, ...]:
@@ -424,9 +445,9 @@ def characteristic_system(s: System, gamma: sp.Matrix) -> tuple[str, ...]:
     for r in range(rows):
         var = "s" if rows == 1 else f"s{r + 1}"
         for x, g in zip(s.q, gamma.row(r), strict=True):
-            lines.append(f"d{x}/d{var} = {sp.sstr(sp.factor_terms(g))}")
+            lines.append(f"d{x}/d{var} = {sp.sstr(_quick(sp.factor_terms, g))}")
     if rows == 1 and s.n == 2 and gamma[0, 1] != 0:
-        ratio = sp.factor_terms(sp.cancel(gamma[0, 0] / gamma[0, 1]))
+        ratio = _quick(lambda e: sp.factor_terms(sp.cancel(e)), gamma[0, 0] / gamma[0, 1])
         lines.append(f"i.e. d{s.q[0]}/d{s.q[1]} = {sp.sstr(ratio)}")
     return tuple(lines)
 
@@ -505,7 +526,7 @@ def _method_one_coordinate(s: System, gamma: sp.Matrix, budget: float) -> _Candi
         cs: dict[tuple[int, int], sp.Expr] = {}
         for a, p in enumerate(P):
             for b, f in enumerate(F):
-                c = sp.cancel(C[a, b])
+                c = _quick(sp.cancel, C[a, b])
                 only = _depends_only_on(s, c, {s.q[p]}, budget)
                 if not only:
                     ok = False
@@ -516,7 +537,7 @@ def _method_one_coordinate(s: System, gamma: sp.Matrix, budget: float) -> _Candi
                     )
                     break
                 fix = {x: at[x] for x in s.q if x != s.q[p]}
-                cs[(a, b)] = sp.cancel(c.xreplace(fix))
+                cs[(a, b)] = _quick(sp.cancel, c.xreplace(fix))
             if not ok:
                 break
         if not ok:
@@ -591,14 +612,14 @@ def _method_characteristics(s: System, gamma: sp.Matrix, budget: float) -> _Cand
             break
         if row[j].xreplace(at) == 0:
             continue
-        ratio = sp.cancel(row[i] / row[j])
+        ratio = _quick(sp.cancel, row[i] / row[j])
         keep = {s.q[i], s.q[j], *zero_coords}
         only = _depends_only_on(s, ratio, keep, budget)
         if not only:
             reasons.append(f"d{s.q[i]}/d{s.q[j]} = Gamma_{i + 1}/Gamma_{j + 1} depends on more than {s.q[i]}, {s.q[j]}")
             continue
         fix = {x: at[x] for x in s.q if x not in keep}
-        F, why = _first_integral(s, i, j, sp.cancel(ratio.xreplace(fix)), at, budget)
+        F, why = _first_integral(s, i, j, _quick(sp.cancel, ratio.xreplace(fix)), at, budget)
         if F is None:
             reasons.append(why)
             continue
@@ -620,6 +641,9 @@ def frobenius(s: System, gamma: sp.Matrix, budget: float) -> Frobenius:
     invariants exist.
     """
     k, n = gamma.shape
+    r0 = _numeric_rank(gamma.xreplace(_grounded_qd(s))) if not _free(s, list(gamma)) else k
+    if r0 is not None and r0 < k:
+        return Frobenius(None, r0, f"Gamma(q_d) has rank {r0} < n - m = {k}: (6) is singular at q_d (run `idapbc validate`)")
     if k == 1:
         return Frobenius(True, 1, "one vector field (n - m = 1) is always integrable: n - 1 = m independent invariants exist near q_d")
     fields = [sp.Matrix(gamma.row(r)).T for r in range(k)]
@@ -811,6 +835,30 @@ def compare_with_given(s: System, zs: Sequence[sp.Expr], points: int = 50) -> Co
 # ---------------------------------------------------------------------------
 
 
+def _check_dimensions(s: System) -> None:
+    """Raise a located error when M, M_d, G or G_perp do not fit n coordinates."""
+    n, m = s.n, s.m
+    top = Position(s.spec.path, 1, 1)
+    problems: list[Problem] = []
+
+    def bad(key: str, message: str) -> None:
+        problems.append(Problem(message, s.spec.key_pos.get(key, top)))
+
+    Md_key, Md_any = ("Md", s.Md) if s.Md is not None else ("Md_inv", s.Md_inv)
+    if s.M.shape != (n, n):
+        bad("M", f"M is {s.M.shape[0]}x{s.M.shape[1]}, expected {n}x{n}")
+    if Md_any is not None and Md_any.shape != (n, n):
+        bad(Md_key, f"{Md_key} is {Md_any.shape[0]}x{Md_any.shape[1]}, expected {n}x{n}")
+    if s.G.shape[0] != n:
+        bad("G", f"G has {s.G.shape[0]} rows, expected {n} (one per coordinate)")
+    elif not 1 <= m < n:
+        bad("G", f"G has {m} columns, expected 1 to {n - 1}: with m = n there is nothing to solve")
+    elif s.G_perp is not None and s.G_perp.shape != (n - m, n):
+        bad("G_perp", f"G_perp is {s.G_perp.shape[0]}x{s.G_perp.shape[1]}, expected {n - m}x{n}")
+    if problems:
+        raise SpecError(problems)
+
+
 def derive_invariants(
     system: System, *, budget: float = DEFAULT_BUDGET, gain_names: Sequence[str] = ()
 ) -> InvariantsResult:
@@ -833,15 +881,14 @@ def derive_invariants(
         the rank of their gradients at q_d; with method 4 the Frobenius report
         and the characteristic system.
     """
+    _check_dimensions(system)
     s = with_annihilator(system)
     n, m = s.n, s.m
     base = dict(path=s.spec.path, system=s.name, n=n, m=m)
-    if s.G_perp is None or s.G.shape[0] != n or not 1 <= m < n or s.M.shape != (n, n):
-        raise UsageError(f"{s.spec.path}: the dimensions of M, G and G_perp do not match n = {n}; run `idapbc validate`")
     gamma = gamma_matrix(s)
-    if gamma.shape != (n - m, n):
-        raise UsageError(f"{s.spec.path}: G_perp is {s.G_perp.shape[0]}x{s.G_perp.shape[1]}, expected {n - m}x{n}")
-    gamma_text = tuple(tuple(sp.sstr(sp.factor_terms(e)) for e in gamma.row(r)) for r in range(gamma.shape[0]))
+    gamma_text = tuple(
+        tuple(sp.sstr(_quick(sp.factor_terms, e)) for e in gamma.row(r)) for r in range(gamma.shape[0])
+    )
     at = _grounded_qd(s)
     bad = [e for e in gamma.xreplace(at) if defect(e) is not None]
     char = characteristic_system(s, gamma)
@@ -1054,8 +1101,11 @@ def fill_invariants(text: str, entries: Sequence[tuple[str, str]], path: str = "
     new = "".join(lines[:start] + _block(entries, indent) + lines[stop:])
 
     rt = YAML(typ="rt")
-    before = rt.load(text)
-    after_doc = rt.load(new)
+    try:
+        before = rt.load(text)
+        after_doc = rt.load(new)
+    except Exception as exc:  # noqa: BLE001 - ruamel's errors have no common base worth naming
+        raise IdapbcError(f"{path}: the completed file could not be read back with ruamel.yaml: {exc}") from None
     expected = json.loads(json.dumps(before, default=str))
     expected["invariants"] = [{"expr": t, "gain": g} for t, g in entries]
     got = json.loads(json.dumps(after_doc, default=str))

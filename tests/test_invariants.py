@@ -403,3 +403,26 @@ def test_the_files_gain_names_are_kept(tmp_path: Path) -> None:
     res = invoke("check", out, "--json")
     assert res.exit_code in (0, 1), res.stderr
     assert json.loads(res.stdout)["given_gains"] == {"ka": 5.0}
+
+
+def test_a_g_perp_of_the_wrong_shape_is_a_located_error(tmp_path: Path) -> None:
+    text = (DATA / "toy.yaml").read_text().replace("G: [[1], [0]]\n", "G: [[1], [0]]\nG_perp: [[0, 1, 0]]\n")
+    line = text.splitlines().index("G_perp: [[0, 1, 0]]") + 1
+    f = tmp_path / "t.yaml"
+    f.write_text(text)
+    res = invoke("invariants", f)
+    assert res.exit_code == 2
+    assert res.stderr.strip() == f"{f}:{line}:1: G_perp is 1x3, expected 1x2"
+
+
+def test_nested_budgets_run_under_the_outer_timer() -> None:
+    inner = bounded(0.05, lambda: bounded(10.0, lambda: sum(range(1000))))
+    assert inner.ok and inner.value.ok and inner.value.value == sum(range(1000))
+
+    def spins() -> None:
+        while True:
+            pass
+
+    # The outer 0.2 s budget stops an inner step that was given 100 s.
+    outer = bounded(0.2, lambda: bounded(100.0, spins))
+    assert not outer.ok and outer.why == "no answer within 0.2 s"
