@@ -556,7 +556,7 @@ def _method_one_coordinate(s: System, gamma: sp.Matrix, budget: float) -> _Candi
                 break
             zs.append(sp.expand(z))
         if ok:
-            what = f"Gamma_i/Gamma_j depends on q_j = {label} alone" if k == 1 else f"null(Gamma) is spanned by vectors whose pivot entries depend on {label} alone"
+            what = f"Gamma_i/Gamma_j depends on q_j = {label} alone" if k == 1 else f"null(Gamma) is spanned by e_f + sum_p c_pf e_p, each c_pf depending on its pivot q_p alone (pivots {label})"
             return _Candidates(tuple(zs), what)
     return _Candidates(None, "; ".join(dict.fromkeys(reasons)) or "no pivot coordinate with Gamma_j(q_d) != 0")
 

@@ -31,6 +31,7 @@ from typer.testing import CliRunner, Result
 from idapbc_cli.check import load_system, run_check
 from idapbc_cli.cli import app
 from idapbc_cli.errors import IdapbcError
+from idapbc_cli.expr import parse_expression
 from idapbc_cli.invariants import (
     FunctionClass,
     _dependencies,
@@ -426,3 +427,16 @@ def test_nested_budgets_run_under_the_outer_timer() -> None:
     # The outer 0.2 s budget stops an inner step that was given 100 s.
     outer = bounded(0.2, lambda: bounded(100.0, spins))
     assert not outer.ok and outer.why == "no answer within 0.2 s"
+
+
+def test_method_2_with_two_pivot_coordinates() -> None:
+    # tests/data/two_pivots.yaml: z = q3 + cos(q1)/2 - q2^2/4, grad z = (-sin(q1)/2, -q2/2, 1).
+    doc = json.loads(invoke("invariants", DATA / "two_pivots.yaml", "--json").stdout)
+    assert doc["status"] == "found" and doc["method"] == "one-coordinate"
+    q = sp.symbols("q1 q2 q3", real=True)
+    (inv,) = doc["invariants"]
+    z = parse_expression(inv["expr"], {str(x): x for x in q})
+    hand = [-sp.sin(q[0]) / 2, -q[1] / 2, sp.S.One]
+    both = sp.lambdify(q, [[sp.diff(z, x) for x in q], hand], modules="numpy")
+    for pt in seeded_points([0.0, 0.0, 0.0], 50):
+        assert numeric_rank(np.array(both(*pt), dtype=float)) == 1
