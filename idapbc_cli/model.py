@@ -839,7 +839,8 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
             add("invariant_gradient", CheckStatus.FAIL, f"{label}: {bad}")
             continue
         gq = [sign_of(v) for v in s.ground(grad)]
-        if any(v is None for v in gq):
+        # One entry known to be nonzero settles it, whatever free parameters the others hold.
+        if any(v is None for v in gq) and not any(v for v in gq):
             add("invariant_gradient", CheckStatus.UNDECIDED, f"{label}: grad z at q_d depends on free parameters")
         elif all(v == 0 for v in gq):
             add("invariant_gradient", CheckStatus.FAIL, f"{label}: grad z is zero at q_d, so its term adds nothing to (8)")

@@ -440,3 +440,18 @@ def test_method_2_with_two_pivot_coordinates() -> None:
     both = sp.lambdify(q, [[sp.diff(z, x) for x in q], hand], modules="numpy")
     for pt in seeded_points([0.0, 0.0, 0.0], 50):
         assert numeric_rank(np.array(both(*pt), dtype=float)) == 1
+
+
+def test_the_pendubot_invariant_follows_a_free_c3() -> None:
+    # DERIVATIONS.md: grad z(0) = (1, c2 (c1 - c3)/(c3 (c1 - c2))); with c1 = 4, c2 = 1 the
+    # second entry is (4 - c3)/(3 c3).  The first entry, 1, shows grad z(q_d) != 0 whatever c3 is.
+    res = invoke("invariants", ROOT / "systems" / "pendubot.yaml", "--set", "c3=null", "--json")
+    assert res.exit_code == 0, res.stdout
+    doc = json.loads(res.stdout)
+    (inv,) = doc["invariants"]
+    c3 = sp.Symbol("c3", real=True)
+    assert "c3" in inv["expr"]
+    first, second = inv["grad_at_qd"]
+    assert first == 1.0
+    assert sp.simplify(parse_expression(second, {"c3": c3}) - (4 - c3) / (3 * c3)) == 0
+    assert [c["status"] for c in inv["checks"]] == ["pass", "pass"]
