@@ -28,7 +28,7 @@ import pytest
 import sympy as sp
 from typer.testing import CliRunner, Result
 
-from idapbc_cli.check import load_system, run_check
+from idapbc_cli.check import CheckOptions, load_system, run_check
 from idapbc_cli.cli import app
 from idapbc_cli.errors import IdapbcError
 from idapbc_cli.expr import parse_expression
@@ -455,3 +455,13 @@ def test_the_pendubot_invariant_follows_a_free_c3() -> None:
     assert first == 1.0
     assert sp.simplify(parse_expression(second, {"c3": c3}) - (4 - c3) / (3 * c3)) == 0
     assert [c["status"] for c in inv["checks"]] == ["pass", "pass"]
+
+
+def test_an_invariant_written_with_a_free_parameter_follows_its_value(tmp_path: Path) -> None:
+    src = ROOT / "systems" / "pendubot.yaml"
+    out = tmp_path / "p.yaml"
+    assert invoke("invariants", src, "--set", "c3=null", "-o", out).exit_code == 0
+    for c3 in ("3/2", "9/5"):  # the file's value, and another one with c2 < c3 < sqrt(c1 c2)
+        opts = CheckOptions(set={"c3": c3})
+        before, after = run_check(src, opts), run_check(out, opts)
+        assert after.bounds["k"].exact == before.bounds["k"].exact is not None
