@@ -1207,15 +1207,16 @@ def invariants_text(res: InvariantsResult) -> str:
     for r in res.gamma:
         out.append(f"  [{', '.join(r)}]")
     for a in res.attempts:
-        mark = "found" if a.succeeded else "no"
+        mark = "found" if a.succeeded else "not found"
         out.append(f"{a.method.heading}: {mark}")
         out.append(f"  {a.detail}")
     if res.invariants:
         out.append("invariants:")
         for i, inv in enumerate(res.invariants, start=1):
             out.append(f"  z{i} (gain {inv.gain}, {inv.function_class.value}) = {inv.text}")
+            label = f"invariant {i} ({inv.gain}: {inv.text})"  # the model checks' own label
             for c in inv.checks:
-                out.append(f"    {c.id}: {c.status.value}: {c.detail}")
+                out.append(f"    {c.id}: {c.status.value}: {c.detail.replace(label, f'z{i}')}")
         if res.rank_at_qd is not None:
             ok = "functionally independent" if res.rank_at_qd == res.m else "NOT independent"
             out.append(f"rank of the gradients at q_d: {res.rank_at_qd} (m = {res.m}): {ok}")
