@@ -248,7 +248,20 @@ def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
     fires, so that a ``TimeoutError`` swallowed by a broad ``except`` inside
     sympy is raised again.  Any exception of ``fn`` is an answer too ("sympy
     could not": ``NotImplementedError`` and the like), reported in ``why``.
-    Off the main thread nothing is run (no budget could be enforced).
+    Off the main thread nothing is run (no budget could be enforced).  Inside
+    another bounded step the outer step's timer applies.
+
+    Parameters
+    ----------
+    seconds
+        The budget.
+    fn
+        The step, without arguments.
+
+    Returns
+    -------
+    Bounded
+        ``ok`` with ``value`` when ``fn`` returned in time, else ``why`` not.
     """
     if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
         return Bounded(None, False, "not run: no time budget can be enforced off the main thread")
@@ -361,6 +374,22 @@ def vanishes(s: System, exprs: Sequence[sp.Expr], scale: Sequence[sp.Expr], budg
     Without free parameters: 30-digit values at seeded points within 0.3 of
     q_d, like the ``pde`` check (the checks confirm every result anyway).  With
     free parameters: ``simplify`` under the time budget; None when undecided.
+
+    Parameters
+    ----------
+    s
+        The system (for q_d and the parameter values).
+    exprs
+        Expressions in the coordinates, parameters substituted.
+    scale
+        Entries whose norm sets the scale of the residual.
+    budget
+        Seconds per ``simplify`` when free parameters remain.
+
+    Returns
+    -------
+    bool or None
+        True when they vanish, False when they do not, None when undecided.
     """
     exprs = [sp.expand(e) for e in exprs]
     if all(e == 0 for e in exprs):
@@ -639,6 +668,20 @@ def frobenius(s: System, gamma: sp.Matrix, budget: float) -> Frobenius:
     rows and their Lie brackets are evaluated at q_d and at seeded points
     near it (30 digits); a rank above n - m anywhere there means fewer than m
     invariants exist.
+
+    Parameters
+    ----------
+    s
+        The system.
+    gamma
+        ``Gamma(q)`` from :func:`gamma_matrix`.
+    budget
+        Seconds for the symbolic rank when free parameters remain.
+
+    Returns
+    -------
+    Frobenius
+        ``involutive`` True, False, or None when undecided.
     """
     k, n = gamma.shape
     r0 = _numeric_rank(gamma.xreplace(_grounded_qd(s))) if not _free(s, list(gamma)) else k
@@ -795,7 +838,23 @@ def gain_names_for(s: System, m: int, given: Sequence[str] = ()) -> tuple[str, .
 
 
 def compare_with_given(s: System, zs: Sequence[sp.Expr], points: int = 50) -> Comparison | None:
-    """Rank of d(z_given, z_derived)/dq at seeded points near q_d: m means the same functions."""
+    """Rank of d(z_given, z_derived)/dq at seeded points near q_d: m means the same functions.
+
+    Parameters
+    ----------
+    s
+        The system; its own invariants are the given ones.
+    zs
+        The derived invariants.
+    points
+        How many points (within 0.3 of q_d, 30 digits) must be evaluable.
+
+    Returns
+    -------
+    Comparison or None
+        None when the file has no invariants; ``same_functions`` None when
+        free parameters remain or no point could be evaluated.
+    """
     if not s.invariants:
         return None
     given = [inv.expr.xreplace(s.param_values) for inv in s.invariants]
@@ -1069,6 +1128,20 @@ def fill_invariants(text: str, entries: Sequence[tuple[str, str]], path: str = "
     silently changed file.  (A full ruamel.yaml dump is not used because it
     reflows compact nested sequences such as ``- - 0``.)
 
+    Parameters
+    ----------
+    text
+        The system file's text.
+    entries
+        ``(expression text, gain name)`` per invariant.
+    path
+        The file name used in errors.
+
+    Returns
+    -------
+    str
+        The completed file's text.
+
     Raises
     ------
     IdapbcError
@@ -1119,7 +1192,14 @@ def write_atomic(path: Path, text: str) -> None:
 
     A target that exists and is not a regular file (``/dev/stdout``, a FIFO)
     is written into directly; a symbolic link is followed, so the file it
-    points at is replaced.
+    points at is replaced.  An existing file keeps its permission bits.
+
+    Parameters
+    ----------
+    path
+        The target.
+    text
+        The complete new content.
 
     Raises
     ------
