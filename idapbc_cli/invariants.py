@@ -335,7 +335,25 @@ def _num_or_text(e: sp.Expr) -> float | str:
 
 
 def function_class(e: sp.Expr, q: Sequence[sp.Symbol]) -> FunctionClass:
-    """Linear, polynomial, rational or transcendental in the coordinates ``q``."""
+    """Linear, polynomial, rational or transcendental in the coordinates ``q``.
+
+    Parameters
+    ----------
+    e
+        A function of the coordinates (parameters may remain as symbols).
+    q
+        The coordinates.
+
+    Returns
+    -------
+    FunctionClass
+        The class; transcendental when it cannot be decided within 2 s.
+    """
+    res = bounded(2.0, lambda: _function_class(e, q))
+    return res.value if res.ok else FunctionClass.TRANSCENDENTAL  # type: ignore[no-any-return]
+
+
+def _function_class(e: sp.Expr, q: Sequence[sp.Symbol]) -> FunctionClass:
     e = sp.expand(e)
     try:
         poly = sp.Poly(e, *q)
@@ -410,6 +428,15 @@ def _quick(fn: Callable[[sp.Expr], sp.Expr], e: sp.Expr, seconds: float = 2.0) -
     """``fn(e)`` (a cancel, an expansion) within ``seconds``, else ``e`` unchanged."""
     res = bounded(seconds, lambda: fn(e))
     return res.value if res.ok else e  # type: ignore[no-any-return]
+
+
+def _det(A: sp.Matrix) -> Callable[[], sp.Expr]:
+    return lambda: A.det()
+
+
+def _pivot_solve(GP: sp.Matrix, GF: sp.Matrix) -> Callable[[], sp.Matrix]:
+    """``-GP^-1 GF`` (adjugate over determinant: no simplification of symbolic entries)."""
+    return lambda: -((GP.inv() if GP.shape == (1, 1) else inverse(GP)) * GF)
 
 
 def _simplifies_to_zero(e: sp.Expr) -> Callable[[], bool]:
@@ -545,12 +572,18 @@ def _method_one_coordinate(s: System, gamma: sp.Matrix, budget: float) -> _Candi
     for P in combinations(range(n), k):
         F = [i for i in range(n) if i not in P]
         GP = gamma.extract(list(range(k)), list(P))
-        det0 = GP.xreplace(at).det()
-        if det0 == 0 or (not det0.free_symbols and sp.N(det0, 30) == 0):
-            continue
-        inv = GP.inv() if k == 1 else inverse(GP)
-        C = -(inv * gamma.extract(list(range(k)), F))
         label = ", ".join(str(s.q[p]) for p in P)
+        det0 = bounded(budget, _det(GP.xreplace(at)))
+        if not det0.ok:
+            reasons.append(f"pivots {label}: det Gamma_P(q_d): {det0.why}")
+            continue
+        if det0.value == 0 or (not det0.value.free_symbols and sp.N(det0.value, 30) == 0):
+            continue
+        solved = bounded(budget, _pivot_solve(GP, gamma.extract(list(range(k)), F)))
+        if not solved.ok:
+            reasons.append(f"pivots {label}: -Gamma_P^-1 Gamma_F: {solved.why}")
+            continue
+        C = solved.value
         ok = True
         cs: dict[tuple[int, int], sp.Expr] = {}
         for a, p in enumerate(P):
