@@ -465,3 +465,37 @@ def test_an_invariant_written_with_a_free_parameter_follows_its_value(tmp_path: 
         opts = CheckOptions(set={"c3": c3})
         before, after = run_check(src, opts), run_check(out, opts)
         assert after.bounds["k"].exact == before.bounds["k"].exact is not None
+
+
+def test_method_3_with_two_coordinates_solves_the_characteristic_ode() -> None:
+    # tests/data/separable.yaml: z = q2 exp(-q1^2/4), grad z = exp(-q1^2/4) (-q1 q2/2, 1).
+    doc = json.loads(invoke("invariants", DATA / "separable.yaml", "--json").stdout)
+    assert doc["status"] == "found" and doc["method"] == "characteristics"
+    q = sp.symbols("q1 q2", real=True)
+    (inv,) = doc["invariants"]
+    z = parse_expression(inv["expr"], {str(x): x for x in q})
+    hand = [-q[0] * q[1] / 2, sp.S.One]
+    both = sp.lambdify(q, [[sp.diff(z, x) for x in q], hand], modules="numpy")
+    for pt in seeded_points([0.0, 0.0], 50):
+        assert numeric_rank(np.array(both(*pt), dtype=float)) == 1
+
+
+def test_a_failed_rename_leaves_the_target_as_it_was(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    target = tmp_path / "out.yaml"
+    target.write_text("keep me\n")
+
+    def refuse(src: str, dst: str) -> None:
+        raise OSError(13, "Permission denied")
+
+    monkeypatch.setattr(os, "replace", refuse)
+    res = invoke("invariants", DATA / "toy.yaml", "-o", target)
+    assert res.exit_code == 2
+    assert res.stderr.strip() == f"-o {target}: cannot replace it: Permission denied"
+    assert target.read_text() == "keep me\n"
+    assert os.listdir(tmp_path) == ["out.yaml"]
+
+
+def test_output_into_a_directory_is_a_usage_error(tmp_path: Path) -> None:
+    res = invoke("invariants", DATA / "toy.yaml", "-o", tmp_path)
+    assert res.exit_code == 2
+    assert res.stderr.strip() == f"-o {tmp_path}: cannot write: Is a directory"
