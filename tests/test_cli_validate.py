@@ -365,10 +365,12 @@ def test_set_value_that_makes_a_parameter_infinite_is_an_error_at_the_parameter(
     assert line.endswith(": parameter 'gam1' is not finite: division by zero (with --set a2=-1)")
 
 
-@pytest.mark.parametrize("name", ["L", "kap"])
-def test_ball_beam_with_a_free_parameter_validates_without_a_crash(name: str) -> None:
+# L free: M_pd is undecided (exit 3).  kap free: grad z(q_d) = (-kap, 1) is nonzero whatever kap
+# is, so every check is decided and only kinetic_pde is skipped (exit 0).
+@pytest.mark.parametrize(("name", "code"), [("L", 3), ("kap", 0)])
+def test_ball_beam_with_a_free_parameter_validates_without_a_crash(name: str, code: int) -> None:
     r = invoke("validate", "--set", f"{name}=null", ROOT / "systems" / "ball_beam.yaml")
-    assert r.exit_code == 3  # undecided or skipped checks, none failed
+    assert r.exit_code == code  # none failed
 
 
 # ----------------------------------------------------------------------------- injection
