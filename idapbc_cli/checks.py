@@ -120,7 +120,7 @@ def _qd_floats(s: System) -> list[float]:
     return [_real(v) for v in s.ground(sp.Matrix(s.qd), at_qd=False)]
 
 
-def _points_near_qd(s: System, seed: int) -> Iterator[list[float]]:
+def points_near_qd(s: System, seed: int) -> Iterator[list[float]]:
     """q_d itself, then seeded points within 0.3 of q_d in each coordinate."""
     qd = _qd_floats(s)
     rng = random.Random(seed)
@@ -139,7 +139,7 @@ class _Sampled:
     used: int
 
 
-def _sampled_residual(
+def sampled_residual(
     s: System, residual: Sequence[sp.Expr], scale: sp.Expr, *, points: int, seed: int
 ) -> _Sampled:
     """``max |residual| / |scale|`` at 30 digits over seeded points near q_d.
@@ -155,7 +155,7 @@ def _sampled_residual(
     worst, used = 0.0, 0
     where: tuple[float, ...] = ()
     at: tuple[complex, ...] = ()
-    for tries, pt in enumerate(_points_near_qd(s, seed)):
+    for tries, pt in enumerate(points_near_qd(s, seed)):
         if used >= points or tries >= 10 * points:
             break
         try:
@@ -329,7 +329,8 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
             add("invariant_gradient", CheckStatus.FAIL, f"{label}: {bad}")
             continue
         gq = [sign_of(v) for v in s.ground(grad)]
-        if any(v is None for v in gq):
+        # One entry known to be nonzero settles it, whatever free parameters the others hold.
+        if any(v is None for v in gq) and not any(v for v in gq):
             add("invariant_gradient", CheckStatus.UNDECIDED, f"{label}: grad z at q_d depends on free parameters")
         elif all(v == 0 for v in gq):
             add("invariant_gradient", CheckStatus.FAIL, f"{label}: grad z is zero at q_d, so its term adds nothing to (8)")
@@ -371,7 +372,7 @@ def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStat
             decided = [_is_zero_symbolic(e, budget) for e in prod]
             zero = True if all(d is True for d in decided) else None
         else:
-            res = _sampled_residual(s, list(prod), scale, points=points, seed=20240602)
+            res = sampled_residual(s, list(prod), scale, points=points, seed=20240602)
             if res.used == 0:
                 zero = None
             elif res.worst <= 1e-20:
@@ -433,7 +434,7 @@ def _pde5_check(s: System, gradV: sp.Matrix, points: int) -> Check:
     scale = _norm(gradV) + 1
     if _free_params(s, [*residual, scale]):
         return Check("pde_full", CheckStatus.UNDECIDED, "Vdn: the residual of (5) depends on free parameters and is not checked")
-    res = _sampled_residual(s, residual, scale, points=points, seed=5)
+    res = sampled_residual(s, residual, scale, points=points, seed=5)
     if res.used == 0:
         return Check("pde_full", CheckStatus.UNDECIDED, "Vdn: the residual of (5) could not be evaluated near q_d")
     if res.worst <= 1e-20:
@@ -560,7 +561,7 @@ def _pde_check(
         if all(v is True for v in sym):
             return Check("pde", CheckStatus.PASS, f"{label} solves (6) identically (symbolic)")
         return Check("pde", CheckStatus.UNDECIDED, f"{label}: residual of (6) not simplified to 0 with free parameters")
-    res = _sampled_residual(s, grounded, scale, points=points, seed=20240601)
+    res = sampled_residual(s, grounded, scale, points=points, seed=20240601)
     if res.used == 0:
         return Check("pde", CheckStatus.UNDECIDED, f"{label}: the residual of (6) could not be evaluated near q_d")
     if res.worst <= 1e-20:
