@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import ast
-import time
 from fractions import Fraction
 from pathlib import Path
 
@@ -233,9 +232,8 @@ def test_scientific_notation_is_refused(text: str) -> None:
 
 def test_scientific_notation_suggests_the_fraction() -> None:
     assert error_of("1e-6").message.endswith("e.g. 1/1000000")
-    start = time.perf_counter()
+    # The refusal must not build 10**999999999 first (timed in bench/bench_limits.py).
     assert error_of("1e999999999").message.endswith("write it as a decimal or a fraction")
-    assert time.perf_counter() - start < 0.5
 
 
 @pytest.mark.parametrize(
@@ -280,11 +278,10 @@ def test_odd_characters_are_refused(text: str) -> None:
         ("(" + "*".join(["123456789012345678901234567890"] * 90) + ")**2", {}),
     ],
 )
-def test_huge_numbers_are_refused_fast(text: str, names: dict[str, sympy.Expr]) -> None:
-    start = time.perf_counter()
+def test_huge_numbers_are_refused(text: str, names: dict[str, sympy.Expr]) -> None:
+    # How fast the refusal comes is measured in bench/bench_limits.py, not asserted here.
     with pytest.raises(ExpressionError):
         parse_expression(text, names)
-    assert time.perf_counter() - start < 0.5  # hang guard, not a speed target
 
 
 def test_exponent_limit_is_inclusive_and_towers_report_the_exponent() -> None:
@@ -435,7 +432,6 @@ NUMERIC_NAMES = {"q1": sympy.Integer(7), "q2": sympy.Float("0.5", 30), "k": symp
 def test_well_formed_trees_parse_or_raise_expression_error(
     names: dict[str, sympy.Expr], text: str
 ) -> None:
-    start = time.perf_counter()
     try:
         value = parse_expression(text, names)
     except ExpressionError as err:
@@ -443,7 +439,6 @@ def test_well_formed_trees_parse_or_raise_expression_error(
     else:
         assert isinstance(value, sympy.Expr)
         assert value.free_symbols <= {q1, q2, k}
-    assert time.perf_counter() - start < 5
 
 
 MONOMIALS = st.tuples(

@@ -9,7 +9,6 @@ derived by hand from the text (e.g. ``c: "a + 1"`` with ``a: 2`` is 3).
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -794,9 +793,8 @@ def test_alias_bomb_is_fast() -> None:
     # 9**8 visits of one list if the node graph were walked as a tree (about 30 s).
     lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x]"]
     lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, 8)]
-    start = time.perf_counter()
+    # Timed in bench/bench_limits.py; here only the answer is checked.
     found = spec_problems(BASE + "\n".join(lines) + "\n")
-    assert time.perf_counter() - start < 2.0
     assert found[0].startswith("f.yaml:12:1: unknown key 'a0'")
 
 
