@@ -1,0 +1,375 @@
+"""An independent plain-sympy reference for the figures idapbc computes at q_d.
+
+Written from /work/shared/MATH.md, separately from idapbc_cli, and it must never import
+it: the point is a second implementation to compare against.  It reads a system file
+with ``yaml.safe_load`` and builds the expressions with ``sympy.sympify`` (the files
+here are ours, so this is allowed in the tests and nowhere else), then computes, exactly
+wherever the input is rational:
+
+* alpha_i = grad z_i grad z_i^T at q_d, summed over the invariants that share a gain;
+* Jg = d(G_perp grad V)/dq at q_d, with G_perp(q) differentiated;
+* D = G_perp^T (G_perp G_perp^T)^-1 Jg, J = M M_d^-1 D, beta = (J + J^T)/2, S = (J - J^T)/2;
+* feasibility (Finsler: beta > 0 on the common null space of the alpha_i);
+* for one gain and n = 2: rho, the cases (14) and the bound (15), per case, with the
+  terms whose alpha entry is zero dropped;
+* one-gain bounds for any n by a second method: the largest real root of
+  det(k alpha + beta) (the admissible set of k is an interval (k*, inf) and its end is
+  a root of the determinant), restricted to the null space of the other alphas when
+  there are several gains (the per-gain infimum);
+* and the same bound by the null-space / Schur-complement formula, to cross-check;
+* A_cl = [[0, M^-1], [-(M_d M^-1 H + D), -G Kv G^T M_d^-1]] at the probe gains, its exact
+  characteristic polynomial, the roots at 50 digits and an exact Routh-Hurwitz test;
+* the verdict of MATH.md: pass when hurwitz, or marginal with eta exact; fail when no
+  gain exists, the given gains violate (8) or the linearization is unstable;
+  inconclusive when marginal with eta not exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import sympy as sp
+import yaml
+
+ZERO_RE = sp.Rational(1, 10**30)
+
+
+def _value(raw: Any, ns: dict[str, sp.Symbol]) -> sp.Expr:
+    """A YAML scalar as an exact sympy value (decimals become rationals)."""
+    if isinstance(raw, bool):
+        raise ValueError(f"boolean {raw!r} where a number belongs")
+    if isinstance(raw, int):
+        return sp.Integer(raw)
+    if isinstance(raw, float):
+        f = Fraction(str(raw))
+        return sp.Rational(f.numerator, f.denominator)
+    return sp.sympify(str(raw), locals=dict(ns), rational=True)
+
+
+def _matrix(raw: list[list[Any]], ns: dict[str, sp.Symbol]) -> sp.Matrix:
+    return sp.Matrix([[_value(e, ns) for e in row] for row in raw])
+
+
+def _num(e: sp.Expr) -> sp.Expr:
+    """Exact normal form of a number at q_d: rationals stay rationals."""
+    e = sp.nsimplify(sp.simplify(e)) if not e.is_Rational else e
+    return e
+
+
+def _is_pd(A: sp.Matrix) -> bool:
+    """Exact positive definiteness of a symmetric matrix by Sylvester's criterion."""
+    if A.shape[0] == 0:
+        return True
+    return all(A[:i, :i].det() > 0 for i in range(1, A.shape[0] + 1))
+
+
+def _null_basis(*mats: sp.Matrix, n: int) -> sp.Matrix:
+    """A basis (columns) of the intersection of the null spaces, n x d (d may be 0)."""
+    stacked = sp.Matrix.vstack(*mats) if mats else sp.zeros(0, n)
+    vecs = stacked.nullspace() if stacked.shape[0] else [sp.eye(n)[:, i] for i in range(n)]
+    return sp.Matrix.hstack(*vecs) if vecs else sp.zeros(n, 0)
+
+
+def largest_root_bound(A: sp.Matrix, B: sp.Matrix) -> sp.Expr | None:
+    """inf {k : k A + B > 0} for A >= 0, or None when no k works; -oo when every k does.
+
+    Feasible iff B is positive definite on null(A); then the end of the admissible
+    interval is the largest real root of det(k A + B) (or there is none).
+    """
+    n = A.shape[0]
+    if n == 0:
+        return -sp.oo
+    N = _null_basis(A, n=n)
+    if not _is_pd(N.T * B * N):
+        return None
+    k = sp.Symbol("k")
+    poly = sp.Poly(sp.expand((k * A + B).det()), k)
+    if poly.degree() <= 0:
+        return -sp.oo
+    roots = sp.real_roots(poly)
+    return max(roots) if roots else -sp.oo
+
+
+def schur_bound(A: sp.Matrix, B: sp.Matrix) -> sp.Expr | None:
+    """The same bound by MATH.md's formula: lambda_max of -S0 relative to R^T A R.
+
+    With R a basis of range(A) and N of null(A) (not necessarily orthonormal: the
+    generalized eigenproblem -S0 v = k (R^T A R) v is basis-independent).
+    """
+    n = A.shape[0]
+    N = _null_basis(A, n=n)
+    Bnn = N.T * B * N
+    if not _is_pd(Bnn):
+        return None
+    cols = A.columnspace()
+    if not cols:
+        return -sp.oo
+    R = sp.Matrix.hstack(*cols)
+    S0 = R.T * B * R
+    if N.shape[1]:
+        S0 = S0 - R.T * B * N * Bnn.inv() * N.T * B * R
+    L = R.T * A * R
+    k = sp.Symbol("k")
+    roots = sp.real_roots(sp.Poly(sp.expand((-S0 - k * L).det()), k))
+    return max(roots)
+
+
+@dataclass
+class Cases2x2:
+    rho: sp.Expr
+    cases: list[str]
+    bound15: dict[str, sp.Expr | None]  # per case; None: no gain by (15)
+
+
+def cases_2x2(alpha: sp.Matrix, beta: sp.Matrix) -> Cases2x2:
+    """(14) and (15) for one gain and n = 2, exactly as MATH.md states them."""
+    a1, a2, a3 = alpha[0, 0], alpha[0, 1], alpha[1, 1]
+    b1, b2, b3 = beta[0, 0], beta[0, 1], beta[1, 1]
+    det_b = b1 * b3 - b2**2
+    rho = a1 * b3 + a3 * b1 - 2 * a2 * b2
+    cases = []
+    if b1 <= 0 and b3 <= 0 and det_b <= 0:
+        cases.append("A1")
+    if b1 >= 0 and b3 >= 0 and det_b <= 0:
+        cases.append("A2")
+    if b1 * b3 <= 0:
+        cases.append("A3")
+    if not cases:
+        cases = ["PD"] if b1 > 0 else ["infeasible"]
+    bounds: dict[str, sp.Expr | None] = {}
+    for c in cases:
+        if c in ("PD", "infeasible"):
+            continue
+        if rho <= 0:
+            bounds[c] = None
+            continue
+        terms = [(b2**2 - b1 * b3) / rho]
+        ok = True
+        if c in ("A1", "A3"):
+            for a, b in ((a1, b1), (a3, b3)):
+                if a != 0:
+                    terms.append(-b / a)
+                elif b <= 0:
+                    ok = False
+        bounds[c] = max(terms) if ok else None
+    return Cases2x2(rho, cases, bounds)
+
+
+def hurwitz_exact(coeffs: list[sp.Expr]) -> bool:
+    """Exact Hurwitz test of a monic polynomial (all leading Hurwitz minors positive)."""
+    a = coeffs
+    N = len(a) - 1
+    H = sp.zeros(N, N)
+    for i in range(N):
+        for j in range(N):
+            idx = 2 * j - i + 1
+            if 0 <= idx <= N:
+                H[i, j] = a[idx]
+    return all(H[:r, :r].det() > 0 for r in range(1, N + 1))
+
+
+@dataclass
+class Linear:
+    gains: dict[str, sp.Expr]
+    A: sp.Matrix
+    roots: list[complex]
+    max_re: float
+    verdict: str  # hurwitz, marginal, unstable
+    hurwitz_exact: bool
+
+
+@dataclass
+class Oracle:
+    name: str
+    n: int
+    m: int
+    q: tuple[sp.Symbol, ...]
+    gains: tuple[str, ...]
+    M: sp.Matrix
+    Md: sp.Matrix
+    Md_inv: sp.Matrix
+    G: sp.Matrix
+    G_perp: sp.Matrix
+    Kv: sp.Matrix
+    Jg: sp.Matrix
+    D: sp.Matrix
+    J: sp.Matrix
+    beta: sp.Matrix
+    skew: sp.Matrix
+    alpha: dict[str, sp.Matrix]
+    grad_z: list[sp.Matrix]
+    finsler: bool
+    finsler_eigs: list[float]
+    bounds: dict[str, sp.Expr | None]  # max(k*, 0) per gain; None: infeasible
+    schur: dict[str, sp.Expr | None]
+    two_by_two: Cases2x2 | None
+    file_gains: dict[str, sp.Expr] | None
+
+    @property
+    def eta_exact(self) -> bool:
+        return all(e == 0 for e in self.skew)
+
+    @property
+    def skew_norm(self) -> float:
+        return float(sp.sqrt(sum(e**2 for e in self.skew)))
+
+    def condition(self, gains: dict[str, sp.Expr]) -> sp.Matrix:
+        C = self.beta
+        for g in self.gains:
+            C = C + gains[g] * self.alpha[g]
+        return C
+
+    def probe(self) -> dict[str, sp.Expr]:
+        """The file's gains, else twice each lower bound (1 where it is 0)."""
+        if self.file_gains is not None:
+            return dict(self.file_gains)
+        out = {}
+        for g in self.gains:
+            b = self.bounds[g]
+            if b is None:
+                raise ValueError("no admissible gain: no probe")
+            out[g] = 2 * b if b > 0 else sp.Integer(1)
+        return out
+
+    def A_cl(self, gains: dict[str, sp.Expr]) -> sp.Matrix:
+        H = sp.zeros(self.n, self.n)
+        for g in self.gains:
+            H = H + gains[g] * self.alpha[g]
+        Minv = self.M.inv()
+        top = sp.Matrix.hstack(sp.zeros(self.n), Minv)
+        bottom = sp.Matrix.hstack(-(self.Md * Minv * H + self.D), -self.G * self.Kv * self.G.T * self.Md_inv)
+        return sp.Matrix.vstack(top, bottom)
+
+    def linearize(self, gains: dict[str, sp.Expr] | None = None) -> Linear:
+        gains = self.probe() if gains is None else gains
+        A = self.A_cl(gains)
+        s = sp.Symbol("s")
+        poly = sp.Poly(A.charpoly(s).as_expr(), s)
+        coeffs = poly.all_coeffs()
+        roots = [complex(r) for r in poly.nroots(n=50, maxsteps=200)]
+        mre = max(sp.re(r) for r in poly.nroots(n=50, maxsteps=200))
+        scale = max(1, max(abs(float(e)) for e in A))
+        if abs(mre) <= ZERO_RE * scale:
+            verdict, mre_f = "marginal", 0.0
+        else:
+            verdict, mre_f = ("unstable" if mre > 0 else "hurwitz"), float(mre)
+        return Linear(gains, A, roots, mre_f, verdict, hurwitz_exact(coeffs))
+
+    def verdict(self) -> str:
+        if not self.finsler:
+            return "fail"
+        if self.file_gains is not None and not _is_pd(self.condition(self.file_gains)):
+            return "fail"
+        v = self.linearize().verdict
+        if v == "hurwitz":
+            return "pass"
+        if v == "unstable":
+            return "fail"
+        return "pass" if self.eta_exact else "inconclusive"
+
+
+def build(path: str | Path, overrides: dict[str, Any] | None = None) -> Oracle:
+    """Everything above for one system file (numeric parameters only)."""
+    doc = yaml.safe_load(Path(path).read_text())
+    coords = [str(c) for c in doc["coordinates"]]
+    params_raw = dict(doc.get("parameters") or {})
+    params_raw.update(overrides or {})
+    ns = {c: sp.Symbol(c) for c in coords}
+    ns.update({p: sp.Symbol(p) for p in params_raw})
+    q = tuple(ns[c] for c in coords)
+
+    # Parameters in dependency order.
+    texts = {ns[p]: _value(v, ns) for p, v in params_raw.items()}
+    values: dict[sp.Symbol, sp.Expr] = {}
+    while len(values) < len(texts):
+        progress = False
+        for sym, e in texts.items():
+            if sym in values:
+                continue
+            if all(d in values for d in e.free_symbols if d in texts):
+                values[sym] = sp.nsimplify(e.xreplace(values)) if e.free_symbols else e
+                progress = True
+        if not progress:
+            raise ValueError("cyclic parameters")
+
+    def sub(e: Any) -> Any:
+        return e.xreplace(values)
+
+    M = sub(_matrix(doc["M"], ns))
+    V = sub(_value(doc["V"], ns))
+    G = sub(_matrix(doc["G"], ns))
+    n, m = len(q), G.shape[1]
+    if "G_perp" in doc:
+        Gp = sub(_matrix(doc["G_perp"], ns))
+    else:
+        Gp = sp.Matrix.hstack(*sp.simplify(G.T).nullspace()).T
+    qd = {x: _num(sub(_value(doc["equilibrium"][str(x)], ns))) for x in q}
+
+    def at(e: sp.Matrix) -> sp.Matrix:
+        return e.xreplace(qd).applyfunc(_num)
+
+    if "Md" in doc:
+        Md = at(sub(_matrix(doc["Md"], ns)))
+        Md_inv = Md.inv()
+    else:
+        Md_inv = at(sub(_matrix(doc["Md_inv"], ns)))
+        Md = Md_inv.inv()
+    Kv = sub(_matrix(doc["Kv"], ns)) if "Kv" in doc else sp.eye(m)
+
+    gradV = sp.Matrix([sp.diff(V, x) for x in q])
+    unmatched = Gp * gradV
+    if any(_num(e) != 0 for e in unmatched.xreplace(qd)):
+        raise ValueError("q_d is not an assignable equilibrium")
+    Jg = at(unmatched.jacobian(list(q)))
+    Gp0, M0, G0 = at(Gp), at(M), at(G)
+    D = Gp0.T * (Gp0 * Gp0.T).inv() * Jg
+    J = M0 * Md_inv * D
+    beta = (J + J.T) / 2
+    skew = (J - J.T) / 2
+
+    alpha: dict[str, sp.Matrix] = {}
+    grads = []
+    gains: list[str] = []
+    for inv in doc["invariants"]:
+        z = sub(_value(inv["expr"], ns))
+        gz = at(sp.Matrix([sp.diff(z, x) for x in q]))
+        grads.append(gz)
+        g = str(inv["gain"])
+        if g not in alpha:
+            gains.append(g)
+            alpha[g] = sp.zeros(n, n)
+        alpha[g] = alpha[g] + gz * gz.T
+
+    # Finsler on the common null space (eigenvalues with an orthonormal basis, as reported).
+    N = _null_basis(*alpha.values(), n=n)
+    fin = _is_pd(N.T * beta * N)
+    if N.shape[1]:
+        Q = sp.Matrix.hstack(*sp.GramSchmidt([N[:, i] for i in range(N.shape[1])], orthonormal=True))
+        fin_eigs = sorted(float(v) for v in np.linalg.eigvalsh(np.array((Q.T * beta * Q).evalf(30).tolist(), float)))
+    else:
+        fin_eigs = []
+
+    bounds: dict[str, sp.Expr | None] = {}
+    schur: dict[str, sp.Expr | None] = {}
+    for g in gains:
+        others = [alpha[h] for h in gains if h != g]
+        Nn = _null_basis(*others, n=n)
+        A_r, B_r = Nn.T * alpha[g] * Nn, Nn.T * beta * Nn
+        b = largest_root_bound(A_r, B_r) if fin else None
+        bounds[g] = None if b is None else sp.Max(b, 0)
+        s_b = schur_bound(A_r, B_r) if fin else None
+        schur[g] = None if s_b is None else sp.Max(s_b, 0)
+
+    tbt = cases_2x2(alpha[gains[0]], beta) if n == 2 and len(gains) == 1 else None
+    fg = doc.get("gains")
+    file_gains = {str(k): _value(v, ns) for k, v in fg.items()} if fg else None
+    return Oracle(
+        name=str(doc["name"]), n=n, m=m, q=q, gains=tuple(gains), M=M0, Md=Md, Md_inv=Md_inv,
+        G=G0, G_perp=Gp0, Kv=Kv, Jg=Jg, D=D, J=J, beta=beta, skew=skew, alpha=alpha,
+        grad_z=grads, finsler=fin, finsler_eigs=fin_eigs, bounds=bounds, schur=schur,
+        two_by_two=tbt, file_gains=file_gains,
+    )

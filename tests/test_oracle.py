@@ -1,0 +1,203 @@
+"""The tool against the independent sympy oracle (tests/oracle.py), for every systems/ file.
+
+The oracle shares no code with idapbc_cli: it reads the YAML itself and recomputes, from
+M, V, G, M_d and the invariants, every figure the tool reports at q_d (MATH.md). It also
+reproduces the figures pinned in tests/test_systems.py and the systems/README.md table, so
+those pins no longer rest on scripts outside the repository.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+from oracle import Oracle, build
+from test_systems import BETA, EXPECTED
+from typer.testing import CliRunner
+
+from idapbc_cli.check import CheckResult, run_check
+from idapbc_cli.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+SYSTEMS = ROOT / "systems"
+FILES = sorted(SYSTEMS.glob("*.yaml"))
+runner = CliRunner()
+
+_cache: dict[Path, tuple[Oracle, CheckResult]] = {}
+
+
+def both(path: Path) -> tuple[Oracle, CheckResult]:
+    if path not in _cache:
+        _cache[path] = (build(path), run_check(path))
+    return _cache[path]
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_oracle_reproduces_the_pinned_figures(path: Path) -> None:
+    # The figures of tests/test_systems.py, now derived in the repository.
+    o = build(path)
+    exp = EXPECTED[path.stem]
+    assert (o.two_by_two.cases if o.two_by_two else []) == exp["cases"]
+    if exp["rho"] is not None:
+        assert o.two_by_two is not None and o.two_by_two.rho == exp["rho"]
+    assert {g: str(b) for g, b in o.bounds.items()} == exp["bounds"]
+    assert o.verdict() == exp["verdict"]
+    if path.stem in BETA:
+        assert o.beta == sp.Matrix(BETA[path.stem])
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_oracle_is_self_consistent(path: Path) -> None:
+    # Two methods inside the oracle agree: the largest root of det(k alpha + beta) and the
+    # null-space / Schur formula; and (15) per case wherever it applies.
+    o = build(path)
+    assert o.bounds == o.schur
+    if o.two_by_two is not None:
+        for case, b15 in o.two_by_two.bound15.items():
+            assert b15 is not None, case
+            assert sp.Max(b15, 0) == o.bounds[o.gains[0]], case
+    lin = o.linearize()
+    assert lin.hurwitz_exact == (lin.verdict == "hurwitz")
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_condition_matrices_match_the_oracle(path: Path) -> None:
+    o, r = both(path)
+    cm = r.matrices
+    assert cm is not None
+    assert cm.gains == o.gains
+    for g in o.gains:
+        assert cm.alpha[g] == o.alpha[g], g
+    assert [sp.Matrix(v) for v in cm.grad_z] == o.grad_z
+    assert cm.M == o.M and cm.Md == o.Md and cm.Md_inv == o.Md_inv
+    assert cm.G == o.G and cm.G_perp == o.G_perp
+    assert cm.Jg == o.Jg
+    assert cm.D == o.D
+    assert cm.J == o.J
+    assert cm.beta == o.beta
+    assert cm.skew == o.skew
+    assert r.eta_skew_norm == pytest.approx(o.skew_norm, rel=1e-12, abs=1e-300)
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_feasibility_cases_rho_and_bounds_match_the_oracle(path: Path) -> None:
+    o, r = both(path)
+    assert r.finsler is not None and r.finsler.feasible is o.finsler
+    assert sorted(r.finsler.restricted_eigenvalues) == pytest.approx(o.finsler_eigs, rel=1e-9)
+    if o.two_by_two is None:
+        assert r.two_by_two is None and r.cases == []
+    else:
+        assert r.two_by_two is not None
+        assert r.cases == o.two_by_two.cases
+        assert r.two_by_two.rho == o.two_by_two.rho
+        b15 = r.two_by_two.bound15
+        assert b15 is not None and all(sp.Max(b15, 0) == sp.Max(v, 0) for v in o.two_by_two.bound15.values())
+    assert set(r.bounds) == set(o.gains)
+    for g, b in o.bounds.items():
+        assert b is not None
+        tb = r.bounds[g]
+        assert tb.exact is not None and sp.Rational(tb.exact) == b, g
+        assert tb.lower == pytest.approx(float(b), rel=1e-15, abs=0.0)
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_linearization_and_verdict_match_the_oracle(path: Path) -> None:
+    o, r = both(path)
+    lin_o = o.linearize()
+    lin = r.linearization
+    assert lin is not None
+    assert lin.gains == pytest.approx({g: float(v) for g, v in lin_o.gains.items()}, rel=1e-15)
+    assert lin.verdict.value == lin_o.verdict
+    if lin_o.verdict == "marginal":
+        assert lin.max_real_part == 0.0
+    else:
+        assert lin.max_real_part == pytest.approx(lin_o.max_re, rel=1e-8)
+    # Same spectrum (the tool's probe is the float nearest the oracle's exact one).
+    rest = list(lin_o.roots)
+    for z in lin.eigenvalues:
+        w = min(rest, key=lambda v: abs(v - z))
+        rest.remove(w)
+        assert abs(z - w) <= 1e-8 * max(1.0, abs(w)), (z, w)
+    assert r.verdict.value == o.verdict()
+    assert (r.eta_skew_norm == 0) is o.eta_exact
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_A_cl_matches_finite_differences_of_the_simulated_closed_loop(path: Path) -> None:
+    # MATH.md claims A_cl holds for any J2 linear in p and any M_d(q): check it on every
+    # benchmark (Pendubot, cart-pole and ball-beam have M_d(q) and J2) against central
+    # differences of simulate's nonlinear closed-loop field, which is written separately.
+    from idapbc_cli.check import load_system
+    from idapbc_cli.simulate import compile_field
+
+    o = build(path)
+    gains = o.probe()
+    field = compile_field(load_system(path), {g: float(v) for g, v in gains.items()})
+    x0 = np.concatenate([field.qd, np.zeros(o.n)])
+    assert np.abs(field.rhs(0.0, x0)).max() <= 1e-9
+    A = np.array(o.A_cl(gains).evalf(30).tolist(), dtype=float)
+    h = 1e-6
+    cols = []
+    for j in range(2 * o.n):
+        e = np.zeros(2 * o.n)
+        e[j] = h
+        cols.append((field.rhs(0.0, x0 + e) - field.rhs(0.0, x0 - e)) / (2 * h))
+    A_fd = np.column_stack(cols)
+    assert np.linalg.norm(A_fd - A) <= 1e-7 * np.linalg.norm(A)
+
+
+def _table_rows() -> dict[str, list[str]]:
+    text = (SYSTEMS / "README.md").read_text()
+    rows = {}
+    for line in text.splitlines():
+        m = re.match(r"\| \[(\w+)\]\(", line)
+        if m:
+            rows[m.group(1)] = [c.strip() for c in line.strip("|").split(" | ")]
+    return rows
+
+
+def _g3(x: float) -> str:
+    return "0" if x == 0 else f"{x:.3g}"
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_systems_readme_row_matches_the_oracle(path: Path) -> None:
+    # systems/README.md: system | n | m | gains | case | rho | bound | LMI | linearization | verdict | claim
+    o = build(path)
+    row = _table_rows()[path.stem]
+    assert row[1:4] == [str(o.n), str(o.m), ", ".join(o.gains)]
+    assert row[4] == (", ".join(o.two_by_two.cases) if o.two_by_two else "-")
+    if o.two_by_two is None:
+        assert row[5] == "-"
+    else:
+        assert sp.Rational(row[5].split(" ≈ ")[0]) == o.two_by_two.rho
+    got = {}
+    for part in row[6].split("; "):
+        m = re.fullmatch(r"(\w+) > ([0-9.]+)(?: \(= (\d+/\d+)\))?", part)
+        assert m, part
+        got[m.group(1)] = sp.Rational(m.group(3)) if m.group(3) else sp.Rational(m.group(2))
+    assert got == o.bounds
+    lin = o.linearize()
+    m = re.fullmatch(r"(\w+) at (.+) \(max Re (\S+)\)", row[8])
+    assert m, row[8]
+    assert m.group(1) == lin.verdict
+    probe = dict(kv.split(" = ") for kv in m.group(2).split(", "))
+    assert {g: float(v) for g, v in probe.items()} == pytest.approx({g: float(v) for g, v in lin.gains.items()}, rel=1e-5)
+    assert m.group(3) == _g3(lin.max_re)
+    assert row[9] == f"**{o.verdict()}**"
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_check_json_exit_code_matches_the_oracle(path: Path) -> None:
+    import json
+
+    o = build(path)
+    result = runner.invoke(app, ["check", str(path), "--json"])
+    expected = {"pass": 0, "fail": 1, "inconclusive": 3}[o.verdict()]
+    assert result.exit_code == expected
+    doc = json.loads(result.stdout)
+    assert doc["verdict"] == o.verdict()
+    assert doc["exact"]["beta"] == [[str(e) for e in o.beta.row(i)] for i in range(o.n)]
