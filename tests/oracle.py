@@ -208,6 +208,7 @@ class Oracle:
     schur: dict[str, sp.Expr | None]
     two_by_two: Cases2x2 | None
     file_gains: dict[str, sp.Expr] | None
+    G_perp_given: bool
 
     @property
     def eta_exact(self) -> bool:
@@ -334,11 +335,12 @@ def build(path: str | Path, overrides: dict[str, Any] | None = None) -> Oracle:
     alpha: dict[str, sp.Matrix] = {}
     grads = []
     gains: list[str] = []
-    for inv in doc["invariants"]:
+    invs = doc["invariants"]
+    for i, inv in enumerate(invs):
         z = sub(_value(inv["expr"], ns))
         gz = at(sp.Matrix([sp.diff(z, x) for x in q]))
         grads.append(gz)
-        g = str(inv["gain"])
+        g = str(inv.get("gain") or ("k" if len(invs) == 1 else f"k{i + 1}"))
         if g not in alpha:
             gains.append(g)
             alpha[g] = sp.zeros(n, n)
@@ -371,5 +373,5 @@ def build(path: str | Path, overrides: dict[str, Any] | None = None) -> Oracle:
         name=str(doc["name"]), n=n, m=m, q=q, gains=tuple(gains), M=M0, Md=Md, Md_inv=Md_inv,
         G=G0, G_perp=Gp0, Kv=Kv, Jg=Jg, D=D, J=J, beta=beta, skew=skew, alpha=alpha,
         grad_z=grads, finsler=fin, finsler_eigs=fin_eigs, bounds=bounds, schur=schur,
-        two_by_two=tbt, file_gains=file_gains,
+        two_by_two=tbt, file_gains=file_gains, G_perp_given="G_perp" in doc,
     )

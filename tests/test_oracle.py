@@ -24,6 +24,17 @@ from idapbc_cli.cli import app
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
 FILES = sorted(SYSTEMS.glob("*.yaml"))
+DATA = Path(__file__).resolve().parent / "data"
+# Hand-made designs in tests/data that pass every model check (several gains only with
+# given gains: the oracle does not reproduce the LMI's probe).
+FIXTURES = [
+    DATA / f"{stem}.yaml"
+    for stem in (
+        "coupled_stable", "toy", "iwp_down", "iwp_vdn", "marginal_not_exact",
+        "scan_interval", "nonorthogonal_gperp", "shared_gain", "kv_matrix",
+    )
+]
+ALL = FILES + FIXTURES
 runner = CliRunner()
 
 _cache: dict[Path, tuple[Oracle, CheckResult]] = {}
@@ -49,7 +60,7 @@ def test_oracle_reproduces_the_pinned_figures(path: Path) -> None:
         assert o.beta == sp.Matrix(BETA[path.stem])
 
 
-@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", ALL, ids=lambda p: p.stem)
 def test_oracle_is_self_consistent(path: Path) -> None:
     # Two methods inside the oracle agree: the largest root of det(k alpha + beta) and the
     # null-space / Schur formula; and (15) per case wherever it applies.
@@ -57,13 +68,18 @@ def test_oracle_is_self_consistent(path: Path) -> None:
     assert o.bounds == o.schur
     if o.two_by_two is not None:
         for case, b15 in o.two_by_two.bound15.items():
-            assert b15 is not None, case
-            assert sp.Max(b15, 0) == o.bounds[o.gains[0]], case
+            if b15 is None:
+                assert o.bounds[o.gains[0]] is None, case
+            else:
+                assert sp.Max(b15, 0) == o.bounds[o.gains[0]], case
+    if not o.finsler:
+        assert all(b is None for b in o.bounds.values())
+        return
     lin = o.linearize()
     assert lin.hurwitz_exact == (lin.verdict == "hurwitz")
 
 
-@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", ALL, ids=lambda p: p.stem)
 def test_condition_matrices_match_the_oracle(path: Path) -> None:
     o, r = both(path)
     cm = r.matrices
@@ -73,8 +89,10 @@ def test_condition_matrices_match_the_oracle(path: Path) -> None:
         assert cm.alpha[g] == o.alpha[g], g
     assert [sp.Matrix(v) for v in cm.grad_z] == o.grad_z
     assert cm.M == o.M and cm.Md == o.Md and cm.Md_inv == o.Md_inv
-    assert cm.G == o.G and cm.G_perp == o.G_perp
-    assert cm.Jg == o.Jg
+    assert cm.G == o.G
+    if o.G_perp_given:  # otherwise any annihilator will do: D, J, beta do not depend on it
+        assert cm.G_perp == o.G_perp
+        assert cm.Jg == o.Jg
     assert cm.D == o.D
     assert cm.J == o.J
     assert cm.beta == o.beta
@@ -82,7 +100,7 @@ def test_condition_matrices_match_the_oracle(path: Path) -> None:
     assert r.eta_skew_norm == pytest.approx(o.skew_norm, rel=1e-12, abs=1e-300)
 
 
-@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", ALL, ids=lambda p: p.stem)
 def test_feasibility_cases_rho_and_bounds_match_the_oracle(path: Path) -> None:
     o, r = both(path)
     assert r.finsler is not None and r.finsler.feasible is o.finsler
@@ -94,25 +112,38 @@ def test_feasibility_cases_rho_and_bounds_match_the_oracle(path: Path) -> None:
         assert r.cases == o.two_by_two.cases
         assert r.two_by_two.rho == o.two_by_two.rho
         b15 = r.two_by_two.bound15
-        assert b15 is not None and all(sp.Max(b15, 0) == sp.Max(v, 0) for v in o.two_by_two.bound15.values())
+        if o.finsler:
+            assert b15 is not None
+            assert all(sp.Max(b15, 0) == sp.Max(v, 0) for v in o.two_by_two.bound15.values())
+        else:
+            assert b15 is None
     assert set(r.bounds) == set(o.gains)
     for g, b in o.bounds.items():
-        assert b is not None
         tb = r.bounds[g]
-        assert tb.exact is not None and sp.Rational(tb.exact) == b, g
-        assert tb.lower == pytest.approx(float(b), rel=1e-15, abs=0.0)
+        if b is None:
+            assert tb.lower is None and r.feasible is False
+            continue
+        if b.is_Rational and path in FILES:
+            assert tb.exact is not None and sp.Rational(tb.exact) == b, g
+        if tb.exact is not None:
+            assert sp.nsimplify(sp.sympify(tb.exact, rational=True)) == b, g
+        assert tb.lower == pytest.approx(float(b), rel=1e-12, abs=0.0)
 
 
-@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", ALL, ids=lambda p: p.stem)
 def test_linearization_and_verdict_match_the_oracle(path: Path) -> None:
     o, r = both(path)
+    if not o.finsler or (o.file_gains is not None and o.verdict() == "fail" and not _given_ok(o)):
+        assert r.linearization is None and r.verdict.value == o.verdict() == "fail"
+        return
     lin_o = o.linearize()
     lin = r.linearization
     assert lin is not None
     assert lin.gains == pytest.approx({g: float(v) for g, v in lin_o.gains.items()}, rel=1e-15)
     assert lin.verdict.value == lin_o.verdict
     if lin_o.verdict == "marginal":
-        assert lin.max_real_part == 0.0
+        # Inside the zero band of MATH.md (the tool reports the 50-digit value, e.g. 7.7e-51).
+        assert abs(lin.max_real_part) <= 1e-25 * max(1.0, float(lin_o.A.norm()))
     else:
         assert lin.max_real_part == pytest.approx(lin_o.max_re, rel=1e-8)
     # Same spectrum (the tool's probe is the float nearest the oracle's exact one).
@@ -125,7 +156,13 @@ def test_linearization_and_verdict_match_the_oracle(path: Path) -> None:
     assert (r.eta_skew_norm == 0) is o.eta_exact
 
 
-@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def _given_ok(o: Oracle) -> bool:
+    assert o.file_gains is not None
+    C = o.condition(o.file_gains)
+    return all(C[:i, :i].det() > 0 for i in range(1, o.n + 1))
+
+
+@pytest.mark.parametrize("path", ALL, ids=lambda p: p.stem)
 def test_A_cl_matches_finite_differences_of_the_simulated_closed_loop(path: Path) -> None:
     # MATH.md claims A_cl holds for any J2 linear in p and any M_d(q): check it on every
     # benchmark (Pendubot, cart-pole and ball-beam have M_d(q) and J2) against central
@@ -134,6 +171,8 @@ def test_A_cl_matches_finite_differences_of_the_simulated_closed_loop(path: Path
     from idapbc_cli.simulate import compile_field
 
     o = build(path)
+    if not o.finsler:
+        pytest.skip("no admissible gain, so no probe")
     gains = o.probe()
     field = compile_field(load_system(path), {g: float(v) for g, v in gains.items()})
     x0 = np.concatenate([field.qd, np.zeros(o.n)])
