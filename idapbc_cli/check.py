@@ -488,7 +488,11 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
 
     # -- symbolic mode ---------------------------------------------------------
     if symbolic:
-        undecided = feasible is None or (tbt is not None and not tbt.decided)
+        if feasible is None and tbt is not None and not tbt.rho.free_symbols and (sign_of(tbt.rho) or 0) <= 0:
+            # n = 2, one gain: rho = w^T beta w on null(alpha) decides alone (MATH.md).
+            feasible = False
+        # A decided "no gain" is a fail whatever the cases of (14) are.
+        undecided = feasible is None or (bool(feasible) and tbt is not None and not tbt.decided)
         reason = (
             "free parameters keep the signs undecided: see the symbolic alpha and beta"
             if undecided
