@@ -453,7 +453,9 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
             if opts.objective == "min-gain":
                 bounds[cm.gains[0]] = GainBound(float(lmi_res.gains[0]), None, True, None)
         elif lmi_res.outcome is LmiOutcome.INFEASIBLE:
-            feasible = False
+            # The solver only proves that no gains reach its margin eps; when Finsler (exact)
+            # says gains exist, feasibility stays open (given gains may still settle it).
+            feasible = None if fin.feasible else False
         elif fin.feasible:
             feasible = None
     if not symbolic and fin.feasible is False:
