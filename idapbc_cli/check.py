@@ -490,7 +490,8 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
 
     # -- symbolic mode ---------------------------------------------------------
     if symbolic:
-        if feasible is None and tbt is not None and not tbt.rho.free_symbols and (sign_of(tbt.rho) or 0) <= 0:
+        rho_sign = sign_of(tbt.rho) if tbt is not None and not tbt.rho.free_symbols else None
+        if feasible is None and rho_sign is not None and rho_sign <= 0:
             # n = 2, one gain: rho = w^T beta w on null(alpha) decides alone (MATH.md).
             feasible = False
         # A decided "no gain" is a fail whatever the cases of (14) are.
