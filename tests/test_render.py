@@ -17,17 +17,14 @@ from __future__ import annotations
 
 import json
 import os
-import re
-from dataclasses import replace
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 import pytest
+from golden_noise import CABLE_OPTIMUM, hand_solver_patch, quiet, round_floats
 from typer.testing import CliRunner
 
-from idapbc_cli import lmi
-from idapbc_cli.check import CheckResult, run_check
+from idapbc_cli.check import run_check
 from idapbc_cli.cli import app
 from idapbc_cli.render import check_dict, check_text, to_json
 
@@ -44,61 +41,22 @@ def _golden(name: str, text: str) -> None:
     assert text == path.read_text()
 
 
-# Scaled cable-robot LMI (lmi.py divides alpha_i by |alpha_i| and everything by
-# s = |beta| = 9.81): C = diag(g1, g2, 1) >= (eps/s) I with eps/s = 1e-6, so the least
-# gains are g1 = g2 = 1e-6, i.e. k1 = 9.81e-6 and k2 = 9.81e-6/4 = 2.4525e-6.
-CABLE_SCALED_OPTIMUM = 1e-6
-CABLE_OPTIMUM = (9.81e-6, 9.81e-6 / 4)
-
-
-def _hand_solver(problem: Any, solver: str) -> str:
-    """Stand-in for Clarabel on the cable robot's min-gain LMI: the optimum derived by hand."""
-    (g,) = [v for v in problem.variables() if v.name() == "g"]
-    g.value = np.full(g.shape, CABLE_SCALED_OPTIMUM)
-    return "optimal"
-
-
-RESIDUAL = re.compile(r"(max relative residual )(\d(?:\.\d+)?e-\d+)")
-
-
-def _quiet(r: CheckResult) -> CheckResult:
-    """The result with its float-noise PDE residuals (checked < 1e-25) shown as "< 1e-25"."""
-    checks = []
-    for c in r.checks:
-        m = RESIDUAL.search(c.detail)
-        if m:
-            assert float(m.group(2)) < 1e-25, c.detail
-            c = replace(c, detail=RESIDUAL.sub(r"\g<1>< 1e-25", c.detail))
-        checks.append(c)
-    return replace(r, checks=tuple(checks))
-
-
-def _round(x: Any) -> Any:
-    """Floats to 12 significant digits, recursively (e.g. -0.5000000000000001 -> -0.5)."""
-    if isinstance(x, float):
-        return float(f"{x:.12g}")
-    if isinstance(x, list):
-        return [_round(v) for v in x]
-    if isinstance(x, dict):
-        return {k: _round(v) for k, v in x.items()}
-    return x
-
-
 @pytest.fixture
-def hand_solver(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(lmi, "_call_solver", _hand_solver)
+def hand_solver() -> Iterator[None]:
+    with hand_solver_patch():
+        yield
 
 
 @pytest.mark.parametrize("stem", ["pendubot", "cable_robot"])
 def test_check_text_golden(stem: str, hand_solver: None) -> None:
-    r = _quiet(run_check(GOLDEN / f"{stem}.yaml"))
+    r = quiet(run_check(GOLDEN / f"{stem}.yaml"))
     _golden(f"check_{stem}.txt", check_text(r, color=False, width=100).replace(str(GOLDEN), "GOLDEN"))
 
 
 @pytest.mark.parametrize("stem", ["pendubot", "cable_robot"])
 def test_check_json_golden(stem: str, hand_solver: None) -> None:
-    r = _quiet(run_check(GOLDEN / f"{stem}.yaml"))
-    doc = _round(check_dict(r))
+    r = quiet(run_check(GOLDEN / f"{stem}.yaml"))
+    doc = round_floats(check_dict(r))
     doc["file"] = Path(doc["file"]).name
     _golden(f"check_{stem}.json", to_json(doc) + "\n")
 

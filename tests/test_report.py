@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from golden_noise import hand_solver_patch, quiet
 from typer.testing import CliRunner
 
 from idapbc_cli.check import CheckOptions, check_system, load_system
@@ -49,9 +50,11 @@ def entries() -> Iterator[dict[str, ReportEntry]]:
     os.chdir(GOLDEN)
     try:
         out = {}
-        for name in ("pendubot.yaml", "cable_robot.yaml"):
-            system = load_system(name)
-            out[name] = ReportEntry(name, system, check_system(system, CheckOptions()))
+        # No solver digits or float-noise residuals in the golden files (see golden_noise.py).
+        with hand_solver_patch():
+            for name in ("pendubot.yaml", "cable_robot.yaml"):
+                system = load_system(name)
+                out[name] = ReportEntry(name, system, quiet(check_system(system, CheckOptions())))
         yield out
     finally:
         os.chdir(old)
