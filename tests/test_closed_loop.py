@@ -12,11 +12,13 @@ import cmath
 import json
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
 import sympy as sp
 
+from idapbc_cli.check import run_check
 from idapbc_cli.closed_loop import (
     ClosedLoopError,
     Stability,
@@ -421,3 +423,106 @@ def test_scan_marginal_family_has_no_interval():
 def test_scan_rejects_bad_ranges(lo: float, hi: float, points: int):
     with pytest.raises(UsageError):
         scan_hurwitz(lambda k: np.eye(2), lo, hi, points=points)
+
+
+# ----------------------------------------------------------------------------- Acrobot, IWP
+
+
+def _closed_loop(
+    x: np.ndarray,
+    M_of: Callable[[np.ndarray], np.ndarray],
+    dM_of: Callable[[np.ndarray], list[np.ndarray]],
+    grad_V: Callable[[np.ndarray], np.ndarray],
+    G: np.ndarray,
+    Md: np.ndarray,
+    a: np.ndarray,
+    k: float,
+    kv: float,
+) -> np.ndarray:
+    """Plant (1) under law (3) with constant M_d, J2 = 0 and V_dh = k/2 (a . (q - q_d))^2."""
+    n = len(a)
+    q, p = x[:n], x[n:]
+    M = M_of(q)
+    Minv = np.linalg.inv(M)
+    v = Minv @ p
+    grad_H = np.array([-0.5 * v @ dMj @ v for dMj in dM_of(q)]) + grad_V(q)
+    grad_Hd = k * (a @ q) * a
+    u = np.linalg.solve(G.T @ G, G.T @ (grad_H - Md @ Minv @ grad_Hd)) - kv * G.T @ np.linalg.inv(Md) @ p
+    return np.concatenate([Minv @ p, -grad_H + G @ u])
+
+
+def _acrobot() -> dict:
+    # systems/acrobot.yaml: c1 = 4, c2 = 1, c3 = 3/2, c4 = 3, c5 = 2, g = 9.81; mu = -1/3,
+    # a2 = mu a1/(1 + 2 mu) = -1, so M_d = [[1, -1], [-1, 2]] and z = q1 + q2/3.
+    c1, c2, c3, c4, c5, g = 4.0, 1.0, 1.5, 3.0, 2.0, 9.81
+
+    def M_of(q: np.ndarray) -> np.ndarray:
+        c = math.cos(q[1])
+        return np.array([[c1 + c2 + 2 * c3 * c, c2 + c3 * c], [c2 + c3 * c, c2]])
+
+    def dM_of(q: np.ndarray) -> list[np.ndarray]:
+        s = math.sin(q[1])
+        return [np.zeros((2, 2)), np.array([[-2 * c3 * s, -c3 * s], [-c3 * s, 0.0]])]
+
+    def grad_V(q: np.ndarray) -> np.ndarray:
+        s1, s12 = math.sin(q[0]), math.sin(q[0] + q[1])
+        return np.array([-c4 * g * s1 - c5 * g * s12, -c5 * g * s12])
+
+    return {
+        "file": "acrobot.yaml", "M_of": M_of, "dM_of": dM_of, "grad_V": grad_V,
+        "G": np.array([[0.0], [1.0]]), "Gp": np.array([[1.0, 0.0]]),
+        "Md": np.array([[1.0, -1.0], [-1.0, 2.0]]), "a": np.array([1.0, 1 / 3]),
+        # Jg = grad(dV/dq1) at 0 = (-(c4 + c5) g, -c5 g)
+        "Jg": np.array([[-(c4 + c5) * g, -c5 * g]]),
+        "k": 2 * 432621 / 200,  # the probe: twice the bound (15)
+    }
+
+
+def _inertia_wheel() -> dict:
+    # systems/inertia_wheel.yaml: M = diag(1, 1/10), V = 10 (cos q1 - 1), G = (-1, 1)^T,
+    # G_perp = (1, 1), M_d = [[1, -2], [-2, 5]], z = q2 + 30 q1.
+    def grad_V(q: np.ndarray) -> np.ndarray:
+        return np.array([-10.0 * math.sin(q[0]), 0.0])
+
+    return {
+        "file": "inertia_wheel.yaml", "M_of": lambda q: np.diag([1.0, 0.1]),
+        "dM_of": lambda q: [np.zeros((2, 2)), np.zeros((2, 2))], "grad_V": grad_V,
+        "G": np.array([[-1.0], [1.0]]), "Gp": np.array([[1.0, 1.0]]),
+        "Md": np.array([[1.0, -2.0], [-2.0, 5.0]]), "a": np.array([30.0, 1.0]),
+        # G_perp grad V = -10 sin q1: Jg = (-10, 0)
+        "Jg": np.array([[-10.0, 0.0]]),
+        "k": 2 * 9 / 160,
+    }
+
+
+@pytest.mark.parametrize("design", [_acrobot, _inertia_wheel], ids=["acrobot", "inertia_wheel"])
+@pytest.mark.parametrize("kv", [1.0, 0.3])
+def test_linearize_matches_finite_difference_jacobian_acrobot_and_wheel(
+    design: Callable[[], dict], kv: float
+) -> None:
+    # As for the Pendubot: central differences (h = 1e-6) of the nonlinear closed loop
+    # written above, against linearize() on the hand matrices at q_d.
+    d = design()
+    k = d["k"]
+    args = (d["M_of"], d["dM_of"], d["grad_V"], d["G"], d["Md"], d["a"], k, kv)
+    x0 = np.zeros(4)
+    assert np.all(_closed_loop(x0, *args) == 0.0)
+    h = 1e-6
+    cols = []
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = h
+        cols.append((_closed_loop(x0 + e, *args) - _closed_loop(x0 - e, *args)) / (2 * h))
+    A_fd = np.column_stack(cols)
+    A = linearize(d["M_of"](x0[:2]), d["Md"], d["G"], d["Gp"], d["Jg"], k * np.outer(d["a"], d["a"]), [[kv]])
+    assert np.linalg.norm(A_fd - A) <= 1e-7 * np.linalg.norm(A)
+    if kv == 1.0:
+        # The tool, from the system file, linearizes at the same probe: same spectrum.
+        r = run_check(Path(__file__).resolve().parents[1] / "systems" / d["file"])
+        assert r.linearization is not None
+        assert r.linearization.gains["k"] == pytest.approx(k, rel=1e-12)
+        ref = [complex(w) for w in np.linalg.eigvals(A_fd)]
+        for z, w in match_eigenvalues(list(r.linearization.eigenvalues), ref):
+            assert abs(z - w) <= 1e-6 * max(1.0, abs(w))
+        assert r.linearization.verdict is Stability.UNSTABLE
+        assert not hurwitz_by_routh(A_fd)
