@@ -240,3 +240,36 @@ def test_check_json_exit_code_matches_the_oracle(path: Path) -> None:
     doc = json.loads(result.stdout)
     assert doc["verdict"] == o.verdict()
     assert doc["exact"]["beta"] == [[str(e) for e in o.beta.row(i)] for i in range(o.n)]
+
+
+VARIANTS = [
+    ("cable_robot", {"x_d": "1/2", "y_d": "-2"}), ("cable_robot", {"b": "3", "x_d": "2"}),
+    ("cable_robot", {"y_d": "1"}),  # beta33 = -m g / y_d < 0 off every invariant: no gain
+    ("pendubot", {"X0": "30"}), ("pendubot", {"a1": "2", "X0": "60"}), ("pendubot", {"c5": "3"}),
+    ("acrobot", {"c4": "5"}),  # rho < 0 (systems/acrobot.yaml): no gain
+    ("acrobot", {"a3": "3"}), ("inertia_wheel", {"a2": "-3", "a3": "10"}),
+    ("inertia_wheel", {"I2": "1/3"}), ("ball_beam", {"kap": "2"}), ("ball_beam", {"phi": "3", "lam": "2"}),
+    ("cart_pole", {"b1": "-12", "X0": "200"}), ("vtol", {"m13": "3/2"}), ("vtol", {"eps": "1/4"}),
+]
+
+
+@pytest.mark.parametrize(("stem", "overrides"), VARIANTS, ids=lambda v: v if isinstance(v, str) else ",".join(f"{k}={x}" for k, x in v.items()))
+def test_parameter_variants_match_the_oracle(stem: str, overrides: dict[str, str]) -> None:
+    # Other numbers for the same designs (--set), so that agreement is not an accident of
+    # the bundled values: beta, alpha, cases, bounds and the verdict.
+    from idapbc_cli.check import CheckOptions
+
+    path = SYSTEMS / f"{stem}.yaml"
+    o = build(path, overrides)
+    r = run_check(path, CheckOptions(set=overrides))
+    assert r.matrices is not None
+    assert r.matrices.beta == o.beta
+    assert all(r.matrices.alpha[g] == o.alpha[g] for g in o.gains)
+    if o.two_by_two is not None:
+        assert r.cases == o.two_by_two.cases and r.two_by_two is not None and r.two_by_two.rho == o.two_by_two.rho
+    for g, b in o.bounds.items():
+        if b is None:
+            assert r.bounds[g].lower is None
+        else:
+            assert r.bounds[g].lower == pytest.approx(float(b), rel=1e-12, abs=1e-300)
+    assert r.verdict.value == o.verdict()
