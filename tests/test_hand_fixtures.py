@@ -3,7 +3,8 @@
 * nonorthogonal_gperp: n - m = 2 with non-orthogonal G_perp rows, where the projector
   P_perp and the paper's row sum give different beta and bounds (2/5 against 20/39);
 * shared_gain: two invariants with one gain, a rank-2 alpha (bound 313/144);
-* kv_matrix: the same design with a full, non-identity Kv, through check and sweep.
+* kv_matrix: the same design with a full, non-identity Kv, through check and sweep;
+* the VTOL's max-margin LMI against its optimum derived by hand.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typer.testing import CliRunner
 from idapbc_cli.cli import app
 
 DATA = Path(__file__).resolve().parent / "data"
+ROOT_SYSTEMS = Path(__file__).resolve().parents[1] / "systems"
 R = sp.Rational
 runner = CliRunner()
 
@@ -177,3 +179,27 @@ def test_non_identity_kv_reaches_sweep_linearization() -> None:
         A = a_cl(kv, k)
         assert float(row["max_re"]) == pytest.approx(max_re(A), rel=1e-7, abs=1e-10 * np.linalg.norm(A))
         assert row["linearization"] == ("unstable" if max_re(A) > 0 else "hurwitz")
+
+
+# ----------------------------------------------------------------------------- max-margin LMI
+
+
+def test_max_margin_lmi_on_vtol_matches_the_hand_optimum() -> None:
+    # VTOL: alpha_k2 = e2 e2^T and beta has no e2 entries, so C(k) splits into k2 (on e2)
+    # and the (q1, q3) block k1 a a^T + beta_13 with a = (1, -11/4) (grad z1 at q_d).
+    # lambda_min of that block grows with k1 (a a^T >= 0), so over 0 <= k_i <= 100 the
+    # largest margin is t* = lambda_min(100 a a^T + beta_13), reached for any k2 >= t*.
+    o = build(ROOT_SYSTEMS / "vtol.yaml")
+    a = np.array([1.0, -11 / 4])
+    assert o.alpha["k1"] == sp.Matrix([[1, 0, R(-11, 4)], [0, 0, 0], [R(-11, 4), 0, R(121, 16)]])
+    b13 = np.array(o.beta.extract([0, 2], [0, 2]).evalf(30).tolist(), dtype=float)
+    assert all(o.beta[1, j] == 0 for j in range(3))
+    t_star = float(np.linalg.eigvalsh(100 * np.outer(a, a) + b13)[0])
+    code, doc = check_json(ROOT_SYSTEMS / "vtol.yaml", "--objective", "max-margin", "--k-max", "100")
+    lmi = doc["lmi"]
+    assert lmi["objective"] == "max_margin" and lmi["outcome"] == "feasible"
+    assert lmi["min_eig_verified"] == pytest.approx(t_star, rel=1e-6)
+    k1, k2 = lmi["gains"]
+    assert k1 == pytest.approx(100, rel=1e-4) and t_star * (1 - 1e-6) <= k2 <= 100 * (1 + 1e-6)
+    assert code == 1  # the file's gains decide, and its linearization is unstable (oracle)
+    assert build(ROOT_SYSTEMS / "vtol.yaml").verdict() == "fail"
