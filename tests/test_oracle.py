@@ -273,3 +273,54 @@ def test_parameter_variants_match_the_oracle(stem: str, overrides: dict[str, str
         else:
             assert r.bounds[g].lower == pytest.approx(float(b), rel=1e-12, abs=1e-300)
     assert r.verdict.value == o.verdict()
+
+
+def _sweep_points(o: Oracle) -> dict[str, list[float]]:
+    """Three values per gain: below, at twice and at five times the oracle's bound."""
+    out = {}
+    for g in o.gains:
+        b = o.bounds[g]
+        assert b is not None
+        lo = float(b)
+        out[g] = [lo / 2, 2 * lo, 5 * lo] if lo > 0 else [0.5, 1.0, 3.0]
+    return out
+
+
+def _oracle_point_verdict(o: Oracle, gains: dict[str, float]) -> tuple[float, str | None, float | None, str]:
+    """min eig of C(k), linearization verdict and max Re, and the point's verdict."""
+    C = np.array(o.condition({g: sp.Float(v, 30) for g, v in gains.items()}).evalf(30).tolist(), dtype=float)
+    lam = float(np.linalg.eigvalsh(C)[0])
+    if lam <= 0:
+        return lam, None, None, "fail"
+    lin = o.linearize({g: sp.nsimplify(v, rational=True) for g, v in gains.items()})
+    verdict = {"hurwitz": "pass", "unstable": "fail"}.get(lin.verdict, "pass" if o.eta_exact else "inconclusive")
+    return lam, lin.verdict, lin.max_re, verdict
+
+
+@pytest.mark.parametrize("path", [p for p in ALL if p.stem != "toy"], ids=lambda p: p.stem)
+def test_sweep_matches_the_oracle_point_by_point(path: Path) -> None:
+    # sweep's vectorized stage (lambdify, batched eigvalsh, its own linearization) is a
+    # separate implementation from check's: compare it with the oracle at every point.
+    import csv
+    import io
+
+    o = build(path)
+    pts = _sweep_points(o)
+    args = ["sweep", str(path), "--linearize"]
+    for g, vals in pts.items():
+        args += ["--grid", f"{g}={vals[0]!r}:{vals[-1]!r}:3"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    rows = list(csv.DictReader(io.StringIO(result.stdout)))
+    assert len(rows) == 3 ** len(pts)
+    for row in rows:
+        gains = {g: float(row[g]) for g in o.gains}
+        lam, lin_v, mre, verdict = _oracle_point_verdict(o, gains)
+        assert float(row["min_eig"]) == pytest.approx(lam, rel=1e-9, abs=1e-12), row
+        assert row["gains_ok"] == ("true" if lam > 0 else "false")
+        assert float(row[f"bound_{o.gains[0]}"]) == pytest.approx(float(o.bounds[o.gains[0]]), rel=1e-12, abs=1e-300)
+        if lin_v is not None:
+            assert row["linearization"] == lin_v, row
+            if lin_v != "marginal":
+                assert float(row["max_re"]) == pytest.approx(mre, rel=1e-7), row
+        assert row["verdict"] == verdict, row
