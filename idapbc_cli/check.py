@@ -381,7 +381,9 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
         warnings.append(
             Warning_(
                 "eta-not-exact",
-                f"the Jacobian J of grad eta is not symmetric at q_d (|S| = {_g(skew_norm or float('nan'), 4)}):"
+                "the Jacobian J of grad eta is not symmetric at q_d ("
+                + (f"|S| = {_g(skew_norm, 4)}" if skew_norm is not None else "S is not identically zero")
+                + "):"
                 " eta is not a function, so Theorem 1's proof does not apply and condition (8)"
                 " is not sufficient; the linearization decides",
             )

@@ -101,17 +101,18 @@ def finsler(alphas: list[sp.Matrix], beta: sp.Matrix) -> FinslerResult:
         pd = eig[0] > REL_TOL * _scale(beta)
         N = sp.Matrix(Nn)
     dim = N.shape[1]
-    shown = ", ".join(f"{x:.6g}" for x in eig)
+    # Symbolic mode has no numeric eigenvalues to show: say nothing rather than "()".
+    shown = f" (eigenvalues {', '.join(f'{x:.6g}' for x in eig)})" if eig else ""
     if pd is None:
         return FinslerResult(None, dim, eig, f"beta on the {dim}-dimensional null space of the alpha_i depends on free parameters")
     if pd:
-        return FinslerResult(True, dim, eig, f"beta is positive definite on the {dim}-dimensional common null space of the alpha_i (eigenvalues {shown})")
+        return FinslerResult(True, dim, eig, f"beta is positive definite on the {dim}-dimensional common null space of the alpha_i{shown}")
     return FinslerResult(
         False,
         dim,
         eig,
         f"beta is not positive definite on the {dim}-dimensional common null space of the alpha_i"
-        f" (eigenvalues {shown}), where no gain acts",
+        f"{shown}, where no gain acts",
     )
 
 
