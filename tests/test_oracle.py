@@ -276,7 +276,7 @@ def test_parameter_variants_match_the_oracle(stem: str, overrides: dict[str, str
 
 
 def _sweep_points(o: Oracle) -> dict[str, list[float]]:
-    """Three values per gain: below, at twice and at five times the oracle's bound."""
+    """Three grid values per gain, from half to five times the oracle's bound (0.5 to 3 when it is 0)."""
     out = {}
     for g in o.gains:
         b = o.bounds[g]

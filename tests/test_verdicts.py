@@ -214,3 +214,19 @@ def test_scan_finds_the_hurwitz_interval() -> None:
         (0.001, 1000.0, True, True)
     ]
     assert doc["bounds"]["k"]["exact"] == "2/49"
+
+
+def test_symbolic_mode_messages_have_no_nan_and_no_empty_lists(generous_budget: None) -> None:
+    # In symbolic mode |S| has no numeric value and Finsler no numeric eigenvalues; the
+    # messages said "|S| = nan" and "(eigenvalues )".
+    code, doc = check_json(DATA / "symbolic_fail.yaml", "--set", "w=null")
+    eta = [w["message"] for w in doc["warnings"] if w["code"] == "eta-not-exact"]
+    assert eta == [
+        "the Jacobian J of grad eta is not symmetric at q_d (S is not identically zero): eta is not"
+        " a function, so Theorem 1's proof does not apply and condition (8) is not sufficient;"
+        " the linearization decides"
+    ]
+    code, lines = check(DATA / "symbolic_fail.yaml", "--set", "w=null")
+    text = " ".join(" ".join(lines).split())
+    assert "nan" not in text and "(eigenvalues )" not in text
+    assert "Finsler: beta is not positive definite on the 1-dimensional common null space of the alpha_i, where no gain acts" in text
