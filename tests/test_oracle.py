@@ -324,3 +324,18 @@ def test_sweep_matches_the_oracle_point_by_point(path: Path) -> None:
             if lin_v != "marginal":
                 assert float(row["max_re"]) == pytest.approx(mre, rel=1e-7), row
         assert row["verdict"] == verdict, row
+
+
+def test_cable_robot_beta_comes_from_differentiating_G_perp() -> None:
+    # MATH.md: inside Jg, G_perp(q) must be differentiated, because grad V = (0, m g, 0) does
+    # not vanish at q_d. V = m g y is linear, so freezing G_perp at q_d gives Jg = 0 and
+    # beta = 0; the product rule gives Jg = (dG_perp/dq)^T-contraction with grad V:
+    # d/dq (-b z m g) = (0, 0, -b m g), so beta_33 = -m g / y_d = 9.81 (b cancels in D).
+    o, r = both(SYSTEMS / "cable_robot.yaml")
+    q = o.q
+    V = sp.Rational(981, 100) * q[1]  # m g y with m = 1
+    frozen = o.G_perp * sp.hessian(V, q)  # G_perp(q_d) = (0, 0, b y_d) = (0, 0, -2)
+    assert frozen == sp.zeros(1, 3)
+    assert o.Jg == sp.Matrix([[0, 0, -2 * sp.Rational(981, 100)]])
+    assert o.beta == sp.diag(0, 0, sp.Rational(981, 100))
+    assert r.matrices is not None and r.matrices.beta == o.beta
