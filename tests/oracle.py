@@ -251,8 +251,9 @@ class Oracle:
         s = sp.Symbol("s")
         poly = sp.Poly(A.charpoly(s).as_expr(), s)
         coeffs = poly.all_coeffs()
-        roots = [complex(r) for r in poly.nroots(n=50, maxsteps=200)]
-        mre = max(sp.re(r) for r in poly.nroots(n=50, maxsteps=200))
+        exact_roots = poly.nroots(n=50, maxsteps=200)
+        roots = [complex(r) for r in exact_roots]
+        mre = max(sp.re(r) for r in exact_roots)
         scale = max(1, max(abs(float(e)) for e in A))
         if abs(mre) <= ZERO_RE * scale:
             verdict, mre_f = "marginal", 0.0

@@ -4,6 +4,10 @@ The oracle shares no code with idapbc_cli: it reads the YAML itself and recomput
 M, V, G, M_d and the invariants, every figure the tool reports at q_d (MATH.md). It also
 reproduces the figures pinned in tests/test_systems.py and the systems/README.md table, so
 those pins no longer rest on scripts outside the repository.
+
+Compared here: check's matrices, feasibility, cases, rho, bounds, linearization and verdict
+on systems/ and the valid designs of tests/data, and on parameter variants (--set);
+sweep's per-point figures; A_cl against finite differences of simulate's nonlinear field.
 """
 
 from __future__ import annotations
@@ -339,3 +343,22 @@ def test_cable_robot_beta_comes_from_differentiating_G_perp() -> None:
     assert o.Jg == sp.Matrix([[0, 0, -2 * sp.Rational(981, 100)]])
     assert o.beta == sp.diag(0, 0, sp.Rational(981, 100))
     assert r.matrices is not None and r.matrices.beta == o.beta
+
+
+def test_the_oracle_never_imports_the_tool() -> None:
+    import subprocess
+    import sys
+
+    import oracle
+
+    src = Path(oracle.__file__).read_text()
+    assert not re.search(r"^\s*(from|import)\s+idapbc", src, flags=re.MULTILINE)
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import oracle; oracle.build(sys.argv[2]);"
+        " assert not [m for m in sys.modules if m.startswith('idapbc')], 'idapbc imported'"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(Path(oracle.__file__).parent), str(SYSTEMS / "pendubot.yaml")],
+        capture_output=True, text=True, check=False,
+    )
+    assert done.returncode == 0, done.stderr
