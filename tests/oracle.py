@@ -74,6 +74,15 @@ def _null_basis(*mats: sp.Matrix, n: int) -> sp.Matrix:
     return sp.Matrix.hstack(*vecs) if vecs else sp.zeros(n, 0)
 
 
+def _largest_real_root(poly: sp.Poly) -> sp.Expr | None:
+    """Largest real root: exact over the rationals, else at 50 digits (exp(1/4) entries)."""
+    if poly.domain.is_QQ or poly.domain.is_ZZ:
+        roots = sp.real_roots(poly)
+        return max(roots) if roots else None
+    reals = [sp.re(r) for r in poly.nroots(n=50, maxsteps=200) if abs(sp.im(r)) < sp.Rational(1, 10**30)]
+    return max(reals) if reals else None
+
+
 def largest_root_bound(A: sp.Matrix, B: sp.Matrix) -> sp.Expr | None:
     """inf {k : k A + B > 0} for A >= 0, or None when no k works; -oo when every k does.
 
@@ -90,8 +99,8 @@ def largest_root_bound(A: sp.Matrix, B: sp.Matrix) -> sp.Expr | None:
     poly = sp.Poly(sp.expand((k * A + B).det()), k)
     if poly.degree() <= 0:
         return -sp.oo
-    roots = sp.real_roots(poly)
-    return max(roots) if roots else -sp.oo
+    root = _largest_real_root(poly)
+    return -sp.oo if root is None else root
 
 
 def schur_bound(A: sp.Matrix, B: sp.Matrix) -> sp.Expr | None:
@@ -114,8 +123,9 @@ def schur_bound(A: sp.Matrix, B: sp.Matrix) -> sp.Expr | None:
         S0 = S0 - R.T * B * N * Bnn.inv() * N.T * B * R
     L = R.T * A * R
     k = sp.Symbol("k")
-    roots = sp.real_roots(sp.Poly(sp.expand((-S0 - k * L).det()), k))
-    return max(roots)
+    root = _largest_real_root(sp.Poly(sp.expand((-S0 - k * L).det()), k))
+    assert root is not None  # a symmetric generalized eigenproblem has real roots
+    return root
 
 
 @dataclass

@@ -362,3 +362,26 @@ def test_the_oracle_never_imports_the_tool() -> None:
         capture_output=True, text=True, check=False,
     )
     assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize("r_star", ["1/2", "1", "-3/4"])
+def test_ball_beam_off_origin_matches_the_oracle(r_star: str, tmp_path: Path) -> None:
+    # systems/ball_beam.yaml: any r* is assignable, and away from 0 the figures involve
+    # exp(-kap^2 r*^2): not rational, so the tool's tolerant decisions are exercised.
+    text = (SYSTEMS / "ball_beam.yaml").read_text()
+    old = "equilibrium: {q1: 0, q2: 0}"
+    assert old in text
+    path = tmp_path / "ball_beam_off.yaml"
+    path.write_text(text.replace(old, f'equilibrium: {{q1: "{r_star}", q2: 0}}'))
+    o, r = build(path), run_check(path)
+    cm = r.matrices
+    assert cm is not None and r.two_by_two is not None and o.two_by_two is not None
+    assert sp.simplify(cm.beta - o.beta) == sp.zeros(2, 2)
+    assert sp.simplify(cm.alpha["k"] - o.alpha["k"]) == sp.zeros(2, 2)
+    assert r.cases == o.two_by_two.cases
+    b = o.bounds["k"]
+    assert b is not None and r.bounds["k"].lower == pytest.approx(float(b), rel=1e-12)
+    lin_o = o.linearize()
+    assert r.linearization is not None and r.linearization.verdict.value == lin_o.verdict
+    assert r.linearization.max_real_part == pytest.approx(lin_o.max_re, rel=1e-8)
+    assert r.verdict.value == o.verdict()
