@@ -203,3 +203,30 @@ def test_max_margin_lmi_on_vtol_matches_the_hand_optimum() -> None:
     assert k1 == pytest.approx(100, rel=1e-4) and t_star * (1 - 1e-6) <= k2 <= 100 * (1 + 1e-6)
     assert code == 1  # the file's gains decide, and its linearization is unstable (oracle)
     assert build(ROOT_SYSTEMS / "vtol.yaml").verdict() == "fail"
+
+
+@pytest.mark.parametrize("k_max", [1e-6, 1e-5, 1e-3, 1.0, 100.0])
+def test_max_margin_lmi_decision_on_the_cable_robot(k_max: float) -> None:
+    # C(k) = diag(k1, 4 k2, 9.81) (m = 1, y_d = -1): over 0 <= k_i <= k_max the largest
+    # margin is t* = min(k_max, 9.81). The LMI is feasible iff t* reaches its margin
+    # eps = 1e-6 |beta| = 9.81e-6.
+    t_star = min(k_max, 9.81)
+    code, doc = check_json(ROOT_SYSTEMS / "cable_robot.yaml", "--objective", "max-margin", "--k-max", repr(k_max))
+    lmi = doc["lmi"]
+    assert lmi["margin"] == pytest.approx(9.81e-6, rel=1e-12)
+    assert lmi["outcome"] == ("feasible" if t_star >= 9.81e-6 else "infeasible")
+    if lmi["outcome"] == "feasible":
+        assert lmi["min_eig_verified"] == pytest.approx(t_star, rel=1e-4)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="BUG (lmi.py): with a small box the max-margin gains come back outside it"
+    " (k1 = 1.19e-7 for k_max = 1e-7) and the reported margin t = 1.22e-7 exceeds the"
+    " largest achievable one, t* = k_max",
+)
+def test_max_margin_gains_stay_in_the_box_for_a_small_box() -> None:
+    code, doc = check_json(ROOT_SYSTEMS / "cable_robot.yaml", "--objective", "max-margin", "--k-max", "1e-7")
+    gains = doc["lmi"]["gains"]
+    assert gains is not None
+    assert all(0 <= k <= 1e-7 * (1 + 1e-3) for k in gains), gains
