@@ -16,7 +16,9 @@ FILES = sorted(SYSTEMS.glob("*.yaml"))
 R = sp.Rational
 
 # Figures derived independently by the systems' derivation scripts (systems/DERIVATIONS.md),
-# and for the Pendubot printed in the paper (rho = 6.91).
+# and for the Pendubot printed in the paper (rho = 6.91). tests/oracle.py, a plain-sympy
+# reimplementation in the repository, reproduces every one of them
+# (tests/test_oracle.py::test_oracle_reproduces_the_pinned_figures).
 EXPECTED = {
     "acrobot": {"cases": ["A1"], "rho": R(109, 200), "bounds": {"k": "432621/200"}, "verdict": "fail"},
     "ball_beam": {"cases": ["A1", "A3"], "rho": R(981, 100), "bounds": {"k": "981/100"}, "verdict": "fail"},
