@@ -54,7 +54,7 @@ def test_marginal_with_eta_not_exact_is_inconclusive() -> None:
     code, doc = check_json(DATA / "marginal_not_exact.yaml")
     assert code == 3 and doc["verdict"] == "inconclusive" and doc["exit_code"] == 3
     assert doc["linearization"]["verdict"] == "marginal"
-    assert doc["eta_skew_norm"] == 2**0.5  # S = [[0, 1], [-1, 0]]
+    assert doc["eta_skew_norm"] == pytest.approx(2**0.5, rel=1e-15)  # S = [[0, 1], [-1, 0]]
     assert doc["reason"] == (
         "condition (8) holds for k > 0.25, but the linearization at the probe k = 0.5 is marginal"
         " and eta is not exact, so neither Theorem 1 nor the linearization decides"
