@@ -183,6 +183,16 @@ def hurwitz_exact(coeffs: list[sp.Expr]) -> bool:
 
 
 @dataclass
+class Classical:
+    """The classical route with a particular solution Vdn of (5): Hess(Vdn) replaces beta."""
+
+    gradient_zero: bool
+    hessian: sp.Matrix
+    feasible: bool
+    bounds: dict[str, sp.Expr | None]
+
+
+@dataclass
 class Linear:
     gains: dict[str, sp.Expr]
     A: sp.Matrix
@@ -219,6 +229,7 @@ class Oracle:
     two_by_two: Cases2x2 | None
     file_gains: dict[str, sp.Expr] | None
     G_perp_given: bool
+    classical: Classical | None = None
 
     @property
     def eta_exact(self) -> bool:
@@ -378,11 +389,23 @@ def build(path: str | Path, overrides: dict[str, Any] | None = None) -> Oracle:
         schur[g] = None if s_b is None else sp.Max(s_b, 0)
 
     tbt = cases_2x2(alpha[gains[0]], beta) if n == 2 and len(gains) == 1 else None
+    classical = None
+    if "Vdn" in doc:
+        Vdn = sub(_value(doc["Vdn"], ns))
+        hess = at(sp.hessian(Vdn, q))
+        gzero = all(e == 0 for e in at(sp.Matrix([sp.diff(Vdn, x) for x in q])))
+        c_fin = _is_pd(N.T * hess * N)
+        c_bounds: dict[str, sp.Expr | None] = {}
+        for g in gains:
+            Nn = _null_basis(*[alpha[h] for h in gains if h != g], n=n)
+            b = largest_root_bound(Nn.T * alpha[g] * Nn, Nn.T * hess * Nn) if c_fin else None
+            c_bounds[g] = None if b is None else sp.Max(b, 0)
+        classical = Classical(gzero, hess, c_fin, c_bounds)
     fg = doc.get("gains")
     file_gains = {str(k): _value(v, ns) for k, v in fg.items()} if fg else None
     return Oracle(
         name=str(doc["name"]), n=n, m=m, q=q, gains=tuple(gains), M=M0, Md=Md, Md_inv=Md_inv,
         G=G0, G_perp=Gp0, Kv=Kv, Jg=Jg, D=D, J=J, beta=beta, skew=skew, alpha=alpha,
         grad_z=grads, finsler=fin, finsler_eigs=fin_eigs, bounds=bounds, schur=schur,
-        two_by_two=tbt, file_gains=file_gains, G_perp_given="G_perp" in doc,
+        two_by_two=tbt, file_gains=file_gains, G_perp_given="G_perp" in doc, classical=classical,
     )

@@ -385,3 +385,23 @@ def test_ball_beam_off_origin_matches_the_oracle(r_star: str, tmp_path: Path) ->
     assert r.linearization is not None and r.linearization.verdict.value == lin_o.verdict
     assert r.linearization.max_real_part == pytest.approx(lin_o.max_re, rel=1e-8)
     assert r.verdict.value == o.verdict()
+
+
+@pytest.mark.parametrize(
+    "overrides", [{}, {"a2": "-3", "a3": "10"}, {"I2": "1/3"}], ids=["file", "a2=-3,a3=10", "I2=1/3"]
+)
+def test_classical_route_matches_the_oracle(overrides: dict[str, str]) -> None:
+    # iwp_vdn.yaml gives Ortega et al.'s particular solution Vdn of (5): V_d = Vdn + V_dh,
+    # with Hess(Vdn)(q_d) in place of beta (check's 'classical' block).
+    from idapbc_cli.check import CheckOptions
+
+    path = DATA / "iwp_vdn.yaml"
+    o = build(path, overrides)
+    r = run_check(path, CheckOptions(set=overrides))
+    assert o.classical is not None and r.classical is not None
+    assert r.classical.hessian == o.classical.hessian
+    assert r.classical.gradient_zero is o.classical.gradient_zero
+    assert r.classical.feasible is o.classical.feasible
+    for g, b in o.classical.bounds.items():
+        assert b is not None
+        assert r.classical.bounds[g].lower == pytest.approx(float(b), rel=1e-12, abs=1e-300)
