@@ -230,3 +230,18 @@ def test_max_margin_gains_stay_in_the_box_for_a_small_box() -> None:
     gains = doc["lmi"]["gains"]
     assert gains is not None
     assert all(0 <= k <= 1e-7 * (1 + 1e-3) for k in gains), gains
+
+
+def test_multi_gain_probe_is_twice_the_least_gains() -> None:
+    # Without gains in the file the probe of several gains is twice the LMI's least-effort
+    # gains; for the cable robot those are k1 = eps, k2 = eps/4 (eps = 9.81e-6, see
+    # tests/golden_noise.py), so the probe is (2 eps, eps/2). The oracle's linearization
+    # there: the z swing is undamped (marginal) and eta is exact, so a pass.
+    eps = 9.81e-6
+    code, doc = check_json(DATA / "cable_robot_nogains.yaml")
+    probe = doc["linearization"]["gains"]
+    assert probe["k1"] == pytest.approx(2 * eps, rel=1e-3) and probe["k2"] == pytest.approx(eps / 2, rel=1e-3)
+    o = build(DATA / "cable_robot_nogains.yaml")
+    lin = o.linearize({"k1": sp.Rational(2 * 981, 10**8), "k2": sp.Rational(981, 2 * 10**8)})
+    assert lin.verdict == doc["linearization"]["verdict"] == "marginal"
+    assert o.eta_exact and code == 0 and doc["verdict"] == "pass"
