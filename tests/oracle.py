@@ -272,7 +272,14 @@ class Oracle:
         s = sp.Symbol("s")
         poly = sp.Poly(A.charpoly(s).as_expr(), s)
         coeffs = poly.all_coeffs()
-        exact_roots = poly.nroots(n=50, maxsteps=200)
+        # Roots factor by factor (exact factorization over QQ first): tiny gains make the
+        # full polynomial too ill-conditioned for one nroots call.
+        exact_roots = []
+        if poly.domain.is_QQ or poly.domain.is_ZZ:
+            for fac, mult in poly.factor_list()[1]:
+                exact_roots += list(fac.nroots(n=50, maxsteps=500)) * mult
+        else:
+            exact_roots = list(poly.nroots(n=50, maxsteps=500))
         roots = [complex(r) for r in exact_roots]
         mre = max(sp.re(r) for r in exact_roots)
         scale = max(1, max(abs(float(e)) for e in A))
