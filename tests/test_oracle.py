@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sympy as sp
-from oracle import Oracle, build
+from hypothesis import example, given
+from hypothesis import strategies as st
+from oracle import Oracle, build, cases_2x2, largest_root_bound
 from test_systems import BETA, EXPECTED
 from typer.testing import CliRunner
 
@@ -405,3 +407,33 @@ def test_classical_route_matches_the_oracle(overrides: dict[str, str]) -> None:
     for g, b in o.classical.bounds.items():
         assert b is not None
         assert r.classical.bounds[g].lower == pytest.approx(float(b), rel=1e-12, abs=1e-300)
+
+
+_small = st.integers(min_value=-6, max_value=6)
+
+
+@given(_small, _small, _small, _small, _small)
+@example(0, 1, 4, 1, 0)  # alpha_1 = 0, beta_3 = 0 (marginal_not_exact.yaml): A2, A3
+@example(1, 1, 0, 0, 0)  # beta = 0: A1, A2, A3 all hold, rho = 0, no gain
+@example(1, 0, 1, 0, 0)  # rho = 0 with beta >= 0 (test_render's boundary case)
+@example(1, 1, -1, -1, 0)  # beta_3 = 0 on A1/A3
+@example(3, 1, -1, 0, -1)  # beta < 0: infeasible
+@example(1, 2, 2, 0, 3)  # beta > 0: PD
+def test_cases_rho_and_bound_of_random_2x2_match_the_oracle(u1: int, u2: int, b1: int, b2: int, b3: int) -> None:
+    # Small integers hit the boundaries of (14) often (b1 = 0, b1 b3 = 0, det beta = 0,
+    # alpha_1 = 0): every case that holds must be reported, as MATH.md says.
+    from idapbc_cli.classify import classify_2x2
+
+    if u1 == 0 and u2 == 0:
+        return
+    a = sp.Matrix([[u1 * u1, u1 * u2], [u1 * u2, u2 * u2]])
+    b = sp.Matrix([[b1, b2], [b2, b3]])
+    mine = cases_2x2(a, b)
+    t = classify_2x2(a, b)
+    assert [c.value for c in t.cases] == mine.cases
+    assert t.rho == mine.rho
+    exact = largest_root_bound(a, b)
+    if exact is None:
+        assert t.bound15 is None
+    else:
+        assert t.bound15 is not None and sp.Max(t.bound15, 0) == sp.Max(exact, 0)
