@@ -382,7 +382,9 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
         warnings.append(
             Warning_(
                 "eta-not-exact",
-                f"the Jacobian J of grad eta is not symmetric at q_d (|S| = {_g(skew_norm or float('nan'), 4)}):"
+                "the Jacobian J of grad eta is not symmetric at q_d ("
+                + (f"|S| = {_g(skew_norm, 4)}" if skew_norm is not None else "S is not identically zero")
+                + "):"
                 " eta is not a function, so Theorem 1's proof does not apply and condition (8)"
                 " is not sufficient; the linearization decides",
             )
@@ -454,7 +456,9 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
             if opts.objective == "min-gain":
                 bounds[cm.gains[0]] = GainBound(float(lmi_res.gains[0]), None, True, None)
         elif lmi_res.outcome is LmiOutcome.INFEASIBLE:
-            feasible = False
+            # The solver only proves that no gains reach its margin eps; when Finsler (exact)
+            # says gains exist, feasibility stays open (given gains may still settle it).
+            feasible = None if fin.feasible else False
         elif fin.feasible:
             feasible = None
     if not symbolic and fin.feasible is False:
@@ -489,7 +493,12 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
 
     # -- symbolic mode ---------------------------------------------------------
     if symbolic:
-        undecided = feasible is None or (tbt is not None and not tbt.decided)
+        rho_sign = sign_of(tbt.rho) if tbt is not None and not tbt.rho.free_symbols else None
+        if feasible is None and rho_sign is not None and rho_sign <= 0:
+            # n = 2, one gain: rho = w^T beta w on null(alpha) decides alone (MATH.md).
+            feasible = False
+        # A decided "no gain" is a fail whatever the cases of (14) are.
+        undecided = feasible is None or (bool(feasible) and tbt is not None and not tbt.decided)
         reason = (
             "free parameters keep the signs undecided: see the symbolic alpha and beta"
             if undecided

@@ -1,5 +1,12 @@
-"""Test-suite plugin: every JSON document the CLI prints in a test is validated against its schema.
+"""Shared pytest configuration.
 
+Hypothesis runs derandomized: each test draws from a fixed seed derived from its name, so
+a CI run is reproducible and a failure seen once is seen again. The "ci" profile
+(derandomize=True, 100 examples unless a test asks for its own number, no per-example
+deadline since the 2-core CI machine is shared) is loaded when CI is set and by default.
+Set HYPOTHESIS_PROFILE=dev for random exploration while hunting bugs locally.
+
+Every JSON document the CLI prints in a test is validated against its schema:
 ``typer.testing.CliRunner.invoke`` is wrapped for the whole session.  After each
 call, stdout is parsed; when it is a JSON document (or an array of them) whose
 ``schema`` key names one of the shipped schemas, it is validated with
@@ -13,16 +20,22 @@ without asking for it.  The counts are printed at the end of the run.
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import settings
 from jsonschema import Draft202012Validator, FormatChecker
 from typer.testing import CliRunner, Result
 
 from idapbc_cli.schema import SCHEMAS, load_schema
+
+settings.register_profile("ci", derandomize=True, max_examples=100, deadline=None, database=None)
+settings.register_profile("dev", derandomize=False, max_examples=100, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 VALIDATORS = {
     sid: Draft202012Validator(load_schema(sid), format_checker=FormatChecker()) for sid in SCHEMAS

@@ -5,15 +5,23 @@ Regenerate after an intended wording change with
 and review the diff of tests/golden/check_*.txt / *.json.
 The figures inside the golden files are the ones the other tests derive
 independently (rho = 560/81, k > 68445/28, the cable robot's beta).
+
+Nothing solver- or rounding-dependent is pinned: the LMI is solved by a stand-in for
+Clarabel that returns the optimum derived by hand (the real solver is compared with that
+optimum separately), the PDE residuals that are float noise (about 1e-31 at 30 digits)
+are checked to be below 1e-25 and shown as "< 1e-25", and JSON floats are compared to
+12 significant digits. The renderers themselves are unchanged.
 """
 
 from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from golden_noise import CABLE_OPTIMUM, hand_solver_patch, quiet, round_floats
 from typer.testing import CliRunner
 
 from idapbc_cli.check import run_check
@@ -33,18 +41,35 @@ def _golden(name: str, text: str) -> None:
     assert text == path.read_text()
 
 
+@pytest.fixture
+def hand_solver() -> Iterator[None]:
+    with hand_solver_patch():
+        yield
+
+
 @pytest.mark.parametrize("stem", ["pendubot", "cable_robot"])
-def test_check_text_golden(stem: str) -> None:
-    r = run_check(GOLDEN / f"{stem}.yaml")
+def test_check_text_golden(stem: str, hand_solver: None) -> None:
+    r = quiet(run_check(GOLDEN / f"{stem}.yaml"))
     _golden(f"check_{stem}.txt", check_text(r, color=False, width=100).replace(str(GOLDEN), "GOLDEN"))
 
 
 @pytest.mark.parametrize("stem", ["pendubot", "cable_robot"])
-def test_check_json_golden(stem: str) -> None:
-    r = run_check(GOLDEN / f"{stem}.yaml")
-    doc = check_dict(r)
+def test_check_json_golden(stem: str, hand_solver: None) -> None:
+    r = quiet(run_check(GOLDEN / f"{stem}.yaml"))
+    doc = round_floats(check_dict(r))
     doc["file"] = Path(doc["file"]).name
     _golden(f"check_{stem}.json", to_json(doc) + "\n")
+
+
+def test_clarabel_finds_the_hand_optimum_of_the_cable_robot_lmi() -> None:
+    # What the stand-in replaces: the real solver's least gains agree with the hand optimum
+    # (to the solver's accuracy; an interior-point answer lies slightly inside), and they
+    # are verified: C(k) = diag(k1, 4 k2, 9.81) > 0.
+    r = run_check(GOLDEN / "cable_robot.yaml")
+    assert r.lmi is not None and r.lmi.outcome.value == "feasible" and r.lmi.solver == "CLARABEL"
+    assert r.lmi.gains is not None
+    assert list(r.lmi.gains) == pytest.approx(list(CABLE_OPTIMUM), rel=1e-3)
+    assert r.lmi.min_eig_verified == pytest.approx(min(r.lmi.gains[0], 4 * r.lmi.gains[1]), rel=1e-9)
 
 
 def test_text_is_plain_without_a_terminal() -> None:
