@@ -495,7 +495,7 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     if symbolic:
         rho_sign = sign_of(tbt.rho) if tbt is not None and not tbt.rho.free_symbols else None
         if feasible is None and rho_sign is not None and rho_sign <= 0:
-            # n = 2, one gain: rho = w^T beta w on null(alpha) decides alone (MATH.md).
+            # n = 2, one gain: rho = w^T beta w on null(alpha) decides alone (docs/method.md, "Feasibility before choosing gains").
             feasible = False
         # A decided "no gain" is a fail whatever the cases of (14) are.
         undecided = feasible is None or (bool(feasible) and tbt is not None and not tbt.decided)
