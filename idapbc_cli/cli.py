@@ -322,15 +322,22 @@ def simulate(
     csv_path: Annotated[Path | None, typer.Option("--csv", help="Write t, q, p, u, H_d to this CSV file.")] = None,
     plot_path: Annotated[Path | None, typer.Option("--plot", help="Save a PNG of q(t) and u(t) (needs idapbc[plot]).")] = None,
     json_out: JsonOpt = False,
+    correct: Annotated[
+        bool,
+        typer.Option("--correct", help="Integrate the corrected law u - C (q - q_d): the file's correction C, else the minimum-norm C."),
+    ] = False,
 ) -> None:
     """Integrate the plant (1) under the control law (3) with V_d = V_dh.
 
     LSODA with rtol 1e-8 and atol 1e-10. Gains default to the file's, else the probe of
-    `check` (twice the bound).
+    `check` (twice the bound). With --correct (or a `correction:` key in the file) the law
+    is u - C (q - q_d), and the default gains are the corrected design's probe.
     """
     import numpy as np
 
     from .check import CheckOptions, check_system, load_system, parse_gain_args
+    from .controller import file_correction
+    from .correction import judge
     from .errors import UsageError
     from .render import simulate_text, to_json
     from .simulate import compile_field
@@ -351,8 +358,17 @@ def simulate(
         names = [str(c) for c in system.q]
         gains_given = parse_gain_args(gain or [], "--gain")
         res = check_system(system, CheckOptions(gains=gains_given))
+        corr = file_correction(system, force=correct)
+        probe = judge(res.matrices, corr).probe() if corr is not None and res.matrices is not None else None
         if res.given_gains is not None:
             gains = res.given_gains
+        elif corr is not None:
+            if probe is None:
+                raise UsageError(
+                    f"{file}: no gains to simulate with: condition (8) with beta_C has no verified solution;"
+                    " give --gain NAME=VALUE"
+                )
+            gains = probe
         elif res.linearization is not None:
             gains = res.linearization.gains
         else:
@@ -363,7 +379,7 @@ def simulate(
         p0v = dict.fromkeys(names, 0.0)
         p0v.update(_assignments(p0, names, "--p0"))
         Kv = None if kv is None else kv * np.eye(system.m)
-        field = compile_field(system, gains, Kv)
+        field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
         handle = csv_path.open("w", newline="") if csv_path is not None else None
         try:
             from rich.progress import Progress
@@ -380,8 +396,31 @@ def simulate(
                 handle.close()
         if plot_path is not None:
             plot_png(plot_path, names, T, X, U, f"{system.name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in gains.items()))
-    _out(to_json(result.as_dict()) if json_out else simulate_text(system.name, result, names, csv_path, plot_path))
+    if json_out:
+        doc = result.as_dict()
+        if corr is not None:
+            doc["correction"] = {"source": corr.source.value, "C": corr.as_dict()["C"], "C_exact": corr.C_text()}
+        _out(to_json(doc))
+    else:
+        lines = simulate_text(system.name, result, names, csv_path, plot_path).splitlines()
+        if corr is not None:
+            lines.insert(1, "  " + _correction_line(corr))
+        _out("\n".join(lines))
     raise typer.Exit(130 if result.interrupted else 0)
+
+
+def _correction_line(corr: object) -> str:
+    """``corrected: u_C = u - C (q - q_d) with C = ...`` (exact text where C is exact)."""
+    from .correction import Correction, CorrectionSource
+
+    assert isinstance(corr, Correction)
+    rows = corr.C_text()
+    floats = "[" + ", ".join("[" + ", ".join(f"{x:.6g}" for x in row) + "]" for row in corr.C_float().tolist()) + "]"
+    text = floats if rows is None else "[" + ", ".join("[" + ", ".join(r) + "]" for r in rows) + "]"
+    if rows is not None and text != floats:
+        text += f" = {floats}"
+    where = "minimum-norm" if corr.source is CorrectionSource.MIN_NORM else "from the file"
+    return f"corrected: u_C = u - C (q - q_d) with C = {text} ({where})"
 
 
 # ---------------------------------------------------------------------------
@@ -569,6 +608,10 @@ def controller(
     allow_fail: Annotated[
         bool, typer.Option("--allow-fail", help="Export even when check's verdict at these gains is fail.")
     ] = False,
+    correct: Annotated[
+        bool,
+        typer.Option("--correct", help="Export the corrected law u - C (q - q_d): the file's correction C, else the minimum-norm C."),
+    ] = False,
 ) -> None:
     """Export the control law u(q, p) that `simulate` integrates, as Python, C99 or LaTeX.
 
@@ -576,12 +619,14 @@ def controller(
     comment giving the system, the sha256 of its file, the gains, Kv, whether the law is
     corrected, and check's verdict at exactly these gains. A law whose verdict is fail is
     refused (exit 1) unless --allow-fail. Gains default to the file's, else the probe of
-    `check`. Exit 0 when the code was written.
+    `check`. With --correct (or a `correction:` key in the file) the law is u - C (q - q_d),
+    the default gains are the corrected design's probe, and the corrected design's verdict
+    decides --allow-fail. Exit 0 when the code was written.
     """
     import numpy as np
 
     from .check import load_system, parse_gain_args
-    from .controller import Lang, default_gains, generate_controller, header_path
+    from .controller import Lang, default_gains, file_correction, generate_controller, header_path
     from .errors import UsageError
     from .sweep import atomic_output
 
@@ -590,9 +635,10 @@ def controller(
             raise UsageError(f"--lang {lang!r}: expected python, c or latex")
         hpath = header_path(output) if output is not None and lang == Lang.C.value else None
         system = load_system(file, parse_gain_args(set_ or [], "--set"))
-        gains = default_gains(system, parse_gain_args(gain or [], "--gain"))
+        corr = file_correction(system, force=correct)
+        gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr)
         Kv = None if kv is None else kv * np.eye(system.m)
-        code = generate_controller(system, gains, Kv=Kv, lang=Lang(lang), name=name)
+        code = generate_controller(system, gains, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
         if not code.exportable:
             at = ", ".join(f"{k} = {v:.6g}" for k, v in code.gains.items())
             if not allow_fail:

@@ -47,6 +47,8 @@ from sympy.printing.numpy import NumPyPrinter
 from . import __version__
 from .check import CheckOptions, CheckResult, Verdict, check_system
 from .closed_loop import Stability
+from .condition import condition_matrices
+from .correction import Correction, corrected_verdict, correction_for, validate_correction
 from .errors import UsageError
 from .model import System
 
@@ -85,30 +87,30 @@ class LawVerdict:
     ----------
     verdict : Verdict
         The verdict that decides whether the export needs ``--allow-fail``.
-        Without a correction it is ``check``'s; with one it is the verdict of the
-        corrected linearization (see :func:`corrected_verdict`).
+        Without a correction it is ``check``'s; with one it is the corrected
+        design's (:func:`idapbc_cli.correction.corrected_verdict`).
     reason : str
         ``check``'s sentence for the uncorrected law at these gains.
     check_verdict : Verdict
         ``check``'s verdict for the uncorrected law at these gains.
     corrected : CorrectedLinearization or None
         The corrected linearization, when a correction is given.
+    corrected_reason : str or None
+        The sentence of :func:`idapbc_cli.correction.corrected_verdict`.
     """
 
     verdict: Verdict
     reason: str
     check_verdict: Verdict
     corrected: CorrectedLinearization | None = None
+    corrected_reason: str | None = None
 
     @property
     def summary(self) -> str:
         """One sentence for a refusal: ``check``'s reason, or the corrected linearization's verdict."""
         if self.corrected is None:
             return self.reason
-        return (
-            f"the corrected law's linearization at these gains is {self.corrected.stability.value}"
-            f" (max Re = {self.corrected.max_real_part:.6g})"
-        )
+        return str(self.corrected_reason)
 
     def lines(self) -> list[str]:
         """The verdict as header lines (unwrapped).
@@ -123,9 +125,7 @@ class LawVerdict:
             return [f"check at these gains: {self.check_verdict.value}: {self.reason}"]
         return [
             f"check (uncorrected law) at these gains: {self.check_verdict.value}: {self.reason}",
-            f"corrected law: linearization at these gains {self.corrected.stability.value}"
-            f" (max Re = {self.corrected.max_real_part:.6g}), verdict {self.verdict.value};"
-            " the full verdict of the corrected design is computed by check --correct",
+            f"corrected law at these gains: {self.verdict.value}: {self.corrected_reason}",
         ]
 
 
@@ -187,8 +187,15 @@ class ControllerCode:
 # ---------------------------------------------------------------------------
 
 
-def default_gains(system: System, gain_args: Mapping[str, str]) -> dict[str, float]:
+def default_gains(
+    system: System, gain_args: Mapping[str, str], *, correction: Correction | None = None
+) -> dict[str, float]:
     """The gains to export: ``--gain`` values, else the file's ``gains:``, else the probe of ``check``.
+
+    With a correction, the probe is the corrected design's
+    (:meth:`idapbc_cli.correction.CorrectedCondition.probe`: twice each
+    corrected lower bound, 1 where it is 0; several gains: twice the
+    corrected LMI's gains).
 
     Parameters
     ----------
@@ -211,6 +218,16 @@ def default_gains(system: System, gain_args: Mapping[str, str]) -> dict[str, flo
     res = check_system(system, CheckOptions(gains=dict(gain_args)))
     if res.given_gains is not None:
         return dict(res.given_gains)
+    if correction is not None and res.matrices is not None:
+        from .correction import judge
+
+        probe = judge(res.matrices, correction).probe()
+        if probe is None:
+            raise UsageError(
+                f"{system.spec.path}: no gains to export: condition (8) with beta_C has no verified solution;"
+                " give --gain NAME=VALUE"
+            )
+        return probe
     if res.linearization is not None:
         return dict(res.linearization.gains)
     raise UsageError(f"{system.spec.path}: no gains to export ({res.reason}); give --gain NAME=VALUE")
@@ -277,9 +294,9 @@ def _gain_text(v: float) -> str:
 
 
 def law_verdict(
-    system: System, gains: Mapping[str, float], correction: FloatArray | None = None
+    system: System, gains: Mapping[str, float], correction: Correction | None = None
 ) -> tuple[LawVerdict, CheckResult]:
-    """``check``'s verdict at exactly ``gains`` (and the system's ``Kv``).
+    """``check``'s verdict at exactly ``gains`` (and the system's ``Kv``); with a correction, its own.
 
     Parameters
     ----------
@@ -288,65 +305,24 @@ def law_verdict(
     gains
         The exported gains.
     correction
-        The correction C, or None.
+        The correction applied, or None.  Its verdict comes from
+        :func:`idapbc_cli.correction.corrected_verdict` (docs/method.md, "The
+        exactness correction"), the same rule ``check --correct`` uses.
 
     Returns
     -------
     (LawVerdict, CheckResult)
-        The verdict for the header, and the full check result.
+        The verdict for the header, and the full check result (uncorrected law).
     """
     res = check_system(system, CheckOptions(gains={g: _gain_text(v) for g, v in gains.items()}))
     if correction is None:
         return LawVerdict(res.verdict, res.reason, res.verdict), res
-    return corrected_verdict(system, res, gains, correction), res
-
-
-def corrected_verdict(
-    system: System, res: CheckResult, gains: Mapping[str, float], correction: FloatArray
-) -> LawVerdict:
-    """The verdict of the corrected law ``u - C (q - q_d)``: its linearization decides.
-
-    This is a stand-in for the verdict of ``check --correct`` (the exactness
-    correction's own analysis).  With ``c(q) = C (q - q_d)``, the linearized
-    closed loop gains ``-G C`` in its stiffness block (docs/method.md, "The
-    exactness correction"); hurwitz is pass (Lyapunov's indirect method),
-    unstable is fail, marginal is inconclusive.  The uncorrected verdict is
-    kept beside it.
-
-    Parameters
-    ----------
-    system
-        The exported system (its ``Kv`` is used).
-    res
-        ``check``'s result for the uncorrected law at ``gains``.
-    gains
-        The exported gains.
-    correction
-        C, m x n.
-
-    Returns
-    -------
-    LawVerdict
-        With ``corrected`` set, unless ``check`` stopped before forming the
-        matrices of (8) (a failed model check), whose verdict then stands.
-    """
-    from .closed_loop import assess, linearize
-    from .exact import to_numpy
-
     cm = res.matrices
     if cm is None or cm.symbolic:
-        return LawVerdict(res.verdict, res.reason, res.verdict, None)
-    H = np.zeros((system.n, system.n))
-    for g in cm.gains:
-        H = H + gains[g] * to_numpy(cm.alpha[g])
-    Kv = _kv_values(system)
-    G = to_numpy(cm.G)
-    A = linearize(to_numpy(cm.M), to_numpy(cm.Md), G, to_numpy(cm.G_perp), to_numpy(cm.Jg), H, Kv)
-    n = system.n
-    A[n:, :n] -= G @ correction
-    lin = assess(A, gains, Kv)
-    verdict = {Stability.HURWITZ: Verdict.PASS, Stability.MARGINAL: Verdict.INCONCLUSIVE}.get(lin.verdict, Verdict.FAIL)
-    return LawVerdict(verdict, res.reason, res.verdict, CorrectedLinearization(lin.verdict, lin.max_real_part))
+        return LawVerdict(res.verdict, res.reason, res.verdict, None), res
+    cv = corrected_verdict(system, cm, correction, gains, _kv_values(system))
+    lin = CorrectedLinearization(cv.linearization.verdict, cv.linearization.max_real_part)
+    return LawVerdict(Verdict(cv.verdict), res.reason, res.verdict, lin, cv.reason), res
 
 
 # ---------------------------------------------------------------------------
@@ -1023,9 +999,11 @@ def generate_controller(
     Kv
         Damping gain (m x m array); None: the file's, else identity.
     correction
-        The exactness correction C (m x n, float array or sympy matrix): the law
-        becomes ``u - C (q - q_d)`` and the header says "corrected: yes".
-        None: no correction.
+        The exactness correction: a :class:`idapbc_cli.correction.Correction`
+        (e.g. from :func:`idapbc_cli.correction.correction_for`), or a C matrix
+        (m x n, float array or sympy matrix, judged as given): the law becomes
+        ``u - C (q - q_d)`` and the header says "corrected: yes".  None: no
+        correction.
     lang
         Python module, C99 file (plus header) or LaTeX equations.
     name
@@ -1056,9 +1034,17 @@ def generate_controller(
     Kv_arr = _float_matrix(Kv, m, m, "Kv") if Kv is not None else None
     sys_k = _with_kv(system, Kv_arr)
     Kv_used = _kv_values(sys_k)
-    C = _float_matrix(correction, m, n, "correction C") if correction is not None else None
+    corr: Correction | None = None
+    C: FloatArray | None = None
+    if isinstance(correction, Correction):
+        corr = correction
+        C = _float_matrix(corr.C, m, n, "correction C")
+    elif correction is not None:
+        C = _float_matrix(correction, m, n, "correction C")
+        exact_C = correction if isinstance(correction, sp.MatrixBase) else C
+        corr = validate_correction(condition_matrices(sys_k), exact_C, with_target=False)
     law = _build_law(sys_k, g, Kv_used, C if C is not None else np.zeros((m, n)))
-    verdict, _ = law_verdict(sys_k, g, C)
+    verdict, _ = law_verdict(sys_k, g, corr)
     sha = _sha256(system.spec.path)
     head = header_lines(sys_k, sha, g, Kv_used, C, verdict, lang)
     header: str | None = None
@@ -1081,6 +1067,62 @@ def generate_controller(
         verdict=verdict,
         shared_subexpressions=ncse,
     )
+
+
+def controller(
+    system: System,
+    gains: Mapping[str, float] | None = None,
+    *,
+    lang: Lang | str = Lang.PYTHON,
+    correct: bool = False,
+    Kv: Any = None,
+    name: str | None = None,
+) -> ControllerCode:
+    """The API of ``idapbc controller``: export the law of ``system`` (``ip.controller``).
+
+    Parameters
+    ----------
+    system
+        A built system without free parameters.
+    gains
+        Gain name to value; None: as the command does (the file's, else the probe;
+        with ``correct``, the corrected design's probe).
+    lang
+        ``"python"``, ``"c"`` or ``"latex"``.
+    correct
+        Apply the exactness correction (the file's ``correction:`` C, else the
+        minimum-norm C; docs/method.md, "The exactness correction").
+    Kv, name
+        As in :func:`generate_controller`.
+
+    Returns
+    -------
+    ControllerCode
+        Its ``verdict`` decides whether a caller should refuse (``exportable``).
+    """
+    corr = file_correction(system, force=correct)
+    if gains is None:
+        gains = default_gains(system, {}, correction=corr)
+    return generate_controller(system, gains, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+
+
+def file_correction(system: System, *, force: bool = False) -> Correction | None:
+    """:func:`idapbc_cli.correction.correction_for` at the system's q_d (None: no correction asked).
+
+    Raises
+    ------
+    UsageError
+        When free parameters remain, or no C exists for this M_d.
+    SpecError
+        When the file's explicit C is invalid (located).
+    """
+    if system.correction_spec is None and not force:
+        return None
+    _require_numbers(system)
+    corr = correction_for(system, condition_matrices(system), force=force)
+    if corr is not None and not corr.exists:
+        raise UsageError(f"{system.spec.path}: cannot correct: {corr.reason}")
+    return corr
 
 
 def header_path(out: Path) -> Path:
@@ -1112,8 +1154,9 @@ __all__ = [
     "Lang",
     "LawVerdict",
     "c_identifier",
-    "corrected_verdict",
+    "controller",
     "default_gains",
+    "file_correction",
     "generate_controller",
     "header_lines",
     "header_path",

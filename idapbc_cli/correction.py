@@ -55,10 +55,12 @@ from .exact import REL_TOL, is_exact, to_numpy
 if TYPE_CHECKING:
     from .closed_loop import Linearization
     from .lmi import LmiResult
+    from .model import System
 
 __all__ = [
     "BatchedCorrection",
     "CorrectedCondition",
+    "CorrectedVerdict",
     "Correction",
     "CorrectionSource",
     "CorrectionStatus",
@@ -66,6 +68,8 @@ __all__ = [
     "batched_correction",
     "correct",
     "corrected_linearization",
+    "corrected_verdict",
+    "correction_for",
     "existence_matrix",
     "judge",
     "min_norm_correction",
@@ -904,3 +908,181 @@ def corrected_linearization(
         C=correction.C_float(),
     )
     return assess(A, dict(gains), Kv_)
+
+
+# --------------------------------------------------------------------------- the file's correction, and the verdict
+
+
+def correction_for(system: System, cm: ConditionMatrices, *, force: bool = False) -> Correction | None:
+    """The correction to apply to ``system``: its ``correction:`` key, or the minimum-norm C when forced.
+
+    docs/method.md, "The exactness correction": an explicit C must leave
+    ``J_C = M M_d^-1 (D + G C)`` symmetric at q_d, or (8) with ``beta_C`` says
+    nothing; such a C is an input error located at the ``correction:`` value.
+
+    Parameters
+    ----------
+    system
+        A built system; ``system.correction_spec`` is None, ``"min-norm"`` or an m x n C.
+    cm
+        Its condition matrices at q_d (numeric).
+    force
+        ``--correct``: use the minimum-norm C when the file has no key (an
+        explicit C of the file still wins).
+
+    Returns
+    -------
+    Correction or None
+        None when the file has no key and ``force`` is False.  A min-norm
+        correction may have status NONE_EXISTS (no C exists for this M_d); an
+        explicit C is always EXACT.
+
+    Raises
+    ------
+    SpecError
+        An explicit C of the wrong shape, with free parameters, or that leaves
+        J_C non-symmetric (``FILE:LINE:COL`` of the ``correction:`` value).
+    """
+    from .errors import Problem, SpecError
+
+    spec = system.correction_spec
+    if spec is None and not force:
+        return None
+    if spec is None or spec == "min-norm":
+        return correct(cm)
+    assert isinstance(spec, sp.MatrixBase)
+    pos = system.spec.correction_pos
+    n, m = cm.G.shape
+
+    def bad(message: str) -> SpecError:
+        return SpecError([Problem(f"correction: {message}", pos)])
+
+    if spec.shape != (m, n):
+        raise bad(
+            f"C must be {m} x {n} (one row per input, one column per coordinate), got"
+            f" {spec.shape[0]} x {spec.shape[1]}; write it as a list of rows, e.g. [[...]]"
+        )
+    C = sp.Matrix(spec).xreplace(system.param_values)
+    free = sorted({str(x) for e in C for x in e.free_symbols})
+    if free:
+        raise bad(f"C must be numeric; free parameters: {', '.join(free)}")
+    corr = validate_correction(cm, C)
+    if not corr.exists:
+        raise bad(str(corr.reason))
+    return corr
+
+
+@dataclass(frozen=True)
+class CorrectedVerdict:
+    """The verdict of the corrected law ``u_C = u - C (q - q_d)`` at given gains.
+
+    Attributes
+    ----------
+    verdict : str
+        ``"pass"``, ``"fail"`` or ``"inconclusive"`` (the values of check's Verdict).
+    reason : str
+        One sentence for the user.
+    condition_holds : bool or None
+        Whether ``sum_i k_i alpha_i + beta_C > 0`` at the gains (exact for rationals).
+    linearization : Linearization
+        The corrected closed loop at the gains (:func:`corrected_linearization`).
+    condition : CorrectedCondition or None
+        :func:`judge` of the correction (None when J_C is not symmetric).
+    """
+
+    verdict: str
+    reason: str
+    condition_holds: bool | None
+    linearization: Linearization
+    condition: CorrectedCondition | None
+
+
+def _bounds_text(cond: CorrectedCondition | None) -> str:
+    if cond is None:
+        return ""
+    parts = []
+    for g, lo in cond.lower.items():
+        v = None if lo is None else float(sp.N(lo, 30)) if isinstance(lo, sp.Basic) else float(lo)
+        parts.append(f"no {g} works" if v is None else f"{g} > {v:.6g}")
+    return ", ".join(parts)
+
+
+def corrected_verdict(
+    system: System,
+    cm: ConditionMatrices,
+    corr: Correction,
+    gains: Mapping[str, float | sp.Expr],
+    Kv: ArrayLike | None = None,
+) -> CorrectedVerdict:
+    """The verdict of the corrected design at exactly ``gains`` (check's rules, docs/method.md "Verdict").
+
+    The one place this rule lives (``controller --correct`` uses it, and so
+    should ``check --correct``):
+
+    1. Condition (8) with ``beta_C = sym(J_C)`` must hold at the gains
+       (decided exactly when the gains and beta_C are rational); else **fail**.
+    2. The corrected closed loop is linearized at the gains
+       (:func:`corrected_linearization`): hurwitz is **pass**; marginal is
+       **pass** when J_C is symmetric (eta_C is exact, so Theorem 1's
+       Lyapunov function exists; see "The exactness correction") and
+       **inconclusive** otherwise; unstable is **fail**.
+
+    Parameters
+    ----------
+    system
+        The system (for names in messages).
+    cm
+        Its condition matrices at q_d.
+    corr
+        The correction applied (any status: a non-symmetric J_C is judged as it is).
+    gains
+        Gain name -> value (floats are converted to exact rationals for (8)).
+    Kv
+        Damping injection (m x m); None: the file's, else identity.
+
+    Returns
+    -------
+    CorrectedVerdict
+    """
+    from .exact import fmt_num, positive_definite
+
+    if Kv is None:
+        Kv = np.eye(cm.G.shape[1]) if system.Kv is None else to_numpy(system.Kv.xreplace(system.param_values))
+    Kv_ = np.asarray(Kv, dtype=float).reshape(cm.G.shape[1], cm.G.shape[1])
+    cond = judge(cm, corr) if corr.exists else None
+    exact_gains = {
+        g: (sp.Rational(float(v)) if not isinstance(v, sp.Basic) else v) for g, v in gains.items()
+    }
+    Ck = sp.Matrix(corr.beta)
+    for g in cm.gains:
+        Ck = Ck + exact_gains[g] * cm.alpha[g]
+    holds = positive_definite(Ck)
+    lin = corrected_linearization(cm, corr, {g: float(v) for g, v in gains.items()}, Kv_)
+    bounds = _bounds_text(cond)
+    law = "with u_C = u - C (q - q_d)"
+    if not corr.exists:
+        law += f" (J_C not symmetric: |skew J_C| = {corr.skew_residual:.4g})"
+    if holds is False:
+        where = f" (it holds for {bounds})" if bounds else ""
+        return CorrectedVerdict(
+            "fail", f"{law}, condition (8) with beta_C fails at the given gains{where}", holds, lin, cond
+        )
+    lead = f"{law}, condition (8) with beta_C holds" + (f" for {bounds}" if bounds else "")
+    mre = fmt_num(lin.max_real_part, 3)
+    st = lin.verdict.value
+    if st == "hurwitz":
+        return CorrectedVerdict("pass", f"{lead}; the corrected linearization is hurwitz at the given gains (max Re = {mre})", holds, lin, cond)
+    if st == "marginal":
+        if corr.exists:
+            return CorrectedVerdict(
+                "pass",
+                f"{lead}; the corrected linearization is marginal at the given gains, and eta_C is exact"
+                " (J_C symmetric): stable, not asymptotically",
+                holds, lin, cond,
+            )
+        return CorrectedVerdict(
+            "inconclusive", f"{lead}; the corrected linearization is marginal and J_C is not symmetric", holds, lin, cond
+        )
+    return CorrectedVerdict(
+        "fail", f"{lead}, but the corrected closed loop is unstable at the given gains (max Re = {mre})", holds, lin, cond
+    )

@@ -65,6 +65,9 @@ class System:
     J2: sp.Matrix | None
     Vdn: sp.Expr | None
     overrides: dict[str, str] = field(default_factory=dict)
+    #: ``correction:`` of the file: None, ``"min-norm"`` or the explicit C (constants only);
+    #: the entries' positions stay in ``spec.correction`` (docs/method.md, "The exactness correction").
+    correction_spec: str | sp.Matrix | None = None
 
     @property
     def name(self) -> str:
@@ -391,6 +394,10 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
     Kv = b.matrix(spec.Kv, "Kv", coords=False)
     J2 = b.matrix(spec.J2, "J2", momenta=True)
     Vdn = b.parse(spec.Vdn, b.names(), "Vdn") if spec.Vdn is not None else None
+    corr_spec = getattr(spec, "correction", None)
+    correction: str | sp.Matrix | None = (
+        b.matrix(corr_spec, "correction", coords=False) if isinstance(corr_spec, tuple) else corr_spec
+    )
     invariants: list[Invariant] = []
     for i, inv in enumerate(spec.invariants):
         z = b.parse(inv.expr, b.names(), f"invariants[{i + 1}].expr")
@@ -450,6 +457,7 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
         J2=J2,
         Vdn=Vdn,
         overrides=dict(overrides or {}),
+        correction_spec=correction,
     )
 
 

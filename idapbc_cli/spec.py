@@ -54,6 +54,7 @@ KEYS: tuple[str, ...] = (
     "Kv",
     "J2",
     "Vdn",
+    "correction",
     "claim",
 )
 REQUIRED: tuple[str, ...] = ("name", "coordinates", "M", "V", "G", "invariants", "equilibrium")
@@ -141,6 +142,10 @@ class SystemSpec:
     claim: Claim | None = None
     key_pos: dict[str, Position] = field(default_factory=dict)
     problems: tuple[Problem, ...] = ()
+    #: ``correction:``: None (absent), ``"min-norm"``, or an explicit m x n matrix C.
+    correction: Matrix | str | None = None
+    #: Where the value of ``correction:`` begins (errors about C point here).
+    correction_pos: Position | None = None
 
 
 def _pos(path: str, mark: yaml.Mark) -> Position:
@@ -538,6 +543,7 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
     gains = rd.named_scalars(nodes["gains"], "gains") if "gains" in nodes else None
     Vdn = rd.scalar(nodes["Vdn"], "Vdn") if "Vdn" in nodes else None
     claim = rd.claim(nodes["claim"]) if "claim" in nodes else None
+    correction, correction_pos = _correction(rd, nodes.get("correction"))
     spec_kwargs = dict(
         G_perp=opt_matrix("G_perp"),
         Md=opt_matrix("Md"),
@@ -569,8 +575,23 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
         Vdn=Vdn,
         claim=claim,
         key_pos=key_pos,
+        correction=correction,
+        correction_pos=correction_pos,
         **spec_kwargs,  # type: ignore[arg-type]
     )
+
+
+def _correction(rd: _Reader, node: yaml.Node | None) -> tuple[Matrix | str | None, Position | None]:
+    """``correction: min-norm`` or an explicit C (a list of rows); see docs/method.md, "The exactness correction"."""
+    if node is None:
+        return None, None
+    pos = rd.pos(node)
+    if isinstance(node, yaml.ScalarNode):
+        if node.value.strip() == "min-norm":
+            return "min-norm", pos
+        rd.error(node, f"correction: expected 'min-norm' or a matrix C (a list of rows), found '{node.value.strip()}'")
+        return None, pos
+    return rd.matrix(node, "correction"), pos
 
 
 def load_spec(path: str | Path, *, partial: bool = False) -> SystemSpec:

@@ -225,11 +225,12 @@ def _fd_max_real(field: ClosedLoopField, h: float = 1e-6) -> float:
 
 
 def test_corrected_verdict_is_the_corrected_linearization(tmp_path: Path) -> None:
-    # The paper's Pendubot with the min-norm correction C = [12753/530, -114777/2650]
-    # at k = 2 * 36855/53 (twice the corrected bound), Kv = 1.
+    # The paper's Pendubot (g = 10) with the min-norm correction C = [1300/53, -2340/53]
+    # (docs/method.md, "The exactness correction") at k = 2 * 36855/53 (twice the
+    # corrected bound), Kv = 1.
     path = SYSTEMS / "pendubot.yaml"
     s = _system(path)
-    C = sp.Matrix([[sp.Rational(12753, 530), sp.Rational(-114777, 2650)]])
+    C = sp.Matrix([[sp.Rational(1300, 53), sp.Rational(-2340, 53)]])
     k = 2 * 36855 / 53
     code = generate_controller(s, {"k": k}, correction=C)
     v = code.verdict
@@ -241,7 +242,11 @@ def test_corrected_verdict_is_the_corrected_linearization(tmp_path: Path) -> Non
     assert v.corrected.max_real_part < 0 < _fd_max_real(compile_field(s, {"k": k}))
     lines = code.source.splitlines()
     assert f"# corrected: yes, u_C = u - C (q - q_d) with C = [[{float(Cf[0, 0])!r}, {float(Cf[0, 1])!r}]]" in lines
-    assert any(line.startswith("# corrected law: linearization at these gains hurwitz") for line in lines)
+    head = _unwrapped_header(code.source, "#")
+    assert head[8] == (
+        "corrected law at these gains: pass: with u_C = u - C (q - q_d), condition (8) with beta_C"
+        " holds for k > 695.377; the corrected linearization is hurwitz at the given gains (max Re = -0.0979)"
+    )
 
 
 # ---------------------------------------------------------------------------
