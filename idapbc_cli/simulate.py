@@ -307,14 +307,16 @@ def simulate(
                     stalled = True
                     blew = float(st.args[0])
                     break
-            for t, xv in zip(sol.t, sol.y.T, strict=True):
+            # solve_ivp leaves y an empty list when it stops before the first t_eval point.
+            ys = np.reshape(np.asarray(sol.y, dtype=float), (len(x), -1))
+            for t, xv in zip(sol.t, ys.T, strict=True):
                 if not np.all(np.isfinite(xv)):
                     break
                 record(float(t), xv)
-            if sol.status == 1 or sol.status == -1 or not np.all(np.isfinite(sol.y)):
+            if sol.status == 1 or sol.status == -1 or not np.all(np.isfinite(ys)):
                 blew = float(sol.t_events[0][0]) if sol.status == 1 and len(sol.t_events[0]) else float(sol.t[-1] if len(sol.t) else seg[0])
                 break
-            x = sol.y[:, -1]
+            x = ys[:, -1]
             if csv_file is not None:
                 csv_file.flush()
             if progress is not None:
