@@ -340,7 +340,40 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
     if s.Vdn is not None:
         checks.append(_pde5_check(s, gradV.xreplace(pv), points))
     checks.append(kinetic_check(s, points))
+    if s.correction_spec is not None:
+        checks.append(correction_check(s, failed=any(c.status is CheckStatus.FAIL for c in checks)))
     return checks
+
+
+def correction_check(s: System, *, failed: bool = False) -> Check:
+    """The ``correction`` check: does the file's C make J_C symmetric at q_d?
+
+    Only for files with a ``correction:`` key (docs/method.md, "The exactness
+    correction").  An explicit C passes when ``J_C = M M_d^-1 (D + G C)`` is
+    symmetric and fails with the residual otherwise; ``min-norm`` passes with
+    the C it finds, and warns when no C exists for this M_d.
+    """
+    from .condition import condition_matrices
+    from .correction import correct, correction_for
+    from .errors import IdapbcError
+
+    if failed:
+        return Check("correction", CheckStatus.SKIP, "not judged: another model check failed")
+    if s.free:
+        return Check("correction", CheckStatus.SKIP, "not judged: free parameters remain")
+    try:
+        cm = condition_matrices(s)
+        if s.correction_spec == "min-norm":
+            corr = correct(cm, with_target=False)
+            if not corr.exists:
+                return Check("correction", CheckStatus.WARN, f"min-norm: {corr.reason}")
+            rows = corr.C_text() or [[f"{x:.6g}" for x in row] for row in corr.C_float().tolist()]
+            shown = "[" + ", ".join("[" + ", ".join(r) + "]" for r in rows) + "]"
+            return Check("correction", CheckStatus.PASS, f"min-norm: C = {shown} makes J_C symmetric at q_d")
+        correction_for(s, cm)
+    except IdapbcError as exc:
+        return Check("correction", CheckStatus.FAIL, "; ".join(p.message.removeprefix("correction: ") for p in exc.problems))
+    return Check("correction", CheckStatus.PASS, "the given C makes J_C = M M_d^-1 (D + G C) symmetric at q_d")
 
 
 def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStatus, str]:
