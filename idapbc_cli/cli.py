@@ -115,7 +115,7 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None) ->
     """Run the model checks on system files.
 
     Checks: dimensions, symmetry, M_pd, Md_pd, Kv_pd, G_rank, G_perp, equilibrium, pde,
-    invariant_gradient, pde_full (with Vdn) and kinetic_pde.
+    invariant_gradient, pde_full (with Vdn), kinetic_pde and correction (with a correction: key).
     """
     from .check import load_system, parse_gain_args
     from .checks import CheckStatus, run_checks
