@@ -304,7 +304,7 @@ def test_inexact_inputs_take_the_float_route_and_agree():
 
 
 def test_4dof_fixture_is_a_valid_design():
-    from idapbc_cli.model import CheckStatus, run_checks
+    from idapbc_cli.checks import CheckStatus, run_checks
 
     checks = run_checks(load_system(FIXTURE_4DOF))
     assert [c.id for c in checks if c.status is CheckStatus.FAIL] == []
