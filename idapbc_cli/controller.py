@@ -49,7 +49,7 @@ from .check import CheckOptions, CheckResult, Verdict, check_system
 from .closed_loop import Stability
 from .condition import condition_matrices
 from .correction import Correction, corrected_verdict, correction_for, validate_correction
-from .errors import UsageError
+from .errors import Problem, SpecError, UsageError
 from .model import System
 
 FloatArray = np.ndarray
@@ -1114,13 +1114,15 @@ def file_correction(system: System, *, force: bool = False) -> Correction | None
     UsageError
         When free parameters remain, or no C exists for this M_d.
     SpecError
-        When the file's explicit C is invalid (located).
+        When the file's explicit C is invalid, or its ``min-norm`` finds no C (located).
     """
     if system.correction_spec is None and not force:
         return None
     _require_numbers(system)
     corr = correction_for(system, condition_matrices(system), force=force)
     if corr is not None and not corr.exists:
+        if system.spec.correction_pos is not None:
+            raise SpecError([Problem(f"correction: min-norm: {corr.reason}", system.spec.correction_pos)])
         raise UsageError(f"{system.spec.path}: cannot correct: {corr.reason}")
     return corr
 

@@ -354,3 +354,29 @@ def test_key_bad_word_is_a_located_error(tmp_path: Path) -> None:
     assert r.stderr.splitlines() == [
         f"{path}:{_last_line(path)}:13: correction: expected 'min-norm' or a matrix C (a list of rows), found 'minnorm'"
     ]
+
+
+FIXTURE_4DOF = ROOT / "tests" / "data" / "coupled_4dof_no_correction.yaml"
+#: Hand (tests/test_correction.py): X = Jg M^-1 M_d G_perp^T = [[1, -3], [3, 1]], so
+#: |X - X^T|_F / 2 = 3 sqrt 2 = 4.243 and |X|_F = sqrt 20 = 4.472.
+NO_C = (
+    "no C makes J_C symmetric for this M_d: Jg M^-1 M_d G_perp^T is not symmetric at q_d"
+    " (|X - X^T|/2 = 4.243, |X| = 4.472); change M_d(q_d)"
+)
+
+
+def test_correct_when_no_c_exists_is_refused() -> None:
+    r = invoke("simulate", FIXTURE_4DOF, "--correct")
+    assert r.exit_code == 2
+    assert r.stderr.splitlines() == [f"{FIXTURE_4DOF}: cannot correct: {NO_C}"]
+
+
+def test_key_min_norm_when_no_c_exists_is_located(tmp_path: Path) -> None:
+    path = tmp_path / "c4.yaml"
+    path.write_text(FIXTURE_4DOF.read_text().rstrip("\n") + "\ncorrection: min-norm\n")
+    r = invoke("controller", path)
+    assert r.exit_code == 2
+    assert r.stderr.splitlines() == [f"{path}:{_last_line(path)}:13: correction: min-norm: {NO_C}"]
+    r = invoke("validate", path)
+    assert r.exit_code == 0  # a warning, not a failed model check: the file's model is sound
+    assert "!  correction          min-norm: no C makes J_C symmetric for this M_d: Jg M^-1 M_d G_perp^T is not" in r.stdout.splitlines()
