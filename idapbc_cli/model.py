@@ -394,7 +394,7 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
     Kv = b.matrix(spec.Kv, "Kv", coords=False)
     J2 = b.matrix(spec.J2, "J2", momenta=True)
     Vdn = b.parse(spec.Vdn, b.names(), "Vdn") if spec.Vdn is not None else None
-    corr_spec = getattr(spec, "correction", None)
+    corr_spec = spec.correction
     correction: str | sp.Matrix | None = (
         b.matrix(corr_spec, "correction", coords=False) if isinstance(corr_spec, tuple) else corr_spec
     )

@@ -374,6 +374,19 @@ def _closest(word: str, options: tuple[str, ...]) -> str:
     return f"; did you mean '{near[0]}'?" if near else ""
 
 
+def _correction(rd: _Reader, node: yaml.Node | None) -> tuple[Matrix | str | None, Position | None]:
+    """``correction: min-norm`` or an explicit C (a list of rows); see docs/method.md, "The exactness correction"."""
+    if node is None:
+        return None, None
+    pos = rd.pos(node)
+    if isinstance(node, yaml.ScalarNode):
+        if node.value.strip() == "min-norm":
+            return "min-norm", pos
+        rd.error(node, f"correction: expected 'min-norm' or a matrix C (a list of rows), found '{node.value.strip()}'")
+        return None, pos
+    return rd.matrix(node, "correction"), pos
+
+
 def _iter_nodes(node: yaml.Node) -> Iterator[yaml.Node]:
     """Every distinct node once, in document order.
 
@@ -579,19 +592,6 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
         correction_pos=correction_pos,
         **spec_kwargs,  # type: ignore[arg-type]
     )
-
-
-def _correction(rd: _Reader, node: yaml.Node | None) -> tuple[Matrix | str | None, Position | None]:
-    """``correction: min-norm`` or an explicit C (a list of rows); see docs/method.md, "The exactness correction"."""
-    if node is None:
-        return None, None
-    pos = rd.pos(node)
-    if isinstance(node, yaml.ScalarNode):
-        if node.value.strip() == "min-norm":
-            return "min-norm", pos
-        rd.error(node, f"correction: expected 'min-norm' or a matrix C (a list of rows), found '{node.value.strip()}'")
-        return None, pos
-    return rd.matrix(node, "correction"), pos
 
 
 def load_spec(path: str | Path, *, partial: bool = False) -> SystemSpec:
