@@ -1,6 +1,6 @@
 """An independent plain-sympy reference for the figures idapbc computes at q_d.
 
-Written from /work/shared/MATH.md, separately from idapbc_cli, and it must never import
+Written from the method (docs/method.md), separately from idapbc_cli, and it must never import
 it: the point is a second implementation to compare against.  It reads a system file
 with ``yaml.safe_load`` and builds the expressions with ``sympy.sympify`` (the files
 here are ours, so this is allowed in the tests and nowhere else), then computes, exactly
@@ -19,7 +19,7 @@ wherever the input is rational:
 * and the same bound by the null-space / Schur-complement formula, to cross-check;
 * A_cl = [[0, M^-1], [-(M_d M^-1 H + D), -G Kv G^T M_d^-1]] at the probe gains, its exact
   characteristic polynomial, the roots at 50 digits and an exact Routh-Hurwitz test;
-* the verdict of MATH.md: pass when hurwitz, or marginal with eta exact; fail when no
+* the verdict of docs/method.md: pass when hurwitz, or marginal with eta exact; fail when no
   gain exists, the given gains violate (8) or the linearization is unstable;
   inconclusive when marginal with eta not exact.
 """
@@ -104,7 +104,7 @@ def largest_root_bound(A: sp.Matrix, B: sp.Matrix) -> sp.Expr | None:
 
 
 def schur_bound(A: sp.Matrix, B: sp.Matrix) -> sp.Expr | None:
-    """The same bound by MATH.md's formula: lambda_max of -S0 relative to R^T A R.
+    """The same bound by the formula of docs/method.md: lambda_max of -S0 relative to R^T A R.
 
     With R a basis of range(A) and N of null(A) (not necessarily orthonormal: the
     generalized eigenproblem -S0 v = k (R^T A R) v is basis-independent).
