@@ -36,10 +36,12 @@ from .classify import (
     per_gain_infimum,
 )
 from .condition import ConditionMatrices, condition_matrices
-from .errors import IdapbcError, UsageError
+from .errors import InternalError, UsageError
 from .exact import REL_TOL, fmt_num, is_exact, positive_definite, sign_of, to_numpy, within
 from .model import System, build_system
 from .spec import Claim, load_spec
+from .verdict import LIN_CODES, REASONS, Reason
+from .verdict import decide as decide_verdict
 
 if TYPE_CHECKING:
     from .closed_loop import Linearization, ScanResult
@@ -204,11 +206,34 @@ class CheckResult:
     scan: ScanResult | None
     warnings: tuple[Warning_, ...]
     verdict: Verdict
-    reason: str
+    reason_code: str
     eta_skew_norm: float | None
     symbolic: bool = False
     classical: Classical | None = None
     spec_claim: Claim | None = None
+    theorem_only: bool = False
+
+    @property
+    def reason(self) -> str:
+        """The sentence that explains the verdict (made from :attr:`reason_code`)."""
+        from .reasons import reason_text
+
+        return reason_text(self)
+
+    @property
+    def eta_exact(self) -> bool:
+        """False when the skew part of J is not zero (the ``eta-not-exact`` warning)."""
+        return not any(w.code == "eta-not-exact" for w in self.warnings)
+
+    def __str__(self) -> str:
+        from .render import check_text
+
+        return check_text(self)
+
+    def _repr_markdown_(self) -> str:
+        from .report import check_markdown
+
+        return check_markdown(self)
 
     @property
     def exit_code(self) -> int:
@@ -297,7 +322,7 @@ def _given_gains(system: System, cli: Mapping[str, str]) -> dict[str, sp.Expr] |
     return grounded
 
 
-def _fail_early(system: System, checks: list[Check], reason: str, verdict: Verdict) -> CheckResult:
+def _fail_early(system: System, checks: list[Check], reason_code: str, verdict: Verdict) -> CheckResult:
     return CheckResult(
         path=system.spec.path,
         system=system.name,
@@ -320,7 +345,7 @@ def _fail_early(system: System, checks: list[Check], reason: str, verdict: Verdi
         scan=None,
         warnings=(),
         verdict=verdict,
-        reason=reason,
+        reason_code=reason_code,
         eta_skew_norm=None,
     )
 
@@ -360,8 +385,7 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
         Warning_("kinetic-pde", c.detail) for c in checks if c.id == "kinetic_pde" and c.status is CheckStatus.WARN
     ]
     if failed:
-        c = failed[0]
-        return _fail_early(system, checks, f"model check '{c.id}' failed: {c.detail}", Verdict.FAIL)
+        return _fail_early(system, checks, Reason.MODEL.value, Verdict.FAIL)
     given = _given_gains(system, opts.gains)
     cm = condition_matrices(system)
     symbolic = cm.symbolic
@@ -424,15 +448,17 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
             bounds[g] = GainBound(lower, None, True, exact_txt)
         elif ex.feasible is False:
             bounds[g] = GainBound(None, None, True, None)
+    if not symbolic:
+        _cross_check_core(cm, fin, ex, tbt)
     if not symbolic and fin.feasible is not None and (not one_gain or opts.force_lmi):
         lmi_res = _solve_lmi(alphas, cm.beta, opts)
         method = Method.LMI
         from .lmi import LmiOutcome
 
         if lmi_res.outcome is LmiOutcome.FEASIBLE and not fin.feasible:
-            raise IdapbcError(
-                "internal error: the LMI returned verified gains although Finsler's test says"
-                f" no gain exists ({fin.detail}); please report this"
+            raise InternalError(
+                "the LMI returned verified gains although Finsler's test says"
+                f" no gain exists ({fin.detail})"
             )
         if lmi_res.outcome is LmiOutcome.INFEASIBLE and fin.feasible:
             warnings.append(
@@ -476,62 +502,61 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     lin: Linearization | None = None
     scan: ScanResult | None = None
 
-    def done(verdict: Verdict, reason: str, *, symbolic: bool = False) -> CheckResult:
+    def done(verdict: Verdict, reason: Reason, *, symbolic: bool = False) -> CheckResult:
         return CheckResult(
             path=system.spec.path, system=system.name, n=system.n, m=system.m,
             checks=tuple(checks), gains=cm.gains, matrices=cm, finsler=fin,
             two_by_two=tbt, exact=ex, method=method, bounds=bounds, feasible=feasible,
             given_gains=given_f, given_min_eig=given_min, given_ok=given_ok, lmi=lmi_res,
             linearization=lin, scan=scan, warnings=tuple(warnings), verdict=verdict,
-            reason=reason, eta_skew_norm=skew_norm, symbolic=symbolic,
+            reason_code=reason.value, eta_skew_norm=skew_norm, symbolic=symbolic,
             classical=classical_route(system, cm), spec_claim=system.spec.claim,
+            theorem_only=opts.theorem_only,
         )
+
+    undecided_check = np.array([any(c.status is CheckStatus.UNDECIDED for c in checks)])
+
+    def judge(linearization: int = -1, *, symbolic: bool = False) -> tuple[Verdict, Reason]:
+        if symbolic:
+            undecided = feasible is None or (tbt is not None and not tbt.decided)
+            feas = -1 if undecided else int(bool(feasible))
+        else:
+            feas = -1 if feasible is None else int(feasible)
+        v, r = decide_verdict(
+            model_failed=np.array([False]),
+            feasible=np.array([feas]),
+            skew=np.array([bool(skew_nonzero)]),
+            linearization=np.array([linearization]),
+            gains_ok=None if given is None else np.array([-1 if given_ok is None else int(given_ok)]),
+            model_undecided=undecided_check,
+            theorem_only=opts.theorem_only,
+            symbolic=symbolic,
+        )
+        return _VERDICTS[int(v[0])], REASONS[int(r[0])]
 
     # -- symbolic mode ---------------------------------------------------------
     if symbolic:
-        undecided = feasible is None or (tbt is not None and not tbt.decided)
-        reason = (
-            "free parameters keep the signs undecided: see the symbolic alpha and beta"
-            if undecided
-            else (
-                "condition (8) can be satisfied for the free parameters as given"
-                if feasible
-                else "no gain can satisfy (8) for these parameters: change M_d"
-            )
-        )
-        verdict = Verdict.INCONCLUSIVE if undecided or feasible else Verdict.FAIL
-        return done(verdict, reason, symbolic=True)
+        return done(*judge(symbolic=True), symbolic=True)
 
     # -- verdict on (8) --------------------------------------------------------
-    if feasible is False:
-        if fin.feasible is False:
-            reason = f"no gain can satisfy (8): {fin.detail}; change M_d"
-        else:
-            reason = "no gain can satisfy (8): " + (lmi_res.reason if lmi_res else "rho <= 0")
-        if lmi_res is not None and fin.feasible is False:
-            reason += f" (the LMI agrees: {lmi_res.outcome.value}, {lmi_res.solver} status {lmi_res.status})"
-        return done(Verdict.FAIL, reason)
+    verdict, why = judge()
+    if why in (Reason.INFEASIBLE, Reason.GAINS_VIOLATE, Reason.LMI_INCONCLUSIVE):
+        return done(verdict, why)
     if feasible is None and given_ok:
         feasible = True  # the given gains satisfy (8): that settles feasibility
-    if feasible is None and given_ok is not False:
-        reason = "the LMI solver gave no verified answer: " + (lmi_res.reason if lmi_res else "")
-        return done(Verdict.INCONCLUSIVE, reason)
-    cond_text = "; ".join(b.describe(k) for k, b in bounds.items()) or "some gains"
-    if given_ok is False:
-        reason = (
-            f"the given gains {_gains_text(given_f)} violate (8): min eig of"
-            f" sum k_i alpha_i + beta = {_g(given_min or 0.0, 4)} (admissible: {cond_text})"
-        )
-        return done(Verdict.FAIL, reason)
 
     # -- the linearized closed loop decides --------------------------------------
     probe = given_f if given_f is not None else _probe(cm.gains, bounds, lmi_res)
     if opts.linearize and not opts.theorem_only:
         lin = _linearize(system, cm, probe)
+        _cross_check_linearization(system, cm, probe, lin)
     if opts.scan and one_gain:
         scan = _scan(system, cm, bounds, opts)
-    verdict, reason = _verdict(cond_text, probe, given_f is not None, lin, bool(skew_nonzero), opts.theorem_only)
-    return done(verdict, reason)
+    code = -1 if lin is None else LIN_CODES.index(lin.verdict.value)
+    return done(*judge(code))
+
+
+_VERDICTS = (Verdict.PASS, Verdict.FAIL, Verdict.INCONCLUSIVE)
 
 
 def _nonzero_function(entries: list[sp.Expr]) -> bool | None:
@@ -562,59 +587,6 @@ def _nonzero_function(entries: list[sp.Expr]) -> bool | None:
             return not all(sp.expand(e) == 0 for e in entries) and None
         except TimeoutError:
             return None
-
-
-def _gains_text(g: Mapping[str, float] | None) -> str:
-    return ", ".join(f"{k} = {_g(v)}" for k, v in (g or {}).items())
-
-
-def _verdict(
-    cond_text: str,
-    probe: Mapping[str, float],
-    given: bool,
-    lin: Linearization | None,
-    skew: bool,
-    theorem_only: bool,
-) -> tuple[Verdict, str]:
-    at = _gains_text(probe)
-    where = "at the given gains" if given else f"at the probe {at}"
-    if lin is None and not theorem_only and skew:
-        return Verdict.INCONCLUSIVE, (
-            f"condition (8) holds for {cond_text}, but eta is not exact and the linearization"
-            " was not run, so nothing decides stability"
-        )
-    if theorem_only or lin is None:
-        note = " (judged by condition (8) alone, as the paper does)" if theorem_only else ""
-        if given:
-            return Verdict.PASS, f"the given gains {at} satisfy condition (8){note}"
-        return Verdict.PASS, f"condition (8) holds for {cond_text}{note}"
-    v = lin.verdict.value
-    mre = _g(lin.max_real_part, 3)
-    if v == "hurwitz":
-        return Verdict.PASS, (
-            f"condition (8) holds for {cond_text}, and the linearized closed loop {where}"
-            f" is hurwitz (max Re = {mre})"
-        )
-    if v == "marginal":
-        if not skew:
-            return Verdict.PASS, (
-                f"condition (8) holds for {cond_text} and eta is exact, so Theorem 1's Lyapunov"
-                f" function H_d + eta exists; the linearization {where} is marginal"
-                " (eigenvalues on the imaginary axis), so stability is not asymptotic"
-            )
-        return Verdict.INCONCLUSIVE, (
-            f"condition (8) holds for {cond_text}, but the linearization {where} is marginal"
-            " and eta is not exact, so neither Theorem 1 nor the linearization decides"
-        )
-    tail = (
-        ": eta is not exact here, so Theorem 1 does not apply"
-        if skew
-        else " although eta is exact"
-    )
-    return Verdict.FAIL, (
-        f"condition (8) holds for {cond_text}, but the closed loop is unstable {where}"
-        f" (max Re = {mre}){tail}"
-    )
 
 
 def _probe(
@@ -689,18 +661,15 @@ def _cross_check(tbt: TwoByTwo, ex: ExactBound, fin: FinslerResult) -> None:
     if not tbt.decided or ex.feasible is None:
         return
     if (tbt.bound15 is not None) != bool(ex.feasible) or bool(ex.feasible) != bool(fin.feasible):
-        raise IdapbcError(
-            f"internal error: formula (15) ({tbt.bound15}), the exact bound ({ex.bound}) and"
-            f" Finsler's test ({fin.feasible}) disagree on feasibility; please report this"
+        raise InternalError(
+            f"formula (15) ({tbt.bound15}), the exact bound ({ex.bound}) and"
+            f" Finsler's test ({fin.feasible}) disagree on feasibility"
         )
     if tbt.bound15 is not None and ex.bound is not None:
         b15 = max(_num(tbt.bound15), 0.0)
         bx = max(float(sp.N(ex.bound, 30)) if isinstance(ex.bound, sp.Basic) else float(ex.bound), 0.0)
         if not math.isclose(b15, bx, rel_tol=1e-9, abs_tol=1e-12 * max(1.0, abs(bx))):
-            raise IdapbcError(
-                f"internal error: formula (15) gives {b15!r} but the exact bound is {bx!r};"
-                " please report this"
-            )
+            raise InternalError(f"formula (15) gives {b15!r} but the exact bound is {bx!r}")
 
 
 __all__ = [
@@ -718,3 +687,76 @@ __all__ = [
     "parse_gain_args",
     "run_check",
 ]
+
+
+# ---------------------------------------------------------------------------
+# Cross-checks against the float core (a disagreement is a bug: InternalError)
+# ---------------------------------------------------------------------------
+
+#: Relative agreement asked of two routes to the same figure.
+AGREE_RTOL = 1e-9
+#: Relative shift of beta under which a float decision must not change to be compared.
+_ROBUST = 1e-8
+
+
+def _close(a: float, b: float, scale: float) -> bool:
+    return math.isclose(a, b, rel_tol=AGREE_RTOL, abs_tol=AGREE_RTOL * max(1.0, scale))
+
+
+def _cross_check_core(
+    cm: ConditionMatrices, fin: FinslerResult, ex: ExactBound | None, tbt: TwoByTwo | None
+) -> None:
+    """Finsler, the exact bound and rho of check's route against :mod:`idapbc_cli.numeric`.
+
+    A feasibility decision is compared only where the float core decides the same
+    with beta shifted by ``+-1e-8 |beta| I`` (away from the boundary, where exact and
+    float decisions may legitimately differ within the tolerance).
+    """
+    from . import numeric as num
+
+    alphas = [to_numpy(cm.alpha[g])[None] for g in cm.gains]
+    B = to_numpy(cm.beta)[None]
+    scale = max(1.0, float(np.max(np.abs(B))))
+    shift = _ROBUST * scale * np.eye(B.shape[1])[None]
+    with np.errstate(all="ignore"):
+        lo, hi = bool(num.finsler(alphas, B - shift)[0]), bool(num.finsler(alphas, B + shift)[0])
+    if lo == hi and fin.feasible is not None and fin.feasible != lo:
+        raise InternalError(
+            f"Finsler's test says {'no ' if not fin.feasible else ''}gains exist, the float core says"
+            f" the opposite ({fin.detail})"
+        )
+    if ex is None or len(alphas) != 1:
+        return
+    A = alphas[0]
+    with np.errstate(all="ignore"):
+        feas, kstar = num.exact_bound(A, B)
+    if lo == hi and ex.feasible is not None and bool(ex.feasible) != bool(feas[0]):
+        raise InternalError(f"the exact bound ({ex.detail}) and the float core disagree on feasibility")
+    if ex.feasible and feas[0] and ex.bound is not None:
+        bx = float(sp.N(ex.bound, 30)) if isinstance(ex.bound, sp.Basic) else float(ex.bound)
+        kscale = scale / max(float(np.max(np.abs(A))), 1e-300)
+        if math.isfinite(bx) and not _close(max(bx, 0.0), max(float(kstar[0]), 0.0), kscale):
+            raise InternalError(f"the exact bound is {bx!r} but the float core gives {float(kstar[0])!r}")
+    if tbt is not None and tbt.decided and not tbt.rho.free_symbols:
+        rho = float(sp.N(tbt.rho, 30))
+        with np.errstate(all="ignore"):
+            figs = num.two_by_two(A, B, rank_one=False)
+        if not _close(rho, float(figs["rho"][0]), scale * float(np.max(np.abs(A)))):
+            raise InternalError(f"rho is {rho!r} but the float core gives {float(figs['rho'][0])!r}")
+
+
+def _cross_check_linearization(
+    system: System, cm: ConditionMatrices, gains: Mapping[str, float], lin: Linearization
+) -> None:
+    """check's A_cl (closed_loop.linearize, 50 digits) against the batched float core."""
+    from . import numeric as num
+
+    M, Md, G, Gp, Jg = (to_numpy(x)[None] for x in (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg))
+    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, _H(cm, gains)[None], _kv(system)[None])
+    codes, mre = num.decide(A, {g: np.array([v]) for g, v in gains.items()}, _kv(system)[None])
+    scale = float(np.linalg.norm(A[0]))
+    if num.LIN_VERDICTS[int(codes[0])] != lin.verdict.value or not _close(float(mre[0]), lin.max_real_part, scale):
+        raise InternalError(
+            f"the linearization at {gains} is {lin.verdict.value} (max Re {lin.max_real_part!r}) but"
+            f" the float core says {num.LIN_VERDICTS[int(codes[0])]} (max Re {float(mre[0])!r})"
+        )

@@ -3,7 +3,9 @@
 Every error a user can cause is an :class:`~idapbc_cli.errors.IdapbcError`; it
 is caught in one place (:func:`_guard`) and printed as ``FILE:LINE:COL: message``
 lines on stderr with exit code 2.  Exit codes: 0 pass, 1 a check failed,
-2 invalid input or usage, 3 inconclusive.
+2 invalid input or usage, 3 inconclusive, 4 internal error (a bug: two methods
+disagree, or an unexpected exception), printed as ``internal error: ... please
+report``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from typing import Annotated, TypeVar
 import typer
 
 from . import __version__
-from .errors import IdapbcError
+from .errors import IdapbcError, InternalError
 
 T = TypeVar("T")
 
@@ -64,6 +66,12 @@ def report_error(exc: IdapbcError) -> None:
         _err(p.format())
 
 
+def internal_error_text(exc: BaseException) -> str:
+    """The one line printed for a bug (exit code 4)."""
+    what = exc.message if isinstance(exc, InternalError) else f"{type(exc).__name__}: {exc}"
+    return f"idapbc: internal error: {what} (please report it; set IDAPBC_DEBUG=1 to see the traceback)"
+
+
 @contextmanager
 def _guard() -> Iterator[None]:
     try:
@@ -71,9 +79,20 @@ def _guard() -> Iterator[None]:
     except IdapbcError as exc:
         report_error(exc)
         raise typer.Exit(2) from None
+    except InternalError as exc:
+        _internal(exc)
     except KeyboardInterrupt:
         _err("interrupted")
         raise typer.Exit(130) from None
+
+
+def _internal(exc: InternalError) -> None:
+    import os
+
+    if os.environ.get("IDAPBC_DEBUG"):
+        raise exc
+    _err(internal_error_text(exc))
+    raise typer.Exit(4) from None
 
 
 def _attempt(fn: Callable[[], T]) -> T | IdapbcError:
@@ -81,6 +100,9 @@ def _attempt(fn: Callable[[], T]) -> T | IdapbcError:
         return fn()
     except IdapbcError as exc:
         return exc
+    except InternalError as exc:
+        _internal(exc)
+        raise  # pragma: no cover - _internal always raises
 
 
 def _version(value: bool) -> None:
@@ -258,10 +280,7 @@ def main() -> None:
     except Exception as exc:  # noqa: BLE001 - the last line of defence against tracebacks
         if os.environ.get("IDAPBC_DEBUG"):
             raise
-        _err(
-            f"idapbc: internal error: {type(exc).__name__}: {exc}"
-            " (please report it; set IDAPBC_DEBUG=1 to see the traceback)"
-        )
+        _err(internal_error_text(exc))
         sys.exit(4)
 
 

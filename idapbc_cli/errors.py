@@ -101,3 +101,18 @@ class SpecError(IdapbcError):
 
 class UsageError(IdapbcError):
     """A command-line argument is invalid (bad ``--gain``, ``--grid``, ...)."""
+
+
+class InternalError(Exception):
+    """A bug in idapbc, not in the input: two methods disagree, or an invariant broke.
+
+    Deliberately *not* an :class:`IdapbcError`, so that no handler of invalid input
+    (exit code 2) swallows it; the CLI prints ``internal error: ... please report``
+    and exits with code 4.
+    """
+
+    exit_code = 4
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message

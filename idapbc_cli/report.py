@@ -223,6 +223,22 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
     return out
 
 
+def check_markdown(r: CheckResult) -> str:
+    """One check result as markdown (Jupyter's ``_repr_markdown_``): no system section, no plots."""
+    out = [f"## {r.system}", "", f"File: `{r.path}`; n = {r.n}, m = {r.m}.", ""]
+    out += _checks_section(r)
+    if r.matrices is not None:
+        out += _condition_section(r)
+        out += _lmi_section(r)
+        out += _linearization_section(r)
+    if r.warnings:
+        out += ["### Warnings", ""]
+        out += [f"- `{w.code}`: {w.message}" for w in r.warnings]
+        out.append("")
+    out += ["### Verdict", "", f"**{r.verdict.value.upper()}** (exit code {r.exit_code}): {r.reason}", ""]
+    return "\n".join(out).rstrip("\n") + "\n"
+
+
 def _system_section(s: System) -> list[str]:
     sw = with_annihilator(s)
     q = ", ".join(_tex(x) for x in s.q)
@@ -368,7 +384,7 @@ def min_eig_curve(result: CheckResult, points: int = 400) -> Curve | None:
     when there is none) and ``x`` scales it; the bound is then the exact
     one-gain bound of the pencil ``x (sum_i d_i alpha_i) + beta``.
     """
-    from .sweep import exact_bound_batch
+    from .numeric import exact_bound as exact_bound_batch
 
     cm = result.matrices
     if cm is None or cm.symbolic:

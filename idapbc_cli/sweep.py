@@ -75,12 +75,16 @@ from typing import IO, Any
 import numpy as np
 import sympy as sp
 
+from . import numeric as num
 from .checks import CheckStatus, run_checks
 from .errors import IdapbcError, UsageError
 from .exact import REL_TOL
 from .model import System, build_system, with_annihilator
 from .points import CsvPoints, Grid, GridPoints, PointSource, _shard_count
 from .spec import SystemSpec
+from .verdict import REASONS as ALL_REASONS
+from .verdict import Reason
+from .verdict import decide as decide_verdict
 from .writers import (
     _STR_COLUMNS,
     _WRITERS,
@@ -111,7 +115,7 @@ __all__ = [
 #: Points evaluated together; memory is bounded by this, not by the number of points.
 DEFAULT_CHUNK = 65536
 #: Largest real part of A_cl within this relative band of zero is re-decided at 50 digits.
-AMBIGUOUS_RTOL = math.sqrt(float(np.finfo(float).eps))
+AMBIGUOUS_RTOL = num.AMBIGUOUS_RTOL
 
 
 FloatArray = np.ndarray
@@ -503,199 +507,13 @@ def _to_float(e: sp.Expr) -> float:
 # ---------------------------------------------------------------------------
 
 
-def _sym(X: FloatArray) -> FloatArray:
-    return (X + np.swapaxes(X, -1, -2)) / 2
-
-
-def _eigvalsh(X: FloatArray) -> FloatArray:
-    """Ascending eigenvalues of the symmetric parts of a stack ``(N, n, n)``."""
-    n = X.shape[-1]
-    if n == 1:
-        return X[:, :, 0].copy()
-    if n == 2:
-        a, d = X[:, 0, 0], X[:, 1, 1]
-        b = (X[:, 0, 1] + X[:, 1, 0]) / 2
-        mean = (a + d) / 2
-        r = np.hypot((a - d) / 2, b)
-        out = np.empty((X.shape[0], 2))
-        np.subtract(mean, r, out=out[:, 0])
-        np.add(mean, r, out=out[:, 1])
-        return out
-    Y = _sym(X)
-    bad = ~_finite_rows(Y.reshape(Y.shape[0], -1))
-    if bad.any():
-        Y = Y.copy()
-        Y[bad] = 0.0
-    ev = np.linalg.eigvalsh(Y)
-    ev[bad] = np.nan
-    return ev
-
-
-def _positive_definite(X: FloatArray) -> FloatArray:
-    """``exact.positive_definite`` on floats: ``lam_min > REL_TOL max|lam|``."""
-    ev = _eigvalsh(X)
-    scale = _max_abs_cols(ev)
-    scale = np.where(scale > 0, scale, 1.0)
-    with np.errstate(invalid="ignore"):
-        return ev[:, 0] > REL_TOL * scale
-
-
-def _rank(X: FloatArray) -> FloatArray:
-    bad = ~_finite_rows(X.reshape(X.shape[0], -1))
-    Y = np.where(bad[:, None, None], 0.0, X)
-    r = np.linalg.matrix_rank(Y)
-    return np.where(bad, -1, r)
-
-
-def _max_abs_cols(F: FloatArray) -> FloatArray:
-    """Row-wise max |F| of an ``(N, k)`` array, one column at a time (fast for small k)."""
-    out = np.abs(F[:, 0])
-    for j in range(1, F.shape[1]):
-        np.maximum(out, np.abs(F[:, j]), out=out)
-    return out
-
-
-def _max_abs(X: FloatArray) -> FloatArray:
-    """Max |entry| of each matrix of a stack ``(N, r, c)``."""
-    N, r, c = X.shape
-    out = np.abs(X[:, 0, 0])
-    for i in range(r):
-        for j in range(c):
-            if i or j:
-                np.maximum(out, np.abs(X[:, i, j]), out=out)
-    return out
-
-
-def _finite_rows(F: FloatArray) -> FloatArray:
-    """Rows of ``(N, k)`` with every entry finite (``x * 0`` is 0 only for finite x)."""
-    with np.errstate(invalid="ignore"):
-        return np.asarray((F * 0.0) @ np.ones(F.shape[1]) == 0.0)
-
-
-def _sumsq(X: FloatArray) -> FloatArray:
-    return np.asarray(np.einsum("nij,nij->n", X, X))
-
-
-def _scale_of(X: FloatArray) -> FloatArray:
-    """classify._scale: the largest entry in magnitude, or 1 when all are zero."""
-    s = _max_abs(X)
-    return np.where(s > 0, s, 1.0)
-
-
-def _sign(x: FloatArray, scale: FloatArray | float) -> FloatArray:
-    """exact.sign_of on floats: 0 within ``REL_TOL * scale``."""
-    tol = REL_TOL * np.maximum(scale, 1e-300)
-    return (x > tol).view(np.int8) - (x < -tol).view(np.int8)
-
-
-def exact_bound_batch(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The null-space / Schur-complement bound of MATH.md on a stack of pairs.
-
-    Returns ``(feasible, kstar)``: ``kA + B > 0`` iff ``k > kstar`` where feasible
-    (``kstar`` is NaN where not).  Points are grouped by the numerical rank of A
-    (tolerance of :func:`idapbc_cli.classify.exact_bound`).
-    """
-    N, n, _ = A.shape
-    feas = np.zeros(N, dtype=bool)
-    kstar = np.full(N, np.nan)
-    ok = _finite_rows(A.reshape(N, -1)) & _finite_rows(B.reshape(N, -1))
-    if not ok.any():
-        return feas, kstar
-    idx_ok = np.flatnonzero(ok)
-    w, V = np.linalg.eigh(_sym(A[idx_ok]))
-    Bo = _sym(B[idx_ok])
-    sc = _scale_of(Bo)
-    tol = REL_TOL * np.maximum(1.0, np.max(np.abs(w), axis=1))
-    rank = np.sum(w > tol[:, None], axis=1)
-    for rr in np.unique(rank):
-        sel = np.flatnonzero(rank == rr)
-        if rr == 0:
-            continue  # alpha = 0: the model check invariant_gradient has failed
-        Vn, Vr, lam = V[sel][:, :, : n - rr], V[sel][:, :, n - rr :], w[sel][:, n - rr :]
-        Bs = Bo[sel]
-        BR = Bs @ Vr
-        S0 = np.swapaxes(Vr, 1, 2) @ BR
-        good = np.ones(len(sel), dtype=bool)
-        if n - rr:
-            BNN = np.swapaxes(Vn, 1, 2) @ Bs @ Vn
-            ev = np.linalg.eigvalsh(BNN)
-            good = ev[:, 0] > REL_TOL * sc[sel]
-            if good.any():
-                NBR = np.swapaxes(Vn[good], 1, 2) @ BR[good]
-                S0[good] = S0[good] - np.swapaxes(NBR, 1, 2) @ np.linalg.solve(BNN[good], NBR)
-        if not good.any():
-            continue
-        Li = lam[good] ** -0.5
-        Mx = -Li[:, :, None] * S0[good] * Li[:, None, :]
-        ks = np.linalg.eigvalsh(_sym(Mx))[:, -1]
-        tgt = idx_ok[sel[good]]
-        feas[tgt] = True
-        kstar[tgt] = ks
-    return feas, kstar
-
-
-def finsler_batch(alphas: Sequence[FloatArray], B: FloatArray) -> FloatArray:
-    """Finsler's test on a stack: beta positive definite on the common null space of the alphas."""
-    N, n, _ = B.shape
-    S = np.concatenate(list(alphas), axis=1)
-    feas = np.zeros(N, dtype=bool)
-    ok = _finite_rows(S.reshape(N, -1)) & _finite_rows(B.reshape(N, -1))
-    if not ok.any():
-        return feas
-    idx_ok = np.flatnonzero(ok)
-    _, sv, vt = np.linalg.svd(S[idx_ok])
-    Bo = _sym(B[idx_ok])
-    sc = _scale_of(Bo)
-    tol = REL_TOL * np.maximum(1.0, sv[:, 0]) * n
-    rank = np.sum(sv > tol[:, None], axis=1)
-    for rr in np.unique(rank):
-        sel = np.flatnonzero(rank == rr)
-        if rr >= n:
-            feas[idx_ok[sel]] = True
-            continue
-        Nn = vt[sel][:, rr:, :]
-        R = Nn @ Bo[sel] @ np.swapaxes(Nn, 1, 2)
-        ev = np.linalg.eigvalsh(R)
-        feas[idx_ok[sel]] = ev[:, 0] > REL_TOL * sc[sel]
-    return feas
-
-
-def per_gain_infimum_np(alphas: Sequence[FloatArray], B: FloatArray) -> list[float | None]:
-    """classify.per_gain_infimum on floats for one point: the lower bound of each gain (>= 0)."""
-    n = B.shape[0]
-    out: list[float | None] = []
-    for i, ai in enumerate(alphas):
-        others = [a for j, a in enumerate(alphas) if j != i]
-        if others:
-            A = np.vstack(others)
-            _, sv, vt = np.linalg.svd(A)
-            rank = int((sv > REL_TOL * max(1.0, sv[0] if sv.size else 1.0) * n).sum())
-            Nn = vt[rank:].T
-        else:
-            Nn = np.eye(n)
-        if Nn.shape[1] == 0:
-            out.append(0.0)
-            continue
-        a_r, b_r = Nn.T @ ai @ Nn, Nn.T @ B @ Nn
-        if float(np.max(np.abs(a_r))) <= REL_TOL * max(1.0, float(np.max(np.abs(ai)))):
-            pd = bool(_positive_definite(b_r[None])[0])
-            out.append(0.0 if pd else None)
-            continue
-        feas, ks = exact_bound_batch(a_r[None], b_r[None])
-        out.append(max(float(ks[0]), 0.0) + 0.0 if feas[0] else None)  # + 0.0: no -0.0
-    return out
-
-
 # ---------------------------------------------------------------------------
 # Evaluation of one chunk
 # ---------------------------------------------------------------------------
 
-#: Reasons other than ``model:<id>`` (see the module docstring).
-REASONS = (
-    "infeasible", "lmi-inconclusive", "gains-violate", "hurwitz", "marginal-exact",
-    "marginal", "unstable", "theorem-1", "not-sufficient",
-)
-LIN_VERDICTS = ("hurwitz", "marginal", "unstable")
+#: Reasons other than ``model:<id>`` and ``model-undecided:<id>`` (see the module docstring).
+REASONS = tuple(r.value for r in Reason if r not in (Reason.MODEL, Reason.MODEL_UNDECIDED))
+LIN_VERDICTS = num.LIN_VERDICTS
 LMI_OUTCOMES = ("feasible", "infeasible", "inconclusive")
 _CASE_NAMES = ("A1", "A2", "A3", "PD", "infeasible")  # bit k is _CASE_NAMES[k]
 #: ``cases`` categories: code ``bits - 1`` for bits 1..31, every case that holds.
@@ -736,9 +554,13 @@ def _figure_columns(model: SweepModel) -> list[str]:
 
 
 def _categories(model: SweepModel) -> tuple[tuple[str, ...], tuple[str, ...], np.ndarray, np.ndarray]:
-    """(failed_check cats, reason cats, failed code per plan, reason code per plan)."""
+    """(failed_check cats, reason cats, failed code per plan, reason code per plan).
+
+    The reason categories are :data:`REASONS`, then ``model:<id>`` for every check
+    id, then ``model-undecided:<id>`` (reason code per plan + ``len(ids)``).
+    """
     ids = tuple(dict.fromkeys([*(p.id for p in model.plans), "finite"]))
-    reasons = (*REASONS, *(f"model:{i}" for i in ids))
+    reasons = (*REASONS, *(f"model:{i}" for i in ids), *(f"model-undecided:{i}" for i in ids))
     fail_code = np.array([ids.index(p.id) for p in model.plans] + [ids.index("finite")], dtype=np.int16)
     reason_code = np.array([len(REASONS) + int(c) for c in fail_code], dtype=np.int16)
     return ids, reasons, fail_code, reason_code
@@ -778,32 +600,35 @@ def evaluate(
     blk = model.blocks(E)
     gains = model.gains
     ids, reasons, plan_fail, plan_reason = _categories(model)
-    R = {r: k for k, r in enumerate(reasons)}
     spot = spot or {}
     spot_at = {ix: at for ix in spot if (at := _find(index, ix)) is not None}
 
     # -- model checks, in the order of run_checks ---------------------------------
     first_fail = np.full(N, -1, dtype=np.int64)
+    first_undecided = np.full(N, -1, dtype=np.int64)
     for j, p in enumerate(model.plans):
         if p.kind is Kind.CONST:
             if p.status is CheckStatus.FAIL:
                 first_fail[first_fail < 0] = j
+            elif p.status is CheckStatus.UNDECIDED:
+                first_undecided[first_undecided < 0] = j
             continue
         if p.kind is Kind.VECTOR:
             bad = ~_vector_check(p, blk)
         else:
             bad = np.zeros(N, dtype=bool)
             for ix, at in spot_at.items():
-                if spot[ix].get((p.id, p.occurrence)) is CheckStatus.FAIL:
+                status = spot[ix].get((p.id, p.occurrence))
+                if status is CheckStatus.FAIL:
                     bad[at] = True
+                elif status is CheckStatus.UNDECIDED and first_undecided[at] < 0:
+                    first_undecided[at] = j
         first_fail[(first_fail < 0) & bad] = j
     model_ok = first_fail < 0
     finite = np.isfinite(E).all(axis=0)
     nonfinite = model_ok & ~finite
     first_fail[nonfinite] = len(model.plans)  # the 'finite' pseudo-check
     failed = np.where(first_fail >= 0, plan_fail[first_fail], -1).astype(np.int16)
-    reason = np.where(first_fail >= 0, plan_reason[first_fail], -1).astype(np.int16)
-    verdict = np.where(first_fail >= 0, 1, -1).astype(np.int8)
     live = first_fail < 0
 
     cols: dict[str, Column] = {}
@@ -815,8 +640,22 @@ def evaluate(
     bounds = {g: np.full(N, np.nan) for g in gains}
     warn = np.zeros(N, dtype=np.int16)
 
+    gains_ok: np.ndarray | None = None
+    lin: np.ndarray | None = None
+    skew = np.zeros(N, dtype=bool)
     if model.all_fail is None:
-        _figures(model, blk, values, N, live, put, R, verdict, reason, feasible, bounds, warn)
+        gains_ok, lin, skew = _figures(model, blk, values, N, live, put, feasible, bounds, warn)
+    verdict, why = decide_verdict(
+        model_failed=~live, feasible=feasible, skew=skew, linearization=lin, gains_ok=gains_ok,
+        model_undecided=first_undecided >= 0,
+    )
+    # decide_verdict's codes index verdict.REASONS; the columns name the model check.
+    to_cat = np.array([REASONS.index(r.value) if r.value in REASONS else -1 for r in ALL_REASONS], dtype=np.int16)
+    reason = to_cat[why]
+    model_rows = why == ALL_REASONS.index(Reason.MODEL)
+    reason[model_rows] = plan_reason[first_fail[model_rows]]
+    undec_rows = why == ALL_REASONS.index(Reason.MODEL_UNDECIDED)
+    reason[undec_rows] = plan_reason[first_undecided[undec_rows]] + len(ids)
     put("verdict", "cat", verdict, VERDICTS)
     put("reason", "cat", reason, reasons)
     put("feasible", "tri", feasible)
@@ -839,14 +678,16 @@ def _figures(
     N: int,
     live: np.ndarray,
     put: Callable[..., None],
-    R: Mapping[str, int],
-    verdict: np.ndarray,
-    reason: np.ndarray,
     feasible: np.ndarray,
     bounds: dict[str, FloatArray],
     warn: np.ndarray,
-) -> None:
-    """Condition (8), the bounds, the given gains and the linearization (in place)."""
+) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray]:
+    """Condition (8), the bounds, the given gains and the linearization.
+
+    Fills ``feasible``, ``bounds`` and ``warn`` in place and returns what the
+    verdict needs besides: ``gains_ok`` (None without given gains), the
+    linearization codes (None without ``--linearize``) and where eta is not exact.
+    """
     gains = model.gains
     alphas = [blk[f"alpha:{g}"] for g in gains]
     beta = blk["beta"]
@@ -856,8 +697,8 @@ def _figures(
             gain_vals[g] = np.asarray(values[g], float) if g in model.swept_gains else blk[f"gain:{g}"][:, 0, 0]
 
     with np.errstate(all="ignore"):
-        skew_norm = np.sqrt(_sumsq(blk["skew"]))
-        jscale = np.maximum(_max_abs(blk["J"]), 1e-300)
+        skew_norm = np.sqrt(num.sumsq(blk["skew"]))
+        jscale = np.maximum(num.max_abs(blk["J"]), 1e-300)
     skew_nonzero = skew_norm > REL_TOL * jscale
     warn |= (live & skew_nonzero).astype(np.int16)
 
@@ -869,21 +710,20 @@ def _figures(
             g = gains[0]
             A = alphas[0]
             if model.two_by_two:
-                figs = _two_by_two(A, beta, rank_one=model.single_invariant.get(g, False))
+                figs = num.two_by_two(A, beta, rank_one=model.single_invariant.get(g, False))
                 bits = np.where(live, figs["cases"], 0)
                 put("rho", "float", np.where(live, figs["rho"], np.nan))
                 put("bound15", "float", np.where(live, figs["bound15"], np.nan))
                 put("case", "cat", _FIRST_CASE[bits], _CASE_NAMES)
                 put("cases", "cat", (bits - 1).astype(np.int16), CASES_CATS)
                 feas, kstar = figs["feasible"], figs["kstar"]
-                zero_diag = (np.abs(A[:, 0, 0]) <= REL_TOL) | (np.abs(A[:, 1, 1]) <= REL_TOL)
-                warn |= (2 * (live & zero_diag)).astype(np.int16)
+                warn |= (2 * (live & figs["zero_diag"])).astype(np.int16)
             else:
-                feas, kstar = exact_bound_batch(A, beta)
+                feas, kstar = num.exact_bound(A, beta)
             feasible[live] = feas[live]
             bounds[g][:] = np.where(live & feas, np.maximum(kstar, 0.0) + 0.0, np.nan)
         else:
-            feas = finsler_batch(alphas, beta)
+            feas = num.finsler(alphas, beta)
             feasible[live] = feas[live]
             from .lmi import LmiOutcome, Objective, solve_lmi
 
@@ -894,7 +734,7 @@ def _figures(
                     for name, val in zip(gains, res.gains, strict=True):
                         lmi_gains[name][k] = val
                 if res.outcome is LmiOutcome.FEASIBLE:
-                    for name, lo in zip(gains, per_gain_infimum_np([a[k] for a in alphas], beta[k]), strict=True):
+                    for name, lo in zip(gains, num.per_gain_infimum([a[k] for a in alphas], beta[k]), strict=True):
                         if lo is not None:
                             bounds[name][k] = lo
                 elif res.outcome is LmiOutcome.INFEASIBLE:
@@ -902,13 +742,8 @@ def _figures(
                 else:
                     feasible[k] = -1
 
-    def decide(mask: np.ndarray, v: int, why: str) -> None:
-        verdict[mask] = v
-        reason[mask] = R[why]
-
-    decide(live & (feasible == 0), 1, "infeasible")
-    decide(live & (feasible == -1), 2, "lmi-inconclusive")
     ok8 = live & (feasible == 1)
+    gains_ok_tri: np.ndarray | None = None
 
     # -- given gains -----------------------------------------------------------------
     if model.given:
@@ -916,17 +751,19 @@ def _figures(
         for g, a in zip(gains, alphas, strict=True):
             C = C + gain_vals[g][:, None, None] * a
         with np.errstate(all="ignore"):
-            ev = _eigvalsh(C)
-        scale = _max_abs_cols(ev)
+            ev = num.eigvalsh(C)
+        scale = num.max_abs_cols(ev)
         gains_ok = ev[:, 0] > REL_TOL * np.where(scale > 0, scale, 1.0)
         put("min_eig", "float", np.where(live, ev[:, 0], np.nan))
-        put("gains_ok", "tri", np.where(live, gains_ok, -1).astype(np.int8))
-        decide(ok8 & ~gains_ok, 1, "gains-violate")
-        ok8 &= gains_ok
+        gains_ok_tri = np.where(live, gains_ok, -1).astype(np.int8)
+        put("gains_ok", "tri", gains_ok_tri)
+        # Given gains that satisfy (8) settle feasibility, also without a verified LMI answer.
+        ok8 = live & (feasible != 0) & gains_ok
 
     # -- probe and linearization ------------------------------------------------------
+    lin: np.ndarray | None = None
     if model.linearize:
-        probe = _probe(model, gain_vals, bounds, lmi_gains)
+        probe = num.probe(gains, bounds, lmi_gains=lmi_gains, given=gain_vals if model.given else None)
         lin = np.full(N, -1, dtype=np.int16)
         max_re = np.full(N, np.nan)
         sel = np.flatnonzero(ok8)
@@ -938,19 +775,13 @@ def _figures(
             put(f"probe_{g}", "float", np.where(ok8, probe[g], np.nan))
         put("max_re", "float", max_re)
         put("linearization", "cat", lin, LIN_VERDICTS)
-        decide(ok8 & (lin == 0), 0, "hurwitz")
-        decide(ok8 & (lin == 2), 1, "unstable")
-        decide(ok8 & (lin == 1) & ~skew_nonzero, 0, "marginal-exact")
-        decide(ok8 & (lin == 1) & skew_nonzero, 2, "marginal")
-    else:
-        decide(ok8 & ~skew_nonzero, 0, "theorem-1")
-        decide(ok8 & skew_nonzero, 2, "not-sufficient")
 
     put("eta_skew_norm", "float", np.where(live, skew_norm, np.nan))
     if not model.one_gain:
         put("lmi", "cat", lmi_code, LMI_OUTCOMES)
         for g in gains:
             put(f"lmi_{g}", "float", lmi_gains[g])
+    return gains_ok_tri, lin, skew_nonzero
 
 
 def _find(index: np.ndarray, ix: int) -> int | None:
@@ -983,81 +814,25 @@ def _vector_check(p: CheckPlan, blk: Mapping[str, FloatArray]) -> FloatArray:
     """True where the model check passes."""
     with np.errstate(all="ignore"):
         if p.id == "M_pd":
-            return _positive_definite(blk["M"])
+            return num.positive_definite(blk["M"])
         if p.id == "Md_pd":
-            return _positive_definite(blk["Md_any"])
+            return num.positive_definite(blk["Md_any"])
         if p.id == "Kv_pd":
-            return _positive_definite(blk["Kv_sym"])
+            return num.positive_definite(blk["Kv_sym"])
         if p.id == "G_rank":
             G = blk["G"]
-            return _rank(G) == G.shape[2]
+            return num.matrix_rank(G) == G.shape[2]
         if p.id == "G_perp":
             Gp = blk["Gp"]
-            return _rank(Gp) == Gp.shape[1]
+            return num.matrix_rank(Gp) == Gp.shape[1]
         if p.id == "equilibrium":
-            scale = np.maximum(1.0, _max_abs(blk["gradV"]))
-            v = _max_abs(blk["eqv"])
+            scale = np.maximum(1.0, num.max_abs(blk["gradV"]))
+            v = num.max_abs(blk["eqv"])
             return v <= REL_TOL * scale
         if p.id == "invariant_gradient":
             gz = blk[f"gradz:{p.occurrence}"]
-            return (_max_abs(gz) > REL_TOL) & _finite_rows(gz[:, 0, :])
+            return (num.max_abs(gz) > REL_TOL) & num.finite_rows(gz[:, 0, :])
     raise AssertionError(p.id)  # pragma: no cover
-
-
-def _two_by_two(A: FloatArray, B: FloatArray, *, rank_one: bool) -> dict[str, FloatArray]:
-    """classify_2x2 and the exact bound, vectorized (float decisions)."""
-    a1, a2, a3 = A[:, 0, 0], A[:, 0, 1], A[:, 1, 1]
-    b1, b2, b3 = B[:, 0, 0], B[:, 0, 1], B[:, 1, 1]
-    rho = a1 * b3 + a3 * b1 - 2 * a2 * b2
-    det = b1 * b3 - b2 * b2
-    sc = _scale_of(B)
-    sa = _scale_of(A)
-    s_b1, s_b3 = _sign(b1, sc), _sign(b3, sc)
-    s_det, s_prod = _sign(det, sc * sc), _sign(b1 * b3, sc * sc)
-    s_rho = _sign(rho, sc * sa)
-    pd = (s_det > 0) & (s_b1 > 0)
-    nd = (s_det > 0) & (s_b1 < 0)
-    rest = ~pd & ~nd
-    c1 = rest & (s_b1 <= 0) & (s_b3 <= 0) & (s_det <= 0)
-    c2 = rest & (s_b1 >= 0) & (s_b3 >= 0) & (s_det <= 0)
-    c3 = rest & (s_prod <= 0)
-    cases = c1 * 1 + c2 * 2 + c3 * 4 + pd * 8 + nd * 16
-    det_term = (b2 * b2 - b1 * b3) / rho
-    use13 = c1 | c3
-    t1 = np.where(use13 & (np.abs(a1) > REL_TOL), -b1 / a1, -np.inf)
-    t3 = np.where(use13 & (np.abs(a3) > REL_TOL), -b3 / a3, -np.inf)
-    b15 = np.maximum(np.maximum(t1, t3), det_term)
-    b15 = np.where(pd, 0.0, b15)
-    b15 = np.where((s_rho > 0) & ~nd, np.maximum(b15, 0.0) + 0.0, np.nan)
-    if rank_one:
-        # alpha = g g^T, w = (g2, -g1) spans null(alpha): rho = w^T beta w, |w|^2 = tr alpha.
-        tr = a1 + a3
-        feasible = rho / tr > REL_TOL * sc
-        tab = a1 * b1 + 2 * a2 * b2 + a3 * b3  # g^T beta g
-        gbw = a2 * b1 + (a3 - a1) * b2 - a2 * b3  # g^T beta w
-        S0 = tab / tr - gbw * gbw / (tr * rho)
-        kstar = np.where(feasible, -S0 / tr, np.nan)
-    else:
-        feasible, kstar = exact_bound_batch(A, B)
-    return {"rho": rho, "cases": cases, "bound15": b15, "feasible": feasible, "kstar": kstar}
-
-
-def _probe(
-    model: SweepModel,
-    gain_vals: Mapping[str, FloatArray],
-    bounds: Mapping[str, FloatArray],
-    lmi_gains: Mapping[str, FloatArray],
-) -> dict[str, FloatArray]:
-    """check._probe per point: the given gains, twice the bound (1 at 0), or twice the LMI gains."""
-    if model.given:
-        return {g: np.asarray(gain_vals[g], float) for g in model.gains}
-    if not model.one_gain:
-        return {g: np.where(lmi_gains[g] > 1e-9, 2 * lmi_gains[g], 1.0) for g in model.gains}
-    out = {}
-    for g in model.gains:
-        lo = np.nan_to_num(bounds[g], nan=0.0)
-        out[g] = np.where(lo > 0, 2 * lo, 1.0)
-    return out
 
 
 def _linearize(
@@ -1067,37 +842,16 @@ def _linearize(
     probe: Mapping[str, FloatArray],
     sel: np.ndarray,
 ) -> tuple[np.ndarray, FloatArray]:
-    """A_cl batched, float eigenvalues, and 50 digits where the sign is not clear.
+    """A_cl at the points ``sel`` and its verdict (:func:`idapbc_cli.numeric.decide`).
 
     Returns the verdict codes (index into :data:`LIN_VERDICTS`) and the largest real parts.
     """
-    from .closed_loop import assess, linearize
-
-    n = model.n
     M, Md, G, Gp, Jg, Kv = (np.ascontiguousarray(blk[k][sel]) for k in ("M", "Md", "G", "Gp", "Jg", "Kv"))
     H = np.zeros_like(M)
     for g, a in zip(model.gains, alphas, strict=True):
         H = H + probe[g][sel][:, None, None] * a[sel]
-    eye = np.broadcast_to(np.eye(n), M.shape)
-    Minv = np.linalg.solve(M, eye)
-    Mdinv = np.linalg.solve(Md, eye)
-    Gt = np.swapaxes(Gp, 1, 2)
-    D = Gt @ np.linalg.solve(Gp @ Gt, Jg)
-    A = np.zeros((len(sel), 2 * n, 2 * n))
-    A[:, :n, n:] = Minv
-    A[:, n:, :n] = -(Md @ Minv @ H + D)
-    A[:, n:, n:] = -(G @ Kv @ np.swapaxes(G, 1, 2) @ Mdinv)
-    ev = np.linalg.eigvals(A)
-    mre = np.max(ev.real, axis=1)
-    band = AMBIGUOUS_RTOL * np.maximum(1.0, np.linalg.norm(A.reshape(len(sel), -1), axis=1))
-    codes = np.where(mre > band, 2, 0).astype(np.int16)
-    for k in np.flatnonzero(np.abs(mre) <= band).tolist():
-        gains_k = {g: float(probe[g][sel[k]]) for g in model.gains}
-        Ak = linearize(M[k], Md[k], G[k], Gp[k], Jg[k], H[k], Kv[k])
-        lin = assess(Ak, gains_k, Kv[k])
-        codes[k] = LIN_VERDICTS.index(lin.verdict.value)
-        mre[k] = lin.max_real_part
-    return codes, mre
+    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, H, Kv)
+    return num.decide(A, {g: probe[g][sel] for g in model.gains}, Kv)
 
 
 # ---------------------------------------------------------------------------

@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from idapbc_cli import numeric as num
 from idapbc_cli import points as pts
 from idapbc_cli import sweep as sw
 from idapbc_cli import writers as wr
@@ -273,7 +274,7 @@ def test_exact_bound_batch_against_bisection() -> None:
             b = rng.normal(size=(n, n))
             B.append((b + b.T) + {2: 0, 3: 4, 4: 3}[n] * np.eye(n))
     for a, b in zip(A, B, strict=True):
-        feas, ks = sw.exact_bound_batch(a[None], b[None])
+        feas, ks = num.exact_bound(a[None], b[None])
         n = a.shape[0]
 
         def lam(k: float, a: np.ndarray = a, b: np.ndarray = b) -> float:
@@ -289,8 +290,8 @@ def test_exact_bound_batch_against_bisection() -> None:
             lo, hi = (lo, mid) if lam(mid) > 0 else (mid, hi)
         assert math.isclose(ks[0], hi, rel_tol=1e-7, abs_tol=1e-7), (n, ks[0], hi)
     # Finsler on the same data agrees with the one-gain feasibility
-    fin = sw.finsler_batch([np.array(A[:3])], np.array(B[:3]))
-    feas, _ = sw.exact_bound_batch(np.array(A[:3]), np.array(B[:3]))
+    fin = num.finsler([np.array(A[:3])], np.array(B[:3]))
+    feas, _ = num.exact_bound(np.array(A[:3]), np.array(B[:3]))
     assert list(fin) == list(feas)
 
 
