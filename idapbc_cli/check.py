@@ -179,6 +179,8 @@ class CheckOptions:
     scan: bool = False
     scan_range: tuple[float, float] | None = None
     linearize: bool = True
+    #: Where ``gains`` came from, for messages (the CLI: ``--gain``; the API: ``gains=``).
+    gain_label: str = "--gain"
 
 
 @dataclass(frozen=True)
@@ -278,17 +280,10 @@ def _exact_text(e: sp.Expr | float | None) -> str | None:
 
 
 def parse_gain_args(items: list[str], what: str = "--gain") -> dict[str, str]:
-    """Parse ``NAME=VALUE`` command-line pairs (values are expression text)."""
-    out: dict[str, str] = {}
-    for item in items:
-        if "=" not in item:
-            raise UsageError(f"{what} {item!r}: expected NAME=VALUE")
-        k, v = item.split("=", 1)
-        k, v = k.strip(), v.strip()
-        if not k or not v:
-            raise UsageError(f"{what} {item!r}: expected NAME=VALUE")
-        out[k] = v
-    return out
+    """Parse ``NAME=VALUE`` command-line pairs (see :func:`idapbc_cli.gains.parse_assignments`)."""
+    from .gains import parse_assignments
+
+    return parse_assignments(items, what)
 
 
 def load_system(path: str | Path, overrides: Mapping[str, str] | None = None) -> System:
@@ -296,30 +291,10 @@ def load_system(path: str | Path, overrides: Mapping[str, str] | None = None) ->
     return build_system(load_spec(path, partial=True), overrides or {})
 
 
-def _given_gains(system: System, cli: Mapping[str, str]) -> dict[str, sp.Expr] | None:
-    from . import expr as expr_mod
+def _given_gains(system: System, given: Mapping[str, str], label: str = "--gain") -> dict[str, sp.Expr] | None:
+    from .gains import resolve_gains
 
-    gains: dict[str, sp.Expr] = dict(system.gains or {})
-    names = {str(s): s for s in system.params}
-    for k, text in cli.items():
-        if k not in system.gain_names:
-            raise UsageError(
-                f"--gain {k}: unknown gain '{k}' (gains of {system.name}: {', '.join(system.gain_names)})"
-            )
-        gains[k] = expr_mod.parse_expression(text, names, exact_decimals=True)
-    if not gains:
-        return None
-    grounded = {k: v.xreplace(system.param_values) for k, v in gains.items()}
-    for k, val in grounded.items():
-        if not val.free_symbols and sign_of(val) != 1:
-            raise UsageError(f"gain {k} = {val}: the gains k_i of V_dh (7) must be positive")
-    missing = [g for g in system.gain_names if g not in gains]
-    if missing:
-        raise UsageError(
-            f"gains given for {', '.join(sorted(gains))} but not for {', '.join(missing)};"
-            " give every gain or none"
-        )
-    return grounded
+    return resolve_gains(system, given, label=label)
 
 
 def _fail_early(system: System, checks: list[Check], reason_code: str, verdict: Verdict) -> CheckResult:
@@ -386,7 +361,7 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     ]
     if failed:
         return _fail_early(system, checks, Reason.MODEL.value, Verdict.FAIL)
-    given = _given_gains(system, opts.gains)
+    given = _given_gains(system, opts.gains, opts.gain_label)
     cm = condition_matrices(system)
     symbolic = cm.symbolic
     alphas = [cm.alpha[g] for g in cm.gains]

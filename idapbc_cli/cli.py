@@ -139,8 +139,9 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None) ->
     Checks: dimensions, symmetry, M_pd, Md_pd, Kv_pd, G_rank, G_perp, equilibrium, pde,
     invariant_gradient, pde_full (with Vdn) and kinetic_pde.
     """
-    from .check import load_system, parse_gain_args
+    from .check import load_system
     from .checks import CheckStatus, run_checks
+    from .gains import parse_assignments as parse_gain_args
     from .render import to_json, validate_dict, validate_text
 
     with _guard():
@@ -191,8 +192,9 @@ def check(
     Reports condition (8) of Theorem 1, the case A1/A2/A3, rho and the bound (15) or the
     LMI gains, and the linearized closed loop, which decides when eta is not exact.
     """
-    from .check import CheckOptions, check_system, load_system, parse_gain_args
+    from .check import CheckOptions, check_system, load_system
     from .errors import UsageError
+    from .gains import parse_assignments as parse_gain_args
     from .render import check_dict, check_text, summary_table, to_json
 
     with _guard():
@@ -349,8 +351,9 @@ def simulate(
     """
     import numpy as np
 
-    from .check import CheckOptions, check_system, load_system, parse_gain_args
+    from .check import CheckOptions, check_system, load_system
     from .errors import UsageError
+    from .gains import parse_assignments as parse_gain_args
     from .render import simulate_text, to_json
     from .simulate import compile_field
     from .simulate import plot as plot_png
@@ -456,8 +459,8 @@ def sweep(
     With --linearize also the linearized closed loop. Points come from --grid (Cartesian
     product) or --points CSV.
     """
-    from .check import parse_gain_args
     from .errors import UsageError
+    from .gains import parse_assignments as parse_gain_args
     from .points import parse_grid, parse_shard
     from .sweep import SweepRequest, render_outcome, run_sweep
     from .writers import Format, Require
@@ -548,8 +551,8 @@ def report(
     The system in LaTeX, the model checks, condition (8), case and bounds, the LMI, the
     linearization and the verdict.
     """
-    from .check import parse_gain_args
     from .errors import UsageError
+    from .gains import parse_assignments as parse_gain_args
     from .report import ReportOptions, make_report
     from .writers import atomic_output
 

@@ -253,6 +253,7 @@ def prepare(
     gains: Mapping[str, str] | None = None,
     linearize: bool = False,
     first_point: Mapping[str, float] | None = None,
+    system: System | None = None,
 ) -> SweepModel:
     """Prepare a sweep of ``names`` over ``spec``: symbolic work once, compiled to numpy.
 
@@ -271,6 +272,9 @@ def prepare(
     first_point
         The swept values at point 0 (needed when parameters are swept): the
         model checks run there once, with sympy, to plan the others.
+    system
+        The system already built from ``spec`` (or by ``System.from_sympy``); only
+        when no parameter is swept (swept parameters rebuild it from ``spec``).
 
     Raises
     ------
@@ -301,7 +305,11 @@ def prepare(
     swept_gains = tuple(nm for nm in names if nm in gain_names)
     overrides = dict(set_)
     overrides.update({nm: "null" for nm in swept_params})
-    system = with_annihilator(build_system(spec, overrides))
+    if system is not None and swept_params:
+        raise UsageError(
+            f"parameters {', '.join(swept_params)} can only be swept on a system read from a file"
+        )
+    system = with_annihilator(system if system is not None else build_system(spec, overrides))
     syms = tuple(s for s in system.params if str(s) in swept_params)
     symset = set(syms)
     extra = [str(s) for s in system.free if s not in symset]
@@ -312,25 +320,10 @@ def prepare(
         )
 
     # -- gains given per point: file, --gain, swept -------------------------------
-    from . import expr as expr_mod
+    from .gains import resolve_gains
 
-    gain_exprs: dict[str, sp.Expr] = dict(system.gains or {})
-    pnames = {str(s): s for s in system.params}
-    for g, text in fixed_gains.items():
-        if g not in gain_names:
-            raise UsageError(
-                f"--gain {g}: unknown gain '{g}' (gains of {system.name}: {', '.join(gain_names)})"
-            )
-        gain_exprs[g] = expr_mod.parse_expression(text, pnames, exact_decimals=True)
-    for g in swept_gains:
-        gain_exprs.pop(g, None)
+    gain_exprs = resolve_gains(system, fixed_gains, label="--gain", swept=swept_gains) or {}
     given_names = set(gain_exprs) | set(swept_gains)
-    if given_names and given_names != set(gain_names):
-        missing = [g for g in gain_names if g not in given_names]
-        raise UsageError(
-            f"gains given for {', '.join(sorted(given_names))} but not for {', '.join(missing)};"
-            " sweep, fix (--gain) or give in the file every gain or none"
-        )
 
     # -- the check plan -------------------------------------------------------------
     plans, inputs, template = _plan_checks(system, syms, spec, overrides, first_point)
@@ -358,7 +351,7 @@ def prepare(
             Kv = sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
             blocks["Kv"] = Kv
     for g, e in gain_exprs.items():
-        blocks[f"gain:{g}"] = sp.Matrix([[e.xreplace(system.param_values)]])
+        blocks[f"gain:{g}"] = sp.Matrix([[e]])
     model = SweepModel(
         system=system,
         names=tuple(names),
@@ -693,8 +686,11 @@ def _figures(
     beta = blk["beta"]
     gain_vals: dict[str, FloatArray] = {}
     if model.given:
+        from .gains import check_positive
+
         for g in gains:
             gain_vals[g] = np.asarray(values[g], float) if g in model.swept_gains else blk[f"gain:{g}"][:, 0, 0]
+            check_positive(g, gain_vals[g][live], f"{model.system.spec.path}")
 
     with np.errstate(all="ignore"):
         skew_norm = np.sqrt(num.sumsq(blk["skew"]))
@@ -960,6 +956,7 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
     spec = load_spec(req.path)
     first = next(_values_at(source, [0]))[1]
     model = prepare(spec, source.names, set_=req.set_, gains=req.gains, linearize=req.linearize, first_point=first)
+    _check_swept_gains(model, source, req)
     total = source.total
     mine = _shard_count(total, req.shard)
     spots = _spot_indices(total, req.spot) if model.spot_ids else ()
@@ -998,6 +995,23 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
         output=req.output,
         spot_points=tuple(spots),
     )
+
+
+def _check_swept_gains(model: SweepModel, source: PointSource, req: SweepRequest) -> None:
+    """Refuse swept gains that are not positive, naming the option they came from."""
+    from .gains import check_positive
+
+    if not model.swept_gains:
+        return
+    if isinstance(source, GridPoints):
+        for g in req.grids:
+            if g.name in model.swept_gains:
+                text = f"{g.name}={g.start:g}:{g.stop:g}:{g.num}" + (":log" if g.log else "")
+                check_positive(g.name, g.values(), f"--grid {text}")
+        return
+    for _, chunk in source.chunks((0, 1), req.chunk):
+        for name in model.swept_gains:
+            check_positive(name, chunk[name], f"--points {req.points}")
 
 
 def _values_at(source: PointSource, indices: Sequence[int]) -> Iterator[tuple[int, dict[str, float]]]:
