@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 import sympy as sp  # noqa: E402
 
 from idapbc_cli import points as pts  # noqa: E402
-from idapbc_cli import sweep as sw  # noqa: E402
+from idapbc_cli import sweep_run as sw  # noqa: E402
 from idapbc_cli import writers as wr  # noqa: E402
 from idapbc_cli.spec import load_spec  # noqa: E402
 

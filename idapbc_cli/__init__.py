@@ -1,3 +1,74 @@
-"""idapbc: IDA-PBC gain synthesis with the homogeneous potential-energy PDE solution."""
+"""idapbc: IDA-PBC gain synthesis with the homogeneous potential-energy PDE solution.
+
+The Python API (``import idapbc_cli as ip``): :func:`ip.load <idapbc_cli.api.load>`,
+:func:`ip.check <idapbc_cli.api.check>`, :func:`ip.sweep <idapbc_cli.api.sweep>` and
+``ip.System.from_sympy``.  They are imported on first use (module ``__getattr__``),
+so that ``import idapbc_cli`` stays cheap for the command line.
+
+``ip.check`` is the API function although :mod:`idapbc_cli.check` is also a
+submodule: importing a submodule sets the attribute of that name on its package,
+so the package's class makes ``check`` a property that the import system cannot
+overwrite.  Import the submodule by its full name (``from idapbc_cli.check import
+...`` or ``importlib.import_module("idapbc_cli.check")``), never as
+``from idapbc_cli import check``.
+"""
+
+from __future__ import annotations
+
+import sys
+import types
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+__all__ = ["CheckResult", "IdapbcError", "InternalError", "System", "check", "load", "sweep"]
+
+if TYPE_CHECKING:
+    from .api import check, load, sweep
+    from .check import CheckResult
+    from .errors import IdapbcError, InternalError
+    from .model import System
+
+_LAZY = {
+    "load": ("api", "load"),
+    "sweep": ("api", "sweep"),
+    "System": ("model", "System"),
+    "CheckResult": ("check", "CheckResult"),
+    "IdapbcError": ("errors", "IdapbcError"),
+    "InternalError": ("errors", "InternalError"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module 'idapbc_cli' has no attribute {name!r}")
+    from importlib import import_module
+
+    module, attr = _LAZY[name]
+    value = getattr(import_module(f".{module}", __name__), attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])
+
+
+class _Package(types.ModuleType):
+    """The class of this package's module object: ``check`` is always the API function."""
+
+    @property
+    def check(self) -> Any:
+        """:func:`idapbc_cli.api.check`."""
+        from .api import check
+
+        return check
+
+    @check.setter
+    def check(self, value: Any) -> None:
+        # The import system records the submodule idapbc_cli.check here; it stays in
+        # sys.modules, and the package attribute keeps naming the API function.
+        pass
+
+
+sys.modules[__name__].__class__ = _Package

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import sympy as sp
 
@@ -104,6 +105,13 @@ class System:
         if at_qd:
             e = e.xreplace(self.qd_subs())
         return e.xreplace(self.param_values)
+
+    @classmethod
+    def from_sympy(cls, *args: Any, **kwargs: Any) -> System:
+        """A System from sympy objects (no file); see :func:`idapbc_cli.fromsympy.from_sympy`."""
+        from .fromsympy import from_sympy
+
+        return from_sympy(*args, **kwargs)
 
     def inertia_desired(self) -> sp.Matrix:
         """M_d(q) with parameters symbolic (inverting ``Md_inv`` when that was given)."""

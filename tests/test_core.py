@@ -7,6 +7,7 @@ point, or accepted a gain <= 0).
 
 from __future__ import annotations
 
+import importlib
 import subprocess
 import sys
 from pathlib import Path
@@ -15,17 +16,18 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from idapbc_cli import check as check_mod
 from idapbc_cli import lmi as lmi_mod
 from idapbc_cli import numeric as num
 from idapbc_cli import points as pts
-from idapbc_cli import sweep as sw
+from idapbc_cli import sweep_run as sw
 from idapbc_cli import writers as wr
 from idapbc_cli.check import CheckOptions, check_system
 from idapbc_cli.cli import app
 from idapbc_cli.model import build_system
 from idapbc_cli.spec import load_spec
 from idapbc_cli.verdict import REASONS, Outcome, Reason, decide
+
+check_mod = importlib.import_module("idapbc_cli.check")
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"

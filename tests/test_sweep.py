@@ -1,4 +1,4 @@
-"""Tests of ``idapbc sweep`` / ``idapbc merge`` (idapbc_cli.sweep).
+"""Tests of ``idapbc sweep`` / ``idapbc merge`` (idapbc_cli.sweep_model, sweep_eval, sweep_run).
 
 Expected figures come from elsewhere than the code under test:
 
@@ -31,7 +31,7 @@ from typer.testing import CliRunner
 
 from idapbc_cli import numeric as num
 from idapbc_cli import points as pts
-from idapbc_cli import sweep as sw
+from idapbc_cli import sweep_run as sw
 from idapbc_cli import writers as wr
 from idapbc_cli.check import CheckOptions, check_system
 from idapbc_cli.cli import app

@@ -1,0 +1,192 @@
+"""The Python API: ``import idapbc_cli as ip``.
+
+This module owns the functions a notebook or script calls instead of the command
+line: :func:`load` (a system file), :func:`check` (the full analysis of one
+system, the same result ``idapbc check`` renders) and :func:`sweep` (the columns
+of ``idapbc sweep`` as numpy arrays).  ``System.from_sympy`` builds a system
+without a file (:mod:`idapbc_cli.fromsympy`).  Results render themselves:
+``str(result)`` is the text report and ``result._repr_markdown_()`` the markdown
+Jupyter shows.  Messages name keywords of these functions, not command-line options.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .check import CheckOptions, CheckResult, check_system, load_system
+from .errors import UsageError
+from .model import System
+
+__all__ = ["check", "load", "sweep"]
+
+
+def _text(value: Any) -> str:
+    """Expression text for a value given to the API (parsed safely, exact decimals)."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        raise UsageError(f"expected a number or expression text, got {value!r}")
+    if isinstance(value, int | float | str):
+        return str(value)
+    import sympy as sp
+
+    if isinstance(value, sp.Expr) and not value.free_symbols:
+        return str(value)
+    raise UsageError(f"expected a number, a sympy number or expression text, got {type(value).__name__}")
+
+
+def load(path: str | Path, set: Mapping[str, Any] | None = None) -> System:  # noqa: A002 - the CLI's --set
+    """Read and build a system file.
+
+    Parameters
+    ----------
+    path
+        The YAML system file.
+    set
+        Parameter overrides: name -> number, expression text or None (a free symbol).
+
+    Returns
+    -------
+    System
+
+    Raises
+    ------
+    IdapbcError
+        When the file or an override is invalid (``FILE:LINE:COL: message``).
+    """
+    return load_system(path, {k: _text(v) for k, v in (set or {}).items()})
+
+
+def check(
+    system: System | str | Path,
+    gains: Mapping[str, Any] | None = None,
+    *,
+    lmi: bool = False,
+    objective: str = "min-gain",
+    k_max: float | None = None,
+    theorem_only: bool = False,
+    scan: bool = False,
+    scan_range: tuple[float, float] | None = None,
+    linearize: bool = True,
+) -> CheckResult:
+    """Check a system: model checks, condition (8), bounds, linearization and verdict.
+
+    Parameters
+    ----------
+    system
+        From :func:`load` or ``System.from_sympy`` (a path is loaded first).
+    gains
+        Gain values to check (numbers, sympy numbers or expression text); every
+        gain or none.  Default: the file's ``gains:``, else the probe.
+    lmi, objective, k_max, theorem_only, scan, scan_range, linearize
+        As the options of ``idapbc check`` (``objective``: min-gain, max-margin
+        with ``k_max``, or feasible).
+
+    Returns
+    -------
+    CheckResult
+        ``str()`` is the text report; ``verdict``, ``reason_code``, ``case``,
+        ``rho``, ``bounds`` and ``linearization`` hold the figures.
+    """
+    if not isinstance(system, System):
+        system = load(system)
+    if objective not in ("min-gain", "max-margin", "feasible"):
+        raise UsageError(f"objective={objective!r}: expected min-gain, max-margin or feasible")
+    if objective == "max-margin" and k_max is None:
+        raise UsageError("objective='max-margin' needs k_max (the bound on every gain)")
+    given = {k: (v if not isinstance(v, int | float) else _text(v)) for k, v in (gains or {}).items()}
+    opts = CheckOptions(
+        set=dict(system.overrides), gains=given, force_lmi=lmi, objective=objective, k_max=k_max,
+        theorem_only=theorem_only, scan=scan, scan_range=scan_range, linearize=linearize,
+        gain_label="gains=",
+    )
+    return check_system(system, opts)
+
+
+def _axes(grid: Mapping[str, Any] | Sequence[str]) -> list[tuple[str, np.ndarray]]:
+    from .points import parse_grid
+
+    if isinstance(grid, Mapping):
+        return [(str(k), np.atleast_1d(np.asarray(v, dtype=float))) for k, v in grid.items()]
+    return [(g.name, g.values()) for g in (parse_grid(text) for text in grid)]
+
+
+def sweep(
+    system: System | str | Path,
+    grid: Mapping[str, Any] | Sequence[str],
+    *,
+    gains: Mapping[str, Any] | None = None,
+    linearize: bool = False,
+    chunk: int = 65536,
+) -> dict[str, np.ndarray]:
+    """Evaluate a design space, as ``idapbc sweep`` does; the columns as numpy arrays.
+
+    Parameters
+    ----------
+    system
+        From :func:`load` (parameters and gains can be swept) or
+        ``System.from_sympy`` (gains only).
+    grid
+        Name -> values (a Cartesian product, the last name varying fastest), or
+        grid texts ``"NAME=START:STOP:NUM[:log]"``.
+    gains
+        Fixed values of the gains that are not swept.
+    linearize
+        Also decide the linearized closed loop at each point.
+    chunk
+        Points evaluated together.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        One array per column of ``idapbc sweep`` (``index``, the swept names,
+        ``verdict``, ``reason``, ``feasible``, ...): floats (NaN where missing),
+        integers, or objects (text, and True/False/None for yes/no columns).
+    """
+    from . import sweep_run as sw
+    from .gains import check_positive
+
+    if not isinstance(system, System):
+        system = load(system)
+    axes = _axes(grid)
+    if not axes:
+        raise UsageError("grid: expected at least one name")
+    names = [nm for nm, _ in axes]
+    mesh = np.meshgrid(*[v for _, v in axes], indexing="ij")
+    values = {nm: m.ravel() for nm, m in zip(names, mesh, strict=True)}
+    total = len(values[names[0]])
+    params = {str(s) for s in system.params}
+    swept_params = [nm for nm in names if nm in params]
+    model = sw.prepare(
+        system.spec, names, set_=dict(system.overrides),
+        gains={k: _text(v) for k, v in (gains or {}).items()}, linearize=linearize,
+        first_point={nm: float(values[nm][0]) for nm in names},
+        system=None if swept_params else system,
+    )
+    for g in model.swept_gains:
+        check_positive(g, values[g], f"grid {g}")
+    spots = sw._spot_indices(total, 3) if model.spot_ids else ()
+    spot_status = {}
+    for ix in spots:
+        st = sw._spot_statuses(model, {nm: float(values[nm][ix]) for nm in names})
+        if st:
+            spot_status[ix] = st
+    parts: list[list[Any]] = []
+    for start in range(0, total, chunk):
+        idx = np.arange(start, min(total, start + chunk), dtype=np.int64)
+        local = {ix: st for ix, st in spot_status.items() if idx[0] <= ix <= idx[-1]}
+        parts.append(sw.evaluate(model, idx, {nm: v[idx] for nm, v in values.items()}, local))
+    out: dict[str, np.ndarray] = {}
+    for j, col in enumerate(parts[0]):
+        if col.kind == "cat":
+            out[col.name] = np.array([t for p in parts for t in p[j].texts()], dtype=object)
+        elif col.kind == "tri":
+            table = np.array([None, False, True], dtype=object)
+            out[col.name] = np.concatenate([table[np.asarray(p[j].values, dtype=np.int64) + 1] for p in parts])
+        else:
+            out[col.name] = np.concatenate([p[j].values for p in parts])
+    return out

@@ -1,0 +1,134 @@
+"""The Python API (import idapbc_cli as ip) and the sympy.physics.mechanics example."""
+
+from __future__ import annotations
+
+import runpy
+import subprocess
+import sys
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import idapbc_cli as ip
+from idapbc_cli.check import CheckOptions, check_system, run_check
+from idapbc_cli.errors import IdapbcError
+
+ROOT = Path(__file__).resolve().parents[1]
+SYSTEMS = ROOT / "systems"
+
+
+def test_import_is_cheap() -> None:
+    """``import idapbc_cli`` loads neither sympy nor numpy (the CLI pays for what it uses)."""
+    code = "import sys, idapbc_cli; print('sympy' in sys.modules, 'numpy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]
+
+
+def test_api_names_are_the_functions() -> None:
+    import idapbc_cli.check  # noqa: F401 - the submodule of the same name must not shadow ip.check
+
+    assert callable(ip.check) and ip.check.__module__ == "idapbc_cli.api"
+    assert callable(ip.sweep) and ip.sweep.__module__ == "idapbc_cli.api"
+    assert ip.System.from_sympy is not None
+
+
+def test_load_and_check_match_the_cli_route() -> None:
+    r = ip.check(ip.load(SYSTEMS / "pendubot.yaml"))
+    ref = run_check(SYSTEMS / "pendubot.yaml")
+    assert (r.verdict, r.reason_code, r.case, r.rho) == (ref.verdict, ref.reason_code, ref.case, ref.rho)
+    # rho = 560/81 for the paper's Pendubot (docs: formula (15) with alpha, beta as printed).
+    assert r.rho == pytest.approx(560 / 81, rel=1e-12)
+    assert str(r).startswith("pendubot")
+    md = r._repr_markdown_()
+    assert md.startswith("## pendubot") and "### Verdict" in md and r.reason in md
+
+
+def test_load_set_and_gains() -> None:
+    s = ip.load(SYSTEMS / "pendubot.yaml", set={"X0": 27})
+    r = ip.check(s, gains={"k": 3000})
+    assert r.given_gains == {"k": 3000.0} and r.given_ok is True
+    with pytest.raises(IdapbcError, match=r"gains= k: gain k = -1: the gains k_i of V_dh \(7\) must be positive"):
+        ip.check(s, gains={"k": -1})
+
+
+def test_sweep_columns_are_numpy_arrays_and_agree_with_check() -> None:
+    s = ip.load(SYSTEMS / "pendubot.yaml")
+    cols = ip.sweep(s, {"k": [3000.0, 5000.0]}, linearize=True)
+    assert cols["k"].tolist() == [3000.0, 5000.0]
+    assert isinstance(cols["rho"], np.ndarray) and cols["rho"].dtype == float
+    for i, k in enumerate((3000, 5000)):
+        r = check_system(s, CheckOptions(gains={"k": str(k)}))
+        assert cols["verdict"][i] == r.verdict.value and cols["reason"][i] == r.reason_code
+        assert cols["max_re"][i] == pytest.approx(r.linearization.max_real_part, rel=1e-9)
+    both = ip.sweep(s, ["X0=26:126:2", "k=3000:4000:3"])
+    assert len(both["index"]) == 6 and both["X0"].tolist() == [26.0] * 3 + [126.0] * 3
+
+
+def test_sweep_refuses_a_gain_that_is_not_positive() -> None:
+    with pytest.raises(IdapbcError, match="must be positive"):
+        ip.sweep(ip.load(SYSTEMS / "pendubot.yaml"), {"k": [-1.0, 1.0]})
+
+
+# ---------------------------------------------------------------------------- from_sympy
+
+
+def _toy(**kw: object) -> ip.System:
+    q1, q2, g = sp.symbols("q1 q2 g")
+    args: dict[str, object] = {
+        "Md": sp.Matrix([[2, 1], [1, 3]]),
+        "invariants": [(3 * q1 - q2, "k")],
+        "params": {g: sp.Rational(981, 100)},
+        "gains": {"k": 5},
+        "name": "toy",
+    }
+    args.update(kw)
+    return ip.System.from_sympy([q1, q2], sp.eye(2), g * sp.cos(q2), sp.Matrix([[1], [0]]), **args)  # type: ignore[arg-type]
+
+
+def test_from_sympy_matches_the_same_design_read_from_yaml() -> None:
+    r = ip.check(_toy())
+    ref = run_check(ROOT / "tests" / "data" / "toy.yaml")
+    assert (r.verdict, r.case, r.reason_code) == (ref.verdict, ref.case, ref.reason_code)
+    assert r.rho == pytest.approx(ref.rho, rel=1e-12)
+    assert {g: b.exact for g, b in r.bounds.items()} == {g: b.exact for g, b in ref.bounds.items()}
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"Md": None}, "exactly one of Md and Md_inv"),
+        ({"invariants": [(sp.Symbol("w") * sp.Symbol("q1"), "k")]}, r"invariants\[1\]: unknown symbol\(s\) w"),
+        ({"invariants": [(sp.Function("f")(sp.Symbol("q1")), "k")]}, "undefined function"),
+        ({"invariants": [("3*q1 - q2", "k")]}, "expected a sympy expression or a number, got str"),
+        ({"Md": [[1, 2], [3]]}, "rows of one length"),
+    ],
+)
+def test_from_sympy_validates_its_inputs(kw: dict[str, object], message: str) -> None:
+    with pytest.raises(IdapbcError, match=message):
+        _toy(**kw)
+
+
+def test_from_sympy_never_parses_text() -> None:
+    """Text is refused, not sympified: a string in V is an error, not an expression."""
+    q1, q2 = sp.symbols("q1 q2")
+    with pytest.raises(IdapbcError, match="got str"):
+        ip.System.from_sympy([q1, q2], sp.eye(2), "__import__('os')", sp.Matrix([[1], [0]]), Md=sp.eye(2),
+                             invariants=[(q1, "k")])
+
+
+# ---------------------------------------------------------------------------- the example
+
+
+def test_acrobot_mechanics_example_agrees_with_the_yaml_file() -> None:
+    ns = runpy.run_path(str(ROOT / "examples" / "acrobot_mechanics.py"), run_name="example")
+    r = ns["result"]
+    ref = run_check(SYSTEMS / "acrobot.yaml")
+    assert r.case == ref.case == "A1"
+    assert r.rho == pytest.approx(ref.rho, rel=1e-12)
+    # The bound is exact on both routes (rational input): the same rational.
+    assert r.bounds["k"].exact is not None and Fraction(r.bounds["k"].exact) == Fraction(ref.bounds["k"].exact)
+    assert r.bounds["k"].lower == pytest.approx(ref.bounds["k"].lower, rel=1e-12)
+    assert r.verdict == ref.verdict and r.reason_code == ref.reason_code
