@@ -105,8 +105,7 @@ class GainBound:
         return f"{name} {rel} {_g(self.lower)}"
 
 
-def _g(x: float, digits: int = 6) -> str:
-    return f"{x:.{digits}g}"
+_g = fmt_num  # six significant figures (exact.fmt_num on floats)
 
 
 @dataclass(frozen=True)

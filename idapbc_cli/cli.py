@@ -379,7 +379,7 @@ def simulate(
             gains = res.linearization.gains
         else:
             raise UsageError(f"{file}: no gains to simulate with ({res.reason}); give --gain NAME=VALUE")
-        qd = [float(v) for v in system.ground(__import__("sympy").Matrix(system.qd), at_qd=False)]
+        qd = system.qd_values()
         q0v = {c: v + 0.02 for c, v in zip(names, qd, strict=True)}
         q0v.update(_assignments(q0, names, "--q0"))
         p0v = dict.fromkeys(names, 0.0)

@@ -218,11 +218,9 @@ class ScanResult:
 
 def _fmt(x: float) -> str:
     """Six significant digits, with compact exponents (``1e6`` rather than ``1e+06``)."""
-    s = f"{x:.6g}"
-    if "e" in s:
-        mant, exp = s.split("e")
-        s = f"{mant}e{int(exp)}"
-    return s
+    from .exact import fmt_compact
+
+    return fmt_compact(x)
 
 
 def _matrix(name: str, a: ArrayLike, rows: int | None, cols: int | None) -> FloatArray:

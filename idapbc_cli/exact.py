@@ -128,6 +128,15 @@ def fmt_num(x: sp.Expr | float, digits: int = 6) -> str:
     return f"{float(x):.{digits}g}"
 
 
+def fmt_compact(x: float, digits: int = 6) -> str:
+    """``digits`` significant figures with a compact exponent (``1e6``, not ``1e+06``)."""
+    s = f"{x:.{digits}g}"
+    if "e" in s:
+        mant, exp = s.split("e")
+        s = f"{mant}e{int(exp)}"
+    return s
+
+
 def eigenvalues_at(Mx: sp.Matrix) -> list[float]:
     """Eigenvalues (ascending) of a grounded symmetric matrix, as floats.
 

@@ -113,6 +113,10 @@ class System:
 
         return from_sympy(*args, **kwargs)
 
+    def qd_values(self) -> list[float]:
+        """q_d as floats (parameters substituted, 30 digits first)."""
+        return [float(sp.N(v.xreplace(self.param_values), 30)) for v in self.qd]
+
     def inertia_desired(self) -> sp.Matrix:
         """M_d(q) with parameters symbolic (inverting ``Md_inv`` when that was given)."""
         if self.Md is not None:

@@ -154,7 +154,7 @@ def exact_bound(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray]:
     sc = scale_of(Bo)
     tol = REL_TOL * np.maximum(1.0, np.max(np.abs(w), axis=1))
     rank = np.sum(w > tol[:, None], axis=1)
-    for rr in np.unique(rank):
+    for rr in sorted(set(rank.tolist())):  # not np.unique: it imports numpy.ma (cold start)
         sel = np.flatnonzero(rank == rr)
         if rr == 0:
             continue  # alpha = 0: the model check invariant_gradient has failed
@@ -195,7 +195,7 @@ def finsler(alphas: Sequence[FloatArray], B: FloatArray) -> FloatArray:
     sc = scale_of(Bo)
     tol = REL_TOL * np.maximum(1.0, sv[:, 0]) * n
     rank = np.sum(sv > tol[:, None], axis=1)
-    for rr in np.unique(rank):
+    for rr in sorted(set(rank.tolist())):  # not np.unique: it imports numpy.ma (cold start)
         sel = np.flatnonzero(rank == rr)
         if rr >= n:
             feas[idx_ok[sel]] = True

@@ -26,7 +26,7 @@ import sympy as sp
 from .check import CheckOptions, CheckResult, check_system, load_system
 from .checks import CheckStatus
 from .errors import IdapbcError
-from .exact import to_numpy
+from .exact import fmt_compact, to_numpy
 from .model import System, with_annihilator
 
 __all__ = [
@@ -90,11 +90,7 @@ def _f(x: float | None, digits: int = 6) -> str:
         return "0"
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
-    s = f"{x:.{digits}g}"
-    if "e" in s:
-        mant, exp = s.split("e")
-        s = f"{mant}e{int(exp)}"
-    return s
+    return fmt_compact(x, digits)
 
 
 def _num(e: sp.Expr | float) -> str:
@@ -384,7 +380,7 @@ def min_eig_curve(result: CheckResult, points: int = 400) -> Curve | None:
     when there is none) and ``x`` scales it; the bound is then the exact
     one-gain bound of the pencil ``x (sum_i d_i alpha_i) + beta``.
     """
-    from .numeric import exact_bound as exact_bound_batch
+    from .numeric import exact_bound as exact_bound_stack
 
     cm = result.matrices
     if cm is None or cm.symbolic:
@@ -409,7 +405,7 @@ def min_eig_curve(result: CheckResult, points: int = 400) -> Curve | None:
         bound = None
     A = sum((direction[g] * to_numpy(cm.alpha[g]) for g in cm.gains), np.zeros_like(beta))
     if bound is None and (len(cm.gains) > 1):
-        feas, ks = exact_bound_batch(A[None], beta[None])
+        feas, ks = exact_bound_stack(A[None], beta[None])
         bound = max(float(ks[0]), 0.0) if feas[0] else None
     centre = bound if bound is not None and bound > 0 else 1.0
     x = np.geomspace(centre / 100, centre * 100, points)
@@ -492,7 +488,7 @@ def _plot_simulation(s: System, gains: Mapping[str, float], t_sim: float, path: 
         fld = compile_field(s, gains)
     except IdapbcError:
         return False
-    qd = [float(sp.N(v.xreplace(s.param_values), 30)) for v in s.qd]
+    qd = s.qd_values()
     res, T, X, U = simulate(fld, [v + 0.02 for v in qd], [0.0] * s.n, t_sim, samples=SIM_SAMPLES, gains=gains)
     title = f"{s.name}: " + ", ".join(f"{k} = {_f(v)}" for k, v in gains.items())
     if res.blew_up_at is not None:

@@ -12,7 +12,7 @@ Ordering and sharding
     Grid points are the Cartesian product of the ``--grid`` options, the *last*
     grid varying fastest; a point file is read in row order.  Rows carry the
     global 0-based point ``index``; ``--shard I/N`` evaluates the points with
-    ``index % N == I``, and :func:`merge` joins shard outputs back in index order.
+    ``index % N == I``, and :func:`idapbc_cli.merge.merge` joins shard outputs back in index order.
 """
 
 from __future__ import annotations
