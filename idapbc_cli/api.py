@@ -165,7 +165,9 @@ def sweep(
         system.spec, names, set_=dict(system.overrides),
         gains={k: _text(v) for k, v in (gains or {}).items()}, linearize=linearize,
         first_point={nm: float(values[nm][0]) for nm in names},
-        system=None if swept_params else system,
+        # A file's system is rebuilt from its spec when parameters are swept; one from
+        # System.from_sympy has no spec to rebuild (its spec.M is empty): prepare refuses.
+        system=None if swept_params and system.spec.M else system,
     )
     for g in model.swept_gains:
         check_positive(g, values[g], f"grid {g}")

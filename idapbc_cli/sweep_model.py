@@ -209,7 +209,9 @@ def prepare(
     set_ = dict(set_ or {})
     fixed_gains = dict(gains or {})
     params = [nm for nm, _, _ in spec.parameters]
-    gain_names = list(dict.fromkeys(inv.gain for inv in spec.invariants))
+    gain_names = (
+        list(system.gain_names) if system is not None else list(dict.fromkeys(inv.gain for inv in spec.invariants))
+    )
     seen: set[str] = set()
     for nm in names:
         if nm in seen:

@@ -132,3 +132,14 @@ def test_acrobot_mechanics_example_agrees_with_the_yaml_file() -> None:
     assert r.bounds["k"].exact is not None and Fraction(r.bounds["k"].exact) == Fraction(ref.bounds["k"].exact)
     assert r.bounds["k"].lower == pytest.approx(ref.bounds["k"].lower, rel=1e-12)
     assert r.verdict == ref.verdict and r.reason_code == ref.reason_code
+
+
+def test_sweep_of_a_system_built_from_sympy() -> None:
+    s = _toy(gains=None)
+    cols = ip.sweep(s, {"k": [5.0, 50.0]}, linearize=True)
+    for i, k in enumerate((5, 50)):
+        r = ip.check(s, gains={"k": k})
+        assert (cols["verdict"][i], cols["reason"][i]) == (r.verdict.value, r.reason_code)
+    with pytest.raises(IdapbcError, match="can only be swept on a system read from a file"):
+        q1, q2, g = sp.symbols("q1 q2 g")
+        ip.sweep(_toy(gains=None, params={g: sp.Rational(981, 100)}), {"g": [1.0]})
