@@ -19,6 +19,7 @@ Run as ``python bench/bench_sweep.py`` (``--quick`` for a smaller run).  It prin
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import resource
 import statistics
@@ -35,9 +36,10 @@ import numpy as np  # noqa: E402
 import sympy as sp  # noqa: E402
 
 from idapbc_cli import points as pts  # noqa: E402
-from idapbc_cli import sweep_run as sw  # noqa: E402
 from idapbc_cli import writers as wr  # noqa: E402
 from idapbc_cli.spec import load_spec  # noqa: E402
+
+sw = importlib.import_module("idapbc_cli.sweep")  # the module (idapbc_cli.sweep is ip.sweep)
 
 PENDUBOT = ROOT / "systems" / "pendubot.yaml"
 

@@ -5,12 +5,14 @@ The Python API (``import idapbc_cli as ip``): :func:`ip.load <idapbc_cli.api.loa
 ``ip.System.from_sympy``.  They are imported on first use (module ``__getattr__``),
 so that ``import idapbc_cli`` stays cheap for the command line.
 
-``ip.check`` is the API function although :mod:`idapbc_cli.check` is also a
-submodule: importing a submodule sets the attribute of that name on its package,
-so the package's class makes ``check`` a property that the import system cannot
-overwrite.  Import the submodule by its full name (``from idapbc_cli.check import
-...`` or ``importlib.import_module("idapbc_cli.check")``), never as
-``from idapbc_cli import check``.
+``ip.check`` and ``ip.sweep`` are the API functions although
+:mod:`idapbc_cli.check` and :mod:`idapbc_cli.sweep` are also submodules:
+importing a submodule sets the attribute of that name on its package, so the
+package's class makes ``check`` and ``sweep`` properties that the import system
+cannot overwrite.  Import those two submodules by their full name
+(``from idapbc_cli.sweep import run_sweep`` or
+``importlib.import_module("idapbc_cli.sweep")``), never as
+``from idapbc_cli import sweep``.
 """
 
 from __future__ import annotations
@@ -31,7 +33,6 @@ if TYPE_CHECKING:
 
 _LAZY = {
     "load": ("api", "load"),
-    "sweep": ("api", "sweep"),
     "System": ("model", "System"),
     "CheckResult": ("check", "CheckResult"),
     "IdapbcError": ("errors", "IdapbcError"),
@@ -68,6 +69,18 @@ class _Package(types.ModuleType):
     def check(self, value: Any) -> None:
         # The import system records the submodule idapbc_cli.check here; it stays in
         # sys.modules, and the package attribute keeps naming the API function.
+        pass
+
+    @property
+    def sweep(self) -> Any:
+        """:func:`idapbc_cli.api.sweep`."""
+        from .api import sweep
+
+        return sweep
+
+    @sweep.setter
+    def sweep(self, value: Any) -> None:
+        # As for check: the submodule idapbc_cli.sweep stays in sys.modules only.
         pass
 
 

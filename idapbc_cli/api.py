@@ -12,6 +12,7 @@ Jupyter shows.  Messages name keywords of these functions, not command-line opti
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from importlib import import_module
 from pathlib import Path
 from typing import Any
 
@@ -147,7 +148,7 @@ def sweep(
         ``verdict``, ``reason``, ``feasible``, ...): floats (NaN where missing),
         integers, or objects (text, and True/False/None for yes/no columns).
     """
-    from . import sweep_run as sw
+    sw = import_module("idapbc_cli.sweep")  # not "from . import sweep": that is this function
     from .gains import check_positive
 
     if not isinstance(system, System):

@@ -462,7 +462,7 @@ def sweep(
     from .errors import UsageError
     from .gains import parse_assignments as parse_gain_args
     from .points import parse_grid, parse_shard
-    from .sweep_run import SweepRequest, render_outcome, run_sweep
+    from .sweep import SweepRequest, render_outcome, run_sweep
     from .writers import Format, Require
 
     with _guard():

@@ -4,7 +4,7 @@ This module owns :class:`SweepModel` and :func:`prepare`: which names are swept,
 the gains given per point, the plan of the model checks (once, per point or at
 spot points) and the condition (8) matrices compiled by ``lambdify``.  The
 evaluation of chunks is :mod:`idapbc_cli.sweep_eval`; the orchestration of a
-whole sweep is :mod:`idapbc_cli.sweep_run`.
+whole sweep is :mod:`idapbc_cli.sweep`.
 
 Preparation (once per sweep)
     The swept parameters are set to ``null`` (``build_system(spec, overrides)``),

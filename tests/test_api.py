@@ -28,7 +28,8 @@ def test_import_is_cheap() -> None:
 
 
 def test_api_names_are_the_functions() -> None:
-    import idapbc_cli.check  # noqa: F401 - the submodule of the same name must not shadow ip.check
+    import idapbc_cli.check  # noqa: F401 - the submodules of the same names must not shadow
+    import idapbc_cli.sweep  # noqa: F401 - ip.check and ip.sweep
 
     assert callable(ip.check) and ip.check.__module__ == "idapbc_cli.api"
     assert callable(ip.sweep) and ip.sweep.__module__ == "idapbc_cli.api"

@@ -19,13 +19,14 @@ from typer.testing import CliRunner
 from idapbc_cli import lmi as lmi_mod
 from idapbc_cli import numeric as num
 from idapbc_cli import points as pts
-from idapbc_cli import sweep_run as sw
 from idapbc_cli import writers as wr
 from idapbc_cli.check import CheckOptions, check_system
 from idapbc_cli.cli import app
 from idapbc_cli.model import build_system
 from idapbc_cli.spec import load_spec
 from idapbc_cli.verdict import REASONS, Outcome, Reason, decide
+
+sw = importlib.import_module("idapbc_cli.sweep")  # the module; idapbc_cli.sweep is ip.sweep
 
 check_mod = importlib.import_module("idapbc_cli.check")
 

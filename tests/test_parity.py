@@ -14,6 +14,7 @@ branches where check and sweep used to diverge.
 
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import dataclass
 from fractions import Fraction
@@ -26,12 +27,13 @@ from hypothesis import strategies as st
 
 from idapbc_cli import lmi as lmi_mod
 from idapbc_cli import points as pts
-from idapbc_cli import sweep_run as sw
 from idapbc_cli import writers as wr
 from idapbc_cli.check import CheckOptions, check_system
 from idapbc_cli.errors import UsageError
 from idapbc_cli.model import build_system
 from idapbc_cli.spec import parse_spec
+
+sw = importlib.import_module("idapbc_cli.sweep")  # the module; idapbc_cli.sweep is ip.sweep
 
 DATA = Path(__file__).resolve().parent / "data"
 

@@ -1,4 +1,4 @@
-"""Tests of ``idapbc sweep`` / ``idapbc merge`` (idapbc_cli.sweep_model, sweep_eval, sweep_run).
+"""Tests of ``idapbc sweep`` / ``idapbc merge`` (idapbc_cli.sweep_model, sweep_eval, sweep).
 
 Expected figures come from elsewhere than the code under test:
 
@@ -16,6 +16,7 @@ Expected figures come from elsewhere than the code under test:
 from __future__ import annotations
 
 import csv
+import importlib
 import io
 import itertools
 import json
@@ -31,13 +32,14 @@ from typer.testing import CliRunner
 
 from idapbc_cli import numeric as num
 from idapbc_cli import points as pts
-from idapbc_cli import sweep_run as sw
 from idapbc_cli import writers as wr
 from idapbc_cli.check import CheckOptions, check_system
 from idapbc_cli.cli import app
 from idapbc_cli.errors import IdapbcError, UsageError
 from idapbc_cli.model import build_system
 from idapbc_cli.spec import load_spec, parse_spec
+
+sw = importlib.import_module("idapbc_cli.sweep")  # the module; idapbc_cli.sweep is ip.sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
