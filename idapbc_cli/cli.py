@@ -3,7 +3,9 @@
 Every error a user can cause is an :class:`~idapbc_cli.errors.IdapbcError`; it
 is caught in one place (:func:`_guard`) and printed as ``FILE:LINE:COL: message``
 lines on stderr with exit code 2.  Exit codes: 0 pass, 1 a check failed,
-2 invalid input or usage, 3 inconclusive.
+2 invalid input or usage, 3 inconclusive, 4 internal error (a bug: two methods
+disagree, or an unexpected exception), printed as ``internal error: ... please
+report``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from typing import TYPE_CHECKING, Annotated, TypeVar
 import typer
 
 from . import __version__
-from .errors import IdapbcError
+from .errors import IdapbcError, InternalError
 
 if TYPE_CHECKING:
     from .junit import Invalid
@@ -67,6 +69,12 @@ def report_error(exc: IdapbcError) -> None:
         _err(p.format())
 
 
+def internal_error_text(exc: BaseException) -> str:
+    """The one line printed for a bug (exit code 4)."""
+    what = exc.message if isinstance(exc, InternalError) else f"{type(exc).__name__}: {exc}"
+    return f"idapbc: internal error: {what} (please report it; set IDAPBC_DEBUG=1 to see the traceback)"
+
+
 @contextmanager
 def _guard() -> Iterator[None]:
     try:
@@ -74,9 +82,20 @@ def _guard() -> Iterator[None]:
     except IdapbcError as exc:
         report_error(exc)
         raise typer.Exit(2) from None
+    except InternalError as exc:
+        _internal(exc)
     except KeyboardInterrupt:
         _err("interrupted")
         raise typer.Exit(130) from None
+
+
+def _internal(exc: InternalError) -> None:
+    import os
+
+    if os.environ.get("IDAPBC_DEBUG"):
+        raise exc
+    _err(internal_error_text(exc))
+    raise typer.Exit(4) from None
 
 
 def _attempt(fn: Callable[[], T]) -> T | IdapbcError:
@@ -84,6 +103,9 @@ def _attempt(fn: Callable[[], T]) -> T | IdapbcError:
         return fn()
     except IdapbcError as exc:
         return exc
+    except InternalError as exc:
+        _internal(exc)
+        raise  # pragma: no cover - _internal always raises
 
 
 def _version(value: bool) -> None:
@@ -149,8 +171,9 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None, ju
     Checks: dimensions, symmetry, M_pd, Md_pd, Kv_pd, G_rank, G_perp, equilibrium, pde,
     invariant_gradient, pde_full (with Vdn), kinetic_pde and correction (with a correction: key).
     """
-    from .check import load_system, parse_gain_args
+    from .check import load_system
     from .checks import CheckStatus, run_checks
+    from .gains import parse_assignments as parse_gain_args
     from .junit import Validated, invalid, validate_junit
     from .render import to_json, validate_dict, validate_text
 
@@ -207,8 +230,9 @@ def check(
     Reports condition (8) of Theorem 1, the case A1/A2/A3, rho and the bound (15) or the
     LMI gains, and the linearized closed loop, which decides when eta is not exact.
     """
-    from .check import CheckOptions, CheckResult, check_system, load_system, parse_gain_args
+    from .check import CheckOptions, CheckResult, check_system, load_system
     from .errors import UsageError
+    from .gains import parse_assignments as parse_gain_args
     from .junit import check_junit, invalid
     from .render import check_dict, check_text, summary_table, to_json
 
@@ -327,7 +351,7 @@ def invariants(
     characteristic system (exit 3). Every invariant passes the pde and invariant_gradient
     checks before it is shown.
     """
-    from .check import parse_gain_args
+    from .gains import parse_assignments as parse_gain_args
     from .invariants import invariants_dict, invariants_text, run_invariants
     from .render import to_json
 
@@ -346,10 +370,7 @@ def main() -> None:
     except Exception as exc:  # noqa: BLE001 - the last line of defence against tracebacks
         if os.environ.get("IDAPBC_DEBUG"):
             raise
-        _err(
-            f"idapbc: internal error: {type(exc).__name__}: {exc}"
-            " (please report it; set IDAPBC_DEBUG=1 to see the traceback)"
-        )
+        _err(internal_error_text(exc))
         sys.exit(4)
 
 
@@ -423,10 +444,11 @@ def simulate(
     """
     import numpy as np
 
-    from .check import CheckOptions, check_system, load_system, parse_gain_args
+    from .check import CheckOptions, check_system, load_system
     from .controller import file_correction
     from .correction import judge
     from .errors import UsageError
+    from .gains import parse_assignments as parse_gain_args
     from .render import simulate_text, to_json
     from .simulate import compile_field
     from .simulate import plot as plot_png
@@ -461,7 +483,7 @@ def simulate(
             gains = res.linearization.gains
         else:
             raise UsageError(f"{file}: no gains to simulate with ({res.reason}); give --gain NAME=VALUE")
-        qd = [float(v) for v in system.ground(__import__("sympy").Matrix(system.qd), at_qd=False)]
+        qd = system.qd_values()
         q0v = {c: v + 0.02 for c, v in zip(names, qd, strict=True)}
         q0v.update(_assignments(q0, names, "--q0"))
         p0v = dict.fromkeys(names, 0.0)
@@ -571,8 +593,8 @@ def sweep(
     With --linearize also the linearized closed loop. Points come from --grid (Cartesian
     product) or --points CSV.
     """
-    from .check import parse_gain_args
     from .errors import UsageError
+    from .gains import parse_assignments as parse_gain_args
     from .junit import sweep_junit
     from .points import parse_grid, parse_shard
     from .sweep import SweepRequest, render_outcome, run_sweep
@@ -674,8 +696,8 @@ def report(
     The system in LaTeX, the model checks, condition (8), case and bounds, the LMI, the
     linearization and the verdict.
     """
-    from .check import parse_gain_args
     from .errors import UsageError
+    from .gains import parse_assignments as parse_gain_args
     from .report import (
         ReportOptions,
         append_step_summary,
@@ -748,9 +770,10 @@ def controller(
     """
     import numpy as np
 
-    from .check import load_system, parse_gain_args
+    from .check import load_system
     from .controller import Lang, default_gains, file_correction, generate_controller, header_path
     from .errors import UsageError
+    from .gains import parse_assignments as parse_gain_args
     from .sweep import atomic_output
 
     with _guard():

@@ -1,4 +1,4 @@
-"""Tests of ``idapbc sweep`` / ``idapbc merge`` (idapbc_cli.sweep).
+"""Tests of ``idapbc sweep`` / ``idapbc merge`` (idapbc_cli.sweep_model, sweep_eval, sweep).
 
 Expected figures come from elsewhere than the code under test:
 
@@ -16,6 +16,7 @@ Expected figures come from elsewhere than the code under test:
 from __future__ import annotations
 
 import csv
+import importlib
 import io
 import itertools
 import json
@@ -29,14 +30,16 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from idapbc_cli import numeric as num
 from idapbc_cli import points as pts
-from idapbc_cli import sweep as sw
 from idapbc_cli import writers as wr
 from idapbc_cli.check import CheckOptions, check_system
 from idapbc_cli.cli import app
 from idapbc_cli.errors import IdapbcError, UsageError
 from idapbc_cli.model import build_system
 from idapbc_cli.spec import load_spec, parse_spec
+
+sw = importlib.import_module("idapbc_cli.sweep")  # the module; idapbc_cli.sweep is ip.sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
@@ -273,7 +276,7 @@ def test_exact_bound_batch_against_bisection() -> None:
             b = rng.normal(size=(n, n))
             B.append((b + b.T) + {2: 0, 3: 4, 4: 3}[n] * np.eye(n))
     for a, b in zip(A, B, strict=True):
-        feas, ks = sw.exact_bound_batch(a[None], b[None])
+        feas, ks = num.exact_bound(a[None], b[None])
         n = a.shape[0]
 
         def lam(k: float, a: np.ndarray = a, b: np.ndarray = b) -> float:
@@ -289,8 +292,8 @@ def test_exact_bound_batch_against_bisection() -> None:
             lo, hi = (lo, mid) if lam(mid) > 0 else (mid, hi)
         assert math.isclose(ks[0], hi, rel_tol=1e-7, abs_tol=1e-7), (n, ks[0], hi)
     # Finsler on the same data agrees with the one-gain feasibility
-    fin = sw.finsler_batch([np.array(A[:3])], np.array(B[:3]))
-    feas, _ = sw.exact_bound_batch(np.array(A[:3]), np.array(B[:3]))
+    fin = num.finsler([np.array(A[:3])], np.array(B[:3]))
+    feas, _ = num.exact_bound(np.array(A[:3]), np.array(B[:3]))
     assert list(fin) == list(feas)
 
 
