@@ -306,6 +306,9 @@ def schema(
         text = schema_text(name)
     _out(text)
     raise typer.Exit(0)
+
+
+@app.command()
 def invariants(
     file: Annotated[Path, typer.Argument(help="System file (YAML); it may omit `invariants:`.", show_default=False)],
     output: Annotated[
