@@ -123,7 +123,7 @@ def _write_junit(path: Path | None, text: Callable[[], str]) -> None:
         return
     from .writers import atomic_output
 
-    with _guard(), atomic_output(path) as fh:
+    with _guard(), atomic_output(path, option="--junit") as fh:
         fh.write(text())
 
 
@@ -137,7 +137,7 @@ def _junit_on_error(path: Path | None, name: str, text: Callable[[Invalid], str]
             from .junit import invalid
             from .writers import atomic_output
 
-            with atomic_output(path) as fh:
+            with atomic_output(path, option="--junit") as fh:
                 fh.write(text(invalid(name, exc)))
         raise
 
@@ -706,7 +706,7 @@ def controller(
     from .check import load_system, parse_gain_args
     from .controller import Lang, default_gains, generate_controller, header_path
     from .errors import UsageError
-    from .sweep import atomic_output
+    from .writers import atomic_output
 
     with _guard():
         if lang not in {x.value for x in Lang}:

@@ -34,10 +34,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import signal
-import stat
-import tempfile
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -55,6 +52,7 @@ from .errors import ExpressionError, IdapbcError, Position, Problem, SpecError, 
 from .exact import defect, fmt_num
 from .model import Invariant, System, build_system, inverse, with_annihilator
 from .spec import load_spec
+from .writers import atomic_output
 
 T = TypeVar("T")
 
@@ -1112,7 +1110,8 @@ def run_invariants(
             return dataclasses.replace(res, write_error=f"{output} not written: {inv.text}: {why}")
     text = Path(path).read_text(encoding="utf-8")
     new = fill_invariants(text, [(i.text, i.gain) for i in res.invariants], str(path))
-    write_atomic(output, new)
+    with atomic_output(output) as fh:
+        fh.write(new)
     return dataclasses.replace(res, written=str(output))
 
 
@@ -1209,69 +1208,6 @@ def fill_invariants(text: str, entries: Sequence[tuple[str, str]], path: str = "
     if got != expected:
         raise IdapbcError(f"{path}: internal error: the completed file does not read back as expected")
     return new
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temporary file, then rename).
-
-    A target that exists and is not a regular file (``/dev/stdout``, a FIFO)
-    is written into directly; a symbolic link is followed, so the file it
-    points at is replaced.  An existing file keeps its permission bits.
-
-    Parameters
-    ----------
-    path
-        The target.
-    text
-        The complete new content.
-
-    Raises
-    ------
-    UsageError
-        When the file cannot be written.
-    """
-    target = Path(os.path.realpath(path))
-    try:
-        st = os.stat(target)
-    except FileNotFoundError:
-        st = None
-    except OSError as exc:
-        raise UsageError(f"-o {path}: {exc.strerror}") from None
-    if st is not None and not stat.S_ISREG(st.st_mode):
-        try:
-            with open(target, "w", encoding="utf-8") as fh:
-                fh.write(text)
-        except OSError as exc:
-            raise UsageError(f"-o {path}: cannot write: {exc.strerror}") from None
-        return
-    directory = target.parent
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise UsageError(f"-o {path}: cannot write in {directory}: {exc.strerror}") from None
-    ok = False
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if st is not None:
-            os.chmod(tmp, stat.S_IMODE(st.st_mode))
-        else:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
-        try:
-            os.replace(tmp, target)
-        except OSError as exc:
-            raise UsageError(f"-o {path}: cannot replace it: {exc.strerror}") from None
-        ok = True
-    finally:
-        if not ok:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
 
 
 # ---------------------------------------------------------------------------

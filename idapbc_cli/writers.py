@@ -13,6 +13,7 @@ import csv
 import json
 import os
 import re
+import stat
 import tempfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -343,37 +344,79 @@ class _Failures:
 
 
 @contextmanager
-def atomic_output(path: Path | None, stdout: IO[str] | None = None) -> Iterator[IO[str]]:
+def atomic_output(path: Path | None, stdout: IO[str] | None = None, *, option: str = "-o") -> Iterator[IO[str]]:
     """A text stream that becomes ``path`` only when the body completes.
 
-    The text goes to a temporary file in the same directory, renamed over
-    ``path`` with :func:`os.replace` at the end; on any exception (also
-    KeyboardInterrupt) the temporary file is removed and ``path`` is left as it
-    was.  With ``path`` None the stream is ``stdout``.
+    The text goes to a temporary file in the target's directory, renamed over
+    it with :func:`os.replace` at the end; on any exception (also
+    KeyboardInterrupt) the temporary file is removed and the target is left as
+    it was.  A symbolic link is followed, so the file it points at is replaced
+    and the link stays; an existing file keeps its permission bits, a new one
+    gets those the umask allows.  A target that exists and is not a regular
+    file (``/dev/stdout``, a FIFO) is written into directly, since renaming
+    over it would replace the device node.  This is the one place that writes
+    output files (``-o``, ``--junit``, ``invariants -o``).
+
+    Parameters
+    ----------
+    path
+        The target, or None for ``stdout``.
+    stdout
+        The stream used when ``path`` is None (default :data:`sys.stdout`).
+    option
+        The option that named ``path``, for the error messages.
+
+    Yields
+    ------
+    IO[str]
+        The stream to write the complete text to.
+
+    Raises
+    ------
+    UsageError
+        When the target cannot be written (``{option} PATH: ...``).
     """
     if path is None:
         import sys
 
         yield stdout if stdout is not None else sys.stdout
         return
-    directory = path.parent if str(path.parent) else Path(".")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+        st: os.stat_result | None = os.stat(path)  # follows links, also /dev/stdout -> pipe:[...]
+    except FileNotFoundError:
+        st = None
     except OSError as exc:
-        raise UsageError(f"-o {path}: cannot write in {directory}: {exc.strerror}") from None
+        raise UsageError(f"{option} {path}: {exc.strerror}") from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        try:
+            direct = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed below
+        except OSError as exc:
+            raise UsageError(f"{option} {path}: cannot write: {exc.strerror}") from None
+        with direct:
+            yield direct
+        return
+    target = Path(os.path.realpath(path))
+    directory = target.parent
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot write in {directory}: {exc.strerror}") from None
     ok = False
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        if st is not None:
+            os.chmod(tmp, stat.S_IMODE(st.st_mode))
+        else:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)
         try:
-            os.replace(tmp, path)
+            os.replace(tmp, target)
         except OSError as exc:
-            raise UsageError(f"-o {path}: cannot replace it: {exc.strerror}") from None
+            raise UsageError(f"{option} {path}: cannot replace it: {exc.strerror}") from None
         ok = True
     finally:
         if not ok:
