@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import TypeVar
@@ -165,29 +166,93 @@ def positive_definite(Mx: sp.Matrix) -> bool | None:
     return ev[0] > REL_TOL * scale
 
 
+#: Deadlines (time.monotonic) of the time budgets running now, outermost first.
+_DEADLINES: list[float] = []
+#: Whether the SIGALRM handler of :func:`time_budget` raises (False while disarming).
+_ARMED: list[bool] = [False]
+#: After the first interrupt the timer repeats at this interval, so that a
+#: ``TimeoutError`` swallowed by a broad ``except`` inside sympy is raised again.
+_REPEAT = 0.05
+
+
+def _on_alarm(signum: int, frame: object) -> None:
+    if _ARMED[0]:
+        raise TimeoutError
+
+
+def _arm(deadline: float) -> None:
+    _ARMED[0] = True
+    signal.setitimer(signal.ITIMER_REAL, max(deadline - time.monotonic(), 1e-4), _REPEAT)
+
+
+def _disarm() -> None:
+    while True:
+        try:
+            _ARMED[0] = False
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            return
+        except TimeoutError:  # fired between the two statements: disarm again
+            continue
+
+
 @contextmanager
 def time_budget(seconds: float) -> Iterator[bool]:
     """Interrupt the body with ``TimeoutError`` after ``seconds`` (main thread only).
 
     Yields whether the budget is enforced; off the main thread it is not, and
-    callers should then skip expensive symbolic work.
+    callers should then skip expensive symbolic work.  After it first fires the
+    timer repeats every 50 ms until the body ends, so that a ``TimeoutError``
+    swallowed inside sympy does not turn the budget into a hang.  Budgets nest:
+    an inner budget ends no later than the one around it, and when the inner
+    one ends the outer one's timer runs on, or, when its time is up too, the
+    exit raises ``TimeoutError`` for it.
+    This is the one SIGALRM timer of the package (``invariants.bounded`` is
+    built on it).
+
+    Parameters
+    ----------
+    seconds
+        The budget of the body.
+
+    Yields
+    ------
+    bool
+        Whether the budget is enforced.
     """
     if threading.current_thread() is not threading.main_thread() or not hasattr(
         signal, "setitimer"
     ):
         yield False
         return
-
-    def _raise(signum: int, frame: object) -> None:
-        raise TimeoutError
-
-    old = signal.signal(signal.SIGALRM, _raise)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    outer = _DEADLINES[-1] if _DEADLINES else None
+    deadline = time.monotonic() + seconds
+    if outer is not None:
+        deadline = min(deadline, outer)
+        old = None
+    else:
+        old = signal.signal(signal.SIGALRM, _on_alarm)
+    _DEADLINES.append(deadline)
     try:
+        _arm(deadline)
         yield True
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        _disarm()
+        _DEADLINES.pop()
+        if outer is None:
+            signal.signal(signal.SIGALRM, old)
+        elif time.monotonic() >= outer:
+            raise TimeoutError  # the outer budget is spent too: it ends now, not one tick later
+        else:
+            _arm(outer)
+
+
+def budget_spent() -> bool:
+    """Whether the innermost running :func:`time_budget` has run out of time.
+
+    A step that caught a ``TimeoutError`` asks this to tell the end of an
+    enclosing budget (to be passed on) from the end of its own.
+    """
+    return bool(_DEADLINES) and time.monotonic() >= _DEADLINES[-1]
 
 
 def tidy(e: sp.Expr, budget: float = 0.5) -> sp.Expr:

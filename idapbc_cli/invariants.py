@@ -34,8 +34,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import signal
-import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -49,7 +47,7 @@ from sympy.printing.str import StrPrinter
 from . import expr as expr_mod
 from .checks import Check, CheckStatus, run_checks, sampled_residual
 from .errors import ExpressionError, IdapbcError, Position, Problem, SpecError, UsageError
-from .exact import defect, fmt_num
+from .exact import budget_spent, defect, fmt_num, time_budget
 from .model import Invariant, System, build_system, inverse, with_annihilator
 from .spec import load_spec
 from .writers import atomic_output
@@ -226,19 +224,16 @@ class Bounded:
     why: str
 
 
-#: Non-empty while a :func:`bounded` step runs (nested steps run under its timer).
-_ACTIVE: list[bool] = []
-
-
 def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
     """Run ``fn()`` for at most ``seconds`` (main thread), never letting it hang.
 
-    Unlike a one-shot alarm, the timer repeats every 50 ms after it first
-    fires, so that a ``TimeoutError`` swallowed by a broad ``except`` inside
-    sympy is raised again.  Any exception of ``fn`` is an answer too ("sympy
-    could not": ``NotImplementedError`` and the like), reported in ``why``.
-    Off the main thread nothing is run (no budget could be enforced).  Inside
-    another bounded step the outer step's timer applies.
+    The timer is :func:`idapbc_cli.exact.time_budget`: it repeats every 50 ms
+    after it first fires, so that a ``TimeoutError`` swallowed by a broad
+    ``except`` inside sympy is raised again, and a step inside another bounded
+    step ends no later than the outer one.  Any exception of ``fn`` is an
+    answer too ("sympy could not": ``NotImplementedError`` and the like),
+    reported in ``why``.  Off the main thread nothing is run (no budget could
+    be enforced).
 
     Parameters
     ----------
@@ -252,51 +247,23 @@ def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
     Bounded
         ``ok`` with ``value`` when ``fn`` returned in time, else ``why`` not.
     """
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
-        return Bounded(None, False, "not run: no time budget can be enforced off the main thread")
-    if _ACTIVE:
-        # Nested inside another bounded step: that step's timer keeps running and applies,
-        # so its TimeoutError goes up to it; other failures are this step's answer.
-        try:
-            return Bounded(fn(), True, "")
-        except TimeoutError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - as below
-            return Bounded(None, False, f"sympy gave up ({type(exc).__name__})")
-    armed = [True]
-
-    def _raise(signum: int, frame: object) -> None:
-        if armed[0]:
-            raise TimeoutError
-
-    def _disarm() -> None:
-        while True:
-            try:
-                armed[0] = False
-                signal.setitimer(signal.ITIMER_REAL, 0)
-                return
-            except TimeoutError:
-                continue
-
-    old = signal.signal(signal.SIGALRM, _raise)
-    _ACTIVE.append(True)
     try:
-        try:
+        with time_budget(seconds) as enforced:
+            if not enforced:
+                return Bounded(None, False, "not run: no time budget can be enforced off the main thread")
             try:
-                signal.setitimer(signal.ITIMER_REAL, seconds, 0.05)
                 value = fn()
-            finally:
-                _disarm()
-                _ACTIVE.pop()
-        except TimeoutError:
-            return Bounded(None, False, f"no answer within {seconds:g} s")
-        except RecursionError:
-            return Bounded(None, False, "sympy gave up (recursion too deep)")
-        except Exception as exc:  # noqa: BLE001 - any sympy failure means "not found"
-            text = str(exc).splitlines()[0][:80] if str(exc) else ""
-            return Bounded(None, False, f"sympy gave up ({type(exc).__name__}{': ' + text if text else ''})")
-    finally:
-        signal.signal(signal.SIGALRM, old)
+            except TimeoutError:
+                raise
+            except RecursionError:
+                return Bounded(None, False, "sympy gave up (recursion too deep)")
+            except Exception as exc:  # noqa: BLE001 - any sympy failure means "not found"
+                text = str(exc).splitlines()[0][:80] if str(exc) else ""
+                return Bounded(None, False, f"sympy gave up ({type(exc).__name__}{': ' + text if text else ''})")
+    except TimeoutError:
+        if budget_spent():
+            raise  # the budget of an enclosing step ran out: its answer, not this one's
+        return Bounded(None, False, f"no answer within {seconds:g} s")
     return Bounded(value, True, "")
 
 

@@ -429,6 +429,22 @@ def test_nested_budgets_run_under_the_outer_timer() -> None:
     assert not outer.ok and outer.why == "no answer within 0.2 s"
 
 
+def test_a_short_budget_inside_a_step_does_not_disarm_the_steps_timer() -> None:
+    # The model checks (sign_of, within, tidy) take their own short budgets; one of
+    # them inside a bounded step must leave the step's timer running afterwards.
+    from idapbc_cli.exact import time_budget, within
+
+    def checks_then_spins() -> None:
+        assert within(1.0, lambda: 1, 0) == 1
+        with time_budget(50.0) as enforced:
+            assert enforced
+        while True:
+            pass
+
+    res = bounded(0.2, checks_then_spins)
+    assert not res.ok and res.why == "no answer within 0.2 s"
+
+
 def test_method_2_with_two_pivot_coordinates() -> None:
     # tests/data/two_pivots.yaml: z = q3 + cos(q1)/2 - q2^2/4, grad z = (-sin(q1)/2, -q2/2, 1).
     doc = json.loads(invoke("invariants", DATA / "two_pivots.yaml", "--json").stdout)
