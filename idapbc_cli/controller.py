@@ -436,7 +436,7 @@ def _build_law(system: System, gains: Mapping[str, float], Kv: FloatArray, C: Fl
     qd_sub = dict(zip(qs, (g(v) for v in s.qd), strict=True))
     z_star_exact = tuple(z.xreplace(qd_sub) for z in zs)
     z_star = tuple(float(sp.N(z, 30)) for z in z_star_exact)
-    qd = tuple(float(sp.N(v, 30)) for v in qd_sub.values())
+    qd = s.qd_floats()
     K = tuple(float(gains[inv.gain]) for inv in s.invariants)
     exact_params = {str(k): v for k, v in pv.items()}
     return _Law(

@@ -99,6 +99,10 @@ class System:
         """Substitution ``q -> q_d`` (with parameters still symbolic)."""
         return dict(zip(self.q, self.qd, strict=True))
 
+    def qd_floats(self) -> tuple[float, ...]:
+        """q_d with the parameter values, as floats (evaluated at 30 digits first)."""
+        return tuple(float(sp.N(v.xreplace(self.param_values), 30)) for v in self.qd)
+
     def ground(self, e: sp.Expr | sp.Matrix, *, at_qd: bool = True) -> sp.Expr | sp.Matrix:
         """Substitute ``q_d`` (unless ``at_qd`` is False) and the parameter values."""
         if at_qd:

@@ -508,7 +508,7 @@ def _plot_simulation(s: System, gains: Mapping[str, float], t_sim: float, path: 
         fld = compile_field(s, gains)
     except IdapbcError:
         return False
-    qd = [float(sp.N(v.xreplace(s.param_values), 30)) for v in s.qd]
+    qd = list(s.qd_floats())
     res, T, X, U = simulate(fld, [v + 0.02 for v in qd], [0.0] * s.n, t_sim, samples=SIM_SAMPLES, gains=gains)
     title = f"{s.name}: " + ", ".join(f"{k} = {_f(v)}" for k, v in gains.items())
     if res.blew_up_at is not None:

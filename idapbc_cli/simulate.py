@@ -171,7 +171,7 @@ def compile_field(
     f_qp = None
     if s.J2 is not None:
         f_qp = sp.lambdify([*q, *s.p], s.J2.xreplace(pv), modules="numpy", cse=True)
-    qd = np.array([float(sp.N(v.xreplace(pv), 30)) for v in s.qd])
+    qd = np.array(s.qd_floats())
     z_star = tuple(float(sp.N(z.xreplace(dict(zip(q, s.qd, strict=True))).xreplace(pv), 30)) for z in zs)
     if Kv is None:
         Kv = np.eye(m) if s.Kv is None else np.array(s.Kv.xreplace(pv).evalf(30).tolist(), float)
