@@ -102,3 +102,28 @@ def test_every_cited_section_exists() -> None:
 def test_citation_pattern() -> None:
     text = 'see docs/method.md, "A" and "B\n  c", docs/method.md "D", "E" and docs/method.md (no title)'
     assert _citations(text) == ["A", "B c", "D", "E"]
+
+
+def _readme_commands() -> set[str]:
+    """The subcommands the README shows: its Commands table and its code blocks."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    names = set(re.findall(r"^\| `idapbc ([a-z]+)", text, re.M))
+    for block in re.findall(r"^```[a-z]*\n(.*?)^```", text, re.M | re.S):
+        code = "\n".join(line.split("#")[0] for line in block.splitlines())  # not the comments
+        names |= set(re.findall(r"(?:^|[\s$;(])idapbc ([a-z]+)\b", code, re.M))
+    return names
+
+
+def test_every_command_the_readme_shows_is_registered() -> None:
+    # The merge of issue 13 once dropped `@app.command()` from `invariants`, and the
+    # README's `idapbc invariants ...` then said "No such command".
+    from typer.testing import CliRunner
+
+    from idapbc_cli.cli import app
+
+    names = _readme_commands()
+    assert {"check", "controller", "invariants", "schema", "sweep", "merge", "report"} <= names
+    for name in sorted(names):
+        res = CliRunner().invoke(app, [name, "--help"])
+        assert res.exit_code == 0, f"README shows `idapbc {name}`, but: {res.output}"
+        assert f"Usage: idapbc {name}" in " ".join(res.output.split())

@@ -1,7 +1,7 @@
 # A design sweep on every pull request that touches a system file, split over N = 3 jobs.
 #
 # Copy this file to .github/workflows/sweep.yml in the repository that holds your system
-# files and set the three variables below. Each shard job sweeps the points with
+# files and set the two variables below (IDAPBC, SYSTEM). Each shard job sweeps the points with
 # index % 3 == shard; the merge job joins them in index order, fails when any point does not
 # pass, and writes the report to the run's summary page.
 name: idapbc sweep
