@@ -118,6 +118,28 @@ def test_python_export_equals_simulate_law(path: Path, corrected: bool, tmp_path
         assert not np.any(mod.C)
 
 
+def test_cable_robot_law_equals_the_hand_written_law(tmp_path: Path) -> None:
+    # An independent figure, not simulate's law: the cable robot of IV.A written out by
+    # hand from systems/cable_robot.yaml (m = 1, g = 9.81, b = 2, q_d = (1, -1, 0),
+    # k1 = k2 = 10, Kv = I).  M_d = M is constant, so the kinetic terms of (3) cancel and
+    # u = (G^T G)^-1 G^T (grad V - grad V_dh) - G^T p, the first term a least-squares solve.
+    mod = _import(_code(SYSTEMS / "cable_robot.yaml", False, Lang.PYTHON), tmp_path, "cable_hand")
+    m, g, b, k1, k2, y_d = 1.0, 9.81, 2.0, 10.0, 10.0, -1.0
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q = np.array([1.0, -1.0, 0.0]) + rng.uniform(-0.2, 0.2, 3)
+        p = rng.uniform(-0.2, 0.2, 3)
+        x, y, z = q
+        G = np.column_stack([q / np.linalg.norm(q), (q - [b, 0, 0]) / np.linalg.norm(q - [b, 0, 0])])
+        r = y**2 + z**2 - y_d**2
+        grad_V = np.array([0.0, m * g, 0.0])
+        grad_Vd = np.array([k1 * (x - 1.0), 2 * k2 * r * y, 2 * k2 * r * z])
+        u = np.linalg.lstsq(G, grad_V - grad_Vd, rcond=None)[0] - G.T @ p / m
+        assert _rel(mod.u(q, p), u) <= 1e-12
+    # At (q_d, 0) the law only holds the weight: u1 = u2 = -m g / sqrt(2).
+    assert mod.u(np.array([1.0, -1.0, 0.0]), np.zeros(3)) == pytest.approx([-g / np.sqrt(2)] * 2, rel=1e-14)
+
+
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
 def test_correction_is_minus_c_times_offset(path: Path, tmp_path: Path) -> None:
     # Two exports, one with C: their difference is -C (q - q_d) at every point.

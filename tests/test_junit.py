@@ -4,7 +4,7 @@ Expected figures come from elsewhere than the renderer:
 
 * the reasons and the verdicts from ``check --json`` / ``validate --json`` of the
   same files, and the ``FILE:LINE:COL`` lines from stderr;
-* the cable robot (the paper's IV.A, MATH.md): beta = diag(0, 0, -m g / y_d),
+* the cable robot (the paper's IV.A, systems/cable_robot.yaml): beta = diag(0, 0, -m g / y_d),
   so condition (8) is feasible iff y_d < 0; the points of ``y_d=-1.75:2.25:9``
   that fall short of ``--require feasible`` are those with y_d > 0;
 * the Pendubot fails at every k (its third Hurwitz determinant is negative for
@@ -112,7 +112,9 @@ def test_check_junit_golden(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> 
 def test_junit_file_that_cannot_be_written(tmp_path: Path) -> None:
     code, _, err = run("check", SYSTEMS / "cable_robot.yaml", "--junit", tmp_path / "no" / "such" / "dir.xml")
     assert code == 2
-    assert "cannot write in" in err and "Traceback" not in err
+    assert "Traceback" not in err
+    # the message names the option the user gave, not -o
+    assert err.strip().splitlines()[-1] == f"--junit {tmp_path / 'no' / 'such' / 'dir.xml'}: cannot write in {tmp_path / 'no' / 'such'}: No such file or directory"
 
 
 # ----------------------------------------------------------------------------- validate
