@@ -403,7 +403,10 @@ def simulate(
     t: Annotated[float, typer.Option("--t", help="Simulated time in seconds.")] = 10.0,
     q0: Annotated[list[str] | None, typer.Option("--q0", help="Initial coordinates NAME=VALUE (default: q_d + 0.02 in each).")] = None,
     p0: Annotated[list[str] | None, typer.Option("--p0", help="Initial momenta by coordinate name, NAME=VALUE (default 0).")] = None,
-    gain: GainOpt = None,
+    gain: Annotated[
+        list[str] | None,
+        typer.Option("--gain", help="Gain to export: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
+    ] = None,
     set_: SetOpt = None,
     kv: Annotated[float | None, typer.Option("--kv", help="Scalar damping: Kv = KV * I (default: the file's Kv or I).")] = None,
     samples: Annotated[int, typer.Option("--samples", help="Number of output samples.")] = 2001,
@@ -685,7 +688,10 @@ def controller(
         Path | None,
         typer.Option("-o", "--output", help="Write here (default stdout). With --lang c, OUT.c also gets OUT.h beside it."),
     ] = None,
-    gain: GainOpt = None,
+    gain: Annotated[
+        list[str] | None,
+        typer.Option("--gain", help="Gain to export: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
+    ] = None,
     set_: SetOpt = None,
     kv: Annotated[float | None, typer.Option("--kv", help="Scalar damping: Kv = KV * I (default: the file's Kv or I).")] = None,
     name: Annotated[str | None, typer.Option("--name", help="Prefix of the C symbols, NAME_u (default: the system name).")] = None,
@@ -711,6 +717,8 @@ def controller(
     with _guard():
         if lang not in {x.value for x in Lang}:
             raise UsageError(f"--lang {lang!r}: expected python, c or latex")
+        if kv is not None and not np.isfinite(kv):
+            raise UsageError(f"--kv {kv}: expected a finite number")
         hpath = header_path(output) if output is not None and lang == Lang.C.value else None
         system = load_system(file, parse_gain_args(set_ or [], "--set"))
         gains = default_gains(system, parse_gain_args(gain or [], "--gain"))

@@ -359,6 +359,7 @@ def test_cli_latex_and_kv(tmp_path: Path) -> None:
     ("args", "line"),
     [
         (["--lang", "rust"], "--lang 'rust': expected python, c or latex"),
+        (["--kv", "nan", "--allow-fail"], "--kv nan: expected a finite number"),
         (["--gain", "kk=1"], "--gain kk: unknown gain 'kk' (gains of pendubot: k)"),
         (["--lang", "c", "-o", "law.h"], "-o law.h: name the C file (e.g. law.c); its header is written beside it"),
         (["--name", "1x", "--allow-fail"], "--name '1x': expected an identifier such as pendubot (letters, digits, _)"),
