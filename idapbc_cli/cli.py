@@ -375,7 +375,10 @@ def table(
             raise UsageError(f"{update}: no table markers; add the lines {TABLE_BEGIN} and {TABLE_END}")
         head, rest = doc.split(TABLE_BEGIN, 1)
         _, tail = rest.split(TABLE_END, 1)
-        update.write_text(head + TABLE_BEGIN + "\n" + text + TABLE_END + tail)
+        from .writers import atomic_output
+
+        with atomic_output(update, option="--update") as fh:
+            fh.write(head + TABLE_BEGIN + "\n" + text + TABLE_END + tail)
         _out(f"updated {update}")
 
 
@@ -448,7 +451,7 @@ def simulate(
             gains = res.linearization.gains
         else:
             raise UsageError(f"{file}: no gains to simulate with ({res.reason}); give --gain NAME=VALUE")
-        qd = [float(v) for v in system.ground(__import__("sympy").Matrix(system.qd), at_qd=False)]
+        qd = system.qd_floats()
         q0v = {c: v + 0.02 for c, v in zip(names, qd, strict=True)}
         q0v.update(_assignments(q0, names, "--q0"))
         p0v = dict.fromkeys(names, 0.0)
