@@ -1,9 +1,9 @@
 """writers.atomic_output, the one writer of output files (-o, --junit, invariants -o).
 
-The cases are the ones a user meets: a symbolic link (its target is replaced,
-the link stays), an existing file's permission bits, a device or a pipe such as
-/dev/stdout (written into, never renamed over), and an error that names the
-option the user gave.
+The cases are the ones a user meets: a new file's permission bits, a device or
+a pipe such as /dev/stdout (written into, never renamed over), and an error that
+names the option the user gave.  A symbolic link (its target replaced, its mode
+kept) is tested through ``invariants -o`` in test_invariants.py.
 """
 
 from __future__ import annotations
@@ -18,19 +18,6 @@ import pytest
 
 from idapbc_cli.errors import UsageError
 from idapbc_cli.writers import atomic_output
-
-
-def test_a_symlink_is_followed_and_keeps_the_targets_mode(tmp_path: Path) -> None:
-    target = tmp_path / "real.txt"
-    target.write_text("old\n")
-    target.chmod(0o640)
-    link = tmp_path / "link.txt"
-    link.symlink_to(target)
-    with atomic_output(link) as fh:
-        fh.write("new\n")
-    assert link.is_symlink() and target.read_text() == "new\n"
-    assert stat.S_IMODE(target.stat().st_mode) == 0o640
-    assert sorted(os.listdir(tmp_path)) == ["link.txt", "real.txt"]
 
 
 def test_a_new_file_gets_the_umask_mode(tmp_path: Path) -> None:
