@@ -22,10 +22,16 @@ SCHEMAS: dict[str, str] = {
     "idapbc.check/1": "check.json",
     "idapbc.validate/1": "validate.json",
     "idapbc.sweep/1": "sweep.json",
+    "idapbc.invariants/1": "invariants.json",
 }
 
 #: Short names accepted by ``idapbc schema`` next to the full ids.
-ALIASES: dict[str, str] = {"check": "idapbc.check/1", "validate": "idapbc.validate/1", "sweep": "idapbc.sweep/1"}
+ALIASES: dict[str, str] = {
+    "check": "idapbc.check/1",
+    "validate": "idapbc.validate/1",
+    "sweep": "idapbc.sweep/1",
+    "invariants": "idapbc.invariants/1",
+}
 
 
 def resolve(name: str) -> str:
@@ -34,7 +40,7 @@ def resolve(name: str) -> str:
     Parameters
     ----------
     name
-        ``idapbc.check/1`` or ``check`` (likewise validate, sweep).
+        ``idapbc.check/1`` or ``check`` (likewise validate, sweep, invariants).
 
     Returns
     -------

@@ -64,7 +64,7 @@ def test_unknown_schema_exits_2_with_the_list() -> None:
     assert code == 2 and out == ""
     assert err.strip() == (
         "schema 'idapbc.check/2': unknown; known schemas: check (idapbc.check/1),"
-        " validate (idapbc.validate/1), sweep (idapbc.sweep/1)"
+        " validate (idapbc.validate/1), sweep (idapbc.sweep/1), invariants (idapbc.invariants/1)"
     )
 
 
@@ -168,6 +168,19 @@ def test_sweep_json_from_a_point_file(tmp_path: Path, validated: Counter[str]) -
 
 def _golden(name: str) -> dict:
     return json.loads((Path(__file__).parent / "golden" / name).read_text())
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the budget's SIGALRM, as in test_invariants
+def test_invariants_json_found_and_not_found_are_valid(validated: Counter[str]) -> None:
+    checked(["invariants", SYSTEMS / "cable_robot.yaml", "--json"], "idapbc.invariants/1", validated)
+    checked(["invariants", DATA / "no_closed_form.yaml", "--json", "--budget", "0.5"], "idapbc.invariants/1", validated)
+    # and the schema can fail: a derived invariant without its expression is rejected
+    _, out = checked(["invariants", DATA / "toy.yaml", "--json"], "idapbc.invariants/1", validated)
+    assert isinstance(out, dict)
+    broken = copy.deepcopy(out)
+    del broken["invariants"][0]["expr"]
+    with pytest.raises(AssertionError, match="violates idapbc.invariants/1"):
+        validate_document(broken)
 
 
 def test_additive_keys_are_accepted() -> None:
