@@ -961,11 +961,15 @@ def _latex(law: _Law, head: list[str], system: System, gains: Mapping[str, float
     def tex(e: Any) -> str:
         return sp.latex(e.xreplace(names))
 
+    def number(v: float) -> sp.Expr:
+        # integers as such, other floats with every digit that makes them round-trip
+        return sp.Integer(int(v)) if v == int(v) else sp.Float(repr(float(v)), 17)
+
     def num(v: float) -> str:
-        return sp.latex(sp.Float(repr(float(v)), 17)) if v != int(v) else str(int(v))
+        return sp.latex(number(v))
 
     def mat(a: FloatArray) -> str:
-        return sp.latex(sp.Matrix([[sp.Float(repr(float(x)), 17) if x != int(x) else sp.Integer(int(x)) for x in row] for row in a.tolist()]))
+        return sp.latex(sp.Matrix([[number(x) for x in row] for row in a.tolist()]))
 
     terms = []
     for inv, z, zstar in zip(system.invariants, law.zs, law.z_star_exact, strict=True):

@@ -22,13 +22,13 @@ CHECKED = sorted(
         *(ROOT / "idapbc_cli").rglob("*.py"),
         ROOT / "README.md",
         *(p for p in (ROOT / "systems").rglob("*") if p.is_file()),
-        *(ROOT / "tests").glob("*.py"),
+        *(p for p in (ROOT / "tests").glob("*.py") if p.name != "test_docs.py"),  # this file names them
         *(ROOT / "bench").glob("*.py"),
     ]
 )
 
 #: What a reference to a file outside the repository looks like.
-FORBIDDEN = ("MATH" ".md", "../" "shared", "/work/" "shared")  # split, so this file passes itself
+FORBIDDEN = ("MATH.md", "../shared", "/work/shared")
 
 #: ``docs/method.md`` followed by one or more quoted titles.
 CITATION = re.compile(r'docs/method\.md,?\s+((?:"[^"]+"(?:\s*,\s*|\s+and\s+)?)+)')
