@@ -458,20 +458,24 @@ def simulate(
         p0v.update(_assignments(p0, names, "--p0"))
         Kv = None if kv is None else kv * np.eye(system.m)
         field = compile_field(system, gains, Kv)
-        handle = csv_path.open("w", newline="") if csv_path is not None else None
-        try:
-            from rich.progress import Progress
+        from contextlib import nullcontext
 
-            with Progress(transient=True, console=__import__("rich.console").console.Console(stderr=True), disable=json_out or t < 50) as bar:
-                task = bar.add_task("simulating", total=t)
-                result, T, X, U = run_sim(
-                    field, [q0v[c] for c in names], [p0v[c] for c in names], t,
-                    samples=samples, csv_file=handle, names=names,
-                    progress=lambda now: bar.update(task, completed=now), gains=gains,
-                )
-        finally:
-            if handle is not None:
-                handle.close()
+        from rich.progress import Progress
+
+        from .writers import atomic_output
+
+        # an interrupted run returns normally (exit 130), so its partial CSV is still written
+        with (
+            atomic_output(csv_path, option="--csv") if csv_path is not None else nullcontext(None)
+        ) as handle, Progress(
+            transient=True, console=__import__("rich.console").console.Console(stderr=True), disable=json_out or t < 50
+        ) as bar:
+            task = bar.add_task("simulating", total=t)
+            result, T, X, U = run_sim(
+                field, [q0v[c] for c in names], [p0v[c] for c in names], t,
+                samples=samples, csv_file=handle, names=names,
+                progress=lambda now: bar.update(task, completed=now), gains=gains,
+            )
         if plot_path is not None:
             plot_png(plot_path, names, T, X, U, f"{system.name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in gains.items()))
     _out(to_json(result.as_dict()) if json_out else simulate_text(system.name, result, names, csv_path, plot_path))

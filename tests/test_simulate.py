@@ -92,6 +92,14 @@ def test_cli_simulate_csv_and_summary(tmp_path: Path) -> None:
     assert len(rows) == 22 and float(rows[-1][0]) == pytest.approx(2.0)
 
 
+def test_cli_simulate_csv_that_cannot_be_written_exits_2(tmp_path: Path) -> None:
+    # It was an "internal error" (exit 4): the CSV was opened with a bare open().
+    out = tmp_path / "no" / "sim.csv"
+    result = runner.invoke(app, ["simulate", str(SYSTEMS / "cable_robot.yaml"), "--t", "0.1", "--csv", str(out)])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == f"--csv {out}: cannot write in {out.parent}: No such file or directory"
+
+
 def test_cli_simulate_unknown_names_exit_2() -> None:
     result = runner.invoke(app, ["simulate", str(SYSTEMS / "pendubot.yaml"), "--q0", "q3=0.1"])
     assert result.exit_code == 2
