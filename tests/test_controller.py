@@ -10,6 +10,7 @@ random correction C, to 1e-12 relative.
 
 from __future__ import annotations
 
+import ast
 import ctypes
 import hashlib
 import importlib.util
@@ -106,6 +107,10 @@ def _field(path: Path, corrected: bool) -> ClosedLoopField:
 def test_python_export_equals_simulate_law(path: Path, corrected: bool, tmp_path: Path) -> None:
     code = _code(path, corrected, Lang.PYTHON)
     assert "sympy" not in code.source and "linalg.inv" not in code.source
+    tree = ast.parse(code.source)
+    imported = {a.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names}
+    imported |= {node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module}
+    assert imported == {"numpy"}  # no dependency beyond numpy (issue 12)
     mod = _import(code, tmp_path, f"{path.stem}_law")
     field = _field(path, corrected)
     worst = max(_rel(mod.u(q, p), field.evaluate(np.concatenate([q, p]))[1]) for q, p in _points(field, 1))
