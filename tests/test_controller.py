@@ -123,6 +123,58 @@ def test_python_export_equals_simulate_law(path: Path, corrected: bool, tmp_path
         assert not np.any(mod.C)
 
 
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_python_export_equals_the_law_from_finite_differences_of_h_and_hd(path: Path, tmp_path: Path) -> None:
+    # A second figure, not simulate's: (3) assembled here from H and H_d, whose
+    # q-gradients are central differences (so the kinetic-shaping terms dM/dq and
+    # dM_d/dq are not differentiated symbolically anywhere in this test):
+    #   u = (G^T G)^-1 G^T (grad_q H - M_d M^-1 grad_q H_d + J2 M_d^-1 p) - Kv G^T M_d^-1 p.
+    s = _system(path)
+    pv = s.param_values
+    mod = _import(_code(path, False, Lang.PYTHON), tmp_path, f"{path.stem}_fd")
+
+    def lam(e: sp.Basic) -> object:
+        return sp.lambdify(s.q, e.xreplace(pv), modules="numpy")
+
+    M_f, V_f, G_f = lam(s.M), lam(s.V), lam(s.G)
+    Md_f = lam(s.Md) if s.Md is not None else None
+    Mdi_f = lam(s.Md_inv) if s.Md_inv is not None else None
+    z_f = [lam(inv.expr) for inv in s.invariants]
+    J2_f = sp.lambdify([*s.q, *s.p], s.J2.xreplace(pv), modules="numpy") if s.J2 is not None else None
+    qd = np.array([float(sp.N(v.xreplace(pv), 30)) for v in s.qd])
+    gains = dict(_gains(path))
+    K = [gains[inv.gain] for inv in s.invariants]
+    z_star = [float(f(*qd)) for f in z_f]  # type: ignore[operator]
+    Kv = np.eye(s.m) if s.Kv is None else np.array(s.Kv.xreplace(pv).evalf(30).tolist(), dtype=float)
+
+    def arr(f: object, *x: float) -> np.ndarray:
+        return np.array(f(*x), dtype=float)  # type: ignore[operator]
+
+    def Md_inv(q: np.ndarray) -> np.ndarray:
+        return arr(Mdi_f, *q) if Mdi_f is not None else np.linalg.inv(arr(Md_f, *q))
+
+    def H(q: np.ndarray, p: np.ndarray) -> float:
+        return float(0.5 * p @ np.linalg.solve(arr(M_f, *q), p) + arr(V_f, *q))
+
+    def Hd(q: np.ndarray, p: np.ndarray) -> float:
+        shaped = sum(k / 2 * (float(arr(f, *q)) - zs) ** 2 for k, f, zs in zip(K, z_f, z_star, strict=True))
+        return float(0.5 * p @ Md_inv(q) @ p + shaped)
+
+    def grad_q(f: object, q: np.ndarray, p: np.ndarray, h: float = 1e-6) -> np.ndarray:
+        return np.array([(f(q + h * e, p) - f(q - h * e, p)) / (2 * h) for e in np.eye(len(q))])  # type: ignore[operator]
+
+    rng = np.random.default_rng(17)
+    for _ in range(20):
+        q = qd + rng.uniform(-0.2, 0.2, s.n)
+        p = rng.uniform(-0.2, 0.2, s.n)
+        G, Mdi = arr(G_f, *q).reshape(s.n, s.m), Md_inv(q)
+        rhs = grad_q(H, q, p) - np.linalg.solve(Mdi, np.linalg.solve(arr(M_f, *q), grad_q(Hd, q, p)))
+        if J2_f is not None:
+            rhs = rhs + arr(J2_f, *q, *p) @ Mdi @ p
+        u = np.linalg.lstsq(G, rhs, rcond=None)[0] - Kv @ G.T @ Mdi @ p
+        assert _rel(mod.u(q, p), u) <= 1e-7  # central differences reach ~1e-8 here
+
+
 def test_cable_robot_law_equals_the_hand_written_law(tmp_path: Path) -> None:
     # An independent figure, not simulate's law: the cable robot of IV.A written out by
     # hand from systems/cable_robot.yaml (m = 1, g = 9.81, b = 2, q_d = (1, -1, 0),
