@@ -227,6 +227,17 @@ def test_free_parameters_stay_symbols() -> None:
     texts = [i["expr"] for i in doc["invariants"]]
     assert "m22" not in texts[0] and "m22" in texts[1]
     assert doc["status"] == "found"
+    # As functions: z2 is linear in m22 (its q3-term is (m22/m13) log(...)), and with the
+    # file's m22 put back it is a function of the file's own z2 (rank 1 at seeded points).
+    s = load_system(ROOT / "systems" / "vtol.yaml")
+    m22 = sp.Symbol("m22", real=True)
+    z2 = parse_expression(texts[1], {**{str(x): x for x in s.q}, "m22": m22})
+    assert sp.diff(z2, m22, 2) == 0 and sp.diff(z2, m22) != 0
+    value = {m22: s.param_values[next(k for k in s.param_values if str(k) == "m22")]}
+    given, q, qd, _ = grounded_invariants(ROOT / "systems" / "vtol.yaml")
+    both = sp.lambdify(q, gradients([given[1], z2.xreplace(value)], q), modules="numpy")
+    for pt in seeded_points(qd, 20):
+        assert numeric_rank(np.array(both(*pt), dtype=float)) == 1
 
 
 # The time budget interrupts sympy with SIGALRM; when the signal lands inside a garbage
