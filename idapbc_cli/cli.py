@@ -145,7 +145,7 @@ def _write_junit(path: Path | None, text: Callable[[], str]) -> None:
         return
     from .writers import atomic_output
 
-    with _guard(), atomic_output(path) as fh:
+    with _guard(), atomic_output(path, option="--junit") as fh:
         fh.write(text())
 
 
@@ -159,7 +159,7 @@ def _junit_on_error(path: Path | None, name: str, text: Callable[[Invalid], str]
             from .junit import invalid
             from .writers import atomic_output
 
-            with atomic_output(path) as fh:
+            with atomic_output(path, option="--junit") as fh:
                 fh.write(text(invalid(name, exc)))
         raise
 
@@ -320,10 +320,10 @@ def classify(
 def schema(
     name: Annotated[
         str,
-        typer.Argument(help="check, validate or sweep (or the full id, e.g. idapbc.check/1).", show_default=False),
+        typer.Argument(help="check, validate, sweep or invariants (or the full id, e.g. idapbc.check/1).", show_default=False),
     ],
 ) -> None:
-    """Print the JSON Schema of a JSON output: idapbc.check/1, idapbc.validate/1 or idapbc.sweep/1."""
+    """Print the JSON Schema of a JSON output: idapbc.check/1, idapbc.validate/1, idapbc.sweep/1 or idapbc.invariants/1."""
     from .schema import schema_text
 
     with _guard():
@@ -396,7 +396,10 @@ def table(
             raise UsageError(f"{update}: no table markers; add the lines {TABLE_BEGIN} and {TABLE_END}")
         head, rest = doc.split(TABLE_BEGIN, 1)
         _, tail = rest.split(TABLE_END, 1)
-        update.write_text(head + TABLE_BEGIN + "\n" + text + TABLE_END + tail)
+        from .writers import atomic_output
+
+        with atomic_output(update, option="--update") as fh:
+            fh.write(head + TABLE_BEGIN + "\n" + text + TABLE_END + tail)
         _out(f"updated {update}")
 
 
@@ -424,7 +427,10 @@ def simulate(
     t: Annotated[float, typer.Option("--t", help="Simulated time in seconds.")] = 10.0,
     q0: Annotated[list[str] | None, typer.Option("--q0", help="Initial coordinates NAME=VALUE (default: q_d + 0.02 in each).")] = None,
     p0: Annotated[list[str] | None, typer.Option("--p0", help="Initial momenta by coordinate name, NAME=VALUE (default 0).")] = None,
-    gain: GainOpt = None,
+    gain: Annotated[
+        list[str] | None,
+        typer.Option("--gain", help="Gain to export: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
+    ] = None,
     set_: SetOpt = None,
     kv: Annotated[float | None, typer.Option("--kv", help="Scalar damping: Kv = KV * I (default: the file's Kv or I).")] = None,
     samples: Annotated[int, typer.Option("--samples", help="Number of output samples.")] = 2001,
@@ -483,27 +489,31 @@ def simulate(
             gains = res.linearization.gains
         else:
             raise UsageError(f"{file}: no gains to simulate with ({res.reason}); give --gain NAME=VALUE")
-        qd = system.qd_values()
+        qd = system.qd_floats()
         q0v = {c: v + 0.02 for c, v in zip(names, qd, strict=True)}
         q0v.update(_assignments(q0, names, "--q0"))
         p0v = dict.fromkeys(names, 0.0)
         p0v.update(_assignments(p0, names, "--p0"))
         Kv = None if kv is None else kv * np.eye(system.m)
         field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
-        handle = csv_path.open("w", newline="") if csv_path is not None else None
-        try:
-            from rich.progress import Progress
+        from contextlib import nullcontext
 
-            with Progress(transient=True, console=__import__("rich.console").console.Console(stderr=True), disable=json_out or t < 50) as bar:
-                task = bar.add_task("simulating", total=t)
-                result, T, X, U = run_sim(
-                    field, [q0v[c] for c in names], [p0v[c] for c in names], t,
-                    samples=samples, csv_file=handle, names=names,
-                    progress=lambda now: bar.update(task, completed=now), gains=gains,
-                )
-        finally:
-            if handle is not None:
-                handle.close()
+        from rich.progress import Progress
+
+        from .writers import atomic_output
+
+        # an interrupted run returns normally (exit 130), so its partial CSV is still written
+        with (
+            atomic_output(csv_path, option="--csv") if csv_path is not None else nullcontext(None)
+        ) as handle, Progress(
+            transient=True, console=__import__("rich.console").console.Console(stderr=True), disable=json_out or t < 50
+        ) as bar:
+            task = bar.add_task("simulating", total=t)
+            result, T, X, U = run_sim(
+                field, [q0v[c] for c in names], [p0v[c] for c in names], t,
+                samples=samples, csv_file=handle, names=names,
+                progress=lambda now: bar.update(task, completed=now), gains=gains,
+            )
         if plot_path is not None:
             plot_png(plot_path, names, T, X, U, f"{system.name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in gains.items()))
     if json_out:
@@ -746,7 +756,10 @@ def controller(
         Path | None,
         typer.Option("-o", "--output", help="Write here (default stdout). With --lang c, OUT.c also gets OUT.h beside it."),
     ] = None,
-    gain: GainOpt = None,
+    gain: Annotated[
+        list[str] | None,
+        typer.Option("--gain", help="Gain to export: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
+    ] = None,
     set_: SetOpt = None,
     kv: Annotated[float | None, typer.Option("--kv", help="Scalar damping: Kv = KV * I (default: the file's Kv or I).")] = None,
     name: Annotated[str | None, typer.Option("--name", help="Prefix of the C symbols, NAME_u (default: the system name).")] = None,
@@ -774,11 +787,13 @@ def controller(
     from .controller import Lang, default_gains, file_correction, generate_controller, header_path
     from .errors import UsageError
     from .gains import parse_assignments as parse_gain_args
-    from .sweep import atomic_output
+    from .writers import atomic_output
 
     with _guard():
         if lang not in {x.value for x in Lang}:
             raise UsageError(f"--lang {lang!r}: expected python, c or latex")
+        if kv is not None and not np.isfinite(kv):
+            raise UsageError(f"--kv {kv}: expected a finite number")
         hpath = header_path(output) if output is not None and lang == Lang.C.value else None
         system = load_system(file, parse_gain_args(set_ or [], "--set"))
         corr = file_correction(system, force=correct)

@@ -412,7 +412,7 @@ def _build_law(system: System, gains: Mapping[str, float], Kv: FloatArray, C: Fl
     qd_sub = dict(zip(qs, (g(v) for v in s.qd), strict=True))
     z_star_exact = tuple(z.xreplace(qd_sub) for z in zs)
     z_star = tuple(float(sp.N(z, 30)) for z in z_star_exact)
-    qd = tuple(float(sp.N(v, 30)) for v in qd_sub.values())
+    qd = s.qd_floats()
     K = tuple(float(gains[inv.gain]) for inv in s.invariants)
     exact_params = {str(k): v for k, v in pv.items()}
     return _Law(
@@ -937,11 +937,15 @@ def _latex(law: _Law, head: list[str], system: System, gains: Mapping[str, float
     def tex(e: Any) -> str:
         return sp.latex(e.xreplace(names))
 
+    def number(v: float) -> sp.Expr:
+        # integers as such, other floats with every digit that makes them round-trip
+        return sp.Integer(int(v)) if v == int(v) else sp.Float(repr(float(v)), 17)
+
     def num(v: float) -> str:
-        return sp.latex(sp.Float(repr(float(v)), 17)) if v != int(v) else str(int(v))
+        return sp.latex(number(v))
 
     def mat(a: FloatArray) -> str:
-        return sp.latex(sp.Matrix([[sp.Float(repr(float(x)), 17) if x != int(x) else sp.Integer(int(x)) for x in row] for row in a.tolist()]))
+        return sp.latex(sp.Matrix([[number(x) for x in row] for row in a.tolist()]))
 
     terms = []
     for inv, z, zstar in zip(system.invariants, law.zs, law.z_star_exact, strict=True):

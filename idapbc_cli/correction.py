@@ -211,7 +211,7 @@ class Correction:
         return to_numpy(self.C).reshape(self.C.shape)
 
     def C_text(self) -> list[list[str]] | None:
-        """C as rows of exact strings (``'12753/530'``), or None when inexact."""
+        """C as rows of exact strings (``'1300/53'``), or None when inexact."""
         if not self.exact:
             return None
         return [[str(self.C[i, j]) for j in range(self.C.shape[1])] for i in range(self.C.shape[0])]

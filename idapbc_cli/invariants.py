@@ -34,11 +34,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import signal
-import stat
-import tempfile
-import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -52,9 +47,10 @@ from sympy.printing.str import StrPrinter
 from . import expr as expr_mod
 from .checks import Check, CheckStatus, run_checks, sampled_residual
 from .errors import ExpressionError, IdapbcError, Position, Problem, SpecError, UsageError
-from .exact import defect, fmt_num
+from .exact import budget_spent, defect, fmt_num, time_budget
 from .model import Invariant, System, build_system, inverse, with_annihilator
 from .spec import load_spec
+from .writers import atomic_output
 
 T = TypeVar("T")
 
@@ -228,19 +224,16 @@ class Bounded:
     why: str
 
 
-#: Non-empty while a :func:`bounded` step runs (nested steps run under its timer).
-_ACTIVE: list[bool] = []
-
-
 def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
     """Run ``fn()`` for at most ``seconds`` (main thread), never letting it hang.
 
-    Unlike a one-shot alarm, the timer repeats every 50 ms after it first
-    fires, so that a ``TimeoutError`` swallowed by a broad ``except`` inside
-    sympy is raised again.  Any exception of ``fn`` is an answer too ("sympy
-    could not": ``NotImplementedError`` and the like), reported in ``why``.
-    Off the main thread nothing is run (no budget could be enforced).  Inside
-    another bounded step the outer step's timer applies.
+    The timer is :func:`idapbc_cli.exact.time_budget`: it repeats every 50 ms
+    after it first fires, so that a ``TimeoutError`` swallowed by a broad
+    ``except`` inside sympy is raised again, and a step inside another bounded
+    step ends no later than the outer one.  Any exception of ``fn`` is an
+    answer too ("sympy could not": ``NotImplementedError`` and the like),
+    reported in ``why``.  Off the main thread nothing is run (no budget could
+    be enforced).
 
     Parameters
     ----------
@@ -254,51 +247,23 @@ def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
     Bounded
         ``ok`` with ``value`` when ``fn`` returned in time, else ``why`` not.
     """
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
-        return Bounded(None, False, "not run: no time budget can be enforced off the main thread")
-    if _ACTIVE:
-        # Nested inside another bounded step: that step's timer keeps running and applies,
-        # so its TimeoutError goes up to it; other failures are this step's answer.
-        try:
-            return Bounded(fn(), True, "")
-        except TimeoutError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - as below
-            return Bounded(None, False, f"sympy gave up ({type(exc).__name__})")
-    armed = [True]
-
-    def _raise(signum: int, frame: object) -> None:
-        if armed[0]:
-            raise TimeoutError
-
-    def _disarm() -> None:
-        while True:
-            try:
-                armed[0] = False
-                signal.setitimer(signal.ITIMER_REAL, 0)
-                return
-            except TimeoutError:
-                continue
-
-    old = signal.signal(signal.SIGALRM, _raise)
-    _ACTIVE.append(True)
     try:
-        try:
+        with time_budget(seconds) as enforced:
+            if not enforced:
+                return Bounded(None, False, "not run: no time budget can be enforced off the main thread")
             try:
-                signal.setitimer(signal.ITIMER_REAL, seconds, 0.05)
                 value = fn()
-            finally:
-                _disarm()
-                _ACTIVE.pop()
-        except TimeoutError:
-            return Bounded(None, False, f"no answer within {seconds:g} s")
-        except RecursionError:
-            return Bounded(None, False, "sympy gave up (recursion too deep)")
-        except Exception as exc:  # noqa: BLE001 - any sympy failure means "not found"
-            text = str(exc).splitlines()[0][:80] if str(exc) else ""
-            return Bounded(None, False, f"sympy gave up ({type(exc).__name__}{': ' + text if text else ''})")
-    finally:
-        signal.signal(signal.SIGALRM, old)
+            except TimeoutError:
+                raise
+            except RecursionError:
+                return Bounded(None, False, "sympy gave up (recursion too deep)")
+            except Exception as exc:  # noqa: BLE001 - any sympy failure means "not found"
+                text = str(exc).splitlines()[0][:80] if str(exc) else ""
+                return Bounded(None, False, f"sympy gave up ({type(exc).__name__}{': ' + text if text else ''})")
+    except TimeoutError:
+        if budget_spent():
+            raise  # the budget of an enclosing step ran out: its answer, not this one's
+        return Bounded(None, False, f"no answer within {seconds:g} s")
     return Bounded(value, True, "")
 
 
@@ -1112,7 +1077,8 @@ def run_invariants(
             return dataclasses.replace(res, write_error=f"{output} not written: {inv.text}: {why}")
     text = Path(path).read_text(encoding="utf-8")
     new = fill_invariants(text, [(i.text, i.gain) for i in res.invariants], str(path))
-    write_atomic(output, new)
+    with atomic_output(output) as fh:
+        fh.write(new)
     return dataclasses.replace(res, written=str(output))
 
 
@@ -1209,69 +1175,6 @@ def fill_invariants(text: str, entries: Sequence[tuple[str, str]], path: str = "
     if got != expected:
         raise IdapbcError(f"{path}: internal error: the completed file does not read back as expected")
     return new
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temporary file, then rename).
-
-    A target that exists and is not a regular file (``/dev/stdout``, a FIFO)
-    is written into directly; a symbolic link is followed, so the file it
-    points at is replaced.  An existing file keeps its permission bits.
-
-    Parameters
-    ----------
-    path
-        The target.
-    text
-        The complete new content.
-
-    Raises
-    ------
-    UsageError
-        When the file cannot be written.
-    """
-    target = Path(os.path.realpath(path))
-    try:
-        st = os.stat(target)
-    except FileNotFoundError:
-        st = None
-    except OSError as exc:
-        raise UsageError(f"-o {path}: {exc.strerror}") from None
-    if st is not None and not stat.S_ISREG(st.st_mode):
-        try:
-            with open(target, "w", encoding="utf-8") as fh:
-                fh.write(text)
-        except OSError as exc:
-            raise UsageError(f"-o {path}: cannot write: {exc.strerror}") from None
-        return
-    directory = target.parent
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise UsageError(f"-o {path}: cannot write in {directory}: {exc.strerror}") from None
-    ok = False
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if st is not None:
-            os.chmod(tmp, stat.S_IMODE(st.st_mode))
-        else:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
-        try:
-            os.replace(tmp, target)
-        except OSError as exc:
-            raise UsageError(f"-o {path}: cannot replace it: {exc.strerror}") from None
-        ok = True
-    finally:
-        if not ok:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
 
 
 # ---------------------------------------------------------------------------

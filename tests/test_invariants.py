@@ -227,6 +227,17 @@ def test_free_parameters_stay_symbols() -> None:
     texts = [i["expr"] for i in doc["invariants"]]
     assert "m22" not in texts[0] and "m22" in texts[1]
     assert doc["status"] == "found"
+    # As functions: z2 is linear in m22 (its q3-term is (m22/m13) log(...)), and with the
+    # file's m22 put back it is a function of the file's own z2 (rank 1 at seeded points).
+    s = load_system(ROOT / "systems" / "vtol.yaml")
+    m22 = sp.Symbol("m22", real=True)
+    z2 = parse_expression(texts[1], {**{str(x): x for x in s.q}, "m22": m22})
+    assert sp.diff(z2, m22, 2) == 0 and sp.diff(z2, m22) != 0
+    value = {m22: s.param_values[next(k for k in s.param_values if str(k) == "m22")]}
+    given, q, qd, _ = grounded_invariants(ROOT / "systems" / "vtol.yaml")
+    both = sp.lambdify(q, gradients([given[1], z2.xreplace(value)], q), modules="numpy")
+    for pt in seeded_points(qd, 20):
+        assert numeric_rank(np.array(both(*pt), dtype=float)) == 1
 
 
 # The time budget interrupts sympy with SIGALRM; when the signal lands inside a garbage
@@ -427,6 +438,22 @@ def test_nested_budgets_run_under_the_outer_timer() -> None:
     # The outer 0.2 s budget stops an inner step that was given 100 s.
     outer = bounded(0.2, lambda: bounded(100.0, spins))
     assert not outer.ok and outer.why == "no answer within 0.2 s"
+
+
+def test_a_short_budget_inside_a_step_does_not_disarm_the_steps_timer() -> None:
+    # The model checks (sign_of, within, tidy) take their own short budgets; one of
+    # them inside a bounded step must leave the step's timer running afterwards.
+    from idapbc_cli.exact import time_budget, within
+
+    def checks_then_spins() -> None:
+        assert within(1.0, lambda: 1, 0) == 1
+        with time_budget(50.0) as enforced:
+            assert enforced
+        while True:
+            pass
+
+    res = bounded(0.2, checks_then_spins)
+    assert not res.ok and res.why == "no answer within 0.2 s"
 
 
 def test_method_2_with_two_pivot_coordinates() -> None:
