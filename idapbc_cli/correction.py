@@ -64,7 +64,9 @@ __all__ = [
     "Correction",
     "CorrectionSource",
     "CorrectionStatus",
+    "CorrectionAnalysis",
     "TargetInertia",
+    "analyse",
     "batched_correction",
     "correct",
     "corrected_linearization",
@@ -1013,6 +1015,8 @@ def corrected_verdict(
     corr: Correction,
     gains: Mapping[str, float | sp.Expr],
     Kv: ArrayLike | None = None,
+    *,
+    condition: CorrectedCondition | None = None,
 ) -> CorrectedVerdict:
     """The verdict of the corrected design at exactly ``gains`` (check's rules, docs/method.md "Verdict").
 
@@ -1039,6 +1043,8 @@ def corrected_verdict(
         Gain name -> value (floats are converted to exact rationals for (8)).
     Kv
         Damping injection (m x m); None: the file's, else identity.
+    condition
+        ``judge(cm, corr)`` when the caller has it already (it is not recomputed).
 
     Returns
     -------
@@ -1049,7 +1055,7 @@ def corrected_verdict(
     if Kv is None:
         Kv = np.eye(cm.G.shape[1]) if system.Kv is None else to_numpy(system.Kv.xreplace(system.param_values))
     Kv_ = np.asarray(Kv, dtype=float).reshape(cm.G.shape[1], cm.G.shape[1])
-    cond = judge(cm, corr) if corr.exists else None
+    cond = (condition if condition is not None else judge(cm, corr)) if corr.exists else None
     exact_gains = {
         g: (sp.Rational(float(v)) if not isinstance(v, sp.Basic) else v) for g, v in gains.items()
     }
@@ -1086,3 +1092,203 @@ def corrected_verdict(
     return CorrectedVerdict(
         "fail", f"{lead}, but the corrected closed loop is unstable at the given gains (max Re = {mre})", holds, lin, cond
     )
+
+
+# --------------------------------------------------------------------------- one call for check, report and the hint
+
+
+@dataclass(frozen=True)
+class CorrectionAnalysis:
+    """Everything check, report and the hint line need about the corrected design.
+
+    docs/method.md, "The exactness correction" and "Verdict": the correction,
+    condition (8) with ``beta_C`` judged, the gains it is judged at, and the
+    verdict of the corrected law there (from :func:`corrected_verdict`, the
+    one place the rule lives).  Built by :func:`analyse`.
+
+    Attributes
+    ----------
+    correction : Correction
+        The correction (EXACT, or NONE_EXISTS / NOT_SYMMETRIC when no C is claimed).
+    condition : CorrectedCondition or None
+        :func:`judge` of the correction; None when no C exists.
+    gains : dict or None
+        Gain name -> float value the corrected design is judged at: the given
+        gains, else :meth:`CorrectedCondition.probe`; None when there are none
+        (no C, or no gains satisfy the corrected (8), or the LMI gave none).
+    gains_given : bool
+        True when ``gains`` are the caller's, False when they are the probe.
+    corrected : CorrectedVerdict or None
+        :func:`corrected_verdict` at ``gains``; None when ``gains`` is None.
+    target : TargetInertia or None
+        When no C exists: the ``M_d(q_d)`` a redesign should aim at (the LMI of
+        :func:`target_inertia`); None otherwise.
+    """
+
+    correction: Correction
+    condition: CorrectedCondition | None
+    gains: dict[str, float] | None
+    gains_given: bool
+    corrected: CorrectedVerdict | None
+    target: TargetInertia | None
+
+    @property
+    def exists(self) -> bool:
+        """True when ``J_C`` is symmetric, so that (8) with ``beta_C`` is sufficient."""
+        return self.correction.exists
+
+    @property
+    def verdict(self) -> str | None:
+        """``"pass"``, ``"fail"`` or ``"inconclusive"`` for the corrected design; None when no C exists.
+
+        None means there is no corrected design to judge: a caller judging
+        ``--correct`` keeps the uncorrected verdict and shows :attr:`reason`.
+        Without gains (no admissible value of the corrected (8), or no verified
+        LMI gains) it is ``"fail"`` resp. ``"inconclusive"``.
+        """
+        if not self.exists:
+            return None
+        if self.corrected is not None:
+            return self.corrected.verdict
+        return "fail" if self.condition is not None and self.condition.feasible is False else "inconclusive"
+
+    @property
+    def reason(self) -> str:
+        """One sentence: the corrected verdict's reason, or why no C exists (and the target)."""
+        if not self.exists:
+            why = str(self.correction.reason)
+            if self.target is not None:
+                why += f"; target M_d(q_d): {self.target.reason}"
+            return why
+        if self.corrected is not None:
+            return self.corrected.reason
+        law = "with u_C = u - C (q - q_d)"
+        if self.condition is not None and self.condition.feasible is False:
+            return f"{law}, condition (8) with beta_C holds for no gains ({self.condition.finsler.detail})"
+        return f"{law}, condition (8) with beta_C is feasible but the LMI gave no verified gains to judge"
+
+    def bounds_text(self, digits: int = 5) -> str:
+        """``k > 695.38``-style text of the corrected bounds (empty when no C exists)."""
+        from .exact import fmt_num
+
+        if self.condition is None:
+            return ""
+        parts = []
+        for g, b in self.condition.bounds_as_dict().items():
+            parts.append(f"no {g} works" if b["lower"] is None else f"{g} > {fmt_num(float(b['lower']), digits)}")
+        return ", ".join(parts)
+
+    def hint(self) -> str | None:
+        """The one extra line of a check that fails because eta is not exact, or None.
+
+        ``"with u_C = u - C (q - q_d), (8) is sufficient: k > 695.38, linearization hurwitz"``:
+        the bound of the corrected (8) and the corrected linearization at
+        :attr:`gains`.  None when no C exists.  The sentence names no CLI flag
+        (core messages never do): the caller appends its own pointer, e.g.
+        ``" (run with --correct)"``.  Whether to print it (a fail caused by
+        ``eta-not-exact``) is the caller's decision.
+        """
+        if not self.exists:
+            return None
+        law = "with u_C = u - C (q - q_d), (8) is sufficient"
+        if self.condition is not None and self.condition.feasible is False:
+            return f"{law}, but it holds for no gains"
+        line = f"{law}: {self.bounds_text()}"
+        if self.corrected is not None:
+            line += f", linearization {self.corrected.linearization.verdict.value}"
+        return line
+
+    def as_dict(self) -> dict[str, Any]:
+        """The ``correction`` object of ``idapbc.check/1`` (docs/method.md, "The exactness correction").
+
+        With a C: ``{exists: true, C, C_exact, beta, skew_residual, bounds,
+        linearization, verdict, reason}``; ``bounds`` has the form of check's
+        top-level ``bounds``, ``linearization`` that of its top-level
+        ``linearization`` (``{gains, Kv, max_real_part, eigenvalues, verdict}``)
+        or null without gains.  Without: ``{exists: false, reason, asymmetry,
+        target_Md}`` (``target_Md`` the verified target rows, or null).
+        """
+        c = self.correction
+        if not self.exists:
+            md = self.target.Md if self.target is not None and self.target.found else None
+            return {
+                "exists": False,
+                "reason": self.reason,
+                "asymmetry": c.asymmetry,
+                "target_Md": None if md is None else [list(r) for r in md],
+            }
+        d = c.as_dict()
+        return {
+            "exists": True,
+            "C": d["C"],
+            "C_exact": d["C_exact"],
+            "beta": d["beta"],
+            "skew_residual": c.skew_residual,
+            "bounds": self.condition.bounds_as_dict() if self.condition is not None else {},
+            "linearization": None if self.corrected is None else self.corrected.linearization.as_dict(),
+            "verdict": self.verdict,
+            "reason": self.reason,
+        }
+
+
+def analyse(
+    system: System,
+    cm: ConditionMatrices,
+    *,
+    gains: Mapping[str, float | sp.Expr] | None = None,
+    Kv: ArrayLike | None = None,
+    force: bool = False,
+) -> CorrectionAnalysis | None:
+    """The corrected design of ``system``, judged: one call for check, report and the hint line.
+
+    docs/method.md, "The exactness correction": the file's correction (its
+    ``correction:`` key) or, with ``force``, the minimum-norm C, computed
+    exactly; condition (8) with ``beta_C`` judged by :func:`judge`; the
+    corrected law's verdict by :func:`corrected_verdict` at the given gains or
+    the probe.  The target ``M_d(q_d)`` LMI is solved only when no C exists,
+    so the usual call is cheap (exact linear algebra and one 50-digit spectrum).
+
+    Parameters
+    ----------
+    system
+        A built system without free parameters.
+    cm
+        Its condition matrices at q_d.
+    gains
+        Gain name -> value to judge at (every gain); None: the probe (twice the bounds).
+    Kv
+        Damping injection; None: the file's, else identity.
+    force
+        Analyse the minimum-norm C even when the file has no ``correction:`` key.
+
+    Returns
+    -------
+    CorrectionAnalysis or None
+        None when the file has no ``correction:`` key and ``force`` is False.
+
+    Raises
+    ------
+    UsageError
+        Free parameters remain, or ``gains`` misses a gain.
+    SpecError
+        The file's explicit C is invalid (see :func:`correction_for`).
+    """
+    corr = correction_for(system, cm, force=force)
+    if corr is None:
+        return None
+    if not corr.exists:
+        return CorrectionAnalysis(corr, None, None, gains is not None, None, corr.target)
+    cond = judge(cm, corr)
+    if gains is not None:
+        missing = [g for g in cm.gains if g not in gains]
+        if missing:
+            raise UsageError(f"no value for gain(s) {', '.join(missing)} to judge the corrected design at")
+        judged: dict[str, float] | None = {g: float(sp.N(gains[g], 30)) for g in cm.gains}
+        exact_gains: Mapping[str, float | sp.Expr] = {g: gains[g] for g in cm.gains}
+    else:
+        judged = cond.probe()
+        exact_gains = dict(judged or {})
+    verdict = None
+    if judged is not None:
+        verdict = corrected_verdict(system, cm, corr, exact_gains, Kv, condition=cond)
+    return CorrectionAnalysis(corr, cond, judged, gains is not None, verdict, None)
