@@ -1017,6 +1017,7 @@ def corrected_verdict(
     Kv: ArrayLike | None = None,
     *,
     condition: CorrectedCondition | None = None,
+    at: str = "the given gains",
 ) -> CorrectedVerdict:
     """The verdict of the corrected design at exactly ``gains`` (check's rules, docs/method.md "Verdict").
 
@@ -1045,6 +1046,8 @@ def corrected_verdict(
         Damping injection (m x m); None: the file's, else identity.
     condition
         ``judge(cm, corr)`` when the caller has it already (it is not recomputed).
+    at
+        How the reason names the gains (``"the probe"`` when they are not the user's).
 
     Returns
     -------
@@ -1071,18 +1074,18 @@ def corrected_verdict(
     if holds is False:
         where = f" (it holds for {bounds})" if bounds else ""
         return CorrectedVerdict(
-            "fail", f"{law}, condition (8) with beta_C fails at the given gains{where}", holds, lin, cond
+            "fail", f"{law}, condition (8) with beta_C fails at {at}{where}", holds, lin, cond
         )
     lead = f"{law}, condition (8) with beta_C holds" + (f" for {bounds}" if bounds else "")
     mre = fmt_num(lin.max_real_part, 3)
     st = lin.verdict.value
     if st == "hurwitz":
-        return CorrectedVerdict("pass", f"{lead}; the corrected linearization is hurwitz at the given gains (max Re = {mre})", holds, lin, cond)
+        return CorrectedVerdict("pass", f"{lead}; the corrected linearization is hurwitz at {at} (max Re = {mre})", holds, lin, cond)
     if st == "marginal":
         if corr.exists:
             return CorrectedVerdict(
                 "pass",
-                f"{lead}; the corrected linearization is marginal at the given gains, and eta_C is exact"
+                f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact"
                 " (J_C symmetric): stable, not asymptotically",
                 holds, lin, cond,
             )
@@ -1090,7 +1093,7 @@ def corrected_verdict(
             "inconclusive", f"{lead}; the corrected linearization is marginal and J_C is not symmetric", holds, lin, cond
         )
     return CorrectedVerdict(
-        "fail", f"{lead}, but the corrected closed loop is unstable at the given gains (max Re = {mre})", holds, lin, cond
+        "fail", f"{lead}, but the corrected closed loop is unstable at {at} (max Re = {mre})", holds, lin, cond
     )
 
 
@@ -1290,5 +1293,9 @@ def analyse(
         exact_gains = dict(judged or {})
     verdict = None
     if judged is not None:
-        verdict = corrected_verdict(system, cm, corr, exact_gains, Kv, condition=cond)
+        from .exact import fmt_num
+
+        probe = "the probe " + ", ".join(f"{g} = {fmt_num(v)}" for g, v in judged.items())
+        at = "the given gains" if gains is not None else probe
+        verdict = corrected_verdict(system, cm, corr, exact_gains, Kv, condition=cond, at=at)
     return CorrectionAnalysis(corr, cond, judged, gains is not None, verdict, None)

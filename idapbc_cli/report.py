@@ -6,6 +6,14 @@ check results (with their systems) to markdown text, pinned by golden files;
 against the gain, with the bound marked, and a short simulation) when
 matplotlib is installed; :func:`make_report` ties them together for the CLI.
 
+Each system also gets the exactness correction of docs/method.md ("The
+exactness correction"), computed with :func:`idapbc_cli.correction.analyse`
+(``force=True``: the report does not need ``check --correct``): a table of the
+paper's design beside the corrected one, the details from
+:mod:`idapbc_cli.render_correction`, and two plots (min eig of (8) with beta
+and with beta_C, both bounds marked; the uncorrected and the corrected law
+simulated from the same offset).
+
 The text is deterministic: no timestamps, numbers to 6 significant digits
 (exact rationals as ``p/q`` next to them), LaTeX from ``sympy.latex`` in
 ``$$`` blocks, which GitHub renders.  It is made to be read where CI puts it
@@ -32,6 +40,8 @@ import sympy as sp
 
 from .check import CheckOptions, CheckResult, check_system, load_system
 from .checks import CheckStatus
+from .closed_loop import Linearization
+from .correction import CorrectionAnalysis, analyse
 from .errors import IdapbcError
 from .exact import to_numpy
 from .model import System, with_annihilator
@@ -44,8 +54,10 @@ __all__ = [
     "make_images",
     "make_report",
     "append_step_summary",
+    "corrected_min_eig_curve",
     "min_eig_curve",
     "render_report",
+    "report_correction",
     "step_summary_path",
 ]
 
@@ -57,12 +69,18 @@ SIM_SAMPLES = 1001
 
 @dataclass(frozen=True)
 class ReportEntry:
-    """One file of the report: its system and check result, or why it could not be read."""
+    """One file of the report: its system and check result, or why it could not be read.
+
+    ``correction`` is :func:`idapbc_cli.correction.analyse` of the system
+    (forced), or None when it could not be computed (symbolic matrices, a
+    failed model check).
+    """
 
     path: str
     system: System | None
     result: CheckResult | None
     error: str | None = None
+    correction: CorrectionAnalysis | None = None
 
 
 @dataclass(frozen=True)
@@ -236,12 +254,80 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
         out += [f"- `{w.code}`: {w.message}" for w in r.warnings]
         out.append("")
     out += ["### Verdict", "", f"**{r.verdict.value.upper()}** (exit code {r.exit_code}): {r.reason}", ""]
+    if e.correction is not None:
+        out += _correction_section(r, e.correction)
     if imgs:
         out += ["### Plots", ""]
         if "min_eig" in imgs:
             out += [f"![min eig of condition (8) against the gain, bound marked]({imgs['min_eig']})", ""]
         if "simulation" in imgs:
             out += [f"![simulation of the closed loop from q_d + 0.02]({imgs['simulation']})", ""]
+        if "correction_min_eig" in imgs:
+            out += [f"![min eig of condition (8) with beta and with beta_C, both bounds marked]({imgs['correction_min_eig']})", ""]
+        if "correction_simulation" in imgs:
+            out += [f"![the paper's law and the corrected law from q_d + 0.02]({imgs['correction_simulation']})", ""]
+    return out
+
+
+def _mat_cell(Mx: sp.Matrix) -> str:
+    """A small matrix in one table cell: ``[-550, -420; -420, -290]`` (exact entries as ``p/q``)."""
+    from .render import cell
+
+    return "[" + "; ".join(", ".join(cell(x) for x in Mx.row(i)) for i in range(Mx.shape[0])) + "]"
+
+
+def _lin_cell(lin: Linearization | None) -> str:
+    if lin is None:
+        return "-"
+    gains = ", ".join(f"{k} = {_f(v)}" for k, v in lin.gains.items())
+    return f"**{lin.verdict.value}** (max Re = {_f(lin.max_real_part, 4)}) at {gains}"
+
+
+def _corrected_bounds_cell(a: CorrectionAnalysis) -> str:
+    cond = a.condition
+    if cond is None:
+        return "-"
+    parts = []
+    for g, lo in cond.lower.items():
+        parts.append(f"no admissible {g}" if lo is None else f"{g} > {_num(lo)}")
+    return "; ".join(parts)
+
+
+def _correction_section(r: CheckResult, a: CorrectionAnalysis) -> list[str]:
+    """The paper's design beside the corrected one (docs/method.md, "The exactness correction").
+
+    Its two plots are linked from the entry's "Plots" section, which stays last
+    (the job summary is the report cut before it).
+    """
+    from .render_correction import correction_markdown_lines
+
+    out = ["### Exactness correction: the paper's design and the corrected one", ""]
+    if not a.exists:
+        out += correction_markdown_lines(a, heading=None)
+        return out
+    cm = r.matrices
+    assert cm is not None
+    n, m = cm.G.shape
+    cond = a.condition
+    tbt_c = cond.two_by_two if cond is not None else None
+    exact = {g: b.exact for g, b in r.bounds.items() if b.exact and b.exact != "0"}
+    paper_bounds = _bounds_text(r) + (" (= " + ", ".join(exact.values()) + ")" if exact else "")
+    rows = [
+        ("law", "$u$ of (3)", r"$u_C = u - C\,(q - q_d)$"),
+        ("C", _mat_cell(sp.zeros(m, n)), _mat_cell(a.correction.C)),
+        ("beta", _mat_cell(cm.beta), _mat_cell(a.correction.beta)),
+        ("skew part of J", _f(r.eta_skew_norm), _f(a.correction.skew_residual)),
+        ("case (14)", ", ".join(r.cases) or "-", ", ".join(c.value for c in tbt_c.cases) if tbt_c is not None else "-"),
+        ("rho", _num(r.two_by_two.rho) if r.two_by_two is not None else "-", _num(tbt_c.rho) if tbt_c is not None else "-"),
+        ("bound", paper_bounds, _corrected_bounds_cell(a)),
+        ("linearization at the probe" if not a.gains_given else "linearization at the given gains",
+         _lin_cell(r.linearization), _lin_cell(a.corrected.linearization if a.corrected is not None else None)),
+        ("verdict", f"**{r.verdict.value}**", f"**{a.verdict}**"),
+    ]
+    out += ["| | paper's design | corrected |", "|---|---|---|"]
+    out += [f"| {label} | {_cell(p)} | {_cell(c)} |" for label, p, c in rows]
+    out += ["", f"Corrected: {a.reason}.", ""]
+    out += _details("the corrected design: C, beta_C, Finsler, bound, eigenvalues", correction_markdown_lines(a, heading=None))
     return out
 
 
@@ -436,6 +522,40 @@ def min_eig_curve(result: CheckResult, points: int = 400) -> Curve | None:
     return Curve(x, y, bound, xlabel, direction)
 
 
+def corrected_min_eig_curve(result: CheckResult, a: CorrectionAnalysis, points: int = 400) -> tuple[Curve, Curve] | None:
+    """The min-eig curves of (8) with beta and with ``beta_C``, on one abscissa.
+
+    docs/method.md, "The exactness correction": the alpha_i do not change,
+    so both curves run along the same gain direction as :func:`min_eig_curve`;
+    each carries its own exact bound (one gain: check's and the corrected
+    ``lower``; several: the one-gain bound of the pencil along the direction).
+    The abscissa spans both bounds.  None without a correction or matrices.
+    """
+    from .sweep import exact_bound_batch
+
+    paper = min_eig_curve(result, points)
+    cm = result.matrices
+    if paper is None or cm is None or not a.exists:
+        return None
+    beta0 = to_numpy(cm.beta)
+    betaC = to_numpy(a.correction.beta)
+    A = sum((paper.direction[g] * to_numpy(cm.alpha[g]) for g in cm.gains), np.zeros_like(beta0))
+    feas, ks = exact_bound_batch(A[None], betaC[None])
+    boundC = max(float(ks[0]), 0.0) if feas[0] else None
+    bounds = [b for b in (paper.bound, boundC) if b is not None and b > 0]
+    lo, hi = (min(bounds) / 100, max(bounds) * 100) if bounds else (1e-2, 1e2)
+    x = np.union1d(np.geomspace(lo, hi, points), bounds)
+
+    def y(beta: np.ndarray) -> np.ndarray:
+        Cx = beta[None] + x[:, None, None] * A[None]
+        return np.asarray(np.linalg.eigvalsh((Cx + np.swapaxes(Cx, 1, 2)) / 2)[:, 0])
+
+    return (
+        Curve(x, y(beta0), paper.bound, paper.xlabel, paper.direction),
+        Curve(x, y(betaC), boundC, paper.xlabel, paper.direction),
+    )
+
+
 def _pyplot():  # type: ignore[no-untyped-def]
     import matplotlib
 
@@ -472,7 +592,76 @@ def make_images(entry: ReportEntry, directory: Path, stem: str, number: int, t_s
         name = f"{base}-simulation.png"
         if _plot_simulation(s, gains, t_sim, directory / name):
             links["simulation"] = name
+    a = entry.correction
+    if a is not None and a.exists:
+        curves = corrected_min_eig_curve(r, a)
+        if curves is not None:
+            name = f"{base}-correction-min-eig.png"
+            _plot_corrected_curves(curves, r, directory / name)
+            links["correction_min_eig"] = name
+        if a.gains and not s.free:
+            name = f"{base}-correction-simulation.png"
+            if _plot_corrected_simulation(s, a, t_sim, directory / name):
+                links["correction_simulation"] = name
     return links
+
+
+def _plot_corrected_curves(curves: tuple[Curve, Curve], r: CheckResult, path: Path) -> None:
+    plt = _pyplot()
+    paper, corr = curves
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.semilogx(paper.x, paper.y, color="C0", label="with beta (paper's law)")
+    ax.semilogx(corr.x, corr.y, color="C1", label="with beta_C (corrected law)")
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    if paper.bound is not None and paper.bound > 0:
+        ax.axvline(paper.bound, color="C0", ls="--", label=f"bound {_f(paper.bound)}")
+    if corr.bound is not None and corr.bound > 0:
+        ax.axvline(corr.bound, color="C1", ls="--", label=f"corrected bound {_f(corr.bound)}")
+    finite = np.abs(np.concatenate([paper.y, corr.y]))
+    finite = finite[np.isfinite(finite)]
+    if finite.size and float(np.max(finite)) > 0:
+        thresh = max(float(np.max(finite)) * 1e-3, 1e-300)
+        ax.set_yscale("symlog", linthresh=10.0 ** math.ceil(math.log10(thresh)))
+    ax.set_xlabel(paper.xlabel)
+    ax.set_ylabel("min eig of (8)")
+    ax.set_title(f"{r.system}: condition (8), paper's design and the corrected one")
+    ax.legend(loc="best", fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+
+
+def _plot_corrected_simulation(s: System, a: CorrectionAnalysis, t_sim: float, path: Path) -> bool:
+    """Both laws at the corrected design's gains, from q_d + 0.02 (docs/method.md, "The exactness correction")."""
+    from .simulate import compile_field, simulate
+
+    assert a.gains is not None
+    qd = [float(sp.N(v.xreplace(s.param_values), 30)) for v in s.qd]
+    runs = []
+    try:
+        for C in (None, a.correction.C_float()):
+            fld = compile_field(s, a.gains, correction=C)
+            res, T, X, _ = simulate(fld, [v + 0.02 for v in qd], [0.0] * s.n, t_sim, samples=SIM_SAMPLES, gains=a.gains)
+            runs.append((res, T, X))
+    except IdapbcError:
+        return False
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    names = [str(x) for x in s.q]
+    for ax, (res, T, X), label in zip(axes, runs, ("paper's law u", "corrected law u_C = u - C (q - q_d)"), strict=True):
+        for i, nm in enumerate(names):
+            ax.plot(T, X[:, i] - qd[i], label=f"{nm} - {nm}_d")
+        title = label + (f" (blew up at t = {_f(res.blew_up_at, 4)} s)" if res.blew_up_at is not None else "")
+        ax.set_title(title, fontsize="medium")
+        ax.set_ylabel("q - q_d")
+        ax.legend(loc="best", fontsize="small")
+    axes[-1].set_xlabel("t [s]")
+    gains = ", ".join(f"{k} = {_f(v)}" for k, v in a.gains.items())
+    fig.suptitle(f"{s.name}: both laws at {gains}, from q_d + 0.02")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return True
 
 
 def _plot_curve(curve: Curve, r: CheckResult, path: Path) -> None:
@@ -522,6 +711,24 @@ def _plot_simulation(s: System, gains: Mapping[str, float], t_sim: float, path: 
 # ---------------------------------------------------------------------------
 
 
+def report_correction(system: System, result: CheckResult) -> CorrectionAnalysis | None:
+    """:func:`idapbc_cli.correction.analyse` of a checked system, forced; None when it does not apply.
+
+    It does not apply without numeric condition matrices (a failed model
+    check, free parameters) or when the correction cannot be formed (an
+    :class:`~idapbc_cli.errors.IdapbcError`, e.g. an invalid explicit C,
+    which ``check`` reports itself).  The corrected design is judged at the
+    given gains when there are some, else at its probe.
+    """
+    cm = result.matrices
+    if cm is None or cm.symbolic or system.free:
+        return None
+    try:
+        return analyse(system, cm, gains=result.given_gains, force=True)
+    except IdapbcError:
+        return None
+
+
 def make_report(paths: Sequence[Path], output: Path | None, opts: ReportOptions) -> BuiltReport:
     """Check each file, make the plots beside ``output`` and render the report.
 
@@ -538,7 +745,7 @@ def make_report(paths: Sequence[Path], output: Path | None, opts: ReportOptions)
             entries.append(ReportEntry(str(p), None, None, "\n".join(pr.format() for pr in exc.problems)))
             codes.append(2)
             continue
-        entries.append(ReportEntry(str(p), system, result))
+        entries.append(ReportEntry(str(p), system, result, correction=report_correction(system, result)))
         codes.append(result.exit_code)
     images: dict[str, dict[str, str]] = {}
     written: list[Path] = []

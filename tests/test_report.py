@@ -30,16 +30,23 @@ from idapbc_cli.cli import app
 from idapbc_cli.report import (
     ReportEntry,
     ReportOptions,
+    corrected_min_eig_curve,
     make_report,
     min_eig_curve,
     plots_available,
     render_report,
+    report_correction,
 )
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 REGEN = os.environ.get("IDAPBC_REGEN_GOLDEN") == "1"
 IMAGES = {
-    "pendubot.yaml": {"min_eig": "report-1-pendubot-min-eig.png", "simulation": "report-1-pendubot-simulation.png"},
+    "pendubot.yaml": {
+        "min_eig": "report-1-pendubot-min-eig.png",
+        "simulation": "report-1-pendubot-simulation.png",
+        "correction_min_eig": "report-1-pendubot-correction-min-eig.png",
+        "correction_simulation": "report-1-pendubot-correction-simulation.png",
+    },
 }
 
 
@@ -54,7 +61,8 @@ def entries() -> Iterator[dict[str, ReportEntry]]:
         with hand_solver_patch():
             for name in ("pendubot.yaml", "cable_robot.yaml"):
                 system = load_system(name)
-                out[name] = ReportEntry(name, system, quiet(check_system(system, CheckOptions())))
+                result = quiet(check_system(system, CheckOptions()))
+                out[name] = ReportEntry(name, system, result, correction=report_correction(system, result))
         yield out
     finally:
         os.chdir(old)
@@ -128,12 +136,30 @@ def test_min_eig_curve_crosses_zero_at_the_bound(entries: dict[str, ReportEntry]
     assert cable is not None and cable.bound == 0.0 and np.all(cable.y > 0)  # any k1, k2 > 0
 
 
+def test_corrected_min_eig_curves_cross_zero_at_both_bounds(entries: dict[str, ReportEntry]) -> None:
+    e = entries["pendubot.yaml"]
+    assert e.result is not None and e.correction is not None
+    curves = corrected_min_eig_curve(e.result, e.correction)
+    assert curves is not None
+    paper, corr = curves
+    # paper: k > 68445/28; corrected (docs/method.md, "The exactness correction"): k > 36855/53
+    for c, bound in ((paper, 68445 / 28), (corr, 36855 / 53)):
+        assert c.bound is not None and abs(c.bound - bound) < 1e-9 * bound
+        assert np.all(c.y[c.x < bound * 0.999] < 0) and np.all(c.y[c.x > bound * 1.001] > 0)
+    assert np.array_equal(paper.x, corr.x)
+
+
 @pytest.mark.skipif(not plots_available(), reason="matplotlib (the plot extra) is not installed")
 def test_make_report_saves_linked_pngs(tmp_path: Path) -> None:
     out = tmp_path / "review.md"
     built = make_report([GOLDEN / "pendubot.yaml"], out, ReportOptions(t_sim=1.0))
     names = sorted(p.name for p in built.images)
-    assert names == ["review-1-pendubot-min-eig.png", "review-1-pendubot-simulation.png"]
+    assert names == [
+        "review-1-pendubot-correction-min-eig.png",
+        "review-1-pendubot-correction-simulation.png",
+        "review-1-pendubot-min-eig.png",
+        "review-1-pendubot-simulation.png",
+    ]
     for p in built.images:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"]({p.name})" in built.text

@@ -38,7 +38,8 @@ def outside_details(text: str) -> str:
 
 def test_long_sections_are_collapsed() -> None:
     text = (GOLDEN / "pendubot.md").read_text()
-    assert text.count("<details>") == text.count("</details>") == 3
+    # system, model checks, eigenvalues, and the corrected design's details
+    assert text.count("<details>") == text.count("</details>") == 4
     # each block: <summary> on the next line, then a blank line (GitHub renders markdown only after it)
     for m in re.finditer(r"<details>\n(.*)\n(.*)\n", text):
         assert re.fullmatch(r"<summary>[^<>]+</summary>", m.group(1)) and m.group(2) == ""
