@@ -172,7 +172,7 @@ def _golden(name: str) -> dict:
 
 def test_additive_keys_are_accepted() -> None:
     doc = _golden("check_pendubot.json")
-    doc["correction"] = {"kind": "exactness", "anything": [1, 2]}  # issue: exactness correction
+    doc["future_key"] = {"kind": "added later", "anything": [1, 2]}  # (correction now has its own schema)
     doc["bounds"]["k"]["note"] = "new key in a nested object"
     assert validate_document(doc) == "idapbc.check/1"
 
