@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,7 +36,7 @@ from .classify import (
     per_gain_infimum,
 )
 from .condition import ConditionMatrices, condition_matrices
-from .errors import InternalError, UsageError
+from .errors import IdapbcError, InternalError, UsageError
 from .exact import REL_TOL, fmt_num, is_exact, positive_definite, sign_of, to_numpy, within
 from .model import System, build_system
 from .spec import Claim, load_spec
@@ -45,6 +45,7 @@ from .verdict import decide as decide_verdict
 
 if TYPE_CHECKING:
     from .closed_loop import Linearization, ScanResult
+    from .correction import CorrectionAnalysis
     from .lmi import LmiResult
 
 SCHEMA = "idapbc.check/1"
@@ -180,6 +181,10 @@ class CheckOptions:
     linearize: bool = True
     #: Where ``gains`` came from, for messages (the CLI: ``--gain``; the API: ``gains=``).
     gain_label: str = "--gain"
+    #: Judge the corrected law u - C (q - q_d) (docs/method.md, "The exactness correction"):
+    #: the minimum-norm C, or the file's ``correction:`` C.  A file with that key is
+    #: corrected whatever this says.
+    correct: bool = False
 
 
 @dataclass(frozen=True)
@@ -213,6 +218,13 @@ class CheckResult:
     classical: Classical | None = None
     spec_claim: Claim | None = None
     theorem_only: bool = False
+    #: The corrected design (``correct`` or a ``correction:`` key); its verdict is the result's.
+    correction: CorrectionAnalysis | None = None
+    #: Without a correction: the sentence saying what the corrected law achieves, on a fail
+    #: caused by eta-not-exact when a C exists (it names no option: the CLI adds that).
+    correction_hint: str | None = None
+    #: When the correction decided the verdict: the paper's (uncorrected) design, judged alone.
+    paper: CheckResult | None = None
 
     @property
     def reason(self) -> str:
@@ -345,7 +357,46 @@ def run_check(path: str | Path, options: CheckOptions | None = None) -> CheckRes
 
 
 def check_system(system: System, opts: CheckOptions) -> CheckResult:
-    """Check a built system; see :func:`run_check`."""
+    """Check a built system; see :func:`run_check`.
+
+    The paper's design is judged first.  When ``opts.correct`` is set or the
+    file has a ``correction:`` key, the corrected law u - C (q - q_d) is judged
+    by :func:`idapbc_cli.correction.analyse` (the same rule as everywhere else)
+    and its verdict becomes the result's; otherwise a fail caused by
+    eta-not-exact carries the sentence of what the correction would give.
+    """
+    res = _check_paper_design(system, opts)
+    cm = res.matrices
+    if cm is None or res.symbolic:
+        if opts.correct and res.symbolic:
+            free = ", ".join(map(str, system.free))
+            raise UsageError(f"the exactness correction needs a value for every parameter (free: {free})")
+        return res
+    from .correction import analyse
+
+    if opts.correct or system.correction_spec is not None:
+        given = _given_gains(system, opts.gains, opts.gain_label)
+        a = analyse(system, cm, gains=given, force=opts.correct)
+        if a is None:
+            return res
+        if a.verdict is None:  # no C exists for this M_d: the paper's verdict stands
+            return replace(res, correction=a)
+        return replace(
+            res, correction=a, verdict=Verdict(a.verdict), reason_code=Reason.CORRECTED.value, paper=res
+        )
+    if res.verdict is Verdict.FAIL and not res.eta_exact:
+        try:
+            a = analyse(system, cm, force=True)
+        except IdapbcError:
+            return res
+        hint = a.hint() if a is not None else None
+        if hint is not None:
+            return replace(res, correction_hint=hint)
+    return res
+
+
+def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
+    """The paper's design, without a correction (see :func:`check_system`)."""
     checks = run_checks(system)
     failed = [c for c in checks if c.status is CheckStatus.FAIL]
     warnings: list[Warning_] = [

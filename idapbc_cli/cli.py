@@ -223,6 +223,14 @@ def check(
         str | None, typer.Option("--scan-range", help="Range for --scan as LO:HI (default: bound/100 to bound*1e4).")
     ] = None,
     latex: Annotated[bool, typer.Option("--latex", help="Also print alpha and beta as LaTeX.")] = False,
+    correct: Annotated[
+        bool,
+        typer.Option(
+            "--correct",
+            help="Judge the corrected law u - C (q - q_d), with the minimum-norm C that makes (8) sufficient"
+            " (or the file's correction: C); its verdict is the exit code.",
+        ),
+    ] = False,
     junit: JunitOpt = None,
 ) -> None:
     """Decide whether V_dh alone can stabilise each system, and for which gains.
@@ -257,6 +265,7 @@ def check(
             theorem_only=theorem_only,
             scan=scan,
             scan_range=rng,
+            correct=correct,
         )
     results: list[object] = []
     codes: list[int] = []
@@ -276,7 +285,7 @@ def check(
         results.append(res)
         found.append(res)  # type: ignore[arg-type]
         if not json_out:
-            _out(check_text(res, color=_color()))  # type: ignore[arg-type]
+            _out(check_text(res, color=_color(), hint_suffix=" (run with --correct)"))  # type: ignore[arg-type]
             if latex and res.matrices is not None:  # type: ignore[attr-defined]
                 _out(_latex(res))
     if json_out:
@@ -382,12 +391,12 @@ def table(
     ] = None,
 ) -> None:
     """Print the markdown summary table of several designs (systems/README.md is made with it)."""
-    from .check import run_check
+    from .check import CheckOptions, run_check
     from .errors import UsageError
     from .render import TABLE_BEGIN, TABLE_END, systems_table
 
     with _guard():
-        text = systems_table([run_check(f) for f in files])
+        text = systems_table([run_check(f, CheckOptions(correct=True)) for f in files])
         if update is None:
             _out(text)
             raise typer.Exit(0)

@@ -33,6 +33,9 @@ def _condition_text(r: CheckResult) -> str:
 def reason_text(r: CheckResult) -> str:
     """The sentence for ``r.reason_code`` (see :class:`idapbc_cli.verdict.Reason`)."""
     code = Reason(r.reason_code)
+    if code is Reason.CORRECTED:
+        assert r.correction is not None
+        return r.correction.reason
     if code is Reason.MODEL:
         c = next(c for c in r.checks if c.status.value == "fail")
         return f"model check '{c.id}' failed: {c.detail}"

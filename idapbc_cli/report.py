@@ -543,7 +543,7 @@ def corrected_min_eig_curve(result: CheckResult, a: CorrectionAnalysis, points: 
     ``lower``; several: the one-gain bound of the pencil along the direction).
     The abscissa spans both bounds.  None without a correction or matrices.
     """
-    from .sweep import exact_bound_batch
+    from .numeric import exact_bound as exact_bound_batch
 
     paper = min_eig_curve(result, points)
     cm = result.matrices

@@ -60,6 +60,8 @@ class Reason(StrEnum):
     SYMBOLIC_FEASIBLE = "symbolic-feasible"
     MODEL = "model"
     MODEL_UNDECIDED = "model-undecided"
+    #: The corrected law's verdict decides (docs/method.md, "The exactness correction").
+    CORRECTED = "corrected"
 
 
 #: Every reason, in code order (the sweep's first nine keep their historical order).

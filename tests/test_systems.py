@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
-from idapbc_cli.check import load_system, run_check
+from idapbc_cli.check import CheckOptions, load_system, run_check
 from idapbc_cli.checks import CheckStatus, run_checks
 from idapbc_cli.render import TABLE_BEGIN, TABLE_END, systems_table
 
@@ -60,6 +60,6 @@ def test_key_figures(path: Path) -> None:
 def test_readme_table_is_current() -> None:
     text = (SYSTEMS / "README.md").read_text()
     block = text.split(TABLE_BEGIN, 1)[1].split(TABLE_END, 1)[0]
-    assert block == "\n" + systems_table([run_check(f) for f in FILES]), (
+    assert block == "\n" + systems_table([run_check(f, CheckOptions(correct=True)) for f in FILES]), (
         "systems/README.md is out of date: run idapbc table systems/*.yaml --update systems/README.md"
     )
