@@ -136,7 +136,7 @@ class Cases2x2:
 
 
 def cases_2x2(alpha: sp.Matrix, beta: sp.Matrix) -> Cases2x2:
-    """(14) and (15) for one gain and n = 2, exactly as MATH.md states them."""
+    """(14) and (15) for one gain and n = 2, exactly as docs/method.md states them."""
     a1, a2, a3 = alpha[0, 0], alpha[0, 1], alpha[1, 1]
     b1, b2, b3 = beta[0, 0], beta[0, 1], beta[1, 1]
     det_b = b1 * b3 - b2**2

@@ -1,7 +1,7 @@
 """The tool against the independent sympy oracle (tests/oracle.py), for every systems/ file.
 
 The oracle shares no code with idapbc_cli: it reads the YAML itself and recomputes, from
-M, V, G, M_d and the invariants, every figure the tool reports at q_d (MATH.md). It also
+M, V, G, M_d and the invariants, every figure the tool reports at q_d (docs/method.md). It also
 reproduces the figures pinned in tests/test_systems.py and the systems/README.md table, so
 those pins no longer rest on scripts outside the repository.
 
@@ -148,7 +148,7 @@ def test_linearization_and_verdict_match_the_oracle(path: Path) -> None:
     assert lin.gains == pytest.approx({g: float(v) for g, v in lin_o.gains.items()}, rel=1e-15)
     assert lin.verdict.value == lin_o.verdict
     if lin_o.verdict == "marginal":
-        # Inside the zero band of MATH.md (the tool reports the 50-digit value, e.g. 7.7e-51).
+        # Inside the zero band of docs/method.md (the tool reports the 50-digit value, e.g. 7.7e-51).
         assert abs(lin.max_real_part) <= 1e-25 * max(1.0, float(lin_o.A.norm()))
     else:
         assert lin.max_real_part == pytest.approx(lin_o.max_re, rel=1e-8)
@@ -170,7 +170,7 @@ def _given_ok(o: Oracle) -> bool:
 
 @pytest.mark.parametrize("path", ALL, ids=lambda p: p.stem)
 def test_A_cl_matches_finite_differences_of_the_simulated_closed_loop(path: Path) -> None:
-    # MATH.md claims A_cl holds for any J2 linear in p and any M_d(q): check it on every
+    # docs/method.md claims A_cl holds for any J2 linear in p and any M_d(q): check it on every
     # benchmark (Pendubot, cart-pole and ball-beam have M_d(q) and J2) against central
     # differences of simulate's nonlinear closed-loop field, which is written separately.
     from idapbc_cli.check import load_system
@@ -333,7 +333,7 @@ def test_sweep_matches_the_oracle_point_by_point(path: Path) -> None:
 
 
 def test_cable_robot_beta_comes_from_differentiating_G_perp() -> None:
-    # MATH.md: inside Jg, G_perp(q) must be differentiated, because grad V = (0, m g, 0) does
+    # docs/method.md: inside Jg, G_perp(q) must be differentiated, because grad V = (0, m g, 0) does
     # not vanish at q_d. V = m g y is linear, so freezing G_perp at q_d gives Jg = 0 and
     # beta = 0; the product rule gives Jg = (dG_perp/dq)^T-contraction with grad V:
     # d/dq (-b z m g) = (0, 0, -b m g), so beta_33 = -m g / y_d = 9.81 (b cancels in D).
@@ -421,7 +421,7 @@ _small = st.integers(min_value=-6, max_value=6)
 @example(1, 2, 2, 0, 3)  # beta > 0: PD
 def test_cases_rho_and_bound_of_random_2x2_match_the_oracle(u1: int, u2: int, b1: int, b2: int, b3: int) -> None:
     # Small integers hit the boundaries of (14) often (b1 = 0, b1 b3 = 0, det beta = 0,
-    # alpha_1 = 0): every case that holds must be reported, as MATH.md says.
+    # alpha_1 = 0): every case that holds must be reported, as docs/method.md says.
     from idapbc_cli.classify import classify_2x2
 
     if u1 == 0 and u2 == 0:

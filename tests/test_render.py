@@ -110,3 +110,15 @@ def test_classify_cli_bad_matrix_is_located() -> None:
     assert result.exit_code == 2
     assert result.stderr.startswith("<--alpha>:1:")
     assert "use ** for powers" in result.stderr
+
+
+def test_corrected_check_text_and_json_golden() -> None:
+    # The Pendubot judged with the exactness correction (its figures are derived by hand in
+    # tests/test_check_correct.py); the golden pins how text and JSON show them.
+    from idapbc_cli.check import CheckOptions
+
+    r = quiet(run_check(GOLDEN / "pendubot.yaml", CheckOptions(correct=True)))
+    _golden("check_pendubot_corrected.txt", check_text(r, color=False, width=100).replace(str(GOLDEN), "GOLDEN"))
+    doc = round_floats(check_dict(r))
+    doc["file"] = Path(doc["file"]).name
+    _golden("check_pendubot_corrected.json", to_json(doc) + "\n")

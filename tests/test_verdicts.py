@@ -184,7 +184,7 @@ def test_symbolic_mode_decided_fail_by_finsler(generous_budget: None) -> None:
 
 
 def test_symbolic_mode_decided_fail_by_rho(generous_budget: None) -> None:
-    # Inertia wheel with a1 = 3 (a1 + a2 = 1 > 0) and I2 free. MATH.md: for n = 2 and one
+    # Inertia wheel with a1 = 3 (a1 + a2 = 1 > 0) and I2 free. docs/method.md: for n = 2 and one
     # gain, w^T beta w = rho with w = (a2, -a1) spanning null(alpha), and a gain exists iff
     # rho > 0. By hand: gam1 = -I1 (a2 + a3)/(I2 (a1 + a2)) = -3/I2, so
     # alpha = [[9/I2^2, -3/I2], [-3/I2, 1]]; Jg = (-m3, 0) = (-10, 0), D = [[-5, 0], [-5, 0]],
