@@ -1,8 +1,8 @@
 """idapbc: IDA-PBC gain synthesis with the homogeneous potential-energy PDE solution.
 
 The Python API (``import idapbc_cli as ip``): :func:`ip.load <idapbc_cli.api.load>`,
-:func:`ip.check <idapbc_cli.api.check>`, :func:`ip.sweep <idapbc_cli.api.sweep>` and
-``ip.System.from_sympy``.  They are imported on first use (module ``__getattr__``),
+:func:`ip.check <idapbc_cli.api.check>`, :func:`ip.sweep <idapbc_cli.api.sweep>`,
+:func:`ip.controller <idapbc_cli.controller.controller>` and ``ip.System.from_sympy``.  They are imported on first use (module ``__getattr__``),
 so that ``import idapbc_cli`` stays cheap for the command line.
 
 ``ip.check`` and ``ip.sweep`` are the API functions although
@@ -23,16 +23,18 @@ from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
-__all__ = ["CheckResult", "IdapbcError", "InternalError", "System", "check", "load", "sweep"]
+__all__ = ["CheckResult", "IdapbcError", "InternalError", "System", "check", "controller", "load", "sweep"]
 
 if TYPE_CHECKING:
     from .api import check, load, sweep
+    from .controller import controller
     from .check import CheckResult
     from .errors import IdapbcError, InternalError
     from .model import System
 
 _LAZY = {
     "load": ("api", "load"),
+    "controller": ("controller", "controller"),
     "System": ("model", "System"),
     "CheckResult": ("check", "CheckResult"),
     "IdapbcError": ("errors", "IdapbcError"),

@@ -73,6 +73,7 @@ def check(
     scan: bool = False,
     scan_range: tuple[float, float] | None = None,
     linearize: bool = True,
+    correct: bool = False,
 ) -> CheckResult:
     """Check a system: model checks, condition (8), bounds, linearization and verdict.
 
@@ -86,6 +87,10 @@ def check(
     lmi, objective, k_max, theorem_only, scan, scan_range, linearize
         As the options of ``idapbc check`` (``objective``: min-gain, max-margin
         with ``k_max``, or feasible).
+    correct
+        Judge the corrected law u - C (q - q_d) (docs/method.md, "The exactness
+        correction"); its verdict becomes the result's, and ``result.correction``
+        holds C, beta_C, the bounds and the corrected linearization.
 
     Returns
     -------
@@ -102,7 +107,7 @@ def check(
     given = {k: (v if not isinstance(v, int | float) else _text(v)) for k, v in (gains or {}).items()}
     opts = CheckOptions(
         set=dict(system.overrides), gains=given, force_lmi=lmi, objective=objective, k_max=k_max,
-        theorem_only=theorem_only, scan=scan, scan_range=scan_range, linearize=linearize,
+        theorem_only=theorem_only, scan=scan, scan_range=scan_range, linearize=linearize, correct=correct,
         gain_label="gains=",
     )
     return check_system(system, opts)

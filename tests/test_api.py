@@ -144,3 +144,15 @@ def test_sweep_of_a_system_built_from_sympy() -> None:
     with pytest.raises(IdapbcError, match="can only be swept on a system read from a file"):
         q1, q2, g = sp.symbols("q1 q2 g")
         ip.sweep(_toy(gains=None, params={g: sp.Rational(981, 100)}), {"g": [1.0]})
+
+
+def test_api_check_correct_and_controller() -> None:
+    # The corrected Pendubot through the API: C = [1300/53, -2340/53] (derived by hand in
+    # tests/test_check_correct.py) and pass; the exported corrected law says so in its header.
+    s = ip.load(SYSTEMS / "pendubot.yaml")
+    r = ip.check(s, correct=True)
+    assert r.verdict.value == "pass" and r.correction is not None
+    assert r.correction.correction.C_text() == [["1300/53", "-2340/53"]]
+    assert r.paper is not None and r.paper.verdict.value == "fail"
+    code = ip.controller(s, lang="python", correct=True)
+    assert "# corrected: yes" in code.source and code.exportable
