@@ -575,6 +575,13 @@ def sweep(
         str | None,
         typer.Option("--require", help="feasible or pass: exit 1 when any point falls short (printed on stderr)."),
     ] = None,
+    correct: Annotated[
+        bool,
+        typer.Option(
+            "--correct",
+            help="Judge the corrected law u - C (q - q_d): the file's correction C, else the minimum-norm C per point.",
+        ),
+    ] = False,
     chunk: Annotated[int, typer.Option("--chunk", help="Points evaluated at a time.")] = 65536,
     spot: Annotated[
         int,
@@ -621,6 +628,7 @@ def sweep(
             require=Require(require) if require is not None else None,
             chunk=chunk,
             spot=spot,
+            correct=correct,
         )
         from rich.progress import (
             BarColumn,

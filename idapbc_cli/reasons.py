@@ -50,6 +50,11 @@ def reason_text(r: CheckResult) -> str:
                 text += f" (the LMI agrees: {lmi.outcome.value}, {lmi.solver} status {lmi.status})"
             return text
         return "no gain can satisfy (8): " + (lmi.reason if lmi else "rho <= 0")
+    if code is Reason.NO_CORRECTION:
+        return (
+            "no C makes J_C = M M_d^-1 (D + G C) symmetric for this M_d (Jg M^-1 M_d G_perp^T"
+            " is not symmetric), so the corrected law does not exist here"
+        )
     if code is Reason.LMI_INCONCLUSIVE:
         return "the LMI solver gave no verified answer: " + (r.lmi.reason if r.lmi else "")
     cond = _condition_text(r)

@@ -81,6 +81,7 @@ class SweepRequest:
     require: Require | None = None
     chunk: int = DEFAULT_CHUNK
     spot: int = 3
+    correct: bool = False
 
 
 @dataclass(frozen=True)
@@ -130,6 +131,8 @@ def _meta(req: SweepRequest, model: SweepModel, source: PointSource) -> dict[str
         "points": source.total,
         "fixed": {**dict(model.fixed), **dict(model.fixed_gains)},
         "linearize": model.linearize,
+        "corrected": model.corrected,
+        "correction": None if model.correction is None else model.correction.value,
         "tolerance": REL_TOL,
         "checks": [p.as_dict() for p in model.plans],
         "columns": column_names(model),
@@ -165,7 +168,8 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
     source = _source(req)
     spec = load_spec(req.path)
     first = next(_values_at(source, [0]))[1]
-    model = prepare(spec, source.names, set_=req.set_, gains=req.gains, linearize=req.linearize, first_point=first)
+    model = prepare(spec, source.names, set_=req.set_, gains=req.gains, linearize=req.linearize, first_point=first,
+                    correct=req.correct)
     _check_swept_gains(model, source, req)
     total = source.total
     mine = _shard_count(total, req.shard)

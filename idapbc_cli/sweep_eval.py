@@ -50,7 +50,7 @@ import numpy as np
 from . import numeric as num
 from .checks import CheckStatus
 from .exact import REL_TOL
-from .sweep_model import CheckPlan, Kind, SweepModel
+from .sweep_model import CheckPlan, CorrectionMode, Kind, SweepModel
 from .verdict import REASONS as ALL_REASONS
 from .verdict import Reason
 from .verdict import decide as decide_verdict
@@ -81,8 +81,10 @@ _CASE_NAMES = ("A1", "A2", "A3", "PD", "infeasible")  # bit k is _CASE_NAMES[k]
 CASES_CATS = tuple(";".join(nm for k, nm in enumerate(_CASE_NAMES) if b >> k & 1) for b in range(1, 32))
 #: ``case`` code (the first case that holds) by bits, -1 for none.
 _FIRST_CASE = np.array([-1] + [min(k for k in range(5) if b >> k & 1) for b in range(1, 32)], dtype=np.int16)
-_WARNING_NAMES = ("eta-not-exact", "alpha-diagonal-zero")  # bit k
-WARNING_CATS = tuple(";".join(nm for k, nm in enumerate(_WARNING_NAMES) if b >> k & 1) for b in range(1, 4))
+_WARNING_NAMES = ("eta-not-exact", "alpha-diagonal-zero", "lmi-margin")  # bit k
+WARNING_CATS = tuple(
+    ";".join(nm for k, nm in enumerate(_WARNING_NAMES) if b >> k & 1) for b in range(1, 2 ** len(_WARNING_NAMES))
+)
 
 
 def column_names(model: SweepModel) -> list[str]:
@@ -102,6 +104,8 @@ def _figure_columns(model: SweepModel) -> list[str]:
     if model.two_by_two:
         cols.append("bound15")
     cols.append("eta_skew_norm")
+    if model.corrected:
+        cols += ["corrected", "skew_residual", *correction_columns(model)]
     if model.given:
         cols += ["min_eig", "gains_ok"]
     if not model.one_gain:
@@ -112,6 +116,11 @@ def _figure_columns(model: SweepModel) -> list[str]:
     if model.spot_ids:
         cols.append("unchecked")
     return cols
+
+
+def correction_columns(model: SweepModel) -> list[str]:
+    """``C_1_1, ..., C_m_n``: the entries of the correction C, row-major (1-based)."""
+    return [f"C_{i + 1}_{j + 1}" for i in range(model.m) for j in range(model.n)]
 
 
 def _categories(model: SweepModel) -> tuple[tuple[str, ...], tuple[str, ...], np.ndarray, np.ndarray]:
@@ -194,11 +203,12 @@ def evaluate(
     gains_ok: np.ndarray | None = None
     lin: np.ndarray | None = None
     skew = np.zeros(N, dtype=bool)
+    no_corr: np.ndarray | None = None
     if model.all_fail is None:
-        gains_ok, lin, skew = _figures(model, blk, values, N, live, put, feasible, bounds, warn)
+        gains_ok, lin, skew, no_corr = _figures(model, blk, values, N, live, put, feasible, bounds, warn)
     verdict, why = decide_verdict(
         model_failed=~live, feasible=feasible, skew=skew, linearization=lin, gains_ok=gains_ok,
-        model_undecided=first_undecided >= 0,
+        model_undecided=first_undecided >= 0, no_correction=no_corr,
     )
     # decide_verdict's codes index verdict.REASONS; the columns name the model check.
     to_cat = np.array([REASONS.index(r.value) if r.value in REASONS else -1 for r in ALL_REASONS], dtype=np.int16)
@@ -232,12 +242,18 @@ def _figures(
     feasible: np.ndarray,
     bounds: dict[str, FloatArray],
     warn: np.ndarray,
-) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray]:
+) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray, np.ndarray | None]:
     """Condition (8), the bounds, the given gains and the linearization.
 
     Fills ``feasible``, ``bounds`` and ``warn`` in place and returns what the
     verdict needs besides: ``gains_ok`` (None without given gains), the
-    linearization codes (None without ``--linearize``) and where eta is not exact.
+    linearization codes (None without ``--linearize``), where eta is not exact,
+    and (corrected sweeps only, else None) where no correction exists.
+
+    With a correction (docs/method.md, "The exactness correction"), beta_C
+    replaces beta in every decision where J_C is symmetric, eta counts as exact
+    there, and the linearization has the stiffness ``Md M^-1 H + D + G C``;
+    where no C exists, the figures are the uncorrected design's.
     """
     gains = model.gains
     alphas = [blk[f"alpha:{g}"] for g in gains]
@@ -254,6 +270,10 @@ def _figures(
         skew_norm = np.sqrt(num.sumsq(blk["skew"]))
         jscale = np.maximum(num.max_abs(blk["J"]), 1e-300)
     skew_nonzero = skew_norm > REL_TOL * jscale
+    Ccorr: FloatArray | None = None
+    no_corr: np.ndarray | None = None
+    if model.corrected:
+        beta, skew_nonzero, Ccorr, no_corr = _correction(model, blk, live, beta, skew_nonzero, put)
     warn |= (live & skew_nonzero).astype(np.int16)
 
     # -- feasibility and bounds ---------------------------------------------------
@@ -292,7 +312,10 @@ def _figures(
                         if lo is not None:
                             bounds[name][k] = lo
                 elif res.outcome is LmiOutcome.INFEASIBLE:
-                    feasible[k] = 0
+                    # No gains reach the LMI's margin, but Finsler's test (run first) says
+                    # gains exist: feasibility stays open, as in check (given gains settle it).
+                    feasible[k] = -1
+                    warn[k] |= 4  # lmi-margin
                 else:
                     feasible[k] = -1
 
@@ -313,6 +336,7 @@ def _figures(
         put("gains_ok", "tri", gains_ok_tri)
         # Given gains that satisfy (8) settle feasibility, also without a verified LMI answer.
         ok8 = live & (feasible != 0) & gains_ok
+        feasible[ok8 & (feasible < 0)] = 1
 
     # -- probe and linearization ------------------------------------------------------
     lin: np.ndarray | None = None
@@ -322,7 +346,7 @@ def _figures(
         max_re = np.full(N, np.nan)
         sel = np.flatnonzero(ok8)
         if sel.size:
-            lv, mr = _linearize(model, blk, alphas, probe, sel)
+            lv, mr = _linearize(model, blk, alphas, probe, sel, C=Ccorr)
             lin[sel] = lv
             max_re[sel] = mr
         for g in gains:
@@ -335,7 +359,67 @@ def _figures(
         put("lmi", "cat", lmi_code, LMI_OUTCOMES)
         for g in gains:
             put(f"lmi_{g}", "float", lmi_gains[g])
-    return gains_ok_tri, lin, skew_nonzero
+    return gains_ok_tri, lin, skew_nonzero, no_corr
+
+
+def _correction(
+    model: SweepModel,
+    blk: Mapping[str, FloatArray],
+    live: np.ndarray,
+    beta: FloatArray,
+    skew_nonzero: np.ndarray,
+    put: Callable[..., None],
+) -> tuple[FloatArray, np.ndarray, FloatArray, np.ndarray]:
+    """The correction at each point, and the beta, skew and C the decisions then use.
+
+    The minimum-norm C comes from :func:`idapbc_cli.correction.batched_correction`
+    (batched least-norm solve, no sympy); a C given by the file is taken as it is
+    and judged by its residual.  Where ``J_C`` is symmetric (within
+    :data:`idapbc_cli.correction.RESIDUAL_RTOL` of its scale), ``beta_C`` replaces
+    beta and eta is exact; elsewhere nothing changes and the point is marked.
+
+    Returns
+    -------
+    beta, skew_nonzero, C, no_correction
+        beta_C or beta per point; where eta is still not exact; C per point
+        (zero where no correction exists); live points where no correction exists.
+    """
+    from .correction import RESIDUAL_RTOL, batched_correction
+
+    M, Md, G, Gp, Jg = (np.ascontiguousarray(blk[k]) for k in ("M", "Md", "G", "Gp", "Jg"))
+    N, n, m = G.shape
+    ok = live & num.finite_rows(
+        np.concatenate([X.reshape(N, -1) for X in (M, Md, G, Gp, Jg)], axis=1)
+    )
+    C = np.zeros((N, m, n))
+    JC = np.zeros((N, n, n))
+    resid = np.full(N, np.nan)
+    exists = np.zeros(N, dtype=bool)
+    idx = np.flatnonzero(ok)
+    if idx.size:
+        with np.errstate(all="ignore"):
+            if model.correction is CorrectionMode.GIVEN:
+                Cg = np.ascontiguousarray(blk["C"][idx])
+                P = M[idx] @ np.linalg.solve(Md[idx], G[idx])
+                J0 = blk["J"][idx]
+                Jc = J0 + P @ Cg
+                r = np.linalg.norm((Jc - np.swapaxes(Jc, 1, 2)) / 2, axis=(1, 2))
+                scale = np.maximum(
+                    np.maximum(np.linalg.norm(J0, axis=(1, 2)), np.linalg.norm(P, axis=(1, 2)) * np.linalg.norm(Cg, axis=(1, 2))),
+                    1e-300,
+                )
+                C[idx], JC[idx], resid[idx], exists[idx] = Cg, Jc, r, r <= RESIDUAL_RTOL * scale
+            else:
+                bc = batched_correction(M[idx], Md[idx], G[idx], Gp[idx], Jg[idx])
+                C[idx], JC[idx], resid[idx], exists[idx] = bc.C, bc.J, bc.skew_residual, bc.exists
+    exists &= num.finite_rows(C.reshape(N, -1))
+    beta_c = np.where(exists[:, None, None], (JC + np.swapaxes(JC, 1, 2)) / 2, beta)
+    C = np.where(exists[:, None, None], C, 0.0)
+    put("corrected", "tri", np.where(live, exists, -1).astype(np.int8))
+    put("skew_residual", "float", np.where(live, resid, np.nan))
+    for name, (i, j) in zip(correction_columns(model), np.ndindex(m, n), strict=True):
+        put(name, "float", np.where(live & exists, C[:, i, j], np.nan))
+    return beta_c, skew_nonzero & ~exists, C, live & ~exists
 
 
 def _find(index: np.ndarray, ix: int) -> int | None:
@@ -354,7 +438,7 @@ def _ordered(
     for nm in header[1 + len(model.names) :]:
         c = cols.get(nm)
         if c is None:  # a figure column not reached (every point failed a model check)
-            if nm == "gains_ok":
+            if nm in ("gains_ok", "corrected"):
                 c = Column(nm, "tri", np.full(N, -1, dtype=np.int8))
             elif nm in _STR_COLUMNS:
                 c = Column(nm, "cat", np.full(N, -1, dtype=np.int16), ())
@@ -395,14 +479,18 @@ def _linearize(
     alphas: Sequence[FloatArray],
     probe: Mapping[str, FloatArray],
     sel: np.ndarray,
+    *,
+    C: FloatArray | None = None,
 ) -> tuple[np.ndarray, FloatArray]:
     """A_cl at the points ``sel`` and its verdict (:func:`idapbc_cli.numeric.decide`).
 
-    Returns the verdict codes (index into :data:`LIN_VERDICTS`) and the largest real parts.
+    ``C`` (shape (N, m, n), over the whole chunk) is the correction of each point
+    (zero where none applies).  Returns the verdict codes (index into
+    :data:`LIN_VERDICTS`) and the largest real parts.
     """
     M, Md, G, Gp, Jg, Kv = (np.ascontiguousarray(blk[k][sel]) for k in ("M", "Md", "G", "Gp", "Jg", "Kv"))
     H = np.zeros_like(M)
     for g, a in zip(model.gains, alphas, strict=True):
         H = H + probe[g][sel][:, None, None] * a[sel]
-    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, H, Kv)
+    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, H, Kv, C=None if C is None else np.ascontiguousarray(C[sel]))
     return num.decide(A, {g: probe[g][sel] for g in model.gains}, Kv)

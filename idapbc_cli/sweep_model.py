@@ -36,7 +36,7 @@ from .errors import IdapbcError, UsageError
 from .model import System, build_system, with_annihilator
 from .spec import SystemSpec
 
-__all__ = ["DEFAULT_CHUNK", "CheckPlan", "Kind", "SweepModel", "prepare", "spot_statuses"]
+__all__ = ["DEFAULT_CHUNK", "CheckPlan", "CorrectionMode", "Kind", "SweepModel", "prepare", "spot_statuses"]
 
 #: Points evaluated together; memory is bounded by this, not by the number of points.
 DEFAULT_CHUNK = 65536
@@ -60,6 +60,13 @@ class Kind(StrEnum):
     CONST = "once"  # decided by the symbolic run for every point
     VECTOR = "per-point"  # vectorized numpy test per point
     SPOT = "spot"  # sympy at the spot points only
+
+
+class CorrectionMode(StrEnum):
+    """Which exactness correction a sweep applies (docs/method.md, "The exactness correction")."""
+
+    MIN_NORM = "min-norm"  # the minimum-norm C per point (batched least-norm solve)
+    GIVEN = "given"  # the file's explicit C (compiled: it may depend on swept parameters)
 
 
 @dataclass(frozen=True)
@@ -98,6 +105,7 @@ class SweepModel:
     depends: dict[str, bool]
     single_invariant: dict[str, bool]
     template: dict[tuple[str, int], CheckStatus] | None = None
+    correction: CorrectionMode | None = None
     _fn: Callable[..., Any] | None = None
     _layout: list[tuple[str, int, int]] = field(default_factory=list)
     _const: FloatArray | None = None
@@ -122,6 +130,11 @@ class SweepModel:
     def two_by_two(self) -> bool:
         """One gain and n = 2: the paper's cases and (15) apply."""
         return self.one_gain and self.n == 2
+
+    @property
+    def corrected(self) -> bool:
+        """The law is ``u_C = u - C (q - q_d)`` (``--correct`` or the file's ``correction:``)."""
+        return self.correction is not None
 
     @property
     def spot_ids(self) -> tuple[str, ...]:
@@ -177,6 +190,7 @@ def prepare(
     linearize: bool = False,
     first_point: Mapping[str, float] | None = None,
     system: System | None = None,
+    correct: bool = False,
 ) -> SweepModel:
     """Prepare a sweep of ``names`` over ``spec``: symbolic work once, compiled to numpy.
 
@@ -198,6 +212,10 @@ def prepare(
     system
         The system already built from ``spec`` (or by ``System.from_sympy``); only
         when no parameter is swept (swept parameters rebuild it from ``spec``).
+    correct
+        ``--correct``: judge the corrected law with the minimum-norm C at each point
+        when the file has no ``correction:`` key (the key applies without it, as
+        in ``simulate`` and ``controller``; an explicit C of the file wins).
 
     Raises
     ------
@@ -257,6 +275,12 @@ def prepare(
     # -- compiled blocks --------------------------------------------------------------
     blocks: dict[str, sp.Matrix] = dict(inputs)
     single: dict[str, bool] = {}
+    spec_c = system.correction_spec
+    correction = (
+        CorrectionMode.GIVEN if isinstance(spec_c, sp.MatrixBase)
+        else CorrectionMode.MIN_NORM if spec_c is not None or correct
+        else None
+    )
     if all_fail is None:
         from .condition import condition_matrices
 
@@ -267,12 +291,23 @@ def prepare(
         blocks["beta"] = cm.beta
         blocks["skew"] = cm.skew
         blocks["J"] = cm.J
-        if linearize:
+        if isinstance(spec_c, sp.MatrixBase):
+            n_, m_ = int(cm.G.shape[0]), int(cm.G.shape[1])
+            if tuple(spec_c.shape) != (m_, n_):
+                from .errors import Problem, SpecError
+
+                raise SpecError([Problem(
+                    f"correction: C must be {m_} x {n_} (one row per input, one column per coordinate),"
+                    f" got {spec_c.shape[0]} x {spec_c.shape[1]}", system.spec.correction_pos,
+                )])
+            blocks["C"] = sp.Matrix(spec_c).xreplace(system.param_values)
+        if linearize or correction is not None:
             blocks["M"] = cm.M
             blocks["Md"] = cm.Md
             blocks["G"] = cm.G
             blocks["Gp"] = cm.G_perp
             blocks["Jg"] = cm.Jg
+        if linearize:
             Kv = sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
             blocks["Kv"] = Kv
     for g, e in gain_exprs.items():
@@ -293,6 +328,7 @@ def prepare(
         depends={k: _free_in(v, symset) for k, v in blocks.items()},
         single_invariant=single,
         template=template,
+        correction=correction,
     )
     _compile(model, blocks, syms)
     return model

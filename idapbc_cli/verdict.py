@@ -14,6 +14,10 @@ Rules, in order:
 2. symbolic mode: ``undecided`` (inconclusive), ``symbolic-feasible``
    (inconclusive: free parameters) or ``infeasible`` (fail);
 3. no gain satisfies (8): fail, ``infeasible``;
+3a. the corrected law was asked for but no C makes J_C symmetric at the point
+   (n - m > 1 and ``Jg M^-1 M_d G_perp^T`` not symmetric): inconclusive,
+   ``no-correction`` (docs/method.md, "The exactness correction": the design
+   asked about does not exist there; the figures are the uncorrected ones);
 4. given gains that violate (8): fail, ``gains-violate``;
 5. feasibility unknown (no verified LMI answer) and no given gains that satisfy
    (8): inconclusive, ``lmi-inconclusive``; given gains that satisfy (8) settle it;
@@ -60,6 +64,7 @@ class Reason(StrEnum):
     SYMBOLIC_FEASIBLE = "symbolic-feasible"
     MODEL = "model"
     MODEL_UNDECIDED = "model-undecided"
+    NO_CORRECTION = "no-correction"
 
 
 #: Every reason, in code order (the sweep's first nine keep their historical order).
@@ -78,6 +83,7 @@ def decide(
     linearization: np.ndarray | None = None,
     gains_ok: np.ndarray | None = None,
     model_undecided: np.ndarray | None = None,
+    no_correction: np.ndarray | None = None,
     theorem_only: bool = False,
     symbolic: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -99,6 +105,8 @@ def decide(
         when no gains are given.
     model_undecided : bool array, shape (N,), optional
         Some model check is undecided (never a pass).
+    no_correction : bool array, shape (N,), optional
+        The corrected law was asked for and no C makes J_C symmetric here.
     theorem_only
         Judge by condition (8) alone, as the paper does.
     symbolic
@@ -131,6 +139,8 @@ def decide(
         put(np.ones(N, dtype=bool), Outcome.FAIL, Reason.INFEASIBLE)
         return verdict, reason
     put(feas == 0, Outcome.FAIL, Reason.INFEASIBLE)
+    if no_correction is not None:
+        put(np.asarray(no_correction, dtype=bool), Outcome.INCONCLUSIVE, Reason.NO_CORRECTION)
     ok = np.zeros(N, dtype=bool) if gains_ok is None else np.asarray(gains_ok) == 1
     if gains_ok is not None:
         put(np.asarray(gains_ok) == 0, Outcome.FAIL, Reason.GAINS_VIOLATE)

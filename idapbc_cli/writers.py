@@ -222,7 +222,11 @@ class MdWriter(_Writer):
         self.out.write(f"Model checks per point: {', '.join(per) or 'none (decided once)'}")
         if spot:
             self.out.write(f"; at spot points only: {', '.join(spot)}")
-        self.out.write(f".  Linearization: {'on' if meta['linearize'] else 'off'}.\n\n")
+        self.out.write(f".  Linearization: {'on' if meta['linearize'] else 'off'}.")
+        if meta.get("corrected"):
+            which = "the file's C" if meta.get("correction") == "given" else "the minimum-norm C per point"
+            self.out.write(f"  Corrected law u_C = u - C (q - q_d), {which}.")
+        self.out.write("\n\n")
         self.out.write("| " + " | ".join(self.columns) + " |\n")
         self.out.write("|" + "|".join("---:" if c not in _STR_COLUMNS else "---" for c in self.columns) + "|\n")
 
