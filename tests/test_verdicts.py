@@ -139,21 +139,36 @@ def test_lmi_margin_without_given_gains_is_not_a_fail() -> None:
     assert "no gain can satisfy" not in doc["reason"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG (sweep.py): a point whose LMI misses its margin is reported infeasible/fail"
-    " although Finsler says gains exist and the given gains satisfy (8)",
-)
+def _sweep_rows(*args: str) -> tuple[int, list[dict[str, str]]]:
+    """Exit code and CSV rows of ``idapbc sweep`` (comment lines starting with '#' skipped)."""
+    result = runner.invoke(app, ["sweep", *args])
+    lines = [ln for ln in result.stdout.splitlines() if ln and not ln.startswith("#")]
+    head = lines[0].split(",")
+    return result.exit_code, [dict(zip(head, ln.split(","), strict=True)) for ln in lines[1:]]
+
+
 def test_sweep_agrees_with_check_when_only_the_lmi_margin_fails() -> None:
     # The point of test_lmi_margin_warning_and_the_given_gains_decide as a sweep: check says
     # pass (Finsler feasible, given gains satisfy (8), marginal with eta exact).
-    result = runner.invoke(
-        app, ["sweep", str(SYSTEMS / "cable_robot.yaml"), "--grid", "g=0.00000001:0.00000001:1", "--linearize"]
-    )
-    assert result.exit_code == 0
-    row = dict(zip(*(line.split(",") for line in result.stdout.splitlines()[:2]), strict=True))
+    code, rows = _sweep_rows(str(SYSTEMS / "cable_robot.yaml"), "--grid", "g=0.00000001:0.00000001:1", "--linearize")
+    assert code == 0
+    (row,) = rows
     assert row["gains_ok"] == "true" and row["min_eig"] == "1e-08"
     assert row["feasible"] == "true" and row["verdict"] == "pass"
+    assert row["lmi"] == "infeasible" and row["warnings"] == "lmi-margin"
+
+
+def test_sweep_lmi_margin_without_given_gains_is_inconclusive_as_in_check() -> None:
+    # test_lmi_margin_without_given_gains_is_not_a_fail as a sweep: Finsler proves gains
+    # exist, the LMI misses its margin, no gains settle it: inconclusive, not infeasible.
+    code, rows = _sweep_rows(
+        str(DATA / "cable_robot_nogains.yaml"), "--grid", "g=0.00000001:0.00000001:1", "--linearize"
+    )
+    assert code == 0
+    (row,) = rows
+    assert row["feasible"] == "" and row["lmi"] == "infeasible"
+    assert (row["verdict"], row["reason"]) == ("inconclusive", "lmi-inconclusive")
+    assert row["warnings"] == "lmi-margin"
 
 
 # ----------------------------------------------------------------------------- symbolic
