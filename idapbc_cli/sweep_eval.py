@@ -384,7 +384,7 @@ def _correction(
         beta_C or beta per point; where eta is still not exact; C per point
         (zero where no correction exists); live points where no correction exists.
     """
-    from .correction import RESIDUAL_RTOL, batched_correction
+    from .correction import batched_correction
 
     M, Md, G, Gp, Jg = (np.ascontiguousarray(blk[k]) for k in ("M", "Md", "G", "Gp", "Jg"))
     N, n, m = G.shape
@@ -399,16 +399,8 @@ def _correction(
     if idx.size:
         with np.errstate(all="ignore"):
             if model.correction is CorrectionMode.GIVEN:
-                Cg = np.ascontiguousarray(blk["C"][idx])
-                P = M[idx] @ np.linalg.solve(Md[idx], G[idx])
-                J0 = blk["J"][idx]
-                Jc = J0 + P @ Cg
-                r = np.linalg.norm((Jc - np.swapaxes(Jc, 1, 2)) / 2, axis=(1, 2))
-                scale = np.maximum(
-                    np.maximum(np.linalg.norm(J0, axis=(1, 2)), np.linalg.norm(P, axis=(1, 2)) * np.linalg.norm(Cg, axis=(1, 2))),
-                    1e-300,
-                )
-                C[idx], JC[idx], resid[idx], exists[idx] = Cg, Jc, r, r <= RESIDUAL_RTOL * scale
+                Cg, Jc, r, ex = _given_correction(blk, idx)
+                C[idx], JC[idx], resid[idx], exists[idx] = Cg, Jc, r, ex
             else:
                 bc = batched_correction(M[idx], Md[idx], G[idx], Gp[idx], Jg[idx])
                 C[idx], JC[idx], resid[idx], exists[idx] = bc.C, bc.J, bc.skew_residual, bc.exists
@@ -420,6 +412,27 @@ def _correction(
     for name, (i, j) in zip(correction_columns(model), np.ndindex(m, n), strict=True):
         put(name, "float", np.where(live & exists, C[:, i, j], np.nan))
     return beta_c, skew_nonzero & ~exists, C, live & ~exists
+
+
+def _given_correction(
+    blk: Mapping[str, FloatArray], idx: np.ndarray
+) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
+    """The file's C at the points ``idx``: C, ``J_C = J + M Md^-1 G C``, its skew residual, symmetric.
+
+    Symmetric means a residual within :data:`idapbc_cli.correction.RESIDUAL_RTOL` of
+    ``max(|J|, |M Md^-1 G| |C|)``, the rule of :func:`idapbc_cli.correction.batched_correction`.
+    """
+    from .correction import RESIDUAL_RTOL
+
+    M, Md, G = (np.ascontiguousarray(blk[k][idx]) for k in ("M", "Md", "G"))
+    Cg, J0 = np.ascontiguousarray(blk["C"][idx]), blk["J"][idx]
+    with np.errstate(all="ignore"):
+        P = M @ np.linalg.solve(Md, G)
+        Jc = J0 + P @ Cg
+        r = np.linalg.norm((Jc - np.swapaxes(Jc, 1, 2)) / 2, axis=(1, 2))
+        fro = np.linalg.norm
+        scale = np.maximum(np.maximum(fro(J0, axis=(1, 2)), fro(P, axis=(1, 2)) * fro(Cg, axis=(1, 2))), 1e-300)
+    return Cg, Jc, r, r <= RESIDUAL_RTOL * scale
 
 
 def _find(index: np.ndarray, ix: int) -> int | None:
@@ -467,6 +480,18 @@ def _vector_check(p: CheckPlan, blk: Mapping[str, FloatArray]) -> FloatArray:
             scale = np.maximum(1.0, num.max_abs(blk["gradV"]))
             v = num.max_abs(blk["eqv"])
             return v <= REL_TOL * scale
+        if p.id == "correction":
+            # Only an explicit C can fail (check and simulate refuse it); no minimum-norm C
+            # existing is the reason no-correction, not a failed check (validate warns).
+            N = blk["M"].shape[0] if "M" in blk else next(iter(blk.values())).shape[0]
+            if "C" not in blk:
+                return np.ones(N, dtype=bool)
+            ok = np.zeros(N, dtype=bool)
+            good = np.flatnonzero(num.finite_rows(np.concatenate(
+                [blk[k].reshape(N, -1) for k in ("M", "Md", "G", "J", "C")], axis=1)))
+            if good.size:
+                ok[good] = _given_correction(blk, good)[3]
+            return ok
         if p.id == "invariant_gradient":
             gz = blk[f"gradz:{p.occurrence}"]
             return (num.max_abs(gz) > REL_TOL) & num.finite_rows(gz[:, 0, :])

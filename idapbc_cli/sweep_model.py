@@ -49,7 +49,9 @@ FloatArray = np.ndarray
 # ---------------------------------------------------------------------------
 
 #: Model checks with a vectorized per-point form.
-VECTOR_CHECKS = ("M_pd", "Md_pd", "Kv_pd", "G_rank", "G_perp", "equilibrium", "invariant_gradient")
+VECTOR_CHECKS = (
+    "M_pd", "Md_pd", "Kv_pd", "G_rank", "G_perp", "equilibrium", "invariant_gradient", "correction",
+)
 #: Checks whose outcome never depends on the numbers (decided once for the sweep).
 STRUCTURAL_CHECKS = ("dimensions", "symmetry")
 
@@ -424,7 +426,10 @@ def _plan_checks(
         count[c.id] = occ + 1
         keys = _vector_input(c.id, occ)
         vectorizable = bool(keys) and all(k in inputs for k in keys)
-        if vectorizable and any(_free_in(inputs[k], symset) for k in keys):
+        if c.id == "correction":
+            # The file's correction: judged per point from the compiled blocks (sweep_eval).
+            kind = Kind.VECTOR if syms else Kind.CONST
+        elif vectorizable and any(_free_in(inputs[k], symset) for k in keys):
             kind = Kind.VECTOR
         elif not syms or c.id in STRUCTURAL_CHECKS or vectorizable:
             kind = Kind.CONST

@@ -245,3 +245,44 @@ def test_no_correction_point_is_inconclusive_with_the_uncorrected_figures() -> N
             assert (r["verdict"], r["reason"]) == ("inconclusive", "no-correction")
         for key in ("feasible", "bound_k1", "bound_k2", "eta_skew_norm"):
             assert r[key] == p[key], key
+
+
+def _pendubot_with(tmp_path: Path, value: str) -> Path:
+    out = tmp_path / "pendubot.yaml"
+    out.write_text((SYSTEMS / "pendubot.yaml").read_text().rstrip("\n") + f"\ncorrection: {value}\n")
+    return out
+
+
+def _json_sweep(*args: str) -> tuple[int, dict[str, Any]]:
+    result = runner.invoke(app, ["sweep", *args, "--format", "json"])
+    return result.exit_code, json.loads(result.stdout) if result.stdout.strip() else {}
+
+
+def test_the_file_key_min_norm_applies_without_the_flag(tmp_path: Path) -> None:
+    path = _pendubot_with(tmp_path, "min-norm")
+    code, doc = _json_sweep(str(path), "--grid", "k=1400:1400:1")
+    assert code == 0 and doc["corrected"] is True and doc["correction"] == "min-norm"
+    (row,) = doc["rows"]
+    assert math.isclose(row["bound_k"], 36855 / 53, rel_tol=1e-12)
+    assert math.isclose(row["C_1_1"], 1300 / 53, rel_tol=1e-12)
+
+
+def test_the_file_key_explicit_c_is_judged_per_point(tmp_path: Path) -> None:
+    # C = [104, 0] solves C1 = 9 C2/5 + 104 at g = 10 (docs/method.md; the bound is then
+    # k > 55809/53). C scales with g, so at g = 20 this C leaves J_C non-symmetric: the
+    # model check 'correction' fails there (as validate says at that g), at every point.
+    path = _pendubot_with(tmp_path, "[[104, 0]]")
+    code, doc = _json_sweep(str(path), "--grid", "g=10:20:2", "--gain", "k=2000", "--linearize",
+                            "--spot-checks", "0")
+    assert code == 0 and doc["correction"] == "given"
+    at10, at20 = doc["rows"]
+    assert at10["corrected"] is True and (at10["C_1_1"], at10["C_1_2"]) == (104.0, 0.0)
+    assert math.isclose(at10["bound_k"], 55809 / 53, rel_tol=1e-12)
+    assert at10["verdict"] == "pass"
+    assert (at20["verdict"], at20["reason"], at20["failed_check"]) == ("fail", "model:correction", "correction")
+    # Without a swept parameter the check is decided once: every point fails it, as check
+    # fails the design (the model check 'correction').
+    bad = _pendubot_with(tmp_path, "[[100, 0]]")
+    code, doc = _json_sweep(str(bad), "--grid", "k=1000:2000:2")
+    assert code == 0
+    assert [(r["verdict"], r["reason"]) for r in doc["rows"]] == [("fail", "model:correction")] * 2
