@@ -27,8 +27,8 @@ __all__ = ["CheckResult", "IdapbcError", "InternalError", "System", "check", "co
 
 if TYPE_CHECKING:
     from .api import check, load, sweep
-    from .controller import controller
     from .check import CheckResult
+    from .controller import controller
     from .errors import IdapbcError, InternalError
     from .model import System
 

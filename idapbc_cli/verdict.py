@@ -14,6 +14,10 @@ Rules, in order:
 2. symbolic mode: ``undecided`` (inconclusive), ``symbolic-feasible``
    (inconclusive: free parameters) or ``infeasible`` (fail);
 3. no gain satisfies (8): fail, ``infeasible``;
+3a. the corrected law was asked for but no C makes J_C symmetric at the point
+   (n - m > 1 and ``Jg M^-1 M_d G_perp^T`` not symmetric): inconclusive,
+   ``no-correction`` (docs/method.md, "The exactness correction": the design
+   asked about does not exist there; the figures are the uncorrected ones);
 4. given gains that violate (8): fail, ``gains-violate``;
 5. feasibility unknown (no verified LMI answer) and no given gains that satisfy
    (8): inconclusive, ``lmi-inconclusive``; given gains that satisfy (8) settle it;
