@@ -128,6 +128,7 @@ def sweep(
     gains: Mapping[str, Any] | None = None,
     linearize: bool = False,
     chunk: int = 65536,
+    correct: bool = False,
 ) -> dict[str, np.ndarray]:
     """Evaluate a design space, as ``idapbc sweep`` does; the columns as numpy arrays.
 
@@ -145,6 +146,10 @@ def sweep(
         Also decide the linearized closed loop at each point.
     chunk
         Points evaluated together.
+    correct
+        Judge the corrected law u - C (q - q_d) at every point (minimum-norm C,
+        or the file's ``correction:`` C); the columns ``corrected``,
+        ``skew_residual`` and ``C_i_j`` are added.
 
     Returns
     -------
@@ -170,7 +175,7 @@ def sweep(
     model = sw.prepare(
         system.spec, names, set_=dict(system.overrides),
         gains={k: _text(v) for k, v in (gains or {}).items()}, linearize=linearize,
-        first_point={nm: float(values[nm][0]) for nm in names},
+        first_point={nm: float(values[nm][0]) for nm in names}, correct=correct,
         # A file's system is rebuilt from its spec when parameters are swept; one from
         # System.from_sympy has no spec to rebuild (its spec.M is empty): prepare refuses.
         system=None if swept_params and system.spec.M else system,

@@ -156,3 +156,12 @@ def test_api_check_correct_and_controller() -> None:
     assert r.paper is not None and r.paper.verdict.value == "fail"
     code = ip.controller(s, lang="python", correct=True)
     assert "# corrected: yes" in code.source and code.exportable
+
+
+def test_api_sweep_correct_brackets_the_corrected_bound() -> None:
+    # 36855/53 ≈ 695.38 is the corrected bound of the Pendubot (tests/test_check_correct.py):
+    # k = 600 violates (8) with beta_C, k = 700 and twice the bound pass (hurwitz).
+    cols = ip.sweep(SYSTEMS / "pendubot.yaml", {"k": [600.0, 700.0, 2 * 36855 / 53]}, linearize=True, correct=True)
+    assert list(cols["verdict"]) == ["fail", "pass", "pass"]
+    assert list(cols["reason"]) == ["gains-violate", "hurwitz", "hurwitz"]
+    assert np.allclose(cols["C_1_1"], 1300 / 53) and np.allclose(cols["C_1_2"], -2340 / 53)
