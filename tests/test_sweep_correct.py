@@ -227,7 +227,7 @@ def test_no_correction_point_keeps_the_uncorrected_figures_and_verdict() -> None
     # [0, 1, 0, 1]] annihilates grad q1 = e1 and grad (q2 - q4) = e2 - e4. At q_d,
     # Jg = G_perp Hess V = s [[0, 1, 2, 0], [0, 0, 0, 2]] and M_d G_perp^T = [[0, 0], [0, 1],
     # [1, 0], [0, 1]], so X = Jg M^-1 M_d G_perp^T = s [[2, 1], [0, 2]]: not symmetric, so no
-    # C exists (docs/method.md, "When a C exists") and the corrected law does not exist at any s.
+    # C exists (docs/method.md, "The exactness correction") and the corrected law does not exist at any s.
     spec = parse_spec(NO_C, "<no-c>")
     system = build_system(spec, {})
     cm = condition_matrices(system)
