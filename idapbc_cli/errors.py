@@ -80,6 +80,9 @@ class ExpressionError(IdapbcError):
     ) -> None:
         super().__init__(message, position)
         self.col_offset = col_offset
+        #: True when the value is merely undefined (division by zero, ``zoo``): the model
+        #: checks report that at q_d; False for malformed input and broken limits.
+        self.undefined = False
 
 
 class SpecError(IdapbcError):

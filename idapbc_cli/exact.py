@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import TypeVar
@@ -165,29 +166,47 @@ def positive_definite(Mx: sp.Matrix) -> bool | None:
     return ev[0] > REL_TOL * scale
 
 
+_deadlines: list[float] = []
+_saved_handler: list[object] = []
+
+
+def _raise_timeout(signum: int, frame: object) -> None:
+    raise TimeoutError
+
+
+def _arm(seconds: float) -> None:
+    signal.setitimer(signal.ITIMER_REAL, max(seconds, 1e-4))
+
+
 @contextmanager
 def time_budget(seconds: float) -> Iterator[bool]:
     """Interrupt the body with ``TimeoutError`` after ``seconds`` (main thread only).
 
-    Yields whether the budget is enforced; off the main thread it is not, and
-    callers should then skip expensive symbolic work.
+    Budgets nest: an inner budget never outlasts the one around it, and when the
+    outer one runs out inside an inner body, the inner body is interrupted and the
+    outer one fires again right after it.  Yields whether the budget is enforced;
+    off the main thread it is not, and callers should then skip expensive symbolic
+    work.
     """
     if threading.current_thread() is not threading.main_thread() or not hasattr(
         signal, "setitimer"
     ):
         yield False
         return
-
-    def _raise(signum: int, frame: object) -> None:
-        raise TimeoutError
-
-    old = signal.signal(signal.SIGALRM, _raise)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    now = time.monotonic()
+    if not _deadlines:
+        _saved_handler.append(signal.signal(signal.SIGALRM, _raise_timeout))
+    _deadlines.append(now + seconds)
+    _arm(min(_deadlines) - now)
     try:
         yield True
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        _deadlines.pop()
+        if _deadlines:
+            _arm(min(_deadlines) - time.monotonic())
+        else:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, _saved_handler.pop())  # type: ignore[arg-type]
 
 
 def tidy(e: sp.Expr, budget: float = 0.5) -> sp.Expr:

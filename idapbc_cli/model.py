@@ -22,7 +22,7 @@ import sympy as sp
 
 from . import expr as expr_mod
 from .errors import ExpressionError, Position, Problem, SpecError
-from .exact import defect
+from .exact import defect, fmt_num, sign_of, time_budget
 from .spec import Matrix as SpecMatrix
 from .spec import Scalar, SystemSpec, override_scalar
 
@@ -157,10 +157,110 @@ class _Builder:
         if s.is_number:
             return sp.Rational(s.value)
         try:
-            return expr_mod.parse_expression(s.value, names, exact_decimals=True)
+            return _parse_within(s, names)
         except ExpressionError as exc:
             self.err(_inside(s, exc.col_offset), f"{what}: {exc.message}")
             return None
+
+    def by_value(
+        self,
+        s: Scalar,
+        what: str,
+        values: Mapping[sp.Symbol, sp.Expr],
+        coords: Mapping[str, sp.Expr] | None,
+        *,
+        momenta: bool = False,
+        at_qd: bool = False,
+        undefined: list[ExpressionError] | None = None,
+    ) -> sp.Expr | None:
+        """Parse ``s`` again with the parameter values (and ``coords``) in place of symbols.
+
+        Every limit of the parser (exponents, number sizes, tree size, arguments of
+        exp) then holds for the resolved value, located in the text that breaks it.
+        A value that is merely undefined (``1/q1`` at ``q_d = 0``) is left to the
+        model checks, which report it at ``q_d``.  At ``q_d`` the value must also lie
+        within :data:`MAX_MAGNITUDE`, so that the double-precision stages can use it.
+        """
+        if s.value is None or s.is_number:
+            return sp.Rational(s.value) if s.value is not None else None
+        names: dict[str, sp.Expr] = {n: values.get(x, x) for n, x in self.param_syms.items()}
+        if coords is not None:
+            names.update(coords)
+        if momenta:
+            names.update({str(x): x for x in self.p})
+        try:
+            e = _parse_within(s, names)
+        except ExpressionError as exc:
+            if not exc.undefined:
+                self.err(_inside(s, exc.col_offset), f"{what}: {exc.message}")
+            elif undefined is not None:
+                undefined.append(exc)
+            return None
+        if at_qd and not e.free_symbols:
+            size = _magnitude(e)
+            if size is not None and not size <= MAX_MAGNITUDE:
+                self.err(
+                    s.pos,
+                    f"{what}: its value at q_d is out of range (|value| > {MAX_MAGNITUDE:.0e};"
+                    " the numeric stages work in double precision)",
+                )
+                return None
+        return e
+
+    def check_resolved(
+        self,
+        spec: SystemSpec,
+        values: Mapping[sp.Symbol, sp.Expr],
+        qd: Mapping[str, sp.Expr] | None,
+    ) -> None:
+        """Run :meth:`by_value` on every expression of the file (see there)."""
+        coords = {str(x): x for x in self.q}
+        items: list[tuple[Scalar, str, bool, bool]] = [(spec.V, "V", True, False)]
+        for key in ("M", "G", "G_perp", "Md", "Md_inv", "Kv", "J2"):
+            mx = getattr(spec, key)
+            for i, row in enumerate(mx or ()):
+                items += [(x, f"{key}[{i + 1},{j + 1}]", key != "Kv", key == "J2") for j, x in enumerate(row)]
+        if spec.Vdn is not None:
+            items.append((spec.Vdn, "Vdn", True, False))
+        items += [(inv.expr, f"invariants[{i + 1}].expr", True, False) for i, inv in enumerate(spec.invariants)]
+        for s, what, uses_q, momenta in items:
+            if self.by_value(s, what, values, coords if uses_q else None, momenta=momenta) is None:
+                continue
+            if qd is not None and not momenta:
+                self.by_value(s, what, values, dict(qd) if uses_q else None, at_qd=True)
+
+    def value_of(
+        self,
+        s: Scalar,
+        what: str,
+        values: Mapping[sp.Symbol, sp.Expr],
+        deps: Mapping[str, set[str]],
+    ) -> sp.Expr | None:
+        """The value of a constant (parameter, q_d entry, gain), or None when reported.
+
+        It is parsed with the parameter values in place (see :meth:`by_value`).  When
+        it is not a finite real number, the text parsed with symbols says why; that
+        substitution runs under :data:`PARSE_BUDGET`, so it cannot hang.
+        """
+        problems = len(self.problems)
+        undefined: list[ExpressionError] = []
+        v = self.by_value(s, what, values, None, at_qd=True, undefined=undefined)
+        if v is None and not undefined:
+            return None if len(self.problems) > problems else v
+        if v is not None and defect(v) is None:
+            return v
+        try:
+            raw = _parse_within(s, self.names(coords=False))
+            with time_budget(PARSE_BUDGET):
+                if not self.finite(raw, s, what, values, deps):
+                    return None
+        except (ExpressionError, TimeoutError, RecursionError):
+            pass
+        if undefined:
+            self.err(_inside(s, undefined[0].col_offset), f"{what}: {undefined[0].message}")
+        else:
+            self.err(s.pos, f"{what} is not a finite real number")
+        return None
 
     def set_note(self, used: set[str], deps: Mapping[str, set[str]]) -> str:
         """`` (with --set a=1, ...)`` for the overrides that ``used`` depends on."""
@@ -273,14 +373,16 @@ class _Builder:
             if s.value is None:
                 values[sym] = sym
                 continue
-            e = self.parse(s, self.names(coords=False), f"parameter '{name}'")
-            if e is None or deps[name] & broken:
-                broken.add(name)  # its own mistake, or one of its inputs', is reported
+            if deps[name] & broken:
+                broken.add(name)  # one of its inputs' mistakes is reported
                 continue
-            if not self.finite(e, s, f"parameter '{name}'", values, deps):
+            # Parsed with the values of the parameters it uses, so that every limit of the
+            # parser (exponents, number sizes, tree size) holds for the resolved value.
+            e = self.value_of(s, f"parameter '{name}'", values, deps)
+            if e is None:
                 broken.add(name)
                 continue
-            values[sym] = e.xreplace(values)
+            values[sym] = e
         return values
 
     def matrix(
@@ -301,37 +403,72 @@ class _Builder:
         return sp.Matrix(rows) if ok else None
 
 
+#: Seconds one expression may take to build (sympy evaluates functions of numbers).
+PARSE_BUDGET = 5.0
+
+
+def _parse_within(s: Scalar, names: Mapping[str, sp.Expr]) -> sp.Expr:
+    """Parse ``s`` with ``names`` within :data:`PARSE_BUDGET` seconds."""
+    assert s.value is not None
+    with time_budget(PARSE_BUDGET):
+        try:
+            return expr_mod.parse_expression(s.value, names, exact_decimals=True)
+        except (TimeoutError, RecursionError):
+            raise ExpressionError(
+                f"evaluating the expression took too long (more than {PARSE_BUDGET:g} s):"
+                " its values are too large or nested too deeply"
+            ) from None
+
+
+#: Largest gain a file may give (the closed loop is decided in double precision).
+MAX_GAIN = 1e12
+#: Largest magnitude of a value at q_d (entries of the matrices, V, z, gains).
+MAX_MAGNITUDE = 1e100
+
+
+def _magnitude(e: sp.Expr) -> float | None:
+    """|e| for a constant expression (inf when it overflows; None when not a number)."""
+    try:
+        return abs(complex(sp.N(e, 15)))
+    except OverflowError:
+        return float("inf")
+    except (ArithmeticError, ValueError, TypeError):
+        return None
+
+
 def _inside(s: Scalar, col_offset: int) -> Position:
     """Where column ``col_offset`` of the scalar's text is (its start when it spans lines)."""
     return s.text_pos.shifted(col_offset) if s.single_line else s.pos
 
 
 def _toposort(deps: Mapping[str, set[str]]) -> list[str]:
-    """Dependency order; on a cycle returns ``["__cycle__", a, b, ..., a]``."""
+    """Dependency order; on a cycle returns ``["__cycle__", a, b, ..., a]``.
+
+    Iterative (an explicit stack), so that long chains of parameters do not
+    exhaust Python's recursion limit.
+    """
     order: list[str] = []
     state: dict[str, int] = {}
-    stack: list[str] = []
-
-    def visit(n: str) -> list[str] | None:
-        state[n] = 1
-        stack.append(n)
-        for d in sorted(deps[n]):
+    for root in deps:
+        if root in state:
+            continue
+        state[root] = 1
+        path = [root]
+        todo = [iter(sorted(deps[root]))]
+        while todo:
+            d = next(todo[-1], None)
+            if d is None:
+                todo.pop()
+                done = path.pop()
+                state[done] = 2
+                order.append(done)
+                continue
             if state.get(d) == 1:
-                return stack[stack.index(d) :] + [d]
+                return ["__cycle__", *path[path.index(d) :], d]
             if d not in state:
-                cyc = visit(d)
-                if cyc:
-                    return cyc
-        stack.pop()
-        state[n] = 2
-        order.append(n)
-        return None
-
-    for n in deps:
-        if n not in state:
-            cyc = visit(n)
-            if cyc:
-                return ["__cycle__", *cyc]
+                state[d] = 1
+                path.append(d)
+                todo.append(iter(sorted(deps[d])))
     return order
 
 
@@ -398,19 +535,22 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
             invariants.append(Invariant(z, inv.gain, inv.expr.value or "", inv.pos))
     coord_names = [c for c, _ in spec.coordinates]
     qd_map: dict[str, sp.Expr] = {}
+    qd_values: dict[str, sp.Expr] = {}
     for name, s, pos in spec.equilibrium:
         if name not in coord_names:
             b.err(pos, f"equilibrium: '{name}' is not a coordinate (coordinates: {', '.join(coord_names)})")
             continue
         e = b.parse(s, b.names(coords=False), f"equilibrium '{name}'")
-        if e is not None and b.finite(e, s, f"equilibrium '{name}'", values, b.deps):
+        v = b.value_of(s, f"equilibrium '{name}'", values, b.deps) if e is not None else None
+        if e is not None and v is not None:
             qd_map[name] = e
+            qd_values[name] = v
     # From the names the file gives, whatever else is wrong; a name that is not a
     # coordinate is most likely the missing one misspelled, and reported as such.
     given = {name for name, _, _ in spec.equilibrium}
     missing = [c for c in coord_names if c not in given]
-    if missing and given <= set(coord_names):
-        b.err(spec.key_pos.get("equilibrium"), f"equilibrium: no value for {', '.join(missing)}")
+    if missing and given <= set(coord_names) and "equilibrium" in spec.key_pos:
+        b.err(spec.key_pos["equilibrium"], f"equilibrium: no value for {', '.join(missing)}")
     gains: dict[str, sp.Expr] | None = None
     gain_names = {inv.gain for inv in spec.invariants}
     if spec.gains is not None:
@@ -424,8 +564,20 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
                 )
                 continue
             e = b.parse(s, b.names(coords=False), f"gains '{name}'")
-            if e is not None and b.finite(e, s, f"gains '{name}'", values, b.deps):
-                gains[name] = e
+            v = b.value_of(s, f"gains '{name}'", values, b.deps) if e is not None else None
+            if e is None or v is None:
+                continue
+            if not v.free_symbols and sign_of(v) != 1:
+                b.err(s.pos, f"gains '{name}': {v} is not positive; the gains k_i of V_dh (7) must be positive")
+                continue
+            if not v.free_symbols and not abs(v) <= MAX_GAIN:
+                b.err(s.pos, f"gains '{name}': {fmt_num(v)} is out of range (the limit is {MAX_GAIN:.0e})")
+                continue
+            gains[name] = e
+    # The limits again for the resolved values: every expression with the parameter values
+    # substituted (coordinates symbolic), then at q_d (when q_d is known).
+    if not b.problems:
+        b.check_resolved(spec, values, qd_values if len(qd_values) == len(coord_names) else None)
     if b.problems:
         raise SpecError(_in_file_order(b.problems))
     assert V is not None and M is not None and G is not None
