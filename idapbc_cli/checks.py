@@ -104,7 +104,7 @@ def _free_params(s: System, exprs: Iterable[sp.Expr]) -> set[sp.Basic]:
 def _numeric_sampler(
     exprs: Sequence[sp.Expr], syms: Sequence[sp.Symbol]
 ) -> Callable[[Sequence[float]], list[complex]]:
-    fn = sp.lambdify(list(syms), list(exprs), modules="mpmath")
+    fn = sp.lambdify(list(syms), list(exprs), modules="mpmath", dummify=True)
 
     def call(point: Sequence[float]) -> list[complex]:
         import mpmath
@@ -483,8 +483,8 @@ def kinetic_check(system: System, points: int = 8) -> Check:
     qs = list(s.q)
     pieces = [M, *[M.diff(x) for x in qs], Mdx, *[Mdx.diff(x) for x in qs], Gp]
     try:
-        f_q = sp.lambdify(qs, pieces, modules="mpmath")
-        f_j2 = sp.lambdify([*qs, *s.p], J2, modules="mpmath")
+        f_q = sp.lambdify(qs, pieces, modules="mpmath", dummify=True)
+        f_j2 = sp.lambdify([*qs, *s.p], J2, modules="mpmath", dummify=True)
     except Exception:  # noqa: BLE001 - lambdify cannot translate it: nothing evaluated
         return Check("kinetic_pde", CheckStatus.UNDECIDED, "(4) could not be evaluated near q_d")
     worst, used = 0.0, 0

@@ -153,10 +153,10 @@ def compile_field(system: System, gains: Mapping[str, float], Kv: FloatArray | N
     zs = [inv.expr.xreplace(pv) for inv in s.invariants]
     exprs.append(sp.Matrix(zs))
     exprs.append(sp.Matrix([[sp.diff(z, x) for x in q] for z in zs]))
-    f_q = sp.lambdify(q, exprs, modules="numpy", cse=True)
+    f_q = sp.lambdify(q, exprs, modules="numpy", dummify=True, cse=True)
     f_qp = None
     if s.J2 is not None:
-        f_qp = sp.lambdify([*q, *s.p], s.J2.xreplace(pv), modules="numpy", cse=True)
+        f_qp = sp.lambdify([*q, *s.p], s.J2.xreplace(pv), modules="numpy", dummify=True, cse=True)
     qd = np.array([float(sp.N(v.xreplace(pv), 30)) for v in s.qd])
     z_star = tuple(float(sp.N(z.xreplace(dict(zip(q, s.qd, strict=True))).xreplace(pv), 30)) for z in zs)
     if Kv is None:

@@ -24,6 +24,7 @@ from pathlib import Path
 import yaml
 
 from .errors import Position, Problem, SpecError
+from .expr import reserved_reason
 
 MAX_FILE_BYTES = 1_000_000
 
@@ -57,7 +58,11 @@ KEYS: tuple[str, ...] = (
     "claim",
 )
 REQUIRED: tuple[str, ...] = ("name", "coordinates", "M", "V", "G", "invariants", "equilibrium")
-RESERVED_NAMES = frozenset({"pi", "E"})
+RESERVED_NAMES = frozenset({"pi", "E"})  # kept for callers; see expr.reserved_reason
+#: Most coordinates (rows and columns of any matrix) a system file may have.
+MAX_COORDINATES = 12
+#: Most parameters a system file may declare.
+MAX_PARAMETERS = 2000
 # Tags the composer assigns to plain values; explicit tags such as !!python/... are refused.
 _ALLOWED_TAGS = frozenset(
     "tag:yaml.org,2002:" + t
@@ -251,8 +256,12 @@ class _Reader:
                 f"{what}: expected a name (a letter, then letters, digits or _), found '{shown}'",
             )
             return None
-        if node.value in RESERVED_NAMES:
-            self.error(node, f"{what}: '{node.value}' is a reserved constant and cannot be redefined")
+        why = reserved_reason(node.value)
+        if why is not None:
+            if node.value in RESERVED_NAMES:
+                self.error(node, f"{what}: '{node.value}' is a reserved constant and cannot be redefined")
+            else:
+                self.error(node, f"{what}: '{node.value}' is reserved ({why}) and cannot be declared")
             return None
         return str(node.value)
 
@@ -290,6 +299,9 @@ class _Reader:
         if not rows:
             self.error(node, f"{what}: the matrix has no rows")
             return None
+        if len(rows) > MAX_COORDINATES:
+            self.error(node, f"{what}: {len(rows)} rows; the limit is {MAX_COORDINATES}")
+            return None
         if all(isinstance(r, yaml.ScalarNode) for r in rows):
             # A flat list: a column vector [a, b] means [[a], [b]].
             col = [self.scalar(r, f"{what} entry") for r in rows]
@@ -304,6 +316,9 @@ class _Reader:
             if entries is None:
                 ok = False
                 continue
+            if len(entries) > MAX_COORDINATES:
+                self.error(r, f"{what}: row {i + 1} has {len(entries)} entries; the limit is {MAX_COORDINATES}")
+                return None
             if width is None:
                 width = len(entries)
             elif len(entries) != width:
@@ -423,6 +438,11 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
         mark = exc.problem_mark or exc.context_mark
         pos = _pos(path, mark) if mark is not None else Position(path, 1, 1)
         raise SpecError([Problem(f"invalid YAML: {exc.problem or exc.context}", pos)]) from None
+    except yaml.reader.ReaderError as exc:
+        before = text[: exc.position]
+        line, col = before.count("\n") + 1, exc.position - (before.rfind("\n") + 1) + 1
+        what = f"character {chr(exc.character)!r}" if isinstance(exc.character, int) else "a byte"
+        raise SpecError([Problem(f"invalid YAML: {what} is not allowed in YAML text", Position(path, line, col))]) from None
     except yaml.YAMLError as exc:
         raise SpecError([Problem(f"invalid YAML: {exc}", Position(path, 1, 1))]) from None
     except RecursionError:
@@ -435,6 +455,14 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
     for n in _iter_nodes(root):
         if n.tag not in _ALLOWED_TAGS:
             rd.error(n, f"YAML tag '{n.tag}' is not allowed in a system file")
+    if "!" in text:  # explicit standard tags (!!str, !!int) are refused too
+        for token in yaml.scan(text, Loader=yaml.SafeLoader):
+            if isinstance(token, yaml.TagToken):
+                handle, suffix = token.value
+                shown = f"{handle or ''}{suffix}"
+                full = "tag:yaml.org,2002:" + suffix if handle == "!!" else shown
+                if full in _ALLOWED_TAGS:
+                    rd.error(_pos(path, token.start_mark), f"explicit YAML tag '{shown}' is not allowed in a system file")
     items = rd.mapping(root, "the system file")
     if items is None:
         raise SpecError(rd.problems)
@@ -471,13 +499,18 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
     coords: list[tuple[str, Position]] = []
     if "coordinates" in nodes:
         seq = rd.sequence(nodes["coordinates"], "coordinates")
+        if seq is not None and len(seq) > MAX_COORDINATES:
+            rd.error(nodes["coordinates"], f"coordinates: {len(seq)} coordinates; the limit is {MAX_COORDINATES}")
+            seq = None
+        listed: set[str] = set()
         for c in seq or []:
             cname = rd.name(c, "coordinates")
             if cname is None:
                 continue
-            if any(cname == o for o, _ in coords):
+            if cname in listed:
                 rd.error(c, f"coordinate '{cname}' is listed twice")
                 continue
+            listed.add(cname)
             coords.append((cname, rd.pos(c)))
         if seq is not None and not seq:
             rd.error(nodes["coordinates"], "coordinates: the list is empty")
@@ -486,6 +519,9 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
         if "parameters" in nodes
         else ()
     )
+    if params and len(params) > MAX_PARAMETERS:
+        rd.error(nodes["parameters"], f"parameters: {len(params)} parameters; the limit is {MAX_PARAMETERS}")
+        params = ()
     V = rd.scalar(nodes["V"], "V") if "V" in nodes else None
     M = opt_matrix("M")
     G = opt_matrix("G")
@@ -494,6 +530,9 @@ def parse_spec(text: str, path: str = "<string>", *, partial: bool = False) -> S
         seq = rd.sequence(nodes["invariants"], "invariants")
         if seq is not None and not seq:
             rd.error(nodes["invariants"], "invariants: the list is empty; give at least one z_i(q)")
+        if seq is not None and len(seq) > MAX_COORDINATES:
+            rd.error(nodes["invariants"], f"invariants: {len(seq)} invariants; the limit is {MAX_COORDINATES}")
+            seq = None
         for i, inode in enumerate(seq or []):
             what = f"invariants[{i + 1}]"
             if isinstance(inode, yaml.ScalarNode):

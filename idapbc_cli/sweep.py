@@ -490,7 +490,7 @@ def _compile(model: SweepModel, blocks: Mapping[str, sp.Matrix], syms: tuple[sp.
         # Nothing swept but gains: numbers rounded once from the exact values, as check does.
         model._const = np.array([_to_float(e) for e in flat], dtype=float)
         return
-    model._fn = sp.lambdify(list(syms), flat, modules="numpy", cse=True)
+    model._fn = sp.lambdify(list(syms), flat, modules="numpy", dummify=True, cse=True)
 
 
 def _to_float(e: sp.Expr) -> float:
