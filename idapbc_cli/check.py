@@ -477,6 +477,12 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     scan: ScanResult | None = None
 
     def done(verdict: Verdict, reason: str, *, symbolic: bool = False) -> CheckResult:
+        # No pass while a model check is undecided (validate exits 3 there too).
+        open_checks = [c for c in checks if c.status is CheckStatus.UNDECIDED]
+        if verdict is Verdict.PASS and open_checks:
+            c = open_checks[0]
+            verdict = Verdict.INCONCLUSIVE
+            reason = f"model check '{c.id}' is undecided: {c.detail}; otherwise {reason}"
         return CheckResult(
             path=system.spec.path, system=system.name, n=system.n, m=system.m,
             checks=tuple(checks), gains=cm.gains, matrices=cm, finsler=fin,

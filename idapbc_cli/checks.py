@@ -21,7 +21,7 @@ from enum import StrEnum
 
 import sympy as sp
 
-from .exact import defect, eigenvalues_at, fmt_num, positive_definite, sign_of, time_budget
+from .exact import defect, eigenvalues_at, fmt_num, is_exact, positive_definite, sign_of, time_budget
 from .model import (
     System,
     _entries,
@@ -74,10 +74,28 @@ class Check:
 # ---------------------------------------------------------------------------
 
 
+#: Seconds ``expand`` may take on one entry before the question is left undecided.
+EXPAND_BUDGET = 0.5
+
+
+def _expand_zero(e: sp.Expr, budget: float = EXPAND_BUDGET) -> bool | None:
+    """Whether ``expand(e)`` is 0 (True), is not (False), or did not finish (None)."""
+    if e == 0:
+        return True
+    with time_budget(budget) as enforced:
+        if not enforced:
+            return None
+        try:
+            return bool(sp.expand(e) == 0)
+        except TimeoutError:
+            return None
+        except Exception:  # noqa: BLE001 - sympy internals; treat as undecided
+            return None
+
+
 def _is_zero_symbolic(e: sp.Expr, budget: float) -> bool | None:
     """True if ``e`` simplifies to 0 within ``budget`` seconds, None if undecided."""
-    e = sp.expand(e)
-    if e == 0:
+    if _expand_zero(e, budget):
         return True
     with time_budget(budget) as enforced:
         if not enforced:
@@ -176,7 +194,8 @@ def _fmt_eigs(Mx: sp.Matrix) -> str:
 
 
 def _sym_zero(Mx: sp.Matrix) -> bool:
-    return all(sp.expand(e) == 0 for e in Mx)
+    """Every entry expands to 0 (within :data:`EXPAND_BUDGET` each; False when undecided)."""
+    return all(_expand_zero(e) is True for e in Mx)
 
 
 def _norm(Mx: sp.Matrix) -> sp.Expr:
@@ -246,14 +265,24 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
 
     # -- symmetry -----------------------------------------------------------
     asym = []
+    open_: list[str] = []
     for label, Mx in (("M", s.M), (md_name, Md_any)):
         for i in range(n):
             for j in range(i + 1, n):
-                if sp.expand(Mx[i, j] - Mx[j, i]) != 0:
-                    asym.append(f"{label}[{i + 1},{j + 1}] = {Mx[i, j]} but {label}[{j + 1},{i + 1}] = {Mx[j, i]}")
-    if s.J2 is not None and not _sym_zero(s.J2 + s.J2.T):
-        asym.append("J2 is not skew-symmetric")
-    if asym:
+                same = _expand_zero(Mx[i, j] - Mx[j, i])
+                if same is False:
+                    asym.append(f"{label}[{i + 1},{j + 1}] = {_short_expr(Mx[i, j])} but {label}[{j + 1},{i + 1}] = {_short_expr(Mx[j, i])}")
+                elif same is None:
+                    open_.append(f"{label}[{i + 1},{j + 1}] = {label}[{j + 1},{i + 1}]")
+    if s.J2 is not None:
+        skew = [_expand_zero(e) for e in s.J2 + s.J2.T]
+        if any(v is False for v in skew):
+            asym.append("J2 is not skew-symmetric")
+        elif any(v is None for v in skew):
+            open_.append("J2 + J2^T = 0")
+    if not asym and open_:
+        add("symmetry", CheckStatus.UNDECIDED, f"{open_[0]} was not decided: expanding it takes longer than {EXPAND_BUDGET:g} s")
+    elif asym:
         add("symmetry", CheckStatus.FAIL, asym[0] + (f" (and {len(asym) - 1} more)" if len(asym) > 1 else ""))
     else:
         add("symmetry", CheckStatus.PASS, f"M and {md_name} are symmetric")
@@ -303,11 +332,13 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
     at = list(s.ground(s.G_perp * gradV))
     if bad is None and any(defect(v) for v in at):
         bad = "G_perp grad V is not defined at q_d (G_perp is not)"
+    rough = None if bad is not None else _nonsmooth_at_qd(s, [("V", s.V), *((f"dV/d{x}", d) for x, d in zip(s.q, gradV, strict=True))])
     if bad is not None:
         add("equilibrium", CheckStatus.FAIL, bad)
+    elif rough is not None and rough[0] is not CheckStatus.PASS:
+        add("equilibrium", rough[0], f"V is not twice differentiable at q_d, so the linearization is undefined: {rough[1]}")
     else:
-        scale = max([1.0] + [abs(_real(v)) for v in s.ground(gradV) if not v.free_symbols])
-        signs = [sign_of(v, scale) for v in at]
+        signs = [_sign_own_scale(s, i, gradV) for i in range(len(at))]
         if any(sg is None for sg in signs):
             add("equilibrium", CheckStatus.UNDECIDED, "G_perp grad V at q_d depends on free parameters")
         elif all(sg == 0 for sg in signs):
@@ -328,6 +359,10 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
         if bad is not None:
             add("invariant_gradient", CheckStatus.FAIL, f"{label}: {bad}")
             continue
+        rough = _nonsmooth_at_qd(s, [("z", inv.expr), *((f"dz/d{x}", d) for x, d in zip(s.q, grad, strict=True))])
+        if rough is not None:
+            add("invariant_gradient", rough[0], f"{label}: z is not twice differentiable at q_d, so alpha is undefined: {rough[1]}")
+            continue
         gq = [sign_of(v) for v in s.ground(grad)]
         if any(v is None for v in gq):
             add("invariant_gradient", CheckStatus.UNDECIDED, f"{label}: grad z at q_d depends on free parameters")
@@ -341,6 +376,69 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
         checks.append(_pde5_check(s, gradV.xreplace(pv), points))
     checks.append(kinetic_check(s, points))
     return checks
+
+
+#: Functions that are not differentiable where their argument vanishes.
+_KINKS = (sp.Abs, sp.sign, sp.Heaviside, sp.DiracDelta, sp.Min, sp.Max, sp.floor, sp.ceiling, sp.re, sp.im, sp.arg)
+
+
+def _nonsmooth_at_qd(s: System, items: Sequence[tuple[str, sp.Expr]]) -> tuple[CheckStatus, str] | None:
+    """The first term of ``items`` that is not smooth at q_d, as ``(FAIL, text)``.
+
+    A term is ``abs``, ``sign`` (and the like) of an argument that vanishes at q_d,
+    a non-integer power of a base that vanishes there (``sqrt(q1**2)`` is
+    ``Abs(q1)``), or a ``Piecewise``.  sympy gives ``sign(0) = 0``, so without this
+    a kink at q_d looks like a smooth minimum.  ``(UNDECIDED, text)`` when free
+    parameters keep it open; None when every term is smooth at q_d.
+    """
+    pv = s.param_values
+    subs = {q: v.xreplace(pv) for q, v in zip(s.q, s.qd, strict=True)}
+    qset = set(s.q)
+    undecided: str | None = None
+    for label, raw in items:
+        stack = [raw.xreplace(pv)]
+        while stack:
+            e = stack.pop()
+            if not (e.free_symbols & qset):
+                continue
+            stack.extend(e.args)
+            if isinstance(e, sp.Piecewise):
+                return CheckStatus.FAIL, f"{label} has the piecewise term {_short_expr(e)}"
+            if isinstance(e, _KINKS):
+                arg = e.args[0]
+            elif e.is_Pow and not e.exp.is_integer:
+                arg = e.base
+            else:
+                continue
+            if not (arg.free_symbols & qset):
+                continue
+            at = arg.xreplace(subs)
+            try:
+                zero = sign_of(at) == 0 if not defect(at) else False
+                known = not at.free_symbols
+            except ValueError:
+                continue
+            if zero and known:
+                return CheckStatus.FAIL, f"{label} has the term {_short_expr(e)}, and {_short_expr(arg)} = 0 at q_d"
+            if not known and undecided is None:
+                undecided = f"{label} has the term {_short_expr(e)}, and free parameters leave open whether {_short_expr(arg)} = 0 at q_d"
+    return (CheckStatus.UNDECIDED, undecided) if undecided else None
+
+
+def _sign_own_scale(s: System, row: int, gradV: sp.Matrix) -> int | None:
+    """Sign of row ``row`` of G_perp grad V at q_d, on the scale of its own terms.
+
+    Exact when the value is rational; otherwise zero means ``|value| <= REL_TOL``
+    times the largest term ``|G_perp[row, j] dV/dq_j|``, so that a large force along an
+    actuated direction (which G_perp cancels) does not hide an unmatched one.
+    """
+    assert s.G_perp is not None
+    terms = [s.ground(s.G_perp[row, j] * gradV[j]) for j in range(s.n)]
+    value = s.ground(sum((s.G_perp[row, j] * gradV[j] for j in range(s.n)), sp.S.Zero))
+    if is_exact(value) or any(t.free_symbols for t in terms):
+        return sign_of(value)
+    scale = max([abs(_real(t)) for t in terms] + [1e-300])
+    return sign_of(value, scale)
 
 
 def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStatus, str]:
@@ -357,10 +455,14 @@ def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStat
     bad = _undefined_at_qd(s, _entries("G_perp", s.G_perp))
     if bad is not None:
         return "G_perp", CheckStatus.FAIL, bad if s.G_perp_given else f"computed {bad}"
+    rough = _nonsmooth_at_qd(s, _entries("G_perp", s.G_perp) + _entries("G", s.G))
+    if rough is not None:
+        return "G_perp", rough[0], f"G_perp ({origin}) is not differentiable at q_d, so Jg is undefined: {rough[1]}"
     pv = s.param_values
     prod = (s.G_perp * s.G).xreplace(pv)
     entries = [(i, j) for i in range(prod.shape[0]) for j in range(prod.shape[1])]
     how = ""
+    used = 0
     zero: bool | None
     worst: tuple[int, int] | None = None
     if _sym_zero(prod):
@@ -372,7 +474,8 @@ def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStat
             zero = True if all(d is True for d in decided) else None
         else:
             res = _sampled_residual(s, list(prod), scale, points=points, seed=20240602)
-            if res.used == 0:
+            used = res.used
+            if res.used < points:
                 zero = None
             elif res.worst <= 1e-20:
                 zero = True
@@ -392,7 +495,12 @@ def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStat
     if rank_p != n - m:
         return "G_perp", CheckStatus.FAIL, f"G_perp ({origin}) has rank {rank_p} at q_d, expected {n - m}"
     if zero is None:
-        why = "depends on free parameters and" if _free_params(s, prod) else "could not be evaluated near q_d, so it"
+        why = (
+            "depends on free parameters and"
+            if _free_params(s, prod)
+            else f"could be evaluated at only {used} of {points} points near q_d"
+            " (elsewhere a value is not finite or not real), so it"
+        )
         return "G_perp", CheckStatus.UNDECIDED, f"G_perp ({origin}) G {why} was not shown to be 0"
     return (
         "G_perp",
@@ -434,8 +542,8 @@ def _pde5_check(s: System, gradV: sp.Matrix, points: int) -> Check:
     if _free_params(s, [*residual, scale]):
         return Check("pde_full", CheckStatus.UNDECIDED, "Vdn: the residual of (5) depends on free parameters and is not checked")
     res = _sampled_residual(s, residual, scale, points=points, seed=5)
-    if res.used == 0:
-        return Check("pde_full", CheckStatus.UNDECIDED, "Vdn: the residual of (5) could not be evaluated near q_d")
+    if res.used < points:
+        return Check("pde_full", CheckStatus.UNDECIDED, f"Vdn: the residual of (5) could be evaluated at only {res.used} of {points} points near q_d (elsewhere a value is not finite or not real)")
     if res.worst <= 1e-20:
         return Check("pde_full", CheckStatus.PASS, f"Vdn solves the full PDE (5) (max relative residual {res.worst:.1e} at {res.used} points)")
     return Check("pde_full", CheckStatus.FAIL, f"Vdn does not solve the full PDE (5): relative residual {res.worst:.3g}")
@@ -519,8 +627,8 @@ def kinetic_check(system: System, points: int = 8) -> Check:
             used += 1
             if scale != 0:
                 worst = max(worst, float(max(abs(x) for x in res) / scale))
-    if used == 0:
-        return Check("kinetic_pde", CheckStatus.UNDECIDED, "(4) could not be evaluated near q_d")
+    if used < points:
+        return Check("kinetic_pde", CheckStatus.UNDECIDED, f"(4) could be evaluated at only {used} of {points} points near q_d (elsewhere a value is not finite or not real)")
     if worst <= 1e-20:
         return Check("kinetic_pde", CheckStatus.PASS, f"(4) holds {with_j2} (max relative residual {worst:.1e} at {used} points near q_d)")
     status = CheckStatus.FAIL if s.J2 is not None else CheckStatus.WARN
@@ -551,7 +659,7 @@ def _pde_check(
     ``simplify`` within a budget when free parameters remain in the residual."""
     pv = s.param_values
     grounded = [r.xreplace(pv) for r in residual]
-    if all(sp.expand(r) == 0 for r in grounded):
+    if all(_expand_zero(r) is True for r in grounded):
         return Check("pde", CheckStatus.PASS, f"{label} solves (6) identically (symbolic)")
     # Numeric: scale-free residual |G_perp Md M^-1 grad z| / (|left| |grad z|) near q_d.
     scale = _norm(left.xreplace(pv)) * _norm(grad.xreplace(pv))
@@ -561,8 +669,8 @@ def _pde_check(
             return Check("pde", CheckStatus.PASS, f"{label} solves (6) identically (symbolic)")
         return Check("pde", CheckStatus.UNDECIDED, f"{label}: residual of (6) not simplified to 0 with free parameters")
     res = _sampled_residual(s, grounded, scale, points=points, seed=20240601)
-    if res.used == 0:
-        return Check("pde", CheckStatus.UNDECIDED, f"{label}: the residual of (6) could not be evaluated near q_d")
+    if res.used < points:
+        return Check("pde", CheckStatus.UNDECIDED, f"{label}: the residual of (6) could be evaluated at only {res.used} of {points} points near q_d (elsewhere a value is not finite or not real)")
     if res.worst <= 1e-20:
         how = f"numerically (max relative residual {res.worst:.1e} at {res.used} seeded points within 0.3 of q_d, 30 digits)"
         return Check("pde", CheckStatus.PASS, f"{label} solves (6) {how}")
