@@ -21,7 +21,15 @@ from enum import StrEnum
 
 import sympy as sp
 
-from .exact import defect, eigenvalues_at, fmt_num, is_exact, positive_definite, sign_of, time_budget
+from .exact import (
+    defect,
+    eigenvalues_at,
+    fmt_num,
+    is_exact,
+    positive_definite,
+    sign_of,
+    time_budget,
+)
 from .model import (
     System,
     _entries,

@@ -196,6 +196,11 @@ class _Builder:
             elif undefined is not None:
                 undefined.append(exc)
             return None
+        # Not at q_d: a value that is not real there is a failed model check, not an error.
+        bad = _complex_constant(e) if undefined is None and not at_qd and e.free_symbols else None
+        if bad is not None:
+            self.err(s.pos, f"{what}: the constant {bad} is not real (with the parameter values)")
+            return None
         if at_qd and not e.free_symbols:
             size = _magnitude(e)
             if size is not None and not size <= MAX_MAGNITUDE:
@@ -424,6 +429,35 @@ def _parse_within(s: Scalar, names: Mapping[str, sp.Expr]) -> sp.Expr:
 MAX_GAIN = 1e12
 #: Largest magnitude of a value at q_d (entries of the matrices, V, z, gains).
 MAX_MAGNITUDE = 1e100
+
+
+_MAY_LEAVE_REALS = (sp.log, sp.asin, sp.acos, sp.acosh, sp.atanh)
+
+
+def _complex_constant(e: sp.Expr) -> str | None:
+    """A constant subexpression of ``e`` that is not real (the language has no complex
+    numbers, so one is a mistake in the file, such as ``sqrt(a**2 - 9/16)`` for a tiny
+    ``a``), shortened for a message; None when there is none."""
+    stack = [e]
+    while stack:
+        x = stack.pop()
+        if x.free_symbols:
+            if x.is_Mul:  # the constant factor as one number: I*sqrt(7)/4, not I
+                const = [a for a in x.args if not a.free_symbols]
+                stack.extend(a for a in x.args if a.free_symbols)
+                if const:
+                    stack.append(sp.Mul(*const))
+            else:
+                stack.extend(x.args)
+            continue
+        suspect = x.has(sp.I) or any(
+            (a.is_Pow and not a.exp.is_integer) or isinstance(a, _MAY_LEAVE_REALS)
+            for a in sp.preorder_traversal(x)
+        )
+        if suspect and defect(x) == "not real":
+            text = str(x)
+            return text if len(text) <= 40 else f"{text[:37]}... = {fmt_num(x, 4)}"
+    return None
 
 
 def _magnitude(e: sp.Expr) -> float | None:
