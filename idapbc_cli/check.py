@@ -36,7 +36,7 @@ from .classify import (
     per_gain_infimum,
 )
 from .condition import ConditionMatrices, condition_matrices
-from .errors import IdapbcError, UsageError
+from .errors import IdapbcError, Position, UsageError
 from .exact import REL_TOL, fmt_num, is_exact, positive_definite, sign_of, to_numpy, within
 from .model import System, build_system
 from .spec import Claim, load_spec
@@ -285,9 +285,15 @@ def _given_gains(system: System, cli: Mapping[str, str]) -> dict[str, sp.Expr] |
     if not gains:
         return None
     grounded = {k: v.xreplace(system.param_values) for k, v in gains.items()}
+    from .model import MAX_GAIN
+
     for k, val in grounded.items():
+        if k not in cli:
+            continue  # the file's gains are checked, and located, when the file is read
         if not val.free_symbols and sign_of(val) != 1:
-            raise UsageError(f"gain {k} = {val}: the gains k_i of V_dh (7) must be positive")
+            raise UsageError(f"--gain {k}={cli[k]}: the gains k_i of V_dh (7) must be positive")
+        if not val.free_symbols and not abs(val) <= MAX_GAIN:
+            raise UsageError(f"--gain {k}={cli[k]}: out of range (the limit is {MAX_GAIN:.0e})")
     missing = [g for g in system.gain_names if g not in gains]
     if missing:
         raise UsageError(
@@ -653,9 +659,27 @@ def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
 def _linearize(system: System, cm: ConditionMatrices, gains: Mapping[str, float]) -> Linearization:
     from .closed_loop import assess, linearize
 
+    from .closed_loop import ClosedLoopError
+
     Kv = _kv(system)
-    A = linearize(to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), _H(cm, gains), Kv)
-    return assess(A, gains, Kv)
+    try:
+        A = linearize(to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), _H(cm, gains), Kv)
+        return assess(A, gains, Kv)
+    except ClosedLoopError as exc:  # caused by the file: point at the key it comes from
+        raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
+
+
+def _key_position(system: System, matrix: str) -> Position:
+    """Where the file defines ``matrix`` (its key; the top of the file when absent)."""
+    keys = {
+        "M": ["M"], "Md": ["Md", "Md_inv"], "G": ["G"], "G_perp": ["G_perp", "G"],
+        "G_perp G_perp^T": ["G_perp", "G"], "Kv": ["Kv"], "Jg": ["V", "G_perp", "G"],
+        "H": ["invariants", "gains"],
+    }  # fmt: skip
+    for key in keys.get(matrix.split(" ")[0] if matrix not in keys else matrix, []):
+        if key in system.spec.key_pos:
+            return system.spec.key_pos[key]
+    return Position(system.spec.path, 1, 1)
 
 
 def _scan(

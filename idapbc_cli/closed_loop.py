@@ -57,7 +57,15 @@ FLOAT_AMBIGUOUS_RTOL = math.sqrt(np.finfo(float).eps)
 
 
 class ClosedLoopError(IdapbcError):
-    """The closed loop cannot be formed at ``q_d`` (singular matrix, non-finite entry)."""
+    """The closed loop cannot be formed at ``q_d`` (singular matrix, non-finite entry).
+
+    ``matrix`` names the matrix at fault (``"M"``, ``"Md"``, ``"G_perp"``, ``"Jg"``, ...), so
+    that a caller holding the system file can point at the key it comes from.
+    """
+
+    def __init__(self, message: str, position: object = None, matrix: str = "") -> None:
+        super().__init__(message, position)  # type: ignore[arg-type]
+        self.matrix = matrix
 
 
 class Stability(Enum):
@@ -235,7 +243,9 @@ def _matrix(name: str, a: ArrayLike, rows: int | None, cols: int | None) -> Floa
     if (rows is not None and arr.shape[0] != rows) or (cols is not None and arr.shape[1] != cols):
         raise ValueError(f"{name} has shape {arr.shape}, expected ({rows}, {cols})")
     if not np.all(np.isfinite(arr)):
-        raise ClosedLoopError(f"{name} has a non-finite entry at q_d")
+        raise ClosedLoopError(
+            f"{name} has an entry at q_d that is not a finite double-precision number", matrix=name
+        )
     return arr
 
 
@@ -246,10 +256,14 @@ def _solve(name: str, a: FloatArray, b: FloatArray) -> FloatArray:
     try:
         x = np.linalg.solve(a, b)
     except np.linalg.LinAlgError as exc:
-        raise ClosedLoopError(f"{name} is singular at q_d") from exc
+        raise ClosedLoopError(f"{name} is singular at q_d", matrix=name) from exc
     cond = np.linalg.cond(a)
     if not np.isfinite(cond) or cond * np.finfo(float).eps >= 1.0:
-        raise ClosedLoopError(f"{name} is singular at q_d (condition number {cond:.3g})")
+        raise ClosedLoopError(
+            f"{name} at q_d has condition number {cond:.3g}, beyond what the double-precision"
+            " linearization resolves; rescale the coordinates or the parameters",
+            matrix=name,
+        )
     return np.asarray(x, dtype=float)
 
 
