@@ -657,9 +657,7 @@ def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
 
 
 def _linearize(system: System, cm: ConditionMatrices, gains: Mapping[str, float]) -> Linearization:
-    from .closed_loop import assess, linearize
-
-    from .closed_loop import ClosedLoopError
+    from .closed_loop import ClosedLoopError, assess, linearize
 
     Kv = _kv(system)
     try:

@@ -364,7 +364,12 @@ def simulate(
         p0v.update(_assignments(p0, names, "--p0"))
         Kv = None if kv is None else kv * np.eye(system.m)
         field = compile_field(system, gains, Kv)
-        handle = csv_path.open("w", newline="") if csv_path is not None else None
+        if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
+            raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
+        try:
+            handle = csv_path.open("w", newline="") if csv_path is not None else None
+        except OSError as exc:
+            raise UsageError(f"--csv {csv_path}: cannot write: {exc.strerror}") from None
         try:
             from rich.progress import Progress
 

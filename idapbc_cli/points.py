@@ -22,8 +22,9 @@ import numpy as np
 from .errors import Position, UsageError
 
 FloatArray = np.ndarray
-#: Largest sweep accepted (indices must fit numpy's int64 comfortably).
-MAX_POINTS = 10**12
+#: Largest sweep accepted: about ten minutes of CSV output on a small machine.  Checked
+#: before anything is allocated (a grid's values, an index array).
+MAX_POINTS = 10**8
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 GRID_SYNTAX = "expected NAME=START:STOP:NUM or NAME=START:STOP:NUM:log"
 
@@ -92,6 +93,8 @@ def parse_grid(text: str) -> Grid:
         num = 0
     if num < 1:
         raise UsageError(f"--grid {text!r}: NUM must be an integer >= 1, got {parts[2].strip()!r}")
+    if num > MAX_POINTS:
+        raise UsageError(f"--grid {text!r}: NUM = {num} points; at most {MAX_POINTS:.0e} are accepted")
     log = False
     if len(parts) == 4:
         if parts[3].strip() != "log":
@@ -139,7 +142,10 @@ class GridPoints:
         self.names = tuple(g.name for g in grids)
         self.total = math.prod(g.num for g in grids)
         if self.total > MAX_POINTS:
-            raise UsageError(f"the grid has {self.total} points; at most {MAX_POINTS} are accepted")
+            shown = " ".join(f"--grid {g.name}=...:{g.num}" for g in grids)
+            raise UsageError(
+                f"{shown}: the product has {self.total:.3g} points; at most {MAX_POINTS:.0e} are accepted"
+            )
         self._values = [g.values() for g in grids]
         self._shape = tuple(g.num for g in grids)
 
@@ -221,7 +227,7 @@ class CsvPoints:
         if total == 0:
             raise UsageError("--points: the file has a header but no points", self._pos(1))
         if total > MAX_POINTS:
-            raise UsageError(f"--points: {total} points; at most {MAX_POINTS} are accepted", self._pos(1))
+            raise UsageError(f"--points: {total} points; at most {MAX_POINTS:.0e} are accepted", self._pos(1))
         return names, total
 
     def _parse_row(self, line: int, row: list[str], names: tuple[str, ...]) -> list[float]:

@@ -349,12 +349,28 @@ def atomic_output(path: Path | None, stdout: IO[str] | None = None) -> Iterator[
     The text goes to a temporary file in the same directory, renamed over
     ``path`` with :func:`os.replace` at the end; on any exception (also
     KeyboardInterrupt) the temporary file is removed and ``path`` is left as it
-    was.  With ``path`` None the stream is ``stdout``.
+    was.  With ``path`` None the stream is ``stdout``.  A ``path`` that exists
+    but is not a regular file (``/dev/null``, a FIFO, also through a symlink)
+    is written into directly; a symlink to a regular file has its target
+    replaced, so the link stays.
     """
     if path is None:
         import sys
 
         yield stdout if stdout is not None else sys.stdout
+        return
+    if path.is_symlink():
+        path = path.resolve()  # replace the target, not the link
+    if path.exists() and not path.is_file():
+        # /dev/null, a FIFO, a terminal: write into it (renaming over it would replace
+        # the device node itself, which as root destroys it).
+        if path.is_dir():
+            raise UsageError(f"-o {path}: is a directory")
+        try:
+            with path.open("w", encoding="utf-8", newline="") as fh:
+                yield fh
+        except OSError as exc:
+            raise UsageError(f"-o {path}: cannot write: {exc.strerror}") from None
         return
     directory = path.parent if str(path.parent) else Path(".")
     try:
