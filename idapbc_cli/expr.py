@@ -358,9 +358,9 @@ class _Builder:
             )
         for number in result.atoms(sympy.Number, type(sympy.zoo)):
             if number.is_infinite or number is sympy.nan:
-                exc = self.fail("{} is undefined", node)
-                exc.undefined = True
-                raise exc
+                undefined = self.fail("{} is undefined", node)
+                undefined.undefined = True
+                raise undefined
             if (number.is_Rational and _bits(number) > MAX_NUMBER_BITS) or (
                 number.is_Float and not number.is_zero and not _TINY < abs(number) < _HUGE
             ):
