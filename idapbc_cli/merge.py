@@ -2,7 +2,10 @@
 
 This module owns the merge: csv shards are streamed and joined k-way in point
 index order, json shards are loaded; headers or metadata must agree, and a
-point given twice or missing is an error.
+point given twice or missing is an error.  Each shard carries its sweep's identity
+(:func:`~idapbc_cli.writers.sweep_identity`: the system file's sha256, the point
+source, ``I/N``, the total and its own number of rows), so shards of different
+sweeps, a missing shard and a truncated shard are refused.
 """
 
 from __future__ import annotations
@@ -16,7 +19,18 @@ from pathlib import Path
 from typing import IO, Any
 
 from .errors import UsageError
-from .writers import SCHEMA, SHOWN_FAILURES, Format, JsonWriter, Require, Summary, atomic_output
+from .writers import (
+    IDENTITY_FIELDS,
+    SCHEMA,
+    SHOWN_FAILURES,
+    Format,
+    JsonWriter,
+    Require,
+    Summary,
+    atomic_output,
+    identity_line,
+    parse_identity_line,
+)
 
 # ---------------------------------------------------------------------------
 # Merge
@@ -50,6 +64,8 @@ def _detect(path: Path) -> Format:
         raise UsageError(f"merge: {path} is not a text file") from None
     if head.startswith("{"):
         return Format.JSON
+    if head.startswith(f"# {SCHEMA} "):
+        return Format.CSV
     if head.startswith("#") or head.startswith("|"):
         raise UsageError(f"merge: {path} is markdown; merge joins csv or json sweep outputs")
     return Format.CSV
@@ -84,6 +100,44 @@ def merge(
     return _merge_csv(paths, output, require, stdout)
 
 
+def _check_identities(paths: Sequence[Path], ids: Sequence[Mapping[str, str]]) -> dict[str, str]:
+    """Check that the shards are one whole sweep; return the identity of the merged output."""
+    first = ids[0]
+    for p, d in zip(paths[1:], ids[1:], strict=True):
+        for key, what in (("system", "system file"), ("source", "grid, point file or options"), ("total", "total")):
+            if d[key] != first[key]:
+                raise UsageError(
+                    f"merge: {p} is a shard of another sweep than {paths[0]} (another {what})"
+                )
+    shards: dict[int, Path] = {}
+    count = None
+    for p, d in zip(paths, ids, strict=True):
+        try:
+            i, n = (int(x) for x in d["shard"].split("/"))
+            int(d["total"]), int(d["rows"])
+        except ValueError:
+            raise UsageError(f"merge: {p}: the sweep identity is malformed") from None
+        if count is not None and n != count:
+            raise UsageError(f"merge: {p} is shard {i}/{n}, but {paths[0]} is of {count} shards")
+        count = n
+        if i in shards:
+            raise UsageError(f"merge: {p} and {shards[i]} are both shard {i}/{n}")
+        shards[i] = p
+    assert count is not None
+    missing = [f"{i}/{count}" for i in range(count) if i not in shards]
+    if missing:
+        raise UsageError(f"merge: the sweep has {count} shards; missing: {', '.join(missing)}")
+    return {**first, "shard": "0/1", "rows": first["total"]}
+
+
+def _check_rows(path: Path, identity: Mapping[str, str], rows: int) -> None:
+    if rows != int(identity["rows"]):
+        raise UsageError(
+            f"merge: {path} is truncated: {rows} of its {identity['rows']} rows"
+            f" (shard {identity['shard']})"
+        )
+
+
 def _check_sequence(prev: int, ix: int, where: str) -> None:
     if ix == prev:
         raise UsageError(f"merge: point {ix} appears twice ({where})")
@@ -97,9 +151,16 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
     try:
         readers = []
         header: list[str] | None = None
+        ids: list[dict[str, str]] = []
         for p in paths:
             fh = p.open(newline="", encoding="utf-8")
             handles.append(fh)
+            ident = parse_identity_line(fh.readline())
+            if ident is None:
+                raise UsageError(
+                    f"merge: {p} does not begin with the '# {SCHEMA} ...' identity line of a sweep shard"
+                )
+            ids.append(ident)
             rd = csv.reader(fh)
             h = next(rd, None)
             if h is None or not h or h[0] != "index":
@@ -108,14 +169,16 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
                 header = h
             elif h != header:
                 raise UsageError(f"merge: {p} has other columns than {paths[0]}")
-            readers.append(_keyed(rd, p))
+            readers.append(_keyed(rd, p, ident, fh))
         assert header is not None
+        merged = _check_identities(paths, ids)
         col = {nm: k for k, nm in enumerate(header)}
         fails: list[str] = []
         count = 0
         rows = 0
         prev = -1
         with atomic_output(output, stdout) as out:
+            out.write(identity_line(merged) + "\n")
             w = csv.writer(out, lineterminator="\n")
             w.writerow(header)
             for ix, where, row in heapq.merge(*readers, key=lambda t: t[0]):
@@ -127,6 +190,8 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
                     count += 1
                     if len(fails) < SHOWN_FAILURES:
                         fails.append(_row_text(row, header, col))
+            if rows != int(merged["total"]):
+                raise UsageError(f"merge: {rows} rows joined, but the sweep has {merged['total']} points")
         return MergeOutcome(len(paths), rows, Format.CSV, None, tuple(fails), count)
     except csv.Error as exc:
         raise UsageError(f"merge: not a CSV file ({exc})") from None
@@ -137,9 +202,16 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
             fh.close()
 
 
-def _keyed(rd: Any, path: Path) -> Iterator[tuple[int, str, list[str]]]:
+def _keyed(rd: Any, path: Path, identity: Mapping[str, str], fh: IO[str]) -> Iterator[tuple[int, str, list[str]]]:
     prev = -1
+    width: int | None = None
+    rows = 0
     for row in rd:
+        if width is None:
+            width = len(row)
+        if len(row) != width:
+            raise UsageError(f"merge: {path}:{rd.line_num}: the row has {len(row)} cells, not {width} (is the file truncated?)")
+        rows += 1
         try:
             ix = int(row[0])
         except (ValueError, IndexError):
@@ -148,6 +220,7 @@ def _keyed(rd: Any, path: Path) -> Iterator[tuple[int, str, list[str]]]:
             raise UsageError(f"merge: {path}:{rd.line_num}: rows are not in index order")
         prev = ix
         yield ix, f"{path}:{rd.line_num}", row
+    _check_rows(path, identity, rows)
 
 
 def _row_short(row: Sequence[str], col: Mapping[str, int], require: Require) -> bool:
@@ -172,11 +245,17 @@ def _merge_json(paths: Sequence[Path], output: Path | None, require: Require | N
             raise UsageError(f"merge: cannot read {p} as JSON ({exc})") from None
         if not isinstance(d, dict) or d.get("schema") != SCHEMA or not isinstance(d.get("rows"), list):
             raise UsageError(f"merge: {p} is not an {SCHEMA} document")
+        ident = d.get("sweep")
+        if not isinstance(ident, dict) or set(ident) != set(IDENTITY_FIELDS):
+            raise UsageError(f"merge: {p} has no sweep identity ('sweep' key) of a sweep shard")
+        _check_rows(p, ident, len(d["rows"]))
         docs.append(d)
-    meta = {k: v for k, v in docs[0].items() if k not in ("rows", "summary")}
+    merged = _check_identities(paths, [d["sweep"] for d in docs])
+    meta = {k: v for k, v in docs[0].items() if k not in ("rows", "summary", "sweep")}
     for p, d in zip(paths[1:], docs[1:], strict=True):
-        if {k: v for k, v in d.items() if k not in ("rows", "summary")} != meta:
+        if {k: v for k, v in d.items() if k not in ("rows", "summary", "sweep")} != meta:
             raise UsageError(f"merge: {p} is a shard of another sweep than {paths[0]}")
+    meta["sweep"] = merged
     rows = sorted((r for d in docs for r in d["rows"]), key=lambda r: r["index"])
     prev = -1
     summary = Summary()
@@ -195,6 +274,8 @@ def _merge_json(paths: Sequence[Path], output: Path | None, require: Require | N
                 if len(fails) < SHOWN_FAILURES:
                     cells = ["" if r.get(h) is None else str(r.get(h)) for h in header]
                     fails.append(_row_text(cells, header, col))
+    if len(rows) != int(merged["total"]):
+        raise UsageError(f"merge: {len(rows)} rows joined, but the sweep has {merged['total']} points")
     with atomic_output(output, stdout) as out:
         w = JsonWriter(out, header)
         w.begin(meta)

@@ -96,6 +96,7 @@ from .writers import (
     _shortfalls,
     atomic_output,
     summary_line,
+    sweep_identity,
 )
 
 __all__ = [
@@ -1173,6 +1174,11 @@ def _meta(req: SweepRequest, model: SweepModel, source: PointSource) -> dict[str
         "tolerance": REL_TOL,
         "checks": [p.as_dict() for p in model.plans],
         "columns": column_names(model),
+        "sweep": sweep_identity(
+            req.path, source.source_dict(), req.points, {"set": dict(req.set_), "gains": dict(req.gains),
+            "linearize": req.linearize, "spot": req.spot}, req.shard, source.total,
+            _shard_count(source.total, req.shard),
+        ),  # fmt: skip
     }
 
 

@@ -10,6 +10,7 @@ appear only when the output is complete.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 import re
@@ -139,6 +140,66 @@ def _slice(col: Column, s: int) -> Column:
     return Column(col.name, col.kind, col.values[s : s + _WRITE_SLICE], col.cats)
 
 
+# ---------------------------------------------------------------------------
+# The identity of a sweep (what merge checks)
+# ---------------------------------------------------------------------------
+
+#: Fields of the identity line, in order: ``# idapbc.sweep/1 system=... source=... shard=I/N
+#: total=T rows=R``.
+IDENTITY_FIELDS = ("system", "source", "shard", "total", "rows")
+
+
+def sweep_identity(
+    system_file: Path, source: Mapping[str, Any], source_file: Path | None,
+    options: Mapping[str, Any], shard: tuple[int, int], total: int, rows: int,
+) -> dict[str, str]:
+    """The identity every shard of one sweep carries (and merge checks).
+
+    ``system`` is the sha256 of the system file's bytes; ``source`` the sha256 of the
+    grid (or of the point file's bytes) together with the options that change the
+    rows (``--set``, ``--gain``, ``--linearize``, ``--spot-checks``); ``shard`` is
+    ``I/N``, ``total`` the number of points of the whole sweep and ``rows`` the
+    number of rows in this shard.
+    """
+    h = hashlib.sha256(json.dumps({"source": source, "options": options}, sort_keys=True).encode())
+    if source_file is not None:
+        h.update(_file_digest(source_file).encode())
+    return {
+        "system": _file_digest(system_file),
+        "source": h.hexdigest(),
+        "shard": f"{shard[0]}/{shard[1]}",
+        "total": str(total),
+        "rows": str(rows),
+    }
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    try:
+        with path.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 16), b""):
+                h.update(block)
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read: {exc.strerror}") from None
+    return h.hexdigest()
+
+
+def identity_line(identity: Mapping[str, str]) -> str:
+    """The CSV comment line ``# idapbc.sweep/1 system=... rows=R`` (no newline)."""
+    return f"# {SCHEMA} " + " ".join(f"{k}={identity[k]}" for k in IDENTITY_FIELDS)
+
+
+def parse_identity_line(line: str) -> dict[str, str] | None:
+    """The identity of :func:`identity_line`, or None when ``line`` is not one."""
+    parts = line.rstrip("\r\n").split(" ")
+    if parts[:2] != ["#", SCHEMA]:
+        return None
+    fields = dict(p.partition("=")[::2] for p in parts[2:])
+    if set(fields) != set(IDENTITY_FIELDS):
+        return None
+    return fields
+
+
 class _Writer:
     """Streams a sweep: ``begin`` once, ``rows`` per chunk, ``end`` once."""
 
@@ -157,9 +218,12 @@ class _Writer:
 
 
 class CsvWriter(_Writer):
-    """A header line, then one line per point (``\\n`` line ends)."""
+    """The identity line (a ``#`` comment), a header line, then one line per point
+    (``\\n`` line ends)."""
 
     def begin(self, meta: Mapping[str, Any]) -> None:
+        if "sweep" in meta:
+            self.out.write(identity_line(meta["sweep"]) + "\n")
         self._w = csv.writer(self.out, lineterminator="\n")
         self._w.writerow(self.columns)
         self._plain = True  # no cell can need quoting: join rows directly (as csv.writer would)

@@ -390,14 +390,14 @@ def test_shards_merge_to_one_run_csv(tmp_path: Path) -> None:
     one = _sweep(tmp_path, "one.csv", "--linearize")
     parts = [_sweep(tmp_path, f"s{i}.csv", "--linearize", "--shard", f"{i}/3") for i in range(3)]
     with parts[1].open() as fh:
-        idx = [int(r["index"]) for r in csv.DictReader(fh)]
+        idx = [int(r["index"]) for r in csv.DictReader(ln for ln in fh if not ln.startswith("#"))]
     assert idx == [1, 4, 7, 10]  # index % 3 == 1, global indices
     r = run("merge", str(parts[2]), str(parts[0]), str(parts[1]), "-o", str(tmp_path / "all.csv"))
     assert r.exit_code == 0, r.stderr
     assert (tmp_path / "all.csv").read_bytes() == one.read_bytes()
     # a missing shard is reported, not silently merged
     r = run("merge", str(parts[0]), str(parts[1]))
-    assert r.exit_code == 2 and "points 2 are missing" in r.stderr
+    assert r.exit_code == 2 and "the sweep has 3 shards; missing: 2/3" in r.stderr
     r = run("merge", str(parts[0]), str(parts[0]))
     assert r.exit_code == 2 and "appears twice" in r.stderr
 
@@ -422,11 +422,14 @@ def test_chunking_and_points_file_do_not_change_rows(tmp_path: Path) -> None:
     assert small.read_bytes() == whole.read_bytes()
     pts = tmp_path / "pts.csv"
     with whole.open() as fh:
-        rows = list(csv.DictReader(fh))
+        rows = list(csv.DictReader(ln for ln in fh if not ln.startswith("#")))
     pts.write_text("k,X0\n" + "".join(f"{r['k']},{r['X0']}\n" for r in rows))
     r = run("sweep", str(PENDUBOT), "--points", str(pts), "--spot-checks", "1", "-o", str(tmp_path / "p.csv"))
     assert r.exit_code == 0, r.stderr
-    assert (tmp_path / "p.csv").read_bytes() == whole.read_bytes()
+    # the same rows; only the identity line differs (another point source)
+    p_head, p_rows = (tmp_path / "p.csv").read_text().split("\n", 1)
+    w_head, w_rows = whole.read_text().split("\n", 1)
+    assert p_rows == w_rows and p_head != w_head
 
 
 def test_markdown_output(tmp_path: Path) -> None:
@@ -449,7 +452,7 @@ def test_require_exit_codes_and_failing_points_on_stderr() -> None:
     assert len(shown) == 20
     assert "--require pass: 25 point(s) fall short; the first 20:" in r.stderr
     assert shown[0] == "  point 0 (k = 100): fail (gains-violate; feasible)"
-    assert r.stdout.startswith("index,k,verdict")  # the rows still go to stdout
+    assert r.stdout.splitlines()[1].startswith("index,k,verdict")  # the rows still go to stdout
     # the same points are all feasible (a gain exists): --require feasible passes
     r = run("sweep", str(PENDUBOT), "--grid", "k=100:2000:25", "--require", "feasible")
     assert r.exit_code == 0 and "fall short" not in r.stderr
