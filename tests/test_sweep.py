@@ -399,7 +399,7 @@ def test_shards_merge_to_one_run_csv(tmp_path: Path) -> None:
     r = run("merge", str(parts[0]), str(parts[1]))
     assert r.exit_code == 2 and "the sweep has 3 shards; missing: 2/3" in r.stderr
     r = run("merge", str(parts[0]), str(parts[0]))
-    assert r.exit_code == 2 and "appears twice" in r.stderr
+    assert r.exit_code == 2 and "are both shard 0/3" in r.stderr
 
 
 def test_shards_merge_to_one_run_json(tmp_path: Path) -> None:
