@@ -85,7 +85,8 @@ def mutate(text: str, rng: random.Random) -> str:
             names = sorted({m.group() for m in tokens if not m.group()[0].isdigit()})
             if len(names) >= 2:
                 a, b = rng.sample(names, 2)
-                text = re.sub(rf"\b({re.escape(a)}|{re.escape(b)})\b", lambda m: b if m.group() == a else a, text)
+                swap = {a: b, b: a}
+                text = re.sub(rf"\b({re.escape(a)}|{re.escape(b)})\b", lambda m, sw=swap: sw[m.group()], text)
         elif kind == 4:  # structural YAML change
             i = rng.randrange(len(lines))
             lines[i] = rng.choice(_STRUCTURAL)(lines[i])
