@@ -118,7 +118,7 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None) ->
     invariant_gradient, pde_full (with Vdn) and kinetic_pde.
     """
     from .check import load_system, parse_gain_args
-    from .checks import CheckStatus, run_checks
+    from .checks import Check, CheckStatus, run_checks
     from .render import to_json, validate_dict, validate_text
 
     with _guard():
@@ -132,7 +132,9 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None) ->
             docs.append({"schema": "idapbc.validate/1", "file": str(f), "errors": [p.as_dict() for p in res.problems]})
             codes.append(2)
             continue
-        checks = run_checks(res)
+        checks = within_check_budget(lambda res=res: run_checks(res), res)  # type: ignore[misc]
+        if not isinstance(checks, list):  # out of time: one undecided entry says so
+            checks = [Check("budget", CheckStatus.UNDECIDED, checks.reason)]
         code = 1 if any(c.status is CheckStatus.FAIL for c in checks) else (3 if any(c.status is CheckStatus.UNDECIDED for c in checks) else 0)
         codes.append(code)
         if json_out:
@@ -199,7 +201,8 @@ def check(
     codes: list[int] = []
     for f in files:
         def one(f: Path = f) -> object:
-            return check_system(load_system(f, opts.set), opts)
+            system = load_system(f, opts.set)
+            return within_check_budget(lambda: check_system(system, opts), system)
 
         res = _attempt(one)
         if isinstance(res, IdapbcError):
@@ -222,6 +225,28 @@ def check(
     elif len(files) > 1:
         _out(summary_table(results, color=_color()))  # type: ignore[arg-type]
     raise typer.Exit(worst(codes))
+
+
+#: Seconds the analysis of one file may take; past it the answer is inconclusive (exit 3).
+#: The limits on the file keep ordinary designs far below it; this is the guard for the
+#: symbolic steps that have no budget of their own (inverses, adjugates of large M).
+CHECK_BUDGET = 60.0
+
+
+def within_check_budget(run: Callable[[], T], system: object) -> T:
+    """``run()`` under :data:`CHECK_BUDGET`; when it runs out, an inconclusive result."""
+    from .check import Verdict, _fail_early
+    from .exact import time_budget
+
+    try:
+        with time_budget(CHECK_BUDGET):
+            return run()
+    except TimeoutError:
+        reason = (
+            f"the analysis did not finish within {CHECK_BUDGET:g} s (the symbolic steps are too"
+            " large for this file), so nothing is decided"
+        )
+        return _fail_early(system, [], reason, Verdict.INCONCLUSIVE)  # type: ignore[arg-type,return-value]
 
 
 def _latex(res: object) -> str:

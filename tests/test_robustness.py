@@ -375,3 +375,20 @@ def test_merge_refuses_other_sweeps_missing_and_truncated_shards(tmp_path: Path,
         half = write(tmp_path, text[: len(text) - 20], f"h1{ext}")  # cut inside the last row
         r = runner.invoke(app, ["merge", str(s0), str(half)])
         assert r.exit_code == 2 and "truncated" in r.stderr, r.stderr
+
+
+def test_a_check_that_runs_out_of_time_is_inconclusive(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import time
+
+    def slow(*args: object, **kw: object) -> object:
+        time.sleep(30)  # stands for a symbolic step without a budget of its own
+        raise AssertionError("not interrupted")
+
+    monkeypatch.setattr("idapbc_cli.cli.CHECK_BUDGET", 0.5)
+    monkeypatch.setattr("idapbc_cli.check.check_system", slow)
+    r = runner.invoke(app, ["check", str(write(tmp_path, BASE))])
+    assert r.exit_code == 3, r.output
+    assert "the analysis did not finish within 0.5 s" in " ".join(r.stdout.split())
+    monkeypatch.setattr("idapbc_cli.checks.run_checks", slow)
+    r = runner.invoke(app, ["validate", str(write(tmp_path, BASE))])
+    assert r.exit_code == 3 and "budget" in r.stdout, r.output
