@@ -695,7 +695,12 @@ def _scan(
         b = bounds.get(g)
         base = b.lower if b is not None and b.lower else 1.0
         lo, hi = base / 100, base * 1e4
-    return scan_hurwitz(lambda k: linearize(M, Md, G, Gp, Jg, k * a, Kv), lo, hi, gain=g, Kv=Kv)
+    from .closed_loop import ClosedLoopError
+
+    try:
+        return scan_hurwitz(lambda k: linearize(M, Md, G, Gp, Jg, k * a, Kv), lo, hi, gain=g, Kv=Kv)
+    except ClosedLoopError as exc:  # caused by the file: point at the key it comes from
+        raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
 
 
 def _solve_lmi(alphas: list[sp.Matrix], beta: sp.Matrix, opts: CheckOptions) -> LmiResult:

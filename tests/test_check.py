@@ -276,7 +276,7 @@ def test_classical_route_with_vdn() -> None:
 def test_nonpositive_given_gain_is_refused() -> None:
     result = runner.invoke(app, ["check", str(SYSTEMS / "pendubot.yaml"), "--gain", "k=-3"])
     assert result.exit_code == 2
-    assert "gain k = -3: the gains k_i of V_dh (7) must be positive" in result.stderr
+    assert "--gain k=-3: the gains k_i of V_dh (7) must be positive" in result.stderr  # names the option
 
 
 def test_given_gains_decide_when_the_solver_fails(monkeypatch: pytest.MonkeyPatch) -> None:
