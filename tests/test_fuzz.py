@@ -26,7 +26,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BASES = sorted((ROOT / "systems").glob("*.yaml")) + [ROOT / "tests" / "data" / "coupled_stable.yaml"]
-CASES = 40  #: cases in the test suite (about a minute on the 2-core development machine)
+CASES = 120  #: cases in the test suite (well under a minute on the 2-core development machine)
 HANG_GUARD = 120.0  #: seconds one file may take before the case counts as a hang
 MEMORY_CAP = 3 << 30  #: bytes of address space for the worker (a blow-up fails, not the machine)
 LOCATED = re.compile(r"^\S.*:\d+:\d+: \S")
@@ -145,13 +145,21 @@ class Worker:
     def run(self, path: str) -> dict[str, object] | None:
         """The answer for ``path``, or None when it did not come within :data:`HANG_GUARD`."""
         assert self.proc.stdin is not None and self.proc.stdout is not None
-        self.proc.stdin.write(json.dumps(path) + "\n")
-        self.proc.stdin.flush()
+        died = {"code": 4, "stderr": "", "why": "the worker died (memory cap or crash)"}
+        try:
+            self.proc.stdin.write(json.dumps(path) + "\n")
+            self.proc.stdin.flush()
+        except OSError:
+            return died
         ready, _, _ = select.select([self.proc.stdout], [], [], HANG_GUARD)
         if not ready:
             return None
         line = self.proc.stdout.readline()
-        return json.loads(line) if line else {"code": 4, "stderr": "", "why": "the worker died"}
+        return json.loads(line) if line else died
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
 
     def close(self) -> None:
         self.proc.kill()
@@ -192,7 +200,7 @@ def campaign(count: int, seed: int, keep: Path | None = None) -> tuple[dict[int,
                     failures.append((base, text, found))
                     if keep is not None:
                         (keep / f"case{seed}_{i}.yaml").write_text(text)
-                if answer is None:  # a hung worker cannot take the next case
+                if answer is None or not worker.alive:  # a hung or dead worker takes no more cases
                     worker.close()
                     worker = Worker()
     finally:
