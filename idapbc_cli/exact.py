@@ -175,7 +175,9 @@ def _raise_timeout(signum: int, frame: object) -> None:
 
 
 def _arm(seconds: float) -> None:
-    signal.setitimer(signal.ITIMER_REAL, max(seconds, 1e-4))
+    # It fires again every second until disarmed, so a budget that ran out inside code
+    # that swallows the first TimeoutError (a broad ``except``) still ends the work.
+    signal.setitimer(signal.ITIMER_REAL, max(seconds, 1e-4), 1.0)
 
 
 @contextmanager
