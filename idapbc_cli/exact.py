@@ -237,4 +237,9 @@ def within(seconds: float, fn: Callable[[], T], default: T) -> T:
 
 def to_numpy(Mx: sp.Matrix) -> np.ndarray:
     """A grounded sympy matrix as a float array (entries evaluated at 30 digits first)."""
-    return np.array(Mx.evalf(30).tolist(), dtype=float)
+    vals = np.array(Mx.evalf(30).tolist(), dtype=complex).reshape(Mx.shape)
+    # A value :func:`defect` accepts as real may carry an imaginary part within REL_TOL
+    # (y**(1/10**20) for a negative y); its real part is the value.
+    if np.any(np.abs(vals.imag) > REL_TOL * np.maximum(1.0, np.abs(vals.real))):
+        raise ValueError("matrix entry is not real")
+    return np.ascontiguousarray(vals.real)

@@ -255,6 +255,15 @@ def test_simulate_into_a_missing_directory(tmp_path: Path) -> None:
     assert r.exit_code == 2 and r.stderr.startswith(f"--csv {tmp_path / 'no' / 'x.csv'}: cannot write")
 
 
+def test_a_value_real_within_the_tolerance_is_used_by_its_real_part(tmp_path: Path) -> None:
+    # (q1 - 1)**(1/10**20) at q1 = 0 is exp(i pi 1e-20): real within REL_TOL, so the
+    # model checks accept it; the double-precision stages used to fail on the complex value
+    text = variant("G: [[0], [1]]", 'G: [[0], ["(q1 - 1)**(1/10**20)"]]')
+    r = runner.invoke(app, ["check", str(write(tmp_path, text))])
+    assert r.exception is None or isinstance(r.exception, SystemExit), r.exception
+    assert r.exit_code in (0, 1, 3), r.output
+
+
 # ----------------------------------------------------------------------------- 4. located messages
 
 
