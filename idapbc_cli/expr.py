@@ -37,6 +37,8 @@ MAX_ROOT_BITS = 1024  #: bits of an exact number raised to a fractional power
 #: sympy nodes of any value built, parameter values substituted (its tree, shared
 #: subexpressions counted each time they occur)
 MAX_TREE_NODES = 5000
+#: sympy nodes of a value without symbols (a parameter's resolved value, a constant factor)
+MAX_CONSTANT_NODES = 500
 #: largest |real part| of a numeric argument of exp, sinh and cosh: the result then stays
 #: within 2**(+-MAX_NUMBER_BITS)
 MAX_EXP_ARGUMENT = int(MAX_NUMBER_BITS * math.log(2))
@@ -350,6 +352,17 @@ class _Builder:
             result = compute()
         except (ArithmeticError, ValueError, TypeError, RecursionError) as exc:
             raise self.fail(f"cannot evaluate {{}}: {exc}", node) from None
+        if (
+            not result.free_symbols
+            and tree_size(result, MAX_CONSTANT_NODES) > MAX_CONSTANT_NODES
+        ):
+            # sympy evaluates functions of numbers eagerly; on deep constants that costs
+            # time doubling with every level (sin(a)*cos(a) with a of the same form)
+            raise self.fail(
+                f"the constant {{}} is too large once parameter values are substituted (more"
+                f" than {MAX_CONSTANT_NODES} nodes); give its value as a number",
+                node,
+            )
         if tree_size(result, MAX_TREE_NODES) > MAX_TREE_NODES:
             raise self.fail(
                 f"{{}} is too large once parameter values are substituted (more than"
