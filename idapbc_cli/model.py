@@ -210,6 +210,10 @@ class _Builder:
                     " the numeric stages work in double precision)",
                 )
                 return None
+            if _tiny_imaginary(e):
+                imag = complex(sp.N(e, 30)).imag
+                self.err(s.pos, f"{what}: its value is not real (imaginary part {imag:.1e})")
+                return None
         return e
 
     def check_resolved(
@@ -253,7 +257,10 @@ class _Builder:
         if v is None and not undefined:
             return None if len(self.problems) > problems else v
         if v is not None and defect(v) is None:
-            return v
+            if not _tiny_imaginary(v):
+                return v
+            self.err(s.pos, f"{what} is not real (imaginary part {complex(sp.N(v, 30)).imag:.1e})")
+            return None
         try:
             raw = _parse_within(s, self.names(coords=False))
             with time_budget(PARSE_BUDGET):
@@ -434,6 +441,17 @@ MAX_MAGNITUDE = 1e100
 _MAY_LEAVE_REALS = (sp.log, sp.asin, sp.acos, sp.acosh, sp.atanh)
 
 
+def _tiny_imaginary(x: sp.Expr) -> bool:
+    """A constant with an imaginary part too small for :func:`defect` to call it not real
+    (``(-2)**(1/10**20)``): the numeric stages would fail on it, so it is refused."""
+    if x.free_symbols or x.is_Rational:
+        return False
+    try:
+        return complex(sp.N(x, 30)).imag != 0
+    except (ArithmeticError, ValueError, TypeError):
+        return False
+
+
 def _complex_constant(e: sp.Expr) -> str | None:
     """A constant subexpression of ``e`` that is not real (the language has no complex
     numbers, so one is a mistake in the file, such as ``sqrt(a**2 - 9/16)`` for a tiny
@@ -454,7 +472,7 @@ def _complex_constant(e: sp.Expr) -> str | None:
             (a.is_Pow and not a.exp.is_integer) or isinstance(a, _MAY_LEAVE_REALS)
             for a in sp.preorder_traversal(x)
         )
-        if suspect and defect(x) == "not real":
+        if suspect and (defect(x) == "not real" or _tiny_imaginary(x)):
             text = str(x)
             return text if len(text) <= 40 else f"{text[:37]}... = {fmt_num(x, 4)}"
     return None

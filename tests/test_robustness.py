@@ -255,13 +255,18 @@ def test_simulate_into_a_missing_directory(tmp_path: Path) -> None:
     assert r.exit_code == 2 and r.stderr.startswith(f"--csv {tmp_path / 'no' / 'x.csv'}: cannot write")
 
 
-def test_a_value_real_within_the_tolerance_is_used_by_its_real_part(tmp_path: Path) -> None:
-    # (q1 - 1)**(1/10**20) at q1 = 0 is exp(i pi 1e-20): real within REL_TOL, so the
-    # model checks accept it; the double-precision stages used to fail on the complex value
+def test_a_value_with_a_tiny_imaginary_part_is_located(tmp_path: Path) -> None:
+    # (q1 - 1)**(1/10**20) at q1 = 0 is exp(i pi 1e-20): real within REL_TOL for the model
+    # checks, but the double-precision stages failed on the complex value (exit 4)
     text = variant("G: [[0], [1]]", 'G: [[0], ["(q1 - 1)**(1/10**20)"]]')
     r = runner.invoke(app, ["check", str(write(tmp_path, text))])
-    assert r.exception is None or isinstance(r.exception, SystemExit), r.exception
-    assert r.exit_code in (0, 1, 3), r.output
+    assert r.exit_code == 2, r.output
+    assert located_lines(r.stderr) == [f"{tmp_path / 'f.yaml'}:7:11: G[2,1]: its value is not real (imaginary part 3.1e-20)"]
+    text = variant("  c: 3\n", '  c: 3\n  b: "(-2)**(1/10**20)"\n')
+    r = runner.invoke(app, ["check", str(write(tmp_path, text))])
+    assert r.exit_code == 2, r.output
+    assert located_lines(r.stderr)[0].startswith(f"{tmp_path / 'f.yaml'}:5:6: parameter 'b'")
+    assert "not real" in r.stderr
 
 
 # ----------------------------------------------------------------------------- 4. located messages
