@@ -444,8 +444,8 @@ _MAY_LEAVE_REALS = (sp.log, sp.asin, sp.acos, sp.acosh, sp.atanh)
 def _tiny_imaginary(x: sp.Expr) -> bool:
     """A constant with an imaginary part too small for :func:`defect` to call it not real
     (``(-2)**(1/10**20)``): the numeric stages would fail on it, so it is refused."""
-    if x.free_symbols or x.is_Rational:
-        return False
+    if x.free_symbols or x.is_Rational or defect(x) is not None:
+        return False  # exact, or not real beyond the tolerance: the model checks say so
     try:
         return complex(sp.N(x, 30)).imag != 0
     except (ArithmeticError, ValueError, TypeError):
