@@ -5,11 +5,12 @@ The Python API (``import idapbc_cli as ip``): :func:`ip.load <idapbc_cli.api.loa
 :func:`ip.controller <idapbc_cli.controller.controller>` and ``ip.System.from_sympy``.  They are imported on first use (module ``__getattr__``),
 so that ``import idapbc_cli`` stays cheap for the command line.
 
-``ip.check`` and ``ip.sweep`` are the API functions although
-:mod:`idapbc_cli.check` and :mod:`idapbc_cli.sweep` are also submodules:
+``ip.check``, ``ip.sweep`` and ``ip.controller`` are the API functions although
+:mod:`idapbc_cli.check`, :mod:`idapbc_cli.sweep` and :mod:`idapbc_cli.controller`
+are also submodules:
 importing a submodule sets the attribute of that name on its package, so the
 package's class makes ``check`` and ``sweep`` properties that the import system
-cannot overwrite.  Import those two submodules by their full name
+cannot overwrite.  Import those submodules by their full name
 (``from idapbc_cli.sweep import run_sweep`` or
 ``importlib.import_module("idapbc_cli.sweep")``), never as
 ``from idapbc_cli import sweep``.
@@ -34,7 +35,6 @@ if TYPE_CHECKING:
 
 _LAZY = {
     "load": ("api", "load"),
-    "controller": ("controller", "controller"),
     "System": ("model", "System"),
     "CheckResult": ("check", "CheckResult"),
     "IdapbcError": ("errors", "IdapbcError"),
@@ -83,6 +83,19 @@ class _Package(types.ModuleType):
     @sweep.setter
     def sweep(self, value: Any) -> None:
         # As for check: the submodule idapbc_cli.sweep stays in sys.modules only.
+        pass
+
+
+    @property
+    def controller(self) -> Any:
+        """:func:`idapbc_cli.controller.controller`."""
+        from .controller import controller
+
+        return controller
+
+    @controller.setter
+    def controller(self, value: Any) -> None:
+        # As for check: the submodule idapbc_cli.controller stays in sys.modules only.
         pass
 
 

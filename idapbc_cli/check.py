@@ -36,7 +36,7 @@ from .classify import (
     per_gain_infimum,
 )
 from .condition import ConditionMatrices, condition_matrices
-from .errors import IdapbcError, InternalError, UsageError
+from .errors import IdapbcError, InternalError, Position, UsageError
 from .exact import REL_TOL, fmt_num, is_exact, positive_definite, sign_of, to_numpy, within
 from .model import System, build_system
 from .spec import Claim, load_spec
@@ -49,6 +49,10 @@ if TYPE_CHECKING:
     from .lmi import LmiResult
 
 SCHEMA = "idapbc.check/1"
+#: Seconds the analysis of one file may take on the command line; past it the answer is
+#: inconclusive (exit 3).  The limits on the file keep ordinary designs far below it; this
+#: is the guard for the symbolic steps that have no budget of their own.
+CHECK_BUDGET = 60.0
 
 
 class Verdict(StrEnum):
@@ -645,11 +649,27 @@ def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
 
 
 def _linearize(system: System, cm: ConditionMatrices, gains: Mapping[str, float]) -> Linearization:
-    from .closed_loop import assess, linearize
+    from .closed_loop import ClosedLoopError, assess, linearize
 
     Kv = _kv(system)
-    A = linearize(to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), _H(cm, gains), Kv)
-    return assess(A, gains, Kv)
+    try:
+        A = linearize(to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), _H(cm, gains), Kv)
+        return assess(A, gains, Kv)
+    except ClosedLoopError as exc:  # caused by the file: point at the key it comes from
+        raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
+
+
+def _key_position(system: System, matrix: str) -> Position:
+    """Where the file defines ``matrix`` (its key; the top of the file when absent)."""
+    keys = {
+        "M": ["M"], "Md": ["Md", "Md_inv"], "G": ["G"], "G_perp": ["G_perp", "G"],
+        "G_perp G_perp^T": ["G_perp", "G"], "Kv": ["Kv"], "Jg": ["V", "G_perp", "G"],
+        "H": ["invariants", "gains"],
+    }  # fmt: skip
+    for key in keys.get(matrix.split(" ")[0] if matrix not in keys else matrix, []):
+        if key in system.spec.key_pos:
+            return system.spec.key_pos[key]
+    return Position(system.spec.path, 1, 1)
 
 
 def _scan(
@@ -667,7 +687,12 @@ def _scan(
         b = bounds.get(g)
         base = b.lower if b is not None and b.lower else 1.0
         lo, hi = base / 100, base * 1e4
-    return scan_hurwitz(lambda k: linearize(M, Md, G, Gp, Jg, k * a, Kv), lo, hi, gain=g, Kv=Kv)
+    from .closed_loop import ClosedLoopError
+
+    try:
+        return scan_hurwitz(lambda k: linearize(M, Md, G, Gp, Jg, k * a, Kv), lo, hi, gain=g, Kv=Kv)
+    except ClosedLoopError as exc:  # caused by the file: point at the key it comes from
+        raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
 
 
 def _solve_lmi(alphas: list[sp.Matrix], beta: sp.Matrix, opts: CheckOptions) -> LmiResult:

@@ -172,7 +172,7 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None, ju
     invariant_gradient, pde_full (with Vdn), kinetic_pde and correction (with a correction: key).
     """
     from .check import load_system
-    from .checks import CheckStatus, run_checks
+    from .checks import Check, CheckStatus, run_checks
     from .gains import parse_assignments as parse_gain_args
     from .junit import Validated, invalid, validate_junit
     from .render import to_json, validate_dict, validate_text
@@ -190,7 +190,9 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None, ju
             docs.append({"schema": "idapbc.validate/1", "file": str(f), "errors": [p.as_dict() for p in res.problems]})
             codes.append(2)
             continue
-        checks = run_checks(res)
+        checks = within_check_budget(lambda res=res: run_checks(res), res)  # type: ignore[misc]
+        if not isinstance(checks, list):  # out of time: one undecided entry says so
+            checks = [Check("budget", CheckStatus.UNDECIDED, checks.reason)]
         found.append(Validated(res.name, str(f), tuple(checks)))
         code = 1 if any(c.status is CheckStatus.FAIL for c in checks) else (3 if any(c.status is CheckStatus.UNDECIDED for c in checks) else 0)
         codes.append(code)
@@ -272,7 +274,8 @@ def check(
     found: list[CheckResult | Invalid] = []
     for f in files:
         def one(f: Path = f) -> object:
-            return check_system(load_system(f, opts.set), opts)
+            system = load_system(f, opts.set)
+            return within_check_budget(lambda: check_system(system, opts), system)
 
         res = _attempt(one)
         if isinstance(res, IdapbcError):
@@ -298,6 +301,24 @@ def check(
         _out(summary_table(results, color=_color()))  # type: ignore[arg-type]
     _write_junit(junit, lambda: check_junit(found))
     raise typer.Exit(worst(codes))
+
+
+def within_check_budget(run: Callable[[], T], system: object) -> T:
+    """``run()`` under :data:`idapbc_cli.check.CHECK_BUDGET`; when it runs out, an inconclusive result."""
+    from importlib import import_module
+
+    from .exact import time_budget
+    from .verdict import Reason
+
+    check_mod = import_module("idapbc_cli.check")  # not "from . import check": that is the API function
+
+    try:
+        with time_budget(check_mod.CHECK_BUDGET):
+            return run()
+    except TimeoutError:
+        return check_mod._fail_early(  # type: ignore[return-value]
+            system, [], Reason.OUT_OF_TIME.value, check_mod.Verdict.INCONCLUSIVE  # type: ignore[arg-type]
+        )
 
 
 def _latex(res: object) -> str:
@@ -505,6 +526,8 @@ def simulate(
         p0v.update(_assignments(p0, names, "--p0"))
         Kv = None if kv is None else kv * np.eye(system.m)
         field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
+        if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
+            raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
         from contextlib import nullcontext
 
         from rich.progress import Progress

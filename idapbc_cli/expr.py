@@ -14,7 +14,10 @@ inputs such as ``9**9**9**9`` are refused in milliseconds.  Errors are
 from __future__ import annotations
 
 import ast
+import builtins
 import difflib
+import keyword
+import math
 import re
 import warnings
 from collections.abc import Callable, Mapping
@@ -31,6 +34,14 @@ MAX_DIGITS = 30  #: significant digits of a number literal
 MAX_EXPONENT = 64  #: largest absolute value of a numeric exponent
 MAX_NUMBER_BITS = 8192  #: bits of any exact number built; floats stay within 2**(+-8192)
 MAX_ROOT_BITS = 1024  #: bits of an exact number raised to a fractional power
+#: sympy nodes of any value built, parameter values substituted (its tree, shared
+#: subexpressions counted each time they occur)
+MAX_TREE_NODES = 5000
+#: sympy nodes of a value without symbols (a parameter's resolved value, a constant factor)
+MAX_CONSTANT_NODES = 500
+#: largest |real part| of a numeric argument of exp, sinh and cosh: the result then stays
+#: within 2**(+-MAX_NUMBER_BITS)
+MAX_EXP_ARGUMENT = int(MAX_NUMBER_BITS * math.log(2))
 
 ALLOWED_FUNCTIONS: frozenset[str] = frozenset(
     "sin cos tan sec csc cot asin acos atan atan2 sinh cosh tanh asinh acosh atanh exp log sqrt abs"
@@ -41,6 +52,27 @@ _FUNCTIONS: dict[str, Callable[..., sympy.Expr]] = {
 }
 _ARITIES: dict[str, tuple[int, ...]] = {"atan2": (2,), "log": (1, 2)}
 _CONSTANTS: dict[str, sympy.Expr] = {"pi": sympy.pi, "E": sympy.E}
+_GROWING = frozenset({"exp", "sinh", "cosh"})
+
+#: Names a file may not declare, with the reason: the functions and constants of the
+#: language, names sympy treats specially (``I`` is sympy's imaginary unit,
+#: ``S``/``N``/``O``/``Q`` are sympy objects), Python keywords, builtins and the modules
+#: generated code refers to.  (``e``, which generated code prints for Euler's number, stays
+#: allowed: every ``lambdify`` call passes ``dummify=True``.)
+RESERVED: dict[str, str] = {
+    **{n: "a Python builtin" for n in dir(builtins) if n[:1].isalpha()},
+    **{n: "a Python keyword" for n in [*keyword.kwlist, *keyword.softkwlist] if n[:1].isalpha()},
+    **{n: "a module of generated code" for n in "mpmath numpy math scipy sympy".split()},
+    **{n: "a sympy object" for n in "I S N O Q oo zoo nan Abs sign re im ln".split()},
+    **{n: "a function of the expression language" for n in ALLOWED_FUNCTIONS},
+    "pi": "a constant of the expression language",
+    "E": "a constant of the expression language",
+}
+
+
+def reserved_reason(name: str) -> str | None:
+    """Why ``name`` cannot be declared (coordinate, parameter, gain), or None when it can."""
+    return RESERVED.get(name)
 _ALLOWED_BINOPS = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow)
 _OTHER_BINOPS: dict[type[ast.operator], str] = {
     ast.BitXor: "^", ast.Mod: "%", ast.FloorDiv: "//", ast.MatMult: "@", ast.LShift: "<<",
@@ -247,7 +279,22 @@ class _Builder:
         if node.func.id == "sqrt":
             return self.power(args[0], sympy.Rational(1, 2), node, node)
         func = _FUNCTIONS[node.func.id]
+        if node.func.id in _GROWING and not args[0].free_symbols:
+            self.bounded_argument(args[0], node)
         return self.checked(lambda: func(*args), node)
+
+    def bounded_argument(self, arg: sympy.Expr, node: ast.Call) -> None:
+        """Refuse ``exp(x)`` (sinh, cosh) of a number whose value would leave the limits."""
+        try:
+            size = abs(complex(sympy.N(arg, 15)).real)
+        except (ArithmeticError, ValueError, TypeError):
+            size = math.inf
+        if not size <= MAX_EXP_ARGUMENT:
+            raise self.fail(
+                f"number out of range in {{}}: the argument exceeds {MAX_EXP_ARGUMENT}"
+                " in absolute value",
+                node,
+            )
 
     def name(self, node: ast.Name) -> sympy.Expr:
         name, declared = node.id, list(self.names)
@@ -270,7 +317,9 @@ class _Builder:
         if isinstance(node.op, ast.Pow):
             return self.power(left, right, node, node.right)
         if isinstance(node.op, ast.Div) and right.is_zero:
-            raise self.fail("division by zero in {}", node)
+            exc = self.fail("division by zero in {}", node)
+            exc.undefined = True
+            raise exc
         ops: dict[type[ast.operator], Callable[[], sympy.Expr]] = {
             ast.Add: lambda: left + right,
             ast.Sub: lambda: left - right,
@@ -285,8 +334,9 @@ class _Builder:
         """``base**exp``, refused *before* sympy evaluates it when the result could be huge."""
         if exp.is_Number:
             if abs(exp) > MAX_EXPONENT:
+                shown = str(exp) if len(str(exp)) <= 20 else f"{float(exp):.3g}"
                 raise self.src.error(
-                    f"exponent {exp} is too large (the limit is {MAX_EXPONENT} in absolute value)",
+                    f"exponent {shown} is too large (the limit is {MAX_EXPONENT} in absolute value)",
                     exp_node,
                 )
             bits = max((_bits(r) for r in base.atoms(sympy.Rational)), default=0)
@@ -300,16 +350,46 @@ class _Builder:
         """Run one sympy operation; refuse undefined values and out-of-range numbers."""
         try:
             result = compute()
-        except (ArithmeticError, ValueError, TypeError) as exc:
+        except (ArithmeticError, ValueError, TypeError, RecursionError) as exc:
             raise self.fail(f"cannot evaluate {{}}: {exc}", node) from None
+        if (
+            not result.free_symbols
+            and tree_size(result, MAX_CONSTANT_NODES) > MAX_CONSTANT_NODES
+        ):
+            # sympy evaluates functions of numbers eagerly; on deep constants that costs
+            # time doubling with every level (sin(a)*cos(a) with a of the same form)
+            raise self.fail(
+                f"the constant {{}} is too large once parameter values are substituted (more"
+                f" than {MAX_CONSTANT_NODES} nodes); give its value as a number",
+                node,
+            )
+        if tree_size(result, MAX_TREE_NODES) > MAX_TREE_NODES:
+            raise self.fail(
+                f"{{}} is too large once parameter values are substituted (more than"
+                f" {MAX_TREE_NODES} nodes)",
+                node,
+            )
         for number in result.atoms(sympy.Number, type(sympy.zoo)):
             if number.is_infinite or number is sympy.nan:
-                raise self.fail("{} is undefined", node)
+                undefined = self.fail("{} is undefined", node)
+                undefined.undefined = True
+                raise undefined
             if (number.is_Rational and _bits(number) > MAX_NUMBER_BITS) or (
                 number.is_Float and not number.is_zero and not _TINY < abs(number) < _HUGE
             ):
                 raise self.fail("number out of range in {}", node)
         return result
+
+
+def tree_size(e: sympy.Basic, limit: int) -> int:
+    """Nodes of ``e`` as a tree (shared subexpressions counted each time), stopping past ``limit``."""
+    count, stack = 0, [e]
+    while stack:
+        count += 1
+        if count > limit:
+            return count
+        stack.extend(stack.pop().args)
+    return count
 
 
 _HUGE = sympy.Integer(2) ** MAX_NUMBER_BITS

@@ -117,10 +117,14 @@ def resolve_gains(
             " give every gain or none"
         )
     out = {k: v.xreplace(system.param_values) for k, v in gains.items()} if ground else gains
+    from .model import MAX_GAIN
+
     for k, val in out.items():
         grounded = val if ground else val.xreplace(system.param_values)
         if not grounded.free_symbols and sign_of(grounded) != 1:
             raise UsageError(f"{origin[k]} {k}: gain {k} = {grounded}: {POSITIVE}")
+        if not grounded.free_symbols and not abs(grounded) <= MAX_GAIN:
+            raise UsageError(f"{origin[k]} {k}: gain {k} = {grounded} is out of range (the limit is {MAX_GAIN:.0e})")
     return out
 
 

@@ -66,6 +66,8 @@ class Reason(StrEnum):
     MODEL_UNDECIDED = "model-undecided"
     #: The corrected law's verdict decides (docs/method.md, "The exactness correction").
     CORRECTED = "corrected"
+    #: The analysis ran out of its time budget: nothing is decided.
+    OUT_OF_TIME = "out-of-time"
 
 
 #: Every reason, in code order (the sweep's first nine keep their historical order).

@@ -199,7 +199,7 @@ def test_workflow_runs_locally_and_passes(tmp_path: Path) -> None:
     r = CliRunner().invoke(app, ["sweep", str(ROOT / "systems" / "cable_robot.yaml"), *_sweep_args(), "-o", str(one)])
     assert r.exit_code == 0, r.output
     assert (work / "sweep.csv").read_bytes() == one.read_bytes()
-    lines = (work / "sweep.csv").read_text().splitlines()
+    lines = [ln for ln in (work / "sweep.csv").read_text().splitlines() if not ln.startswith("#")]
     assert len(lines) == 1 + 9 * 9  # k1 and k2: 9 points each
     assert all(",pass," in line for line in lines[1:])
     assert "merged 81 rows from 3 file(s)" in merged.log

@@ -171,7 +171,7 @@ def test_non_identity_kv_reaches_sweep_linearization() -> None:
         ["sweep", str(DATA / "kv_matrix.yaml"), "--grid", "k=3:12:4", "--grid", "kv=0.5:8:3:log", "--linearize"],
     )
     assert result.exit_code == 0, result.output
-    rows = list(csv.DictReader(io.StringIO(result.stdout)))
+    rows = list(csv.DictReader(line for line in io.StringIO(result.stdout) if not line.startswith("#")))
     assert len(rows) == 12
     for row in rows:
         k, kv = float(row["k"]), float(row["kv"])

@@ -317,7 +317,7 @@ def test_sweep_matches_the_oracle_point_by_point(path: Path) -> None:
         args += ["--grid", f"{g}={vals[0]!r}:{vals[-1]!r}:3"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
-    rows = list(csv.DictReader(io.StringIO(result.stdout)))
+    rows = list(csv.DictReader(line for line in io.StringIO(result.stdout) if not line.startswith("#")))
     assert len(rows) == 3 ** len(pts)
     for row in rows:
         gains = {g: float(row[g]) for g in o.gains}
