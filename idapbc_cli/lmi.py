@@ -336,6 +336,7 @@ class LmiProblem:
         self._cost = cp.Parameter(ngains, name="cost")
         self._ub = cp.Parameter(ngains, nonneg=True, name="ub")
         self._t = cp.Variable(name="t")
+        self._unit: NDArray[np.float64] = np.ones(ngains)  # k_i = g_i * unit_i (set by _load)
 
         c_expr = self._beta
         for i in range(ngains):
@@ -362,17 +363,20 @@ class LmiProblem:
 
     # ------------------------------------------------------------------ loading
     def _load(self, sc: _Scaled, cost: NDArray[np.float64] | None, k_max: float | None) -> None:
-        for p, al, ai in zip(self._alpha, sc.alphas, sc.a, strict=True):
-            p.value = al / ai
+        # Gain units: k_i = g_i * unit_i.  With a box (MAX_MARGIN) the unit is k_max itself,
+        # so the box is 0 <= g_i <= 1 whatever k_max is: a box far below s / a_i would
+        # otherwise sit at the solver's absolute tolerance, and the gains came back 19%
+        # outside it for k_max = 1e-7 (docs/method.md, "The LMI").
+        self._unit = sc.s / sc.a if k_max is None else np.full(self.ngains, float(k_max))
+        for p, al, u in zip(self._alpha, sc.alphas, self._unit, strict=True):
+            p.value = al * (u / sc.s)
         self._beta.value = sc.beta / sc.s
         self._eps.value = sc.eps / sc.s
         if cost is None:  # MIN_GAIN: sum k_i = sum (s / a_i) g_i, normalised to max weight 1
             w = 1.0 / sc.a
             cost = w / np.max(w)
         self._cost.value = cost
-        self._ub.value = (
-            np.ones(self.ngains) if k_max is None else k_max * sc.a / sc.s
-        )
+        self._ub.value = np.ones(self.ngains)
 
     def _run(self) -> _Attempt:
         from cvxpy.error import SolverError
@@ -400,7 +404,10 @@ class LmiProblem:
             return None
         if self.nonnegative:
             g = np.maximum(g, 0.0)  # clip solver round-off; the clipped gains are verified
-        return tuple(float(v) for v in g * sc.s / sc.a)
+        if self.objective is Objective.MAX_MARGIN:
+            # The box is part of the answer: clip the solver's round-off into it (verified below).
+            g = np.clip(g, 0.0 if self.nonnegative else -1.0, 1.0)
+        return tuple(float(v) for v in g * self._unit)
 
     # ------------------------------------------------------------------ solving
     def solve(
@@ -508,18 +515,21 @@ class LmiProblem:
                     f"{att.solver} reported {att.status} but no margin value", gains, lam,
                 )
             box = f"{0.0 if self.nonnegative else -k_max:g} <= k_i <= {k_max:g}"
+            # The solver's t decides; the text reports the margin the returned (box-respecting)
+            # gains reach, never more than the largest achievable one.
+            t_rep = min(t, lam)
             if t < sc.eps:
-                extra = f"; C(k) > 0 holds only with margin {t:.3g} < eps" if t > 0 else ""
+                extra = f"; C(k) > 0 holds only with margin {t_rep:.3g} < eps" if t > 0 else ""
                 return result(
                     LmiOutcome.INFEASIBLE,
-                    f"{att.solver}: largest margin over {box} is t = {t:.6g} "
+                    f"{att.solver}: largest margin over {box} is t = {t_rep:.6g} "
                     f"< eps = {sc.eps:.3g}{extra}",
                     gains, lam,
                 )
             if lam > 0:
                 return result(
                     LmiOutcome.FEASIBLE,
-                    f"{att.solver}: largest margin over {box} is t = {t:.6g}; "
+                    f"{att.solver}: largest margin over {box} is t = {t_rep:.6g}; "
                     f"verified min eig C(k) = {lam:.6g} > 0",
                     gains, lam,
                 )

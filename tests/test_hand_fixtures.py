@@ -219,17 +219,18 @@ def test_max_margin_lmi_decision_on_the_cable_robot(k_max: float) -> None:
         assert lmi["min_eig_verified"] == pytest.approx(t_star, rel=1e-4)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG (lmi.py): with a small box the max-margin gains come back outside it"
-    " (k1 = 1.19e-7 for k_max = 1e-7) and the reported margin t = 1.22e-7 exceeds the"
-    " largest achievable one, t* = k_max",
-)
 def test_max_margin_gains_stay_in_the_box_for_a_small_box() -> None:
     code, doc = check_json(ROOT_SYSTEMS / "cable_robot.yaml", "--objective", "max-margin", "--k-max", "1e-7")
     gains = doc["lmi"]["gains"]
     assert gains is not None
     assert all(0 <= k <= 1e-7 * (1 + 1e-3) for k in gains), gains
+    # C(k) = diag(k1, 4 k2, 9.81): over the box the largest margin is t* = k_max = 1e-7,
+    # below eps = 9.81e-6, so infeasible; the margin reported never exceeds t*.
+    lmi = doc["lmi"]
+    assert lmi["outcome"] == "infeasible"
+    t = float(lmi["reason"].split(" is t = ")[1].split()[0])
+    assert t <= 1e-7 * (1 + 1e-9), lmi["reason"]
+    assert lmi["min_eig_verified"] <= 1e-7 * (1 + 1e-9)
 
 
 def test_multi_gain_probe_is_twice_the_least_gains() -> None:
