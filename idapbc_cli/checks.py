@@ -139,6 +139,15 @@ class _Sampled:
     used: int
 
 
+#: Residuals below this, evaluated at 30 digits, are float noise and print as "< 1e-25".
+NOISE_FLOOR = 1e-25
+
+
+def _residual_text(worst: float) -> str:
+    """``2.7e-31`` is noise of the 30-digit evaluation: shown as ``< 1e-25`` (docs/method.md, "Model checks")."""
+    return "< 1e-25" if worst < NOISE_FLOOR else f"{worst:.1e}"
+
+
 def sampled_residual(
     s: System, residual: Sequence[sp.Expr], scale: sp.Expr, *, points: int, seed: int
 ) -> _Sampled:
@@ -410,7 +419,7 @@ def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStat
                 zero = None
             elif res.worst <= 1e-20:
                 zero = True
-                how = f" numerically (max relative residual {res.worst:.1e} at {res.used} seeded points near q_d)"
+                how = f" numerically (max relative residual {_residual_text(res.worst)} at {res.used} seeded points near q_d)"
             else:
                 zero = False
                 k = max(range(len(res.values)), key=lambda t: abs(res.values[t]))
@@ -471,7 +480,7 @@ def _pde5_check(s: System, gradV: sp.Matrix, points: int) -> Check:
     if res.used == 0:
         return Check("pde_full", CheckStatus.UNDECIDED, "Vdn: the residual of (5) could not be evaluated near q_d")
     if res.worst <= 1e-20:
-        return Check("pde_full", CheckStatus.PASS, f"Vdn solves the full PDE (5) (max relative residual {res.worst:.1e} at {res.used} points)")
+        return Check("pde_full", CheckStatus.PASS, f"Vdn solves the full PDE (5) (max relative residual {_residual_text(res.worst)} at {res.used} points)")
     return Check("pde_full", CheckStatus.FAIL, f"Vdn does not solve the full PDE (5): relative residual {res.worst:.3g}")
 
 
@@ -556,7 +565,7 @@ def kinetic_check(system: System, points: int = 8) -> Check:
     if used == 0:
         return Check("kinetic_pde", CheckStatus.UNDECIDED, "(4) could not be evaluated near q_d")
     if worst <= 1e-20:
-        return Check("kinetic_pde", CheckStatus.PASS, f"(4) holds {with_j2} (max relative residual {worst:.1e} at {used} points near q_d)")
+        return Check("kinetic_pde", CheckStatus.PASS, f"(4) holds {with_j2} (max relative residual {_residual_text(worst)} at {used} points near q_d)")
     status = CheckStatus.FAIL if s.J2 is not None else CheckStatus.WARN
     extra = "" if s.J2 is not None else "; give a J2 that solves (4), or the closed loop is not (10) away from p = 0 (the linearization is unaffected)"
     return Check("kinetic_pde", status, f"(4) does not hold {with_j2}: relative residual {worst:.3g}{extra}")
@@ -598,7 +607,7 @@ def _pde_check(
     if res.used == 0:
         return Check("pde", CheckStatus.UNDECIDED, f"{label}: the residual of (6) could not be evaluated near q_d")
     if res.worst <= 1e-20:
-        how = f"numerically (max relative residual {res.worst:.1e} at {res.used} seeded points within 0.3 of q_d, 30 digits)"
+        how = f"numerically (max relative residual {_residual_text(res.worst)} at {res.used} seeded points within 0.3 of q_d, 30 digits)"
         return Check("pde", CheckStatus.PASS, f"{label} solves (6) {how}")
     at = ", ".join(f"{x:.3g}" for x in res.where)
     return Check(
