@@ -486,6 +486,8 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
         )
 
     undecided_check = np.array([any(c.status is CheckStatus.UNDECIDED for c in checks)])
+    # (4) shown to hold: Theorem 1 needs it for a marginal linearization (docs/method.md, "Verdict").
+    kinetic_holds = np.array([any(c.id == "kinetic_pde" and c.status is CheckStatus.PASS for c in checks)])
 
     def judge(linearization: int = -1, *, symbolic: bool = False) -> tuple[Verdict, Reason]:
         if symbolic:
@@ -501,6 +503,7 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
             linearization=np.array([linearization]),
             gains_ok=None if given is None else np.array([-1 if given_ok is None else int(given_ok)]),
             model_undecided=undecided_check,
+            kinetic=kinetic_holds,
             theorem_only=opts.theorem_only,
             symbolic=symbolic,
         )
@@ -525,7 +528,8 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     # -- the linearized closed loop decides --------------------------------------
     probe = given_f if given_f is not None else _probe(cm.gains, bounds, lmi_res)
     if opts.linearize and not opts.theorem_only:
-        lin = _linearize(system, cm, probe)
+        exact_gains = given if given is not None else {g: sp.Rational(v) for g, v in probe.items()}
+        lin = _linearize(system, cm, probe, exact_gains)
         _cross_check_linearization(system, cm, probe, lin)
     if opts.scan and one_gain:
         scan = _scan(system, cm, bounds, opts)
@@ -593,12 +597,48 @@ def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
     return H
 
 
-def _linearize(system: System, cm: ConditionMatrices, gains: Mapping[str, float]) -> Linearization:
+def _exact_A_cl(system: System, cm: ConditionMatrices, gains: Mapping[str, sp.Expr]) -> sp.Matrix | None:
+    """A_cl of (10) in sympy numbers (docs/method.md, "Linearized closed loop"); None if out of reach.
+
+    None when an entry keeps a free symbol or the algebra runs out of its time budget.
+    """
+    from .exact import within
+
+    Kv = sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
+    parts = (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg, Kv, *cm.alpha.values())
+    if any(e.free_symbols for P in parts for e in P) or any(
+        getattr(v, "free_symbols", None) for v in gains.values()
+    ):
+        return None
+
+    def build() -> sp.Matrix:
+        n = cm.M.shape[0]
+        H = sp.zeros(n, n)
+        for g in cm.gains:
+            H = H + sp.sympify(gains[g]) * cm.alpha[g]
+        Minv, Mdinv = cm.M.inv(), cm.Md.inv()
+        Gp = cm.G_perp
+        D = Gp.T * (Gp * Gp.T).inv() * cm.Jg if Gp.shape[0] > 0 else sp.zeros(n, n)
+        top = sp.Matrix.hstack(sp.zeros(n, n), Minv)
+        bottom = sp.Matrix.hstack(-(cm.Md * Minv * H + D), -(cm.G * Kv * cm.G.T * Mdinv))
+        return sp.Matrix.vstack(top, bottom)
+
+    try:
+        return within(1.0, build, None)
+    except (ValueError, ZeroDivisionError):  # a singular matrix: the float route reports it
+        return None
+
+
+def _linearize(
+    system: System, cm: ConditionMatrices, gains: Mapping[str, float], exact_gains: Mapping[str, sp.Expr] | None = None
+) -> Linearization:
+    """The 50-digit verdict on A_cl, decided exactly when every entry is rational (docs/method.md)."""
     from .closed_loop import assess, linearize
 
     Kv = _kv(system)
     A = linearize(to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), _H(cm, gains), Kv)
-    return assess(A, gains, Kv)
+    exact = None if exact_gains is None else _exact_A_cl(system, cm, exact_gains)
+    return assess(A, gains, Kv, exact=exact)
 
 
 def _scan(
@@ -731,7 +771,11 @@ def _cross_check_linearization(
     A = num.closed_loop_matrix(M, Md, G, Gp, Jg, _H(cm, gains)[None], _kv(system)[None])
     codes, mre = num.decide(A, {g: np.array([v]) for g, v in gains.items()}, _kv(system)[None])
     scale = float(np.linalg.norm(A[0]))
-    if num.LIN_VERDICTS[int(codes[0])] != lin.verdict.value or not _close(float(mre[0]), lin.max_real_part, scale):
+    core = num.LIN_VERDICTS[int(codes[0])]
+    # The float core calls the band of zero it cannot resolve "marginal"; check decides it
+    # from the exact A_cl, so only the largest real parts are compared there.
+    differ = core != lin.verdict.value and core != "marginal"
+    if differ or not _close(float(mre[0]), lin.max_real_part, scale):
         raise InternalError(
             f"the linearization at {gains} is {lin.verdict.value} (max Re {lin.max_real_part!r}) but"
             f" the float core says {num.LIN_VERDICTS[int(codes[0])]} (max Re {float(mre[0])!r})"

@@ -30,7 +30,7 @@ import mpmath
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from idapbc_cli.errors import IdapbcError, UsageError
+from idapbc_cli.errors import IdapbcError, InternalError, UsageError
 
 __all__ = [
     "ClosedLoopError",
@@ -40,6 +40,7 @@ __all__ = [
     "Stability",
     "assess",
     "eta_jacobian",
+    "exact_stability",
     "eta_skew",
     "linearize",
     "scan_hurwitz",
@@ -88,7 +89,10 @@ class Linearization:
         All eigenvalues, sorted by real part descending (ties: imaginary part
         descending).
     verdict : Stability
-        HURWITZ, MARGINAL or UNSTABLE, decided from the 50-digit computation.
+        HURWITZ, MARGINAL or UNSTABLE, decided from the 50-digit computation
+        or, when ``exact``, from the exact characteristic polynomial.
+    exact : bool
+        Whether the verdict was decided exactly (rational ``A_cl``).
     """
 
     gains: dict[str, float]
@@ -96,6 +100,19 @@ class Linearization:
     max_real_part: float
     eigenvalues: tuple[complex, ...]
     verdict: Stability
+    exact: bool = False
+    zero_tol: float = 0.0
+
+    def shown(self, x: float) -> float:
+        """``x`` for display: 0 when ``|x| <= zero_tol`` (it counts as zero; JSON keeps ``x``)."""
+        return 0.0 if abs(x) <= self.zero_tol else x
+
+    def zero_note(self, fmt: Callable[[float], str] = lambda t: f"{t:.2g}") -> str:
+        """`` (|Re| <= 1e-25)`` when the largest real part is nonzero noise inside the zero band."""
+        x = self.max_real_part
+        if x == 0 or abs(x) > self.zero_tol:
+            return ""
+        return f" (|Re| <= {fmt(self.zero_tol)})"
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form: ``{gains, Kv, max_real_part, eigenvalues: [[re, im], ...], verdict}``."""
@@ -389,12 +406,19 @@ def _scale(A: FloatArray) -> float:
     return max(1.0, float(np.linalg.norm(A, "fro")))
 
 
-def _mp_spectrum(A: FloatArray) -> tuple[list[Any], Stability]:
-    """Eigenvalues of ``A`` at 50 digits (real part descending) and their verdict."""
+def _mp_spectrum(A: FloatArray, entries: Sequence[Sequence[Any]] | None = None) -> tuple[list[Any], Stability]:
+    """Eigenvalues of ``A`` at 50 digits (real part descending) and their verdict.
+
+    ``entries`` (mpmath numbers at 50 digits or more) replace the float entries:
+    the spectrum of the exact matrix rather than of its float rounding.
+    """
     tol = ZERO_RTOL * _scale(A)
     with mpmath.workdps(MP_DIGITS):
-        # float -> mpf is exact, so this is the spectrum of the float matrix itself.
-        Amp = mpmath.matrix([[mpmath.mpf(float(x)) for x in row] for row in A.tolist()])
+        if entries is None:
+            # float -> mpf is exact, so this is the spectrum of the float matrix itself.
+            Amp = mpmath.matrix([[mpmath.mpf(float(x)) for x in row] for row in A.tolist()])
+        else:
+            Amp = mpmath.matrix([[mpmath.mpf(x) for x in row] for row in entries])
         ev = mpmath.eig(Amp, left=False, right=False)
         ev = sorted(ev, key=lambda z: (mpmath.re(z), mpmath.im(z)), reverse=True)
         mtol = mpmath.mpf(tol)
@@ -408,10 +432,73 @@ def _mp_spectrum(A: FloatArray) -> tuple[list[Any], Stability]:
     return list(ev), verdict
 
 
+def _hurwitz_minors(coeffs: Sequence[Any]) -> bool:
+    """Exact Hurwitz test of a monic polynomial ``s^N + a1 s^(N-1) + ... + aN``.
+
+    All roots lie in the open left half-plane iff every leading minor of the
+    Hurwitz matrix is positive (Routh-Hurwitz; docs/method.md, "Linearized closed loop").
+    """
+    import sympy as sp
+
+    a = list(coeffs)
+    N = len(a) - 1
+    if N == 0:
+        return True
+    H = sp.zeros(N, N)
+    for i in range(N):
+        for j in range(N):
+            idx = 2 * j - i + 1
+            if 0 <= idx <= N:
+                H[i, j] = a[idx]
+    return all(H[:r, :r].det(method="bareiss") > 0 for r in range(1, N + 1))
+
+
+def exact_stability(A: Any) -> Stability:
+    """The spectral verdict of a rational matrix, decided exactly (no tolerance).
+
+    The characteristic polynomial ``p`` (Berkowitz, exact rationals) is Hurwitz iff
+    its Hurwitz minors are positive.  Otherwise the roots on the imaginary axis
+    are the ``s = i w`` with ``w`` a real common root of ``Re p(iw)`` and
+    ``Im p(iw)``: a non-real common root means a pair of roots mirrored across
+    the axis (one in the right half-plane); without one, ``p`` divided by the
+    axis factor must be Hurwitz for MARGINAL, else UNSTABLE (docs/method.md,
+    "Linearized closed loop").
+
+    Parameters
+    ----------
+    A : sympy.Matrix
+        Square, every entry rational.
+    """
+    import sympy as sp
+
+    s, w = sp.Symbol("s"), sp.Symbol("w", real=True)
+    p = sp.Poly(A.charpoly(s, simplify=lambda e: e).as_expr(), s, domain="QQ")
+    p = p.monic()
+    if _hurwitz_minors(p.all_coeffs()):
+        return Stability.HURWITZ
+    piw = sp.expand(p.as_expr().subs(s, sp.I * w))
+    R = sp.Poly(sp.re(piw), w, domain="QQ")
+    Im = sp.Poly(sp.im(piw), w, domain="QQ")
+    g = sp.gcd(R, Im)
+    if g.degree() <= 0:
+        return Stability.UNSTABLE  # not Hurwitz and nothing on the axis
+    if g.sqf_part().count_roots() != g.sqf_part().degree():
+        return Stability.UNSTABLE  # a non-real common root: a root in the right half-plane
+    axis = sp.Poly(sp.expand(g.as_expr().subs(w, -sp.I * s)), s)
+    axis = sp.Poly(sp.expand(axis.as_expr() / axis.LC()), s, domain="QQ")
+    q, r = sp.div(p, axis)
+    if not r.is_zero:
+        raise InternalError(f"the axis factor {axis.as_expr()} does not divide {p.as_expr()}")
+    return Stability.MARGINAL if _hurwitz_minors(q.monic().all_coeffs()) else Stability.UNSTABLE
+
+
 def assess(
     A_cl: ArrayLike,
     gains: Mapping[str, float],
     Kv: ArrayLike | Sequence[Sequence[float]],
+    *,
+    exact: Any = None,
+    budget: float = 2.0,
 ) -> Linearization:
     """Eigenvalues of ``A_cl`` and the spectral verdict, decided at 50 digits.
 
@@ -435,17 +522,47 @@ def assess(
     Linearization
         Eigenvalues sorted by real part descending, and the verdict.
 
+    exact : sympy.Matrix, optional
+        ``A_cl`` as a sympy matrix of numbers (no free symbols), of which
+        ``A_cl`` is the float rounding.  Its entries evaluated at 60 digits
+        replace the float ones in the 50-digit computation; when every entry
+        is rational, the verdict is decided exactly (:func:`exact_stability`,
+        within ``budget`` seconds) and must agree with the 50-digit one
+        wherever that one is outside the zero band.
+    budget : float, optional
+        Seconds allowed for the exact decision; when they run out the
+        50-digit verdict stands.
+
     Raises
     ------
     ClosedLoopError
         If ``A_cl`` has a non-finite entry.
+    InternalError
+        If the exact and the 50-digit verdicts contradict each other.
     """
     A = _matrix("A_cl", A_cl, None, None)
     if A.shape[0] != A.shape[1] or A.shape[0] == 0:
         raise ValueError(f"A_cl must be a non-empty square matrix, got shape {A.shape}")
-    ev, verdict = _mp_spectrum(A)
+    decided_exactly = False
+    if exact is None:
+        ev, verdict = _mp_spectrum(A)
+    else:
+        entries = [[str(exact[i, j].evalf(MP_DIGITS + 10)) for j in range(exact.shape[1])] for i in range(exact.shape[0])]
+        ev, verdict = _mp_spectrum(A, entries)
+        if all(getattr(e, "is_Rational", False) for e in exact):
+            from .exact import within
+
+            exact_verdict = within(budget, lambda: exact_stability(exact), None)
+            if exact_verdict is not None:
+                if verdict is not Stability.MARGINAL and exact_verdict is not verdict:
+                    raise InternalError(
+                        f"A_cl is exactly {exact_verdict.value} but {verdict.value} at {MP_DIGITS} digits"
+                    )
+                # 50-digit MARGINAL means |Re| <= 1e-25 |A|: the exact decision refines it.
+                verdict, decided_exactly = exact_verdict, True
     with mpmath.workdps(MP_DIGITS):
-        max_re = float(mpmath.re(ev[0]))
+        # Exactly marginal: the largest real part is exactly 0 (roots on the axis, none right of it).
+        max_re = 0.0 if decided_exactly and verdict is Stability.MARGINAL else float(mpmath.re(ev[0]))
         # Sorted after rounding, so that a conjugate pair lists +Im first.
         eigenvalues = tuple(
             sorted((complex(z) for z in ev), key=lambda z: (z.real, z.imag), reverse=True)
@@ -457,6 +574,8 @@ def assess(
         max_real_part=max_re,
         eigenvalues=eigenvalues,
         verdict=verdict,
+        exact=decided_exactly,
+        zero_tol=ZERO_RTOL * _scale(A),
     )
 
 

@@ -402,7 +402,13 @@ def decide(
     gains: Mapping[str, FloatArray],
     Kv: FloatArray,
 ) -> tuple[np.ndarray, FloatArray]:
-    """The verdict of each A_cl: the float screen, and 50 digits where it is not clear.
+    """The verdict of each A_cl: the float screen, and ``marginal`` where it is not clear.
+
+    A largest real part within ``AMBIGUOUS_RTOL * max(1, |A|_F)`` of zero is
+    below what float64 data can resolve: an exactly marginal design rounds to
+    either side of the axis.  Such a point is ``marginal`` (never ``hurwitz``),
+    with its largest real part recomputed at 50 digits (docs/method.md,
+    "Linearized closed loop").
 
     Parameters
     ----------
@@ -424,6 +430,6 @@ def decide(
     codes, mre, ambiguous = screen(A)
     for k in np.flatnonzero(ambiguous).tolist():
         lin = assess(A[k], {g: float(v[k]) for g, v in gains.items()}, Kv[k])
-        codes[k] = LIN_VERDICTS.index(lin.verdict.value)
+        codes[k] = LIN_VERDICTS.index("marginal")
         mre[k] = lin.max_real_part
     return codes, mre

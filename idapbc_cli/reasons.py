@@ -90,6 +90,12 @@ def reason_text(r: CheckResult) -> str:
             f" function H_d + eta exists; the linearization {where} is marginal"
             " (eigenvalues on the imaginary axis), so stability is not asymptotic"
         )
+    if code is Reason.MARGINAL_KINETIC:
+        return (
+            f"condition (8) holds for {cond} and eta is exact, but the kinetic PDE (4) is not"
+            " shown to hold, so Theorem 1's H_d + eta is not shown to be a Lyapunov function;"
+            f" the linearization {where} is marginal and cannot decide"
+        )
     if code is Reason.MARGINAL:
         return (
             f"condition (8) holds for {cond}, but the linearization {where} is marginal"

@@ -85,6 +85,37 @@ _WARNING_NAMES = ("eta-not-exact", "alpha-diagonal-zero")  # bit k
 WARNING_CATS = tuple(";".join(nm for k, nm in enumerate(_WARNING_NAMES) if b >> k & 1) for b in range(1, 4))
 
 
+def _kinetic_holds(
+    model: SweepModel,
+    spot: Mapping[int, Mapping[tuple[str, int], CheckStatus]],
+    spot_at: Mapping[int, int],
+    N: int,
+) -> np.ndarray:
+    """Where the kinetic PDE (4) is shown to hold: decided once, or passed at a spot point.
+
+    Elsewhere (4) is not shown, so a marginal point with eta exact stays
+    inconclusive: at least as strict as ``check`` (docs/method.md, "Verdict").
+    """
+    out = np.zeros(N, dtype=bool)
+    sysm = model.system
+    Mdx = sysm.Md_inv if sysm.Md_inv is not None else sysm.Md
+    qset = set(sysm.q)
+    if sysm.J2 is None and Mdx is not None and all(not (e.free_symbols & qset) for e in [*Mdx, *sysm.M]):
+        # M and M_d constant in q: (4) holds with J2 = 0 whatever the swept values (checks.py).
+        out[:] = True
+    for p in model.plans:
+        if p.id != "kinetic_pde":
+            continue
+        if p.kind is Kind.CONST:
+            out[:] = p.status is CheckStatus.PASS
+        elif p.kind is Kind.SPOT:
+            for ix, at in spot_at.items():
+                status = spot[ix].get((p.id, p.occurrence))
+                if status is not None:
+                    out[at] = status is CheckStatus.PASS
+    return out
+
+
 def column_names(model: SweepModel) -> list[str]:
     """The header, in order (fixed for a sweep)."""
     cols = ["index"]
@@ -198,7 +229,7 @@ def evaluate(
         gains_ok, lin, skew = _figures(model, blk, values, N, live, put, feasible, bounds, warn)
     verdict, why = decide_verdict(
         model_failed=~live, feasible=feasible, skew=skew, linearization=lin, gains_ok=gains_ok,
-        model_undecided=first_undecided >= 0,
+        model_undecided=first_undecided >= 0, kinetic=_kinetic_holds(model, spot, spot_at, N),
     )
     # decide_verdict's codes index verdict.REASONS; the columns name the model check.
     to_cat = np.array([REASONS.index(r.value) if r.value in REASONS else -1 for r in ALL_REASONS], dtype=np.int16)

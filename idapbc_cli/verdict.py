@@ -19,8 +19,12 @@ Rules, in order:
    (8): inconclusive, ``lmi-inconclusive``; given gains that satisfy (8) settle it;
 6. ``theorem_only``: pass, ``theorem-only``; no linearization: ``theorem-1``
    (pass) when eta is exact, else ``not-sufficient`` (inconclusive);
-7. the linearization: ``hurwitz`` (pass), ``marginal-exact`` (pass: eta exact,
-   Theorem 1 applies), ``marginal`` (inconclusive), ``unstable`` (fail).
+7. the linearization: ``hurwitz`` (pass), ``marginal-exact`` (pass: eta exact
+   and the kinetic PDE (4) shown to hold, so Theorem 1 applies),
+   ``marginal-kinetic`` (inconclusive: eta exact but (4) not shown to hold, so
+   Theorem 1's H_d + eta is not a Lyapunov function of this closed loop and the
+   linearization alone cannot decide a marginal case), ``marginal``
+   (inconclusive: eta not exact), ``unstable`` (fail).
 
 Finally, a model check that stayed *undecided* never lets a point pass: the
 verdict becomes inconclusive with ``model-undecided`` (as ``validate`` exits 3).
@@ -60,6 +64,7 @@ class Reason(StrEnum):
     SYMBOLIC_FEASIBLE = "symbolic-feasible"
     MODEL = "model"
     MODEL_UNDECIDED = "model-undecided"
+    MARGINAL_KINETIC = "marginal-kinetic"
 
 
 #: Every reason, in code order (the sweep's first nine keep their historical order).
@@ -78,6 +83,7 @@ def decide(
     linearization: np.ndarray | None = None,
     gains_ok: np.ndarray | None = None,
     model_undecided: np.ndarray | None = None,
+    kinetic: np.ndarray | None = None,
     theorem_only: bool = False,
     symbolic: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -99,6 +105,10 @@ def decide(
         when no gains are given.
     model_undecided : bool array, shape (N,), optional
         Some model check is undecided (never a pass).
+    kinetic : bool array, shape (N,), optional
+        The kinetic PDE (4) is shown to hold (check ``kinetic_pde`` passed);
+        None: shown nowhere.  A marginal linearization passes by Theorem 1 only
+        where it holds (docs/method.md, "Verdict").
     theorem_only
         Judge by condition (8) alone, as the paper does.
     symbolic
@@ -145,7 +155,9 @@ def decide(
         put(none & sk, Outcome.INCONCLUSIVE, Reason.NOT_SUFFICIENT)
         put(lin == 0, Outcome.PASS, Reason.HURWITZ)
         put(lin == 2, Outcome.FAIL, Reason.UNSTABLE)
-        put((lin == 1) & ~sk, Outcome.PASS, Reason.MARGINAL_EXACT)
+        kin = np.zeros(N, dtype=bool) if kinetic is None else np.asarray(kinetic, dtype=bool)
+        put((lin == 1) & ~sk & kin, Outcome.PASS, Reason.MARGINAL_EXACT)
+        put((lin == 1) & ~sk, Outcome.INCONCLUSIVE, Reason.MARGINAL_KINETIC)
         put((lin == 1) & sk, Outcome.INCONCLUSIVE, Reason.MARGINAL)
     if model_undecided is not None:
         demote = (verdict == Outcome.PASS) & np.asarray(model_undecided, dtype=bool)

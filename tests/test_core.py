@@ -144,7 +144,16 @@ def test_verdict_rules() -> None:
     assert _one(theorem_only=True) == (Outcome.PASS, Reason.THEOREM_ONLY)
     assert _one(linearization=np.array([0])) == (Outcome.PASS, Reason.HURWITZ)
     assert _one(linearization=np.array([1])) == (Outcome.INCONCLUSIVE, Reason.MARGINAL)
-    assert _one(linearization=np.array([1]), skew=np.array([False])) == (Outcome.PASS, Reason.MARGINAL_EXACT)
+    # Marginal with eta exact passes by Theorem 1 only where (4) is shown to hold.
+    assert _one(linearization=np.array([1]), skew=np.array([False])) == (Outcome.INCONCLUSIVE, Reason.MARGINAL_KINETIC)
+    assert _one(linearization=np.array([1]), skew=np.array([False]), kinetic=np.array([False])) == (
+        Outcome.INCONCLUSIVE,
+        Reason.MARGINAL_KINETIC,
+    )
+    assert _one(linearization=np.array([1]), skew=np.array([False]), kinetic=np.array([True])) == (
+        Outcome.PASS,
+        Reason.MARGINAL_EXACT,
+    )
     assert _one(linearization=np.array([2])) == (Outcome.FAIL, Reason.UNSTABLE)
     assert _one(symbolic=True, feasible=np.array([-1])) == (Outcome.INCONCLUSIVE, Reason.UNDECIDED)
 

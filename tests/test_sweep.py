@@ -524,9 +524,11 @@ def test_stdout_stream_and_json_rows_parse() -> None:
 
 def test_linearization_redecides_only_ambiguous_points(monkeypatch: pytest.MonkeyPatch) -> None:
     """A_cl with a coupling d = 1e-10 between a damped and an undamped mode: float64 says
-    max Re = +1e-16 (noise), the 50-digit spectrum says about -d^2/6 (hurwitz). Clear-cut
-    points (a negative stiffness; a strong coupling to the damped coordinate) are decided
-    in float64 without mpmath."""
+    max Re = +1e-16 (noise), the 50-digit spectrum says about -d^2/6. That is far inside
+    the float band sqrt(eps) |A|, below what the sweep's float data resolve, so the sweep
+    calls it marginal (never hurwitz: docs/method.md, "Linearized closed loop") and records
+    the 50-digit max Re. Clear-cut points (a negative stiffness; a strong coupling to the
+    damped coordinate) are decided in float64 without mpmath."""
     import idapbc_cli.closed_loop as cl
 
     calls: list[float] = []
@@ -552,7 +554,8 @@ def test_linearization_redecides_only_ambiguous_points(monkeypatch: pytest.Monke
 
     codes, mre = sw._linearize(Stub(), blk, [H], {"k": np.ones(N)}, np.arange(N))  # type: ignore[arg-type]
     want = [real_assess(cl.linearize(blk["M"][i], blk["Md"][i], G[i], Gp[i], blk["Jg"][i], H[i], [[1.0]]), {"k": 1.0}, [[1.0]]) for i in range(N)]
-    assert [sw.LIN_VERDICTS[c] for c in codes] == [w.verdict.value for w in want] == ["hurwitz", "unstable", "hurwitz"]
+    assert [w.verdict.value for w in want] == ["hurwitz", "unstable", "hurwitz"]
+    assert [sw.LIN_VERDICTS[c] for c in codes] == ["marginal", "unstable", "hurwitz"]
     assert float(np.max(np.linalg.eigvals(cl.linearize(np.eye(2), np.eye(2), G[0], Gp[0], np.zeros((1, 2)), H[0], [[1.0]])).real)) > 0
     assert mre[0] == want[0].max_real_part < 0
     assert len(calls) == 1  # only the ambiguous point went to mpmath

@@ -230,3 +230,77 @@ def test_symbolic_mode_messages_have_no_nan_and_no_empty_lists(generous_budget: 
     text = " ".join(" ".join(lines).split())
     assert "nan" not in text and "(eigenvalues )" not in text
     assert "Finsler: beta is not positive definite on the 1-dimensional common null space of the alpha_i, where no gain acts" in text
+
+
+# ----------------------------------------------------------------------------- exact A_cl
+
+
+def test_an_exactly_marginal_rational_design_is_not_hurwitz() -> None:
+    # marginal_rounding.yaml (derivation in its header): A_cl has the characteristic
+    # polynomial (s^2 + s + 3)(s^2 + 1/3) at k = 3, exactly marginal, and eta is not exact.
+    # Its float rounding has max Re = -3.9e-17, which the 50-digit decision on the float
+    # matrix called hurwitz (a wrong pass); the exact decision says marginal.
+    code, doc = check_json(DATA / "marginal_rounding.yaml")
+    assert doc["linearization"]["verdict"] == "marginal"
+    assert code == 3 and doc["verdict"] == "inconclusive"
+    assert doc["reason"].endswith("is marginal and eta is not exact, so neither Theorem 1 nor the linearization decides")
+    # The eigenvalues of the exact matrix: -1/2 +- i sqrt(11)/2 and +-i/sqrt(3).
+    ev = sorted(doc["linearization"]["eigenvalues"], key=lambda z: (-z[0], -z[1]))
+    assert sorted(round(z[1], 12) for z in ev[:2]) == [-round(3 ** -0.5, 12), round(3 ** -0.5, 12)]
+    assert all(abs(z[0]) < 1e-40 for z in ev[:2])
+    assert ev[2][0] == pytest.approx(-0.5, rel=1e-14)
+
+
+def test_the_independent_oracle_agrees_that_the_rounding_design_is_marginal() -> None:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from oracle import build
+
+    o = build(DATA / "marginal_rounding.yaml")
+    lin = o.linearize()
+    assert lin.verdict == "marginal" and not lin.hurwitz_exact
+    assert o.verdict() == "inconclusive"
+
+
+def test_exact_stability_decides_the_axis_exactly() -> None:
+    import sympy as sp
+
+    from idapbc_cli.closed_loop import Stability, exact_stability
+
+    def companion(coeffs: list[int]) -> sp.Matrix:  # monic s^N + c1 s^(N-1) + ... + cN
+        N = len(coeffs)
+        A = sp.zeros(N, N)
+        for i in range(N - 1):
+            A[i, i + 1] = 1
+        for j, c in enumerate(reversed(coeffs)):
+            A[N - 1, j] = -c
+        return A
+
+    # (s + 1)(s^2 + s + 1) = s^3 + 2 s^2 + 2 s + 1: hurwitz
+    assert exact_stability(companion([2, 2, 1])) is Stability.HURWITZ
+    # (s + 1)(s^2 + 4) = s^3 + s^2 + 4 s + 4: marginal
+    assert exact_stability(companion([1, 4, 4])) is Stability.MARGINAL
+    # s^4 + 4 = (s^2 - 2 s + 2)(s^2 + 2 s + 2): roots +-1 +-i, mirrored across the axis
+    assert exact_stability(companion([0, 0, 0, 4])) is Stability.UNSTABLE
+    # (s^2 + 1)(s - 1) = s^3 - s^2 + s - 1: on the axis and in the right half-plane
+    assert exact_stability(companion([-1, 1, -1])) is Stability.UNSTABLE
+    # (s^2 + 1)^2: a double pair on the axis, nothing in the right half-plane
+    assert exact_stability(companion([0, 2, 0, 1])) is Stability.MARGINAL
+
+
+def test_marginal_with_eta_exact_needs_the_kinetic_pde(tmp_path: Path) -> None:
+    # marginal_not_exact.yaml without the coupling (V = 2 q1^2) has eta exact and a marginal
+    # A_cl (s^2 + 4)(s^2 + s + 1) at the probe k = 1. With M = diag(1, 1 + q1^2), M_d = I and
+    # no J2, (4) does not hold (M^-1 varies, M_d is constant), so Theorem 1's H_d + eta is not
+    # shown to be a Lyapunov function: inconclusive, not pass. At q_d = 0, M = I, so A_cl,
+    # (8) and the probe are unchanged.
+    text = (DATA / "marginal_not_exact.yaml").read_text()
+    text = text.replace('V: "2*q1**2 + 2*q1*q2"', 'V: "2*q1**2"')
+    path = tmp_path / "marginal_kinetic.yaml"
+    path.write_text(text.replace("M: [[1, 0], [0, 1]]", 'M: [[1, 0], [0, "1 + q1**2"]]', 1))
+    code, doc = check_json(path)
+    assert "kinetic-pde" in codes(doc) and "eta-not-exact" not in codes(doc)
+    assert doc["linearization"]["verdict"] == "marginal"
+    assert code == 3 and doc["verdict"] == "inconclusive"
+    assert "the kinetic PDE (4) is not shown to hold" in doc["reason"]
