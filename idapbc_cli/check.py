@@ -414,6 +414,8 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
             kstar = _num(ex.bound) if isinstance(ex.bound, sp.Basic) else float(ex.bound)
             lower = max(kstar, 0.0)
             exact_txt = _exact_text(ex.bound) if kstar > 0 else "0"
+            if exact_txt is None and is_exact_matrix(alphas[0], cm.beta):
+                exact_txt = _exact_root_text(alphas[0], cm.beta, kstar)
             bounds[g] = GainBound(lower, None, True, exact_txt)
         elif ex.feasible is False:
             bounds[g] = GainBound(None, None, True, None)
@@ -568,6 +570,46 @@ def _nonzero_function(entries: list[sp.Expr]) -> bool | None:
             return not all(sp.expand(e) == 0 for e in entries) and None
         except TimeoutError:
             return None
+
+
+def is_exact_matrix(*mats: sp.Matrix) -> bool:
+    """Every entry of every matrix is rational."""
+    return all(is_exact(e) for Mx in mats for e in Mx)
+
+
+def _exact_root_text(alpha: sp.Matrix, beta: sp.Matrix, kstar: float) -> str | None:
+    """The exact bound k* of a rational one-gain design whose bound came out as a float.
+
+    ``C(k*) = k* alpha + beta`` is singular, so k* is a real root r of
+    ``det(k alpha + beta)``.  r is taken only when it is the one root within
+    ``delta = 1e-6 max(1, |r|)`` of the float k*, ``C(r + delta) > 0`` and
+    ``C(r - delta)`` is not (Sylvester, exact): then k* lies in that window and
+    equals r (docs/method.md, "Exact bound for one gain, any n").  Returns the
+    text of r when it is rational, else None (also when the budget runs out).
+    """
+    from .exact import within
+
+    def find() -> str | None:
+        k = sp.Symbol("k")
+        p = sp.Poly((k * alpha + beta).det(method="berkowitz"), k, domain="QQ")
+        if p.is_zero or p.degree() < 1:
+            return None
+        roots = [r for r in sp.real_roots(p) if r.is_Rational]
+        near = [r for r in roots if abs(float(r) - kstar) <= 1e-9 * max(1.0, abs(kstar))]
+        if len(near) != 1:
+            return None
+        r = near[0]
+        delta = sp.Rational(1, 10**6) * max(sp.Integer(1), abs(r))
+        others = [x for x in set(sp.real_roots(p)) if x != r and abs(float(x) - float(r)) <= float(delta)]
+        if others:
+            return None
+        if positive_definite(r * alpha + beta + delta * alpha) is not True:
+            return None
+        if positive_definite((r - delta) * alpha + beta) is not False:
+            return None
+        return str(r)
+
+    return within(1.0, find, None)
 
 
 def _probe(

@@ -283,9 +283,13 @@ def check_text(r: CheckResult, *, color: bool = False, width: int = 100) -> str:
             lm = r.lmi
             gains = ", ".join(f"{g} = {num(k)}" for g, k in zip(cm.gains, lm.gains or (), strict=False))
             con.print(
-                f"  LMI {lm.objective.value}: {lm.outcome.value} ({lm.solver}, status {lm.status});"
-                f" gains {gains or '-'}; verified min eig {num(lm.min_eig_verified) if lm.min_eig_verified is not None else '-'};"
-                f" margin eps = {num(lm.margin, 3)}"
+                _labelled(
+                    f"LMI {lm.objective.value}:",
+                    f"{lm.outcome.value} ({lm.solver}, status {lm.status});"
+                    f" gains {gains or '-'}; verified min eig {num(lm.min_eig_verified) if lm.min_eig_verified is not None else '-'};"
+                    f" margin eps = {num(lm.margin, 3)}",
+                    indent=2,
+                )
             )
         if r.given_gains is not None:
             ok = {True: "satisfy", False: "violate", None: "undecided for"}[r.given_ok]
@@ -301,9 +305,9 @@ def check_text(r: CheckResult, *, color: bool = False, width: int = 100) -> str:
     if lin is not None:
         con.print(Text("Linearized closed loop at (q_d, 0)", style="bold underline"))
         gains = ", ".join(f"{k} = {num(v)}" for k, v in lin.gains.items())
-        con.print(Text.assemble(f"  at {gains}, Kv = {lin.Kv}: ", (lin.verdict.value, "bold"), f"  (max Re = {num(lin.max_real_part, 4)})"))
-        ev = ", ".join(_eig(z) for z in lin.eigenvalues)
-        con.print(f"  eigenvalues: {ev}")
+        con.print(Text.assemble(f"  at {gains}, Kv = {lin.Kv}: ", (lin.verdict.value, "bold"), f"  (max Re = {num(lin.shown(lin.max_real_part), 4)}{lin.zero_note(lambda t: num(t, 2))})"))
+        ev = ", ".join(_eig(complex(lin.shown(z.real), z.imag)) for z in lin.eigenvalues)
+        con.print(_labelled("eigenvalues:", ev, indent=2))
     if r.scan is not None:
         con.print(f"  scan: {r.scan.describe()}")
     for w in r.warnings:
@@ -440,7 +444,7 @@ def systems_table(results: Sequence[CheckResult]) -> str:
         lin = "-"
         if r.linearization is not None:
             gains = ", ".join(f"{k} = {num(v)}" for k, v in r.linearization.gains.items())
-            lin = f"{r.linearization.verdict.value} at {gains} (max Re {num(r.linearization.max_real_part, 3)})"
+            lin = f"{r.linearization.verdict.value} at {gains} (max Re {num(r.linearization.shown(r.linearization.max_real_part), 3)})"
         claim = r.claim
         if claim is None:
             said = "not in the paper"

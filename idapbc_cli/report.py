@@ -377,10 +377,10 @@ def _linearization_section(r: CheckResult) -> list[str]:
     out = [
         "### Linearized closed loop at $(q_d, 0)$",
         "",
-        f"At {gains}, Kv = [{kv}]: **{lin.verdict.value}** (max Re = {_f(lin.max_real_part)};"
-        " signs decided at 50 digits).",
+        f"At {gains}, Kv = [{kv}]: **{lin.verdict.value}** (max Re = {_f(lin.shown(lin.max_real_part))}{lin.zero_note(lambda t: _f(t, 2))};"
+        f" signs decided {'exactly' if lin.exact else 'at 50 digits'}).",
         "",
-        *_details(f"{len(lin.eigenvalues)} eigenvalues", ["Eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues)]),
+        *_details(f"{len(lin.eigenvalues)} eigenvalues", ["Eigenvalues: " + ", ".join(_eig(complex(lin.shown(z.real), z.imag)) for z in lin.eigenvalues)]),
     ]
     if r.scan is not None:
         out += [f"Scan: {r.scan.describe()}", ""]

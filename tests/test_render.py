@@ -110,3 +110,67 @@ def test_classify_cli_bad_matrix_is_located() -> None:
     assert result.exit_code == 2
     assert result.stderr.startswith("<--alpha>:1:")
     assert "use ** for powers" in result.stderr
+
+
+# ----------------------------------------------------------------------------- noise and layout
+
+DATA = Path(__file__).resolve().parent / "data"
+SYSTEMS = Path(__file__).resolve().parents[1] / "systems"
+
+
+def _check(path: Path, *args: str) -> tuple[int, str]:
+    from typer.testing import CliRunner
+
+    from idapbc_cli.cli import app
+
+    res = CliRunner().invoke(app, ["check", str(path), *args])
+    return res.exit_code, res.stdout
+
+
+def test_marginal_noise_prints_as_zero_with_its_threshold(tmp_path: Path) -> None:
+    # marginal_rounding.yaml with V = sqrt(2) q2^2 / 2 (no coupling): A_cl has the factor
+    # s^2 + sqrt(2), +-i 2^(1/4) = +-1.189i, on the axis; the entries are irrational, so the
+    # 50-digit real parts are noise (about 1e-51) and print as 0 with the zero band.
+    text = (DATA / "marginal_rounding.yaml").read_text()
+    old = 'V: "1*(3/5*x1 - 4/5*x2)*(4/5*x1 + 3/5*x2) + 1/3*(4/5*x1 + 3/5*x2)**2/2"'
+    assert old in text
+    path = tmp_path / "irrational_marginal.yaml"
+    path.write_text(text.replace(old, 'V: "sqrt(2)*(4/5*x1 + 3/5*x2)**2/2"'))
+    code, out = _check(path)
+    line = next(ln for ln in out.splitlines() if ln.startswith("  at k = 3"))
+    assert line.startswith("  at k = 3, Kv = [[1.0]]: marginal  (max Re = 0 (|Re| <= ")
+    assert "  eigenvalues: 0 + 1.189i, 0 - 1.189i, -0.5 + 1.658i, -0.5 - 1.658i" in out.splitlines()
+    code, js = _check(path, "--json")
+    doc = json.loads(js)
+    assert doc["linearization"]["verdict"] == "marginal"
+    assert 0 < abs(doc["linearization"]["max_real_part"]) <= 1e-40  # JSON keeps the number
+
+
+def test_exactly_marginal_max_re_is_zero() -> None:
+    # marginal_rounding.yaml: (s^2 + s + 3)(s^2 + 1/3), decided exactly, so max Re is exactly 0.
+    code, out = _check(DATA / "marginal_rounding.yaml")
+    assert "  at k = 3, Kv = [[1.0]]: marginal  (max Re = 0)" in out.splitlines()
+
+
+def test_pde_residual_noise_prints_below_the_floor() -> None:
+    # The Pendubot's (6) and (4) residuals are zero up to the 30-digit evaluation (~1e-31).
+    code, out = _check(SYSTEMS / "pendubot.yaml")
+    assert "max relative residual < 1e-25 at" in out
+    assert "e-31" not in out and "e-30" not in out
+
+
+def test_rank_two_bound_has_its_exact_text() -> None:
+    # shared_gain.yaml: det(k alpha + beta) = 9 k^2 - (313/16) k, so k* = 313/144 (header).
+    code, out = _check(DATA / "shared_gain.yaml")
+    assert "  admissible: k > 2.17361  (= 313/144)   [exact one-gain bound]" in out.splitlines()
+    code, js = _check(DATA / "shared_gain.yaml", "--json")
+    assert json.loads(js)["bounds"]["k"]["exact"] == "313/144"
+
+
+def test_lmi_and_eigenvalue_lines_wrap_under_their_label() -> None:
+    code, out = _check(SYSTEMS / "vtol.yaml", "--objective", "max-margin", "--k-max", "100")
+    lines = out.splitlines()
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("  LMI max_margin: "))
+    assert lines[i + 1].startswith(" " * len("  LMI max_margin: ")) and lines[i + 1][len("  LMI max_margin: ")] != " "
+    j = next(k for k, ln in enumerate(lines) if ln.startswith("  eigenvalues: "))
+    assert lines[j + 1].startswith(" " * len("  eigenvalues: ")) and lines[j + 1][len("  eigenvalues: ")] != " "
