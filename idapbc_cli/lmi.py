@@ -363,11 +363,12 @@ class LmiProblem:
 
     # ------------------------------------------------------------------ loading
     def _load(self, sc: _Scaled, cost: NDArray[np.float64] | None, k_max: float | None) -> None:
-        # Gain units: k_i = g_i * unit_i.  With a box (MAX_MARGIN) the unit is k_max itself,
-        # so the box is 0 <= g_i <= 1 whatever k_max is: a box far below s / a_i would
-        # otherwise sit at the solver's absolute tolerance, and the gains came back 19%
+        # Gain units: k_i = g_i * unit_i, normally s / a_i.  A box (MAX_MARGIN) smaller than
+        # that unit becomes the unit, so the scaled box is never below 0 <= g_i <= 1: a box far
+        # below s / a_i sat at the solver's absolute tolerance, and the gains came back 19%
         # outside it for k_max = 1e-7 (docs/method.md, "The LMI").
-        self._unit = sc.s / sc.a if k_max is None else np.full(self.ngains, float(k_max))
+        natural = sc.s / sc.a
+        self._unit = natural if k_max is None else np.minimum(natural, float(k_max))
         for p, al, u in zip(self._alpha, sc.alphas, self._unit, strict=True):
             p.value = al * (u / sc.s)
         self._beta.value = sc.beta / sc.s
@@ -376,7 +377,7 @@ class LmiProblem:
             w = 1.0 / sc.a
             cost = w / np.max(w)
         self._cost.value = cost
-        self._ub.value = np.ones(self.ngains)
+        self._ub.value = np.ones(self.ngains) if k_max is None else float(k_max) / self._unit
 
     def _run(self) -> _Attempt:
         from cvxpy.error import SolverError
@@ -406,7 +407,8 @@ class LmiProblem:
             g = np.maximum(g, 0.0)  # clip solver round-off; the clipped gains are verified
         if self.objective is Objective.MAX_MARGIN:
             # The box is part of the answer: clip the solver's round-off into it (verified below).
-            g = np.clip(g, 0.0 if self.nonnegative else -1.0, 1.0)
+            ub = np.asarray(self._ub.value, dtype=float)
+            g = np.clip(g, 0.0 if self.nonnegative else -ub, ub)
         return tuple(float(v) for v in g * self._unit)
 
     # ------------------------------------------------------------------ solving
