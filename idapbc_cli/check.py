@@ -814,9 +814,10 @@ def _cross_check_linearization(
     codes, mre = num.decide(A, {g: np.array([v]) for g, v in gains.items()}, _kv(system)[None])
     scale = float(np.linalg.norm(A[0]))
     core = num.LIN_VERDICTS[int(codes[0])]
-    # The float core calls the band of zero it cannot resolve "marginal"; check decides it
-    # from the exact A_cl, so only the largest real parts are compared there.
-    differ = core != lin.verdict.value and core != "marginal"
+    # Inside the band of zero that floats cannot resolve, the float core decides its rounded
+    # A_cl (never hurwitz) and check the exact one: only the largest real parts are compared.
+    ambiguous = abs(float(np.max(np.linalg.eigvals(A[0]).real))) <= num.AMBIGUOUS_RTOL * max(1.0, scale)
+    differ = core != lin.verdict.value and not ambiguous
     if differ or not _close(float(mre[0]), lin.max_real_part, scale):
         raise InternalError(
             f"the linearization at {gains} is {lin.verdict.value} (max Re {lin.max_real_part!r}) but"

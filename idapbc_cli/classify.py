@@ -246,6 +246,9 @@ def exact_bound(alpha: sp.Matrix, beta: sp.Matrix) -> ExactBound:
         S0 = R.T @ B @ R
     Li = np.diag(lam**-0.5)
     kstar = float(np.max(np.linalg.eigvalsh(-Li @ S0 @ Li)))
+    # Within rounding of 0 it is 0 (numeric.exact_bound does the same), so the probe is 1.
+    if abs(kstar) <= REL_TOL * max(1.0, _scale(beta)) / float(np.min(lam)):
+        kstar = 0.0
     return ExactBound(True, kstar, "null-space / Schur complement (float)")
 
 

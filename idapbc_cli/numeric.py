@@ -175,6 +175,9 @@ def exact_bound(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray]:
         Li = lam[good] ** -0.5
         Mx = -Li[:, :, None] * S0[good] * Li[:, None, :]
         ks = np.linalg.eigvalsh(sym(Mx))[:, -1]
+        # A bound within rounding of 0 is 0, as in classify.exact_bound (the probe is then 1).
+        kscale = np.maximum(1.0, sc[sel[good]]) / np.min(lam[good], axis=1)
+        ks = np.where(np.abs(ks) <= REL_TOL * kscale, 0.0, ks)
         tgt = idx_ok[sel[good]]
         feas[tgt] = True
         kstar[tgt] = ks
@@ -293,6 +296,8 @@ def two_by_two(A: FloatArray, B: FloatArray, *, rank_one: bool) -> dict[str, Flo
         gbw = a2 * b1 + (a3 - a1) * b2 - a2 * b3  # g^T beta w
         S0 = tab / tr - gbw * gbw / (tr * rho)
         kstar = np.where(feasible, -S0 / tr, np.nan)
+        # Within rounding of 0 it is 0, as the exact route says (the probe is then 1).
+        kstar = np.where(np.abs(kstar) <= REL_TOL * np.maximum(1.0, sc) / tr, 0.0, kstar)
     else:
         feasible, kstar = exact_bound(A, B)
     return {
@@ -406,9 +411,9 @@ def decide(
 
     A largest real part within ``AMBIGUOUS_RTOL * max(1, |A|_F)`` of zero is
     below what float64 data can resolve: an exactly marginal design rounds to
-    either side of the axis.  Such a point is ``marginal`` (never ``hurwitz``),
-    with its largest real part recomputed at 50 digits (docs/method.md,
-    "Linearized closed loop").
+    either side of the axis.  Such a point is re-decided at 50 digits and is
+    ``unstable`` when that says so, else ``marginal`` (never ``hurwitz``); its
+    largest real part is the 50-digit one (docs/method.md, "Linearized closed loop").
 
     Parameters
     ----------
@@ -430,6 +435,8 @@ def decide(
     codes, mre, ambiguous = screen(A)
     for k in np.flatnonzero(ambiguous).tolist():
         lin = assess(A[k], {g: float(v[k]) for g, v in gains.items()}, Kv[k])
-        codes[k] = LIN_VERDICTS.index("marginal")
+        # Never hurwitz inside the band (a pass needs more than these floats resolve);
+        # an unstable 50-digit verdict stands (a fail is never a wrong pass).
+        codes[k] = LIN_VERDICTS.index("unstable" if lin.verdict.value == "unstable" else "marginal")
         mre[k] = lin.max_real_part
     return codes, mre

@@ -149,10 +149,10 @@ def _close(a: float | None, b: float | None, scale: float = 1.0) -> bool:
     return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9 * scale)
 
 
-def _on_the_axis(a: float | None, b: float, eigenvalues: tuple[complex, ...]) -> bool:
-    """Both largest real parts within 1e-12 |eigenvalues| of zero (rounding decides the sign)."""
+def _on_the_axis(a: float | None, b: float, eigenvalues: tuple[complex, ...], rtol: float) -> bool:
+    """Both largest real parts within ``rtol`` |eigenvalues| of zero."""
     scale = max(1.0, max(abs(z) for z in eigenvalues))
-    return a is not None and abs(a) <= 1e-12 * scale and abs(b) <= 1e-12 * scale
+    return a is not None and abs(a) <= rtol * scale and abs(b) <= rtol * scale
 
 
 def _near_singular(res: object) -> bool:
@@ -198,11 +198,13 @@ def _compare(d: Design) -> None:
         failed = next((c.id for c in res.checks if c.status.value == "fail"), None)
         code = f"model:{failed}" if res.reason_code == "model" else res.reason_code
         lin = res.linearization
-        if lin is not None and _on_the_axis(row["max_re"], lin.max_real_part, lin.eigenvalues):
-            # An eigenvalue on the imaginary axis to within rounding (|Re| ~ 1e-19 |A|): its
-            # sign is decided by how the float A_cl was rounded, which differs between the
-            # compiled and the sympy route (the max Re values are compared below).
-            pass
+        if lin is not None and row["linearization"] != lin.verdict.value:
+            # The sweep has only the float A_cl: inside its band sqrt(eps) |A| of zero it is
+            # never hurwitz (marginal, or unstable at 50 digits on the rounded matrix), while
+            # check decides the exact A_cl. The sweep may be more cautious, never less.
+            assert row["linearization"] != "hurwitz", (row, lin)
+            assert _on_the_axis(row["max_re"], lin.max_real_part, lin.eigenvalues, 1e-6), (row, lin)
+            assert row["verdict"] != "pass" or res.verdict.value == "pass", (row, res.reason)
         elif res.given_gains is not None and _near_singular(res):
             # C(k) > 0 decided exactly by check, within REL_TOL of singular in floats.
             pass
@@ -236,8 +238,17 @@ def _file(name: str) -> str:
 @example(Design(_file("../../systems/vtol.yaml"), ("k1=5:10:2",), (("k2", "10"),), True))
 # 2. alpha_1 zero relative to alpha's scale, not in absolute terms;
 @example(Design(_file("tiny_alpha1.yaml"), ("g=10:20:2",), (), False))
-# 3. a swept gain that is not positive (both refuse).
+# 3. a swept gain that is not positive (both refuse);
 @example(Design(_file("toy.yaml"), ("k=-5:5:3",), (), False))
+# 4. a bound that is 0 exactly (cases A2, A3) but 2.7e-19 in floats: the float core used to
+#    probe at k = 5.3e-19, not 1, and (since the sweep is never hurwitz in its float band)
+#    disagreed with check's hurwitz at the probe k = 1.
+@example(Design(
+    'name: drawn\ncoordinates: [q1, q2]\nparameters:\n  s: 1\nM: [["2", "1"], ["1", "2"]]\n'
+    'V: "s*((1)*q1*q1)"\nG: [["0"], ["1"]]\nMd: [["3", "1"], ["1", "2"]]\n'
+    'invariants:\n  - {expr: "((1)*q1 + (5)*q2)", gain: k}\nequilibrium: {q1: 0, q2: 0}\n',
+    ("s=1:2:1",), (), False,
+))
 def test_sweep_and_check_agree(d: Design) -> None:
     with pytest.MonkeyPatch.context() as mp:
         if d.lmi_inconclusive:

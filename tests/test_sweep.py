@@ -526,7 +526,7 @@ def test_linearization_redecides_only_ambiguous_points(monkeypatch: pytest.Monke
     """A_cl with a coupling d = 1e-10 between a damped and an undamped mode: float64 says
     max Re = +1e-16 (noise), the 50-digit spectrum says about -d^2/6. That is far inside
     the float band sqrt(eps) |A|, below what the sweep's float data resolve, so the sweep
-    calls it marginal (never hurwitz: docs/method.md, "Linearized closed loop") and records
+    calls it marginal (never hurwitz, docs/method.md, "Linearized closed loop") and records
     the 50-digit max Re. Clear-cut points (a negative stiffness; a strong coupling to the
     damped coordinate) are decided in float64 without mpmath."""
     import idapbc_cli.closed_loop as cl
