@@ -469,6 +469,8 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
             kstar = _num(ex.bound) if isinstance(ex.bound, sp.Basic) else float(ex.bound)
             lower = max(kstar, 0.0)
             exact_txt = _exact_text(ex.bound) if kstar > 0 else "0"
+            if exact_txt is None and is_exact_matrix(alphas[0], cm.beta):
+                exact_txt = _exact_root_text(alphas[0], cm.beta, kstar)
             bounds[g] = GainBound(lower, None, True, exact_txt)
         elif ex.feasible is False:
             bounds[g] = GainBound(None, None, True, None)
@@ -541,6 +543,8 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
         )
 
     undecided_check = np.array([any(c.status is CheckStatus.UNDECIDED for c in checks)])
+    # (4) shown to hold: Theorem 1 needs it for a marginal linearization (docs/method.md, "Verdict").
+    kinetic_holds = np.array([any(c.id == "kinetic_pde" and c.status is CheckStatus.PASS for c in checks)])
 
     def judge(linearization: int = -1, *, symbolic: bool = False) -> tuple[Verdict, Reason]:
         if symbolic:
@@ -556,6 +560,7 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
             linearization=np.array([linearization]),
             gains_ok=None if given is None else np.array([-1 if given_ok is None else int(given_ok)]),
             model_undecided=undecided_check,
+            kinetic=kinetic_holds,
             theorem_only=opts.theorem_only,
             symbolic=symbolic,
         )
@@ -580,7 +585,8 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
     # -- the linearized closed loop decides --------------------------------------
     probe = given_f if given_f is not None else _probe(cm.gains, bounds, lmi_res)
     if opts.linearize and not opts.theorem_only:
-        lin = _linearize(system, cm, probe)
+        exact_gains = given if given is not None else {g: sp.Rational(v) for g, v in probe.items()}
+        lin = _linearize(system, cm, probe, exact_gains)
         _cross_check_linearization(system, cm, probe, lin)
     if opts.scan and one_gain:
         scan = _scan(system, cm, bounds, opts)
@@ -621,6 +627,46 @@ def _nonzero_function(entries: list[sp.Expr]) -> bool | None:
             return None
 
 
+def is_exact_matrix(*mats: sp.Matrix) -> bool:
+    """Every entry of every matrix is rational."""
+    return all(is_exact(e) for Mx in mats for e in Mx)
+
+
+def _exact_root_text(alpha: sp.Matrix, beta: sp.Matrix, kstar: float) -> str | None:
+    """The exact bound k* of a rational one-gain design whose bound came out as a float.
+
+    ``C(k*) = k* alpha + beta`` is singular, so k* is a real root r of
+    ``det(k alpha + beta)``.  r is taken only when it is the one root within
+    ``delta = 1e-6 max(1, |r|)`` of the float k*, ``C(r + delta) > 0`` and
+    ``C(r - delta)`` is not (Sylvester, exact): then k* lies in that window and
+    equals r (docs/method.md, "Exact bound for one gain, any n").  Returns the
+    text of r when it is rational, else None (also when the budget runs out).
+    """
+    from .exact import within
+
+    def find() -> str | None:
+        k = sp.Symbol("k")
+        p = sp.Poly((k * alpha + beta).det(method="berkowitz"), k, domain="QQ")
+        if p.is_zero or p.degree() < 1:
+            return None
+        roots = [r for r in sp.real_roots(p) if r.is_Rational]
+        near = [r for r in roots if abs(float(r) - kstar) <= 1e-9 * max(1.0, abs(kstar))]
+        if len(near) != 1:
+            return None
+        r = near[0]
+        delta = sp.Rational(1, 10**6) * max(sp.Integer(1), abs(r))
+        others = [x for x in set(sp.real_roots(p)) if x != r and abs(float(x) - float(r)) <= float(delta)]
+        if others:
+            return None
+        if positive_definite(r * alpha + beta + delta * alpha) is not True:
+            return None
+        if positive_definite((r - delta) * alpha + beta) is not False:
+            return None
+        return str(r)
+
+    return within(1.0, find, None)
+
+
 def _probe(
     gains: tuple[str, ...], bounds: Mapping[str, GainBound], lmi_res: LmiResult | None
 ) -> dict[str, float]:
@@ -648,15 +694,52 @@ def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
     return H
 
 
-def _linearize(system: System, cm: ConditionMatrices, gains: Mapping[str, float]) -> Linearization:
+def _exact_A_cl(system: System, cm: ConditionMatrices, gains: Mapping[str, sp.Expr]) -> sp.Matrix | None:
+    """A_cl of (10) in sympy numbers (docs/method.md, "Linearized closed loop"); None if out of reach.
+
+    None when an entry keeps a free symbol or the algebra runs out of its time budget.
+    """
+    from .exact import within
+
+    Kv = sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
+    parts = (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg, Kv, *cm.alpha.values())
+    if any(e.free_symbols for P in parts for e in P) or any(
+        getattr(v, "free_symbols", None) for v in gains.values()
+    ):
+        return None
+
+    def build() -> sp.Matrix:
+        n = cm.M.shape[0]
+        H = sp.zeros(n, n)
+        for g in cm.gains:
+            v = gains[g]
+            H = H + (v if isinstance(v, sp.Basic) else sp.Float(v)) * cm.alpha[g]
+        Minv, Mdinv = cm.M.inv(), cm.Md.inv()
+        Gp = cm.G_perp
+        D = Gp.T * (Gp * Gp.T).inv() * cm.Jg if Gp.shape[0] > 0 else sp.zeros(n, n)
+        top = sp.Matrix.hstack(sp.zeros(n, n), Minv)
+        bottom = sp.Matrix.hstack(-(cm.Md * Minv * H + D), -(cm.G * Kv * cm.G.T * Mdinv))
+        return sp.Matrix.vstack(top, bottom)
+
+    try:
+        return within(1.0, build, None)
+    except (ValueError, ZeroDivisionError):  # a singular matrix: the float route reports it
+        return None
+
+
+def _linearize(
+    system: System, cm: ConditionMatrices, gains: Mapping[str, float], exact_gains: Mapping[str, sp.Expr] | None = None
+) -> Linearization:
+    """The 50-digit verdict on A_cl, decided exactly when every entry is rational (docs/method.md)."""
     from .closed_loop import ClosedLoopError, assess, linearize
 
     Kv = _kv(system)
     try:
         A = linearize(to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), _H(cm, gains), Kv)
-        return assess(A, gains, Kv)
     except ClosedLoopError as exc:  # caused by the file: point at the key it comes from
         raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
+    exact = None if exact_gains is None else _exact_A_cl(system, cm, exact_gains)
+    return assess(A, gains, Kv, exact=exact)
 
 
 def _key_position(system: System, matrix: str) -> Position:
@@ -807,7 +890,12 @@ def _cross_check_linearization(
     A = num.closed_loop_matrix(M, Md, G, Gp, Jg, _H(cm, gains)[None], _kv(system)[None])
     codes, mre = num.decide(A, {g: np.array([v]) for g, v in gains.items()}, _kv(system)[None])
     scale = float(np.linalg.norm(A[0]))
-    if num.LIN_VERDICTS[int(codes[0])] != lin.verdict.value or not _close(float(mre[0]), lin.max_real_part, scale):
+    core = num.LIN_VERDICTS[int(codes[0])]
+    # Inside the band of zero that floats cannot resolve, the float core decides its rounded
+    # A_cl (never hurwitz) and check the exact one: only the largest real parts are compared.
+    ambiguous = abs(float(np.max(np.linalg.eigvals(A[0]).real))) <= num.AMBIGUOUS_RTOL * max(1.0, scale)
+    differ = core != lin.verdict.value and not ambiguous
+    if differ or not _close(float(mre[0]), lin.max_real_part, scale):
         raise InternalError(
             f"the linearization at {gains} is {lin.verdict.value} (max Re {lin.max_real_part!r}) but"
             f" the float core says {num.LIN_VERDICTS[int(codes[0])]} (max Re {float(mre[0])!r})"
