@@ -695,36 +695,11 @@ def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
 
 
 def _exact_A_cl(system: System, cm: ConditionMatrices, gains: Mapping[str, sp.Expr]) -> sp.Matrix | None:
-    """A_cl of (10) in sympy numbers (docs/method.md, "Linearized closed loop"); None if out of reach.
-
-    None when an entry keeps a free symbol or the algebra runs out of its time budget.
-    """
-    from .exact import within
+    """A_cl of (10) in sympy numbers; see :func:`idapbc_cli.closed_loop.exact_closed_loop`."""
+    from .closed_loop import exact_closed_loop
 
     Kv = sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
-    parts = (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg, Kv, *cm.alpha.values())
-    if any(e.free_symbols for P in parts for e in P) or any(
-        getattr(v, "free_symbols", None) for v in gains.values()
-    ):
-        return None
-
-    def build() -> sp.Matrix:
-        n = cm.M.shape[0]
-        H = sp.zeros(n, n)
-        for g in cm.gains:
-            v = gains[g]
-            H = H + (v if isinstance(v, sp.Basic) else sp.Float(v)) * cm.alpha[g]
-        Minv, Mdinv = cm.M.inv(), cm.Md.inv()
-        Gp = cm.G_perp
-        D = Gp.T * (Gp * Gp.T).inv() * cm.Jg if Gp.shape[0] > 0 else sp.zeros(n, n)
-        top = sp.Matrix.hstack(sp.zeros(n, n), Minv)
-        bottom = sp.Matrix.hstack(-(cm.Md * Minv * H + D), -(cm.G * Kv * cm.G.T * Mdinv))
-        return sp.Matrix.vstack(top, bottom)
-
-    try:
-        return within(1.0, build, None)
-    except (ValueError, ZeroDivisionError):  # a singular matrix: the float route reports it
-        return None
+    return exact_closed_loop(cm, gains, Kv)
 
 
 def _linearize(

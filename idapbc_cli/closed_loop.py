@@ -416,6 +416,49 @@ def eta_skew(J: ArrayLike) -> float:
 # --------------------------------------------------------------------------- spectrum
 
 
+
+def exact_closed_loop(cm: Any, gains: Mapping[str, Any], Kv: Any, C: Any = None) -> Any:
+    """A_cl of (10) in sympy numbers (docs/method.md, "Linearized closed loop"), or None.
+
+    ``[[0, M^-1], [-(Md M^-1 H + D + G C), -G Kv G^T Md^-1]]`` from the exact
+    condition matrices ``cm`` (a :class:`~idapbc_cli.condition.ConditionMatrices`),
+    exact gains, an exact ``Kv`` and, for the corrected law, an exact C.  With
+    rational entries :func:`assess` decides its stability exactly.  None when an
+    entry keeps a free symbol, a matrix is singular, or the algebra runs out of
+    its time budget (the float route then decides, and reports a singular matrix).
+    """
+    import sympy as sp
+
+    from .exact import within
+
+    parts = [cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg, Kv, *cm.alpha.values()]
+    if C is not None:
+        parts.append(C)
+    if any(e.free_symbols for P in parts for e in P) or any(
+        getattr(v, "free_symbols", None) for v in gains.values()
+    ):
+        return None
+
+    def build() -> Any:
+        n = cm.M.shape[0]
+        H = sp.zeros(n, n)
+        for g in cm.gains:
+            v = gains[g]
+            H = H + (v if isinstance(v, sp.Basic) else sp.Rational(v)) * cm.alpha[g]
+        Minv, Mdinv = cm.M.inv(), cm.Md.inv()
+        Gp = cm.G_perp
+        D = Gp.T * (Gp * Gp.T).inv() * cm.Jg if Gp.shape[0] > 0 else sp.zeros(n, n)
+        stiff = cm.Md * Minv * H + D + (cm.G * C if C is not None else sp.zeros(n, n))
+        top = sp.Matrix.hstack(sp.zeros(n, n), Minv)
+        bottom = sp.Matrix.hstack(-stiff, -(cm.G * Kv * cm.G.T * Mdinv))
+        return sp.Matrix.vstack(top, bottom)
+
+    try:
+        return within(1.0, build, None)
+    except (ValueError, ZeroDivisionError):
+        return None
+
+
 def _scale(A: FloatArray) -> float:
     return max(1.0, float(np.linalg.norm(A, "fro")))
 

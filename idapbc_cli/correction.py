@@ -909,7 +909,14 @@ def corrected_linearization(
         to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), H, Kv_,
         C=correction.C_float(),
     )
-    return assess(A, dict(gains), Kv_)
+    # Decided exactly when every entry is rational (the float gains as the exact binary
+    # rationals they are), as for the paper's design; otherwise at 50 digits.
+    from .closed_loop import exact_closed_loop
+
+    Kv_exact = sp.Matrix(Kv) if isinstance(Kv, sp.MatrixBase) else sp.Matrix([[sp.Rational(float(x)) for x in row] for row in Kv_])
+    exact_gains = {g: (v if isinstance(v, sp.Basic) else sp.Rational(float(v))) for g, v in gains.items()}
+    exact = exact_closed_loop(cm, exact_gains, Kv_exact, correction.C) if correction.C is not None else None
+    return assess(A, {g: float(v) for g, v in gains.items()}, Kv_, exact=exact)
 
 
 # --------------------------------------------------------------------------- the file's correction, and the verdict

@@ -97,7 +97,7 @@ def _agree(spec_text_or_path: str | Path, over: dict[str, str], row: dict[str, A
         return
     scale = max(1.0, max(abs(z) for z in lin.eigenvalues))
     assert _close(row["max_re"], lin.max_real_part, scale), (row["max_re"], lin.max_real_part)
-    if not _on_the_axis(row["max_re"], lin.max_real_part, lin.eigenvalues):
+    if not _on_the_axis(row["max_re"], lin.max_real_part, lin.eigenvalues, 1e-6):
         assert row["verdict"] == cv.verdict, (row, cv.reason)
         assert row["linearization"] == lin.verdict.value
 
