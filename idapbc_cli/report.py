@@ -245,11 +245,7 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
     out += _condition_section(r)
     out += _lmi_section(r)
     out += _linearization_section(r)
-    if r.warnings:
-        out += ["### Warnings", ""]
-        out += [f"- `{w.code}`: {w.message}" for w in r.warnings]
-        out.append("")
-    out += ["### Verdict", "", f"**{r.verdict.value.upper()}** (exit code {r.exit_code}): {r.reason}", ""]
+    out += _verdict_section(r)
     if e.correction is not None:
         out += _correction_section(r, e.correction)
     if imgs:
@@ -327,6 +323,16 @@ def _correction_section(r: CheckResult, a: CorrectionAnalysis) -> list[str]:
     return out
 
 
+def _verdict_section(r: CheckResult) -> list[str]:
+    """The warnings, then the verdict with its reason."""
+    out: list[str] = []
+    if r.warnings:
+        out += ["### Warnings", ""]
+        out += [f"- `{w.code}`: {w.message}" for w in r.warnings]
+        out.append("")
+    return out + ["### Verdict", "", f"**{r.verdict.value.upper()}** (exit code {r.exit_code}): {r.reason}", ""]
+
+
 def check_markdown(r: CheckResult) -> str:
     """One check result as markdown (Jupyter's ``_repr_markdown_``): no system section, no plots."""
     out = [f"## {r.system}", "", f"File: `{r.path}`; n = {r.n}, m = {r.m}.", ""]
@@ -335,11 +341,7 @@ def check_markdown(r: CheckResult) -> str:
         out += _condition_section(r)
         out += _lmi_section(r)
         out += _linearization_section(r)
-    if r.warnings:
-        out += ["### Warnings", ""]
-        out += [f"- `{w.code}`: {w.message}" for w in r.warnings]
-        out.append("")
-    out += ["### Verdict", "", f"**{r.verdict.value.upper()}** (exit code {r.exit_code}): {r.reason}", ""]
+    out += _verdict_section(r)
     return "\n".join(out).rstrip("\n") + "\n"
 
 
