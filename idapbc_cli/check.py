@@ -390,7 +390,7 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
         )
     if res.verdict is Verdict.FAIL and not res.eta_exact:
         try:
-            a = analyse(system, cm, force=True)
+            a = analyse(system, cm, force=True, with_target=False)
         except IdapbcError:
             return res
         hint = a.hint() if a is not None else None

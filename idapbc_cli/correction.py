@@ -30,6 +30,7 @@ correction", and nothing that renders or orchestrates it:
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
@@ -669,7 +670,9 @@ def target_inertia(cm: ConditionMatrices, *, margin_rel: float = TARGET_MARGIN_R
     for name in ("CLARABEL", "SCS"):
         solver = name
         try:
-            prob.solve(solver=name)
+            with warnings.catch_warnings():  # "may be inaccurate": the answer is verified below
+                warnings.simplefilter("ignore")
+                prob.solve(solver=name)
         except cp.error.SolverError:
             status = "solver_error"
             continue
@@ -922,7 +925,9 @@ def corrected_linearization(
 # --------------------------------------------------------------------------- the file's correction, and the verdict
 
 
-def correction_for(system: System, cm: ConditionMatrices, *, force: bool = False) -> Correction | None:
+def correction_for(
+    system: System, cm: ConditionMatrices, *, force: bool = False, with_target: bool = True
+) -> Correction | None:
     """The correction to apply to ``system``: its ``correction:`` key, or the minimum-norm C when forced.
 
     docs/method.md, "The exactness correction": an explicit C must leave
@@ -958,7 +963,7 @@ def correction_for(system: System, cm: ConditionMatrices, *, force: bool = False
     if spec is None and not force:
         return None
     if spec is None or spec == "min-norm":
-        return correct(cm)
+        return correct(cm, with_target=with_target)
     assert isinstance(spec, sp.MatrixBase)
     pos = system.spec.correction_pos
     n, m = cm.G.shape
@@ -1248,6 +1253,7 @@ def analyse(
     gains: Mapping[str, float | sp.Expr] | None = None,
     Kv: ArrayLike | None = None,
     force: bool = False,
+    with_target: bool = True,
 ) -> CorrectionAnalysis | None:
     """The corrected design of ``system``, judged: one call for check, report and the hint line.
 
@@ -1270,6 +1276,8 @@ def analyse(
         Damping injection; None: the file's, else identity.
     force
         Analyse the minimum-norm C even when the file has no ``correction:`` key.
+    with_target
+        Solve the target-M_d(q_d) LMI when no C exists (False: skip it, e.g. for the hint line).
 
     Returns
     -------
@@ -1283,7 +1291,7 @@ def analyse(
     SpecError
         The file's explicit C is invalid (see :func:`correction_for`).
     """
-    corr = correction_for(system, cm, force=force)
+    corr = correction_for(system, cm, force=force, with_target=with_target)
     if corr is None:
         return None
     if not corr.exists:
