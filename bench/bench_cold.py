@@ -1,18 +1,25 @@
 """Cold start: wall time of one `idapbc check` against the imports it cannot avoid.
 
-Two ratios, each the median of REPEAT fresh processes:
+Ratios, each the median over REPEAT rounds of fresh processes:
 
 * one-gain check (systems/pendubot.yaml) / ``python -c "import sympy, numpy"``
   (target: at most 1.5);
-* LMI check (systems/vtol.yaml, two gains) / ``python -c "import cvxpy"``
-  (target: at most 1.5).
+* LMI checks (systems/vtol.yaml, systems/cable_robot.yaml, two gains) /
+  ``python -c "import cvxpy"`` (target: at most 1.5).
 
-Run: ``python bench/bench_cold.py`` (``make bench`` runs it with the others).
-The figures are in README.md, "Benchmarks".
+The machine is shared, so the baselines and the commands are interleaved:
+every round runs each of them once, in turn, and a ratio is taken per round
+(command / its baseline in the same round); the figure is the median of those
+per-round ratios.  The load average before and after is printed with it.
+
+Run: ``python bench/bench_cold.py [REPEAT]`` (``make bench`` runs it with the
+others; ``IDAPBC_COLD_PYTHONPATH`` points the commands at another checkout,
+e.g. to measure a "before").  The figures are in README.md, "Benchmarks".
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import subprocess
 import sys
@@ -20,30 +27,48 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-REPEAT = 7
+REPEAT = int(sys.argv[1]) if len(sys.argv) > 1 else 15
 CLI = [sys.executable, "-c", "import sys; from idapbc_cli.cli import main; sys.argv[0] = 'idapbc'; main()"]
+ENV = dict(os.environ)
+if os.environ.get("IDAPBC_COLD_PYTHONPATH"):
+    ENV["PYTHONPATH"] = os.environ["IDAPBC_COLD_PYTHONPATH"]
+
+#: name -> (command, baseline name or None for a baseline)
+RUNS: dict[str, tuple[list[str], str | None]] = {
+    "import sympy, numpy": ([sys.executable, "-c", "import sympy, numpy"], None),
+    "check pendubot (1 gain)": ([*CLI, "check", "systems/pendubot.yaml"], "import sympy, numpy"),
+    "import cvxpy": ([sys.executable, "-c", "import cvxpy"], None),
+    "check vtol (LMI)": ([*CLI, "check", "systems/vtol.yaml"], "import cvxpy"),
+    "check cable_robot (LMI)": ([*CLI, "check", "systems/cable_robot.yaml"], "import cvxpy"),
+}
 
 
-def wall(cmd: list[str]) -> float:
-    """Median wall time of ``cmd`` over REPEAT runs (after one warm-up for the disk cache)."""
-    subprocess.run(cmd, cwd=ROOT, capture_output=True)
-    times = []
-    for _ in range(REPEAT):
-        t0 = time.perf_counter()
-        subprocess.run(cmd, cwd=ROOT, capture_output=True)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+def once(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, cwd=ROOT, capture_output=True, env=ENV)
+    return time.perf_counter() - t0
 
 
 def main() -> None:
-    base_sym = wall([sys.executable, "-c", "import sympy, numpy"])
-    one = wall([*CLI, "check", "systems/pendubot.yaml"])
-    base_cvx = wall([sys.executable, "-c", "import cvxpy"])
-    lmi = wall([*CLI, "check", "systems/vtol.yaml"])
-    print(f"import sympy, numpy            {base_sym:7.3f} s")
-    print(f"idapbc check pendubot (1 gain)  {one:7.3f} s   ratio {one / base_sym:.2f} (target <= 1.5)")
-    print(f"import cvxpy                    {base_cvx:7.3f} s")
-    print(f"idapbc check vtol (LMI)         {lmi:7.3f} s   ratio {lmi / base_cvx:.2f} (target <= 1.5)")
+    load0 = os.getloadavg()
+    for cmd, _ in RUNS.values():  # warm-up for the disk cache
+        once(cmd)
+    times: dict[str, list[float]] = {name: [] for name in RUNS}
+    for _ in range(REPEAT):
+        for name, (cmd, _) in RUNS.items():
+            times[name].append(once(cmd))
+    load1 = os.getloadavg()
+    print(f"{REPEAT} interleaved rounds; load average (1, 5, 15 min) "
+          f"before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}"
+          f" on {os.cpu_count()} cores")
+    for name, (_, base) in RUNS.items():
+        med = statistics.median(times[name])
+        line = f"{name:26s} median {med:6.3f} s  (min {min(times[name]):6.3f} s)"
+        if base is not None:
+            ratios = [t / b for t, b in zip(times[name], times[base])]
+            line += (f"   ratio {statistics.median(ratios):.2f} median per round,"
+                     f" {min(times[name]) / min(times[base]):.2f} of minima (target <= 1.5)")
+        print(line)
 
 
 if __name__ == "__main__":

@@ -515,7 +515,12 @@ def kinetic_check(system: System, points: int = 8) -> Check:
     if s.J2 is None and constant:
         return Check("kinetic_pde", CheckStatus.PASS, "M and M_d are constant: (4) holds with J2 = 0")
     qs = list(s.q)
-    pieces = [M, *[M.diff(x) for x in qs], Mdx, *[Mdx.diff(x) for x in qs], Gp]
+    # Entrywise: the same matrices as ``Mx.diff(x)``, which goes through sympy's array
+    # derivatives (importing them, and differentiating every entry twice).
+    def d(Mx: sp.Matrix, x: sp.Symbol) -> sp.Matrix:
+        return Mx.applyfunc(lambda e: e.diff(x))
+
+    pieces = [M, *[d(M, x) for x in qs], Mdx, *[d(Mdx, x) for x in qs], Gp]
     try:
         f_q = sp.lambdify(qs, pieces, modules="mpmath")
         f_j2 = sp.lambdify([*qs, *s.p], J2, modules="mpmath")

@@ -233,7 +233,6 @@ def check(
     from .check import CheckOptions, CheckResult, check_system, load_system
     from .errors import UsageError
     from .gains import parse_assignments as parse_gain_args
-    from .junit import check_junit, invalid
     from .render import check_dict, check_text, summary_table, to_json
 
     with _guard():
@@ -270,6 +269,8 @@ def check(
             report_error(res)
             codes.append(2)
             results.append((str(f), 2, res.message))
+            from .junit import invalid  # only on invalid input: xml.etree is not free at start-up
+
             found.append(invalid(str(f), res))
             continue
         codes.append(res.exit_code)  # type: ignore[attr-defined]
@@ -287,7 +288,12 @@ def check(
         _out(to_json(docs[0] if len(files) == 1 else docs))
     elif len(files) > 1:
         _out(summary_table(results, color=_color()))  # type: ignore[arg-type]
-    _write_junit(junit, lambda: check_junit(found))
+    def check_xml() -> str:
+        from .junit import check_junit
+
+        return check_junit(found)
+
+    _write_junit(junit, check_xml)
     raise typer.Exit(worst(codes))
 
 
