@@ -365,6 +365,10 @@ def summary_table(results: Sequence[CheckResult | tuple[str, int, str]], *, colo
             continue
         bounds = "; ".join(b.describe(g) for g, b in r.bounds.items()) or "-"
         lin = r.linearization.verdict.value if r.linearization else "-"
+        a = r.correction
+        if r.paper is not None and a is not None:  # the corrected law decided: show its figures
+            bounds = f"{a.bounds_text()} (corrected)"
+            lin = f"{a.corrected.linearization.verdict.value} (corrected)" if a.corrected is not None else "-"
         t.add_row(
             r.path, r.system, ", ".join(r.cases) or "-", num(r.rho, 5) if r.rho is not None else "-",
             bounds, lin, Text(r.verdict.value, style=_VERDICT_STYLE[r.verdict.value]), str(r.exit_code),

@@ -125,3 +125,12 @@ def test_correct_with_free_parameters_is_a_usage_error() -> None:
     res = runner.invoke(app, ["check", str(SYSTEMS / "pendubot.yaml"), "--correct", "--set", "X0=null"])
     assert res.exit_code == 2
     assert "the exactness correction needs a value for every parameter (free: X0)" in res.stderr
+
+
+def test_summary_table_of_corrected_checks_shows_the_corrected_figures() -> None:
+    # With --correct the verdict is the corrected law's, so the row shows its bound
+    # (36855/53 ≈ 695.38, derived above) and linearization, not the paper's 2444.46/unstable.
+    res = runner.invoke(app, ["check", str(SYSTEMS / "pendubot.yaml"), str(SYSTEMS / "cable_robot.yaml"), "--correct"])
+    assert res.exit_code == 0
+    row = next(ln for ln in res.stdout.splitlines() if "│ pendubot" in ln)
+    assert "k > 695.38" in row and "hurwitz (corrected)" in row and "2444.46" not in row
