@@ -341,6 +341,10 @@ def check_markdown(r: CheckResult) -> str:
         out += _condition_section(r)
         out += _lmi_section(r)
         out += _linearization_section(r)
+    if r.correction is not None:
+        from .render_correction import correction_markdown_lines
+
+        out += correction_markdown_lines(r.correction)
     out += _verdict_section(r)
     return "\n".join(out).rstrip("\n") + "\n"
 

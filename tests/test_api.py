@@ -165,3 +165,10 @@ def test_api_sweep_correct_brackets_the_corrected_bound() -> None:
     assert list(cols["verdict"]) == ["fail", "pass", "pass"]
     assert list(cols["reason"]) == ["gains-violate", "hurwitz", "hurwitz"]
     assert np.allclose(cols["C_1_1"], 1300 / 53) and np.allclose(cols["C_1_2"], -2340 / 53)
+
+
+def test_jupyter_markdown_of_a_corrected_check_has_the_correction() -> None:
+    r = ip.check(ip.load(SYSTEMS / "pendubot.yaml"), correct=True)
+    md = r._repr_markdown_()
+    assert "### Exactness correction" in md and "36855/53" in md
+    assert md.index("### Exactness correction") < md.index("### Verdict")
