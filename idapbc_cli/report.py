@@ -34,6 +34,7 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -640,13 +641,7 @@ def _plot_corrected_curves(curves: tuple[Curve, Curve], r: CheckResult, path: Pa
     if finite.size and float(np.max(finite)) > 0:
         thresh = max(float(np.max(finite)) * 1e-3, 1e-300)
         ax.set_yscale("symlog", linthresh=10.0 ** math.ceil(math.log10(thresh)))
-    ax.set_xlabel(paper.xlabel)
-    ax.set_ylabel("min eig of (8)")
-    ax.set_title(f"{r.system}: condition (8), paper's design and the corrected one")
-    ax.legend(loc="best", fontsize="small")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100, metadata={"Software": None})
-    plt.close(fig)
+    _save_eig_plot(plt, fig, ax, paper.xlabel, f"{r.system}: condition (8), paper's design and the corrected one", path)
 
 
 def _plot_corrected_simulation(s: System, a: CorrectionAnalysis, t_sim: float, path: Path) -> bool:
@@ -699,9 +694,14 @@ def _plot_curve(curve: Curve, r: CheckResult, path: Path) -> None:
         # symlog keeps the zero crossing visible when min eig saturates (rank-one alpha).
         thresh = max(float(np.max(finite)) * 1e-3, abs(float(curve.y[-1])) / 10, 1e-300)
         ax.set_yscale("symlog", linthresh=10.0 ** math.ceil(math.log10(thresh)))
-    ax.set_xlabel(curve.xlabel)
+    _save_eig_plot(plt, fig, ax, curve.xlabel, f"{r.system}: condition (8)", path)
+
+
+def _save_eig_plot(plt: Any, fig: Any, ax: Any, xlabel: str, title: str, path: Path) -> None:
+    """Label a min-eig-of-(8) plot and save it (deterministic PNG: no software stamp)."""
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("min eig of (8)")
-    ax.set_title(f"{r.system}: condition (8)")
+    ax.set_title(title)
     ax.legend(loc="best", fontsize="small")
     fig.tight_layout()
     fig.savefig(path, dpi=100, metadata={"Software": None})

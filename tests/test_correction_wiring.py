@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sympy as sp
-from typer.testing import CliRunner, Result
+from test_controller import _system, invoke
 
 from idapbc_cli.check import load_system
-from idapbc_cli.cli import app
 from idapbc_cli.closed_loop import linearize
 from idapbc_cli.condition import condition_matrices
 from idapbc_cli.controller import controller, default_gains, file_correction
@@ -41,7 +40,6 @@ from idapbc_cli.correction import (
 )
 from idapbc_cli.errors import SpecError
 from idapbc_cli.exact import to_numpy
-from idapbc_cli.model import System
 from idapbc_cli.simulate import ClosedLoopField, compile_field, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,18 +47,6 @@ SYSTEMS = ROOT / "systems"
 FILES = sorted(SYSTEMS.glob("*.yaml"))
 PENDUBOT = SYSTEMS / "pendubot.yaml"
 OFFSET = 0.01
-
-
-def invoke(*args: str | Path) -> Result:
-    result = CliRunner().invoke(app, [str(a) for a in args])
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    assert "Traceback" not in result.output
-    return result
-
-
-@cache
-def _system(path: Path) -> System:
-    return load_system(path)
 
 
 @cache
