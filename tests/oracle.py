@@ -257,18 +257,20 @@ class Oracle:
             out[g] = 2 * b if b > 0 else sp.Integer(1)
         return out
 
-    def A_cl(self, gains: dict[str, sp.Expr]) -> sp.Matrix:
+    def A_cl(self, gains: dict[str, sp.Expr], C: sp.Matrix | None = None) -> sp.Matrix:
+        """A_cl of docs/method.md; with a correction C the stiffness gains G C."""
         H = sp.zeros(self.n, self.n)
         for g in self.gains:
             H = H + gains[g] * self.alpha[g]
         Minv = self.M.inv()
+        stiff = self.Md * Minv * H + self.D + (self.G * C if C is not None else sp.zeros(self.n))
         top = sp.Matrix.hstack(sp.zeros(self.n), Minv)
-        bottom = sp.Matrix.hstack(-(self.Md * Minv * H + self.D), -self.G * self.Kv * self.G.T * self.Md_inv)
+        bottom = sp.Matrix.hstack(-stiff, -self.G * self.Kv * self.G.T * self.Md_inv)
         return sp.Matrix.vstack(top, bottom)
 
-    def linearize(self, gains: dict[str, sp.Expr] | None = None) -> Linear:
+    def linearize(self, gains: dict[str, sp.Expr] | None = None, C: sp.Matrix | None = None) -> Linear:
         gains = self.probe() if gains is None else gains
-        A = self.A_cl(gains)
+        A = self.A_cl(gains, C)
         s = sp.Symbol("s")
         poly = sp.Poly(A.charpoly(s).as_expr(), s)
         coeffs = poly.all_coeffs()
@@ -302,8 +304,27 @@ class Oracle:
         return "pass" if self.eta_exact else "inconclusive"
 
 
-def build(path: str | Path, overrides: dict[str, Any] | None = None) -> Oracle:
-    """Everything above for one system file (numeric parameters only)."""
+def _gain_bounds(
+    alpha: dict[str, sp.Matrix], gains: list[str] | tuple[str, ...], beta: sp.Matrix, n: int, fin: bool
+) -> tuple[dict[str, sp.Expr | None], dict[str, sp.Expr | None]]:
+    """Per-gain infima max(k*, 0), by the largest root and by the Schur formula (None: no gain)."""
+    bounds: dict[str, sp.Expr | None] = {}
+    schur: dict[str, sp.Expr | None] = {}
+    for g in gains:
+        others = [alpha[h] for h in gains if h != g]
+        Nn = _null_basis(*others, n=n)
+        A_r, B_r = Nn.T * alpha[g] * Nn, Nn.T * beta * Nn
+        b = largest_root_bound(A_r, B_r) if fin else None
+        bounds[g] = None if b is None else sp.Max(b, 0)
+        s_b = schur_bound(A_r, B_r) if fin else None
+        schur[g] = None if s_b is None else sp.Max(s_b, 0)
+    return bounds, schur
+
+
+def _load(
+    path: str | Path, overrides: dict[str, Any] | None
+) -> tuple[dict[str, Any], dict[str, sp.Symbol], tuple[sp.Symbol, ...], dict[sp.Symbol, sp.Expr]]:
+    """The YAML document, its name space, the coordinates and the parameter values."""
     doc = yaml.safe_load(Path(path).read_text())
     coords = [str(c) for c in doc["coordinates"]]
     params_raw = dict(doc.get("parameters") or {})
@@ -325,6 +346,33 @@ def build(path: str | Path, overrides: dict[str, Any] | None = None) -> Oracle:
                 progress = True
         if not progress:
             raise ValueError("cyclic parameters")
+    return doc, ns, q, values
+
+
+@dataclass
+class Plant:
+    """The file's mechanical model as functions of q, parameters substituted (no design terms)."""
+
+    q: tuple[sp.Symbol, ...]
+    M: sp.Matrix
+    V: sp.Expr
+    G: sp.Matrix
+    qd: dict[sp.Symbol, sp.Expr]
+
+
+def plant(path: str | Path, overrides: dict[str, Any] | None = None) -> Plant:
+    """M(q), V(q), G(q) and q_d of a system file, read with ``yaml.safe_load`` only."""
+    doc, ns, q, values = _load(path, overrides)
+    M = _matrix(doc["M"], ns).xreplace(values)
+    V = _value(doc["V"], ns).xreplace(values)
+    G = _matrix(doc["G"], ns).xreplace(values)
+    qd = {x: _num(_value(doc["equilibrium"][str(x)], ns).xreplace(values)) for x in q}
+    return Plant(q, M, V, G, qd)
+
+
+def build(path: str | Path, overrides: dict[str, Any] | None = None) -> Oracle:
+    """Everything above for one system file (numeric parameters only)."""
+    doc, ns, q, values = _load(path, overrides)
 
     def sub(e: Any) -> Any:
         return e.xreplace(values)
@@ -384,16 +432,7 @@ def build(path: str | Path, overrides: dict[str, Any] | None = None) -> Oracle:
     else:
         fin_eigs = []
 
-    bounds: dict[str, sp.Expr | None] = {}
-    schur: dict[str, sp.Expr | None] = {}
-    for g in gains:
-        others = [alpha[h] for h in gains if h != g]
-        Nn = _null_basis(*others, n=n)
-        A_r, B_r = Nn.T * alpha[g] * Nn, Nn.T * beta * Nn
-        b = largest_root_bound(A_r, B_r) if fin else None
-        bounds[g] = None if b is None else sp.Max(b, 0)
-        s_b = schur_bound(A_r, B_r) if fin else None
-        schur[g] = None if s_b is None else sp.Max(s_b, 0)
+    bounds, schur = _gain_bounds(alpha, gains, beta, n, fin)
 
     tbt = cases_2x2(alpha[gains[0]], beta) if n == 2 and len(gains) == 1 else None
     classical = None
@@ -416,3 +455,88 @@ def build(path: str | Path, overrides: dict[str, Any] | None = None) -> Oracle:
         grad_z=grads, finsler=fin, finsler_eigs=fin_eigs, bounds=bounds, schur=schur,
         two_by_two=tbt, file_gains=file_gains, G_perp_given="G_perp" in doc, classical=classical,
     )
+
+
+@dataclass
+class Correction:
+    """The exactness correction of docs/method.md, computed here from the Oracle's matrices.
+
+    ``X = Jg M^-1 M_d G_perp^T`` decides existence; ``C`` is the minimum Frobenius-norm
+    solution of the linear equations skew(J_C) = 0 with J_C = M M_d^-1 (D + G C), by the
+    exact pseudo-inverse of the equations' matrix (least squares on the skew part).
+    """
+
+    X: sp.Matrix
+    exists: bool
+    C: sp.Matrix | None
+    J_C: sp.Matrix | None  # symmetric when C exists: beta_C
+    finsler: bool | None
+    bounds: dict[str, sp.Expr | None]
+    schur: dict[str, sp.Expr | None]
+    two_by_two: Cases2x2 | None
+
+    def probe(self, o: Oracle) -> dict[str, sp.Expr]:
+        """The file's gains, else twice each corrected lower bound (1 where it is 0)."""
+        if o.file_gains is not None:
+            return dict(o.file_gains)
+        out = {}
+        for g in o.gains:
+            b = self.bounds[g]
+            if b is None:
+                raise ValueError("no admissible gain: no probe")
+            out[g] = 2 * b if b > 0 else sp.Integer(1)
+        return out
+
+
+def correction(o: Oracle) -> Correction:
+    """Minimum-norm C, beta_C = J_C, Finsler's test, bounds and (14)/(15) with beta_C."""
+    n, m = o.n, o.m
+    X = o.Jg * o.M.inv() * o.Md * o.G_perp.T
+    c = sp.Matrix(m, n, lambda i, j: sp.Symbol(f"c_{i}_{j}"))
+    J_C = o.M * o.Md_inv * (o.D + o.G * c)
+    eqs = [J_C[i, j] - J_C[j, i] for i in range(n) for j in range(i + 1, n)]
+    A, b = sp.linear_eq_to_matrix(eqs, list(c))
+    x = A.pinv() * b
+    exists = (A * x - b).applyfunc(sp.simplify) == sp.zeros(*b.shape)
+    assert exists == (X == X.T), "existence of C must be the symmetry of X (docs/method.md)"
+    if not exists:
+        return Correction(X, False, None, None, None, {}, {}, None)
+    C = sp.Matrix(m, n, list(x)).applyfunc(sp.nsimplify)
+    beta_C = (o.M * o.Md_inv * (o.D + o.G * C)).applyfunc(sp.nsimplify)
+    assert beta_C == beta_C.T
+    N = _null_basis(*o.alpha.values(), n=n)
+    fin = _is_pd(N.T * beta_C * N)
+    bounds, schur = _gain_bounds(o.alpha, o.gains, beta_C, n, fin)
+    tbt = cases_2x2(o.alpha[o.gains[0]], beta_C) if n == 2 and len(o.gains) == 1 else None
+    return Correction(X, True, C, beta_C, fin, bounds, schur, tbt)
+
+
+@dataclass
+class PlantField:
+    """The plant (1), q' = M^-1 p, p' = -grad_q H + G u, as numeric callables."""
+
+    n: int
+    m: int
+    qd: np.ndarray
+    f: Any  # (q, p) -> (q', p' without G u), arrays of length n
+    G: Any  # q -> G(q), n x m
+
+    def rhs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        q, p = x[: self.n], x[self.n :]
+        dq, dp = self.f(q, p)
+        return np.concatenate([np.asarray(dq, float), np.asarray(dp, float) + np.asarray(self.G(q), float) @ u])
+
+
+def plant_field(path: str | Path, overrides: dict[str, Any] | None = None) -> PlantField:
+    """The Hamiltonian plant of a file's M(q), V(q), G(q), differentiated here with sympy."""
+    pl = plant(path, overrides)
+    n, m = len(pl.q), pl.G.shape[1]
+    p = sp.Matrix(sp.symbols(f"p_0:{n}"))
+    Minv = pl.M.inv()
+    H = (p.T * Minv * p)[0, 0] / 2 + pl.V
+    dq = list(Minv * p)
+    dp = [-sp.diff(H, x) for x in pl.q]
+    f = sp.lambdify([list(pl.q), list(p)], [dq, dp], "numpy")
+    Gf = sp.lambdify([list(pl.q)], pl.G, "numpy")
+    qd = np.array([float(pl.qd[x]) for x in pl.q])
+    return PlantField(n, m, qd, f, Gf)
