@@ -56,9 +56,10 @@ OFFSETS: dict[str, list[list[float]]] = {
 NAMES = sorted(OFFSETS)
 
 
-def export(path: Path, out: Path, *extra: str) -> ModuleType:
+def export(path: Path, out: Path, *extra: str, correct: bool = True) -> ModuleType:
     """Run ``idapbc controller PATH --correct --lang python -o OUT`` and import OUT."""
-    res = runner.invoke(app, ["controller", str(path), "--correct", "--lang", "python", "-o", str(out), *extra])
+    flag = ["--correct"] if correct else []
+    res = runner.invoke(app, ["controller", str(path), *flag, "--lang", "python", "-o", str(out), *extra])
     assert res.exit_code == 0, res.stdout + res.stderr
     spec = importlib.util.spec_from_file_location(out.stem, out)
     assert spec is not None and spec.loader is not None
@@ -140,12 +141,7 @@ def test_the_same_export_without_correction_diverges(tmp_path: Path, laws: dict[
     # without C (uncorrected max Re = +4.04 there, docs/method.md) leaves q_d from 0.05 rad.
     path = SYSTEMS / "pendubot.yaml"
     k = laws["pendubot"].GAINS["k"]
-    res = runner.invoke(app, ["controller", str(path), "--gain", f"k={k!r}", "--allow-fail", "-o", str(tmp_path / "plain.py")])
-    assert res.exit_code == 0, res.stdout + res.stderr
-    spec = importlib.util.spec_from_file_location("plain_pendubot", tmp_path / "plain.py")
-    assert spec is not None and spec.loader is not None
-    plain = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(plain)
+    plain = export(path, tmp_path / "plain_pendubot.py", "--gain", f"k={k!r}", "--allow-fail", correct=False)
     assert plain.CORRECTED is False and not np.any(plain.C)
     pf, rhs = closed_loop(plain, path)
 
