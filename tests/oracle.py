@@ -501,8 +501,8 @@ def correction(o: Oracle) -> Correction:
     assert exists == (X == X.T), "existence of C must be the symmetry of X (docs/method.md)"
     if not exists:
         return Correction(X, False, None, None, None, {}, {}, None)
-    C = sp.Matrix(m, n, list(x)).applyfunc(sp.nsimplify)
-    beta_C = (o.M * o.Md_inv * (o.D + o.G * C)).applyfunc(sp.nsimplify)
+    C = sp.Matrix(m, n, list(x)).applyfunc(_num)
+    beta_C = (o.M * o.Md_inv * (o.D + o.G * C)).applyfunc(_num)
     assert beta_C == beta_C.T
     N = _null_basis(*o.alpha.values(), n=n)
     fin = _is_pd(N.T * beta_C * N)

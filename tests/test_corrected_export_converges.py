@@ -85,8 +85,8 @@ def decay_rate(mod: ModuleType, path: Path) -> float:
     assert c.exists and c.C is not None
     # The law runs the oracle's minimum-norm C.
     assert np.asarray(mod.C) == pytest.approx(np.array(c.C.evalf(20).tolist(), dtype=float), rel=1e-15, abs=0)
-    o.Kv = sp.Matrix(np.asarray(mod.KV).tolist()).applyfunc(sp.nsimplify)
-    gains = {g: sp.nsimplify(v) for g, v in mod.GAINS.items()}
+    o.Kv = sp.Matrix(np.asarray(mod.KV).tolist()).applyfunc(sp.Rational)  # the exact floats
+    gains = {g: sp.Rational(v) for g, v in mod.GAINS.items()}
     lin = o.linearize(gains, c.C)
     return -lin.max_re
 

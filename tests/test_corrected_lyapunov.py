@@ -73,7 +73,7 @@ def test_corrected_loop_dissipates_exactly_the_damping(name: str, tmp_path: Path
     JC, Md, Mdi, G = f(c.J_C), f(o.Md), f(o.Md_inv), f(o.G)
     assert np.allclose(JC, JC.T, rtol=0, atol=1e-12 * np.abs(JC).max())
     # The finite-difference linearization is the A_cl of docs/method.md with stiffness + G C.
-    A_doc = f(o.A_cl({g: sp.nsimplify(v) for g, v in mod.GAINS.items()}, c.C))
+    A_doc = f(o.A_cl({g: sp.Rational(v) for g, v in mod.GAINS.items()}, c.C))
     assert np.linalg.norm(A - A_doc) <= 1e-7 * np.linalg.norm(A_doc)
     # W is positive definite at the exported gains (they satisfy (8) with beta_C).
     assert np.linalg.eigvalsh(H + JC).min() > 0

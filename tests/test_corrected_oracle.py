@@ -91,7 +91,7 @@ def _closed_form_c(name: str) -> sp.Matrix:
     e = sp.expand(JC[0, 1] - JC[1, 0])
     a = sp.Matrix([[e.coeff(c1), e.coeff(c2)]])
     r = -(e - a[0] * c1 - a[1] * c2)
-    return (a * r / (a * a.T)[0, 0]).applyfunc(sp.nsimplify)
+    return (a * r / (a * a.T)[0, 0]).applyfunc(sp.simplify)
 
 
 @pytest.mark.parametrize("name", NAMES)
