@@ -46,8 +46,21 @@ def jacobian(rhs, x0: np.ndarray, h: float = 1e-6) -> np.ndarray:  # type: ignor
     return np.column_stack(cols)
 
 
-def _setup(name: str, tmp_path: Path, corrected: bool, gains: dict[str, float] | None = None):  # type: ignore[no-untyped-def]
-    """The exported law (corrected or not) on a copy of the file with KV, and its FD Jacobian."""
+_cache: dict[tuple[str, bool], tuple] = {}  # type: ignore[type-arg]
+
+
+def _setup(name: str, tmp_path: Path, corrected: bool):  # type: ignore[no-untyped-def]
+    """The exported law on a copy of the file with KV, and the FD Jacobian of its loop.
+
+    The uncorrected law is exported at the corrected law's (default) gains.
+    """
+    if (name, corrected) not in _cache:
+        gains = None if corrected else dict(_setup(name, tmp_path, True)[1].GAINS)
+        _cache[name, corrected] = _export(name, tmp_path, corrected, gains)
+    return _cache[name, corrected]
+
+
+def _export(name: str, tmp_path: Path, corrected: bool, gains: dict[str, float] | None):  # type: ignore[no-untyped-def]
     path = tmp_path / f"{name}.yaml"
     path.write_text((SYSTEMS / f"{name}.yaml").read_text() + KV[name])
     extra = [a for g, v in (gains or {}).items() for a in ("--gain", f"{g}={v!r}")]
@@ -97,8 +110,7 @@ def test_corrected_loop_dissipates_exactly_the_damping(name: str, tmp_path: Path
 @pytest.mark.parametrize("name", sorted(KV))
 def test_uncorrected_loop_has_the_circulatory_term(name: str, tmp_path: Path) -> None:
     # Same gains, no C: W with beta gains -nu^T M_d M^-1 S dq, which is not zero.
-    _, cmod, _ = _setup(name, tmp_path, corrected=True)
-    path, mod, A = _setup(name, tmp_path, corrected=False, gains=dict(cmod.GAINS))
+    path, mod, A = _setup(name, tmp_path, corrected=False)
     assert mod.CORRECTED is False
     o = build(path)
     n = o.n
