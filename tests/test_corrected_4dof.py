@@ -196,11 +196,31 @@ def test_inertia_wheel_with_a2_two_has_c_but_no_gain() -> None:
     assert f"{-30 / 4909:.6g}" in section and "rho = -10/3" in section
 
 
+# Two files whose given gains meet an infeasible corrected (8): this file with b = 4/5 (two
+# gains) and tests/data/toy.yaml (one gain; its Finsler eigenvalue -2.943 is C-independent).
+INFEASIBLE_GIVEN = [
+    pytest.param([str(FILE), "--set", "b=4/5"], id="4dof-b=4/5"),
+    pytest.param([str(ROOT / "tests" / "data" / "toy.yaml")], id="toy"),
+]
+
+
+@pytest.mark.parametrize("args", INFEASIBLE_GIVEN)
+def test_infeasible_corrected_design_fails_whatever_the_wording(args: list[str]) -> None:
+    code, doc = _json("check", *args, "--correct")
+    _, plain = _json("check", *args)
+    assert code == 1 and doc["verdict"] == "fail" and plain["verdict"] == "fail"
+    assert plain["feasible"] is False and plain["linearization"] is None
+    cj = doc["correction"]
+    assert cj["exists"] is True and cj["verdict"] == "fail"
+    assert all(v["lower"] is None for v in cj["bounds"].values())
+
+
 @pytest.mark.xfail(strict=True, reason="bug: with given gains, check --correct words an infeasible (8) as "
-                   "'fails at the given gains (it holds for no k1 works, no k2 works)' instead of the "
-                   "'holds for no gains' reason it gives without gains")
-def test_infeasible_corrected_reason_does_not_depend_on_given_gains() -> None:
-    _, doc = _json("check", str(FILE), "--correct", "--set", "b=4/5")
+                   "'fails at the given gains (it holds for no k1 works, no k2 works)' (toy: 'no k works') "
+                   "instead of the 'holds for no gains' reason it gives without gains")
+@pytest.mark.parametrize("args", INFEASIBLE_GIVEN)
+def test_infeasible_corrected_reason_does_not_depend_on_given_gains(args: list[str]) -> None:
+    _, doc = _json("check", *args, "--correct")
     reason = doc["correction"]["reason"]
     assert "holds for no gains" in reason and "works" not in reason
 
@@ -208,8 +228,9 @@ def test_infeasible_corrected_reason_does_not_depend_on_given_gains() -> None:
 @pytest.mark.xfail(strict=True, reason="divergence (issue 18, one rule): when no gain satisfies (8), the "
                    "paper's law is not linearized (linearization null), but the corrected law is still "
                    "linearized at the given gains")
-def test_infeasible_corrected_design_is_not_linearized_like_the_papers() -> None:
-    _, plain = _json("check", str(FILE), "--set", "b=4/5")
-    _, doc = _json("check", str(FILE), "--correct", "--set", "b=4/5")
+@pytest.mark.parametrize("args", INFEASIBLE_GIVEN)
+def test_infeasible_corrected_design_is_not_linearized_like_the_papers(args: list[str]) -> None:
+    _, plain = _json("check", *args)
+    _, doc = _json("check", *args, "--correct")
     assert plain["linearization"] is None
     assert doc["correction"]["linearization"] is None
