@@ -540,3 +540,61 @@ def plant_field(path: str | Path, overrides: dict[str, Any] | None = None) -> Pl
     Gf = sp.lambdify([list(pl.q)], pl.G, "numpy")
     qd = np.array([float(pl.qd[x]) for x in pl.q])
     return PlantField(n, m, qd, f, Gf)
+
+
+def law(
+    path: str | Path,
+    gains: dict[str, Any],
+    C: sp.Matrix | None = None,
+    Kv: sp.Matrix | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> Any:
+    """The control law (3) with V_d = V_dh, minus C (q - q_d), written from the file with sympy.
+
+    u = (G^T G)^-1 G^T (grad_q H - M_d M^-1 grad_q H_d + J2 M_d^-1 p) - Kv G^T M_d^-1 p - C (q - q_d),
+    H = 1/2 p^T M^-1 p + V, H_d = 1/2 p^T M_d^-1 p + sum_i k_i/2 (z_i - z_i*)^2, with J2's
+    momenta named p1..pn. Returns a numpy function (q, p) -> u.
+    """
+    doc, ns, q, values = _load(path, overrides)
+    n = len(q)
+    p = sp.Matrix(sp.symbols(f"p1:{n + 1}"))
+    ns = dict(ns)
+    ns.update({str(s): s for s in p})
+
+    def sub(e: Any) -> Any:
+        return e.xreplace(values)
+
+    M = sub(_matrix(doc["M"], ns))
+    V = sub(_value(doc["V"], ns))
+    G = sub(_matrix(doc["G"], ns))
+    Md_inv = sub(_matrix(doc["Md_inv"], ns)) if "Md_inv" in doc else sub(_matrix(doc["Md"], ns)).inv()
+    J2 = sub(_matrix(doc["J2"], ns)) if "J2" in doc else sp.zeros(n, n)
+    m = G.shape[1]
+    Kv = (sub(_matrix(doc["Kv"], ns)) if "Kv" in doc else sp.eye(m)) if Kv is None else Kv
+    C = sp.zeros(m, n) if C is None else C
+    qd = {x: _num(sub(_value(doc["equilibrium"][str(x)], ns))) for x in q}
+    invs = doc["invariants"]
+    Vdh = sp.Integer(0)
+    for i, inv in enumerate(invs):
+        z = sub(_value(inv["expr"], ns))
+        g = str(inv.get("gain") or ("k" if len(invs) == 1 else f"k{i + 1}"))
+        Vdh += sp.nsimplify(gains[g]) / 2 * (z - z.xreplace(qd)) ** 2
+    Minv = M.inv()
+    H = (p.T * Minv * p)[0, 0] / 2 + V
+    Hd = (p.T * Md_inv * p)[0, 0] / 2 + Vdh
+    dH = sp.Matrix([sp.diff(H, x) for x in q])
+    dHd = sp.Matrix([sp.diff(Hd, x) for x in q])
+    parts = sp.lambdify([list(q), list(p)], [M, Md_inv, G, J2, dH, dHd], "numpy")
+    qd_f = np.array([float(qd[x]) for x in q])
+    Kv_f = np.array(Kv.evalf(30).tolist(), dtype=float)
+    C_f = np.array(C.evalf(30).tolist(), dtype=float)
+
+    def u(qq: np.ndarray, pp: np.ndarray) -> np.ndarray:
+        Mq, Mdi, Gq, J2q, dHq, dHdq = (np.array(a, dtype=float) for a in parts(list(qq), list(pp)))
+        Gq, dHq, dHdq = Gq.reshape(n, m), dHq.reshape(n), dHdq.reshape(n)
+        pp = np.asarray(pp, dtype=float)
+        # M_d M^-1 grad H_d, with M_d = (M_d^-1)^-1: two solves, no inverse.
+        inner = dHq - np.linalg.solve(Mdi, np.linalg.solve(Mq, dHdq)) + J2q @ Mdi @ pp
+        return np.linalg.solve(Gq.T @ Gq, Gq.T @ inner) - Kv_f @ Gq.T @ Mdi @ pp - C_f @ (np.asarray(qq) - qd_f)
+
+    return u

@@ -4,7 +4,8 @@ For every systems/ design (a correction exists for each: n - m = 1, or J already
 ``idapbc controller FILE --correct --lang python -o X.py`` is run and X.py is imported: this
 is the law a user deploys, not simulate's field. The plant is written here, not taken from
 idapbc_cli: tests/oracle.py reads M(q), V(q), G(q) from the YAML with ``yaml.safe_load`` and
-builds the Hamiltonian plant q' = M^-1 p, p' = -grad_q H + G u with sympy. scipy integrates
+builds the Hamiltonian plant q' = M^-1 p, p' = -grad_q H + G u with sympy (and, separately,
+the law (3) minus C (q - q_d), to which the export is compared point by point). scipy integrates
 the loop from offsets of 0.05 and 0.3 rad, for a horizon of 7 time constants 1/sigma, with
 sigma = -max Re of the corrected A_cl at the exported gains computed by the oracle (so the
 linear part of the error shrinks by e^-7 ~ 1e-3).
@@ -33,7 +34,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 import sympy as sp
-from oracle import build, correction, plant_field
+from oracle import build, correction, law, plant_field
 from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
@@ -121,6 +122,22 @@ def test_exported_corrected_law_converges_on_the_independent_plant(name: str, la
         err = dev[:, -1]
         assert np.abs(err[: pf.n]).max() <= 1e-2 * np.abs(dev[: pf.n]).max(), (name, dq0, err)
         assert np.abs(err[pf.n :]).max() <= 1e-2 * np.abs(dev[pf.n :]).max(), (name, dq0, err)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_exported_law_is_law_3_written_independently(name: str, laws: dict[str, ModuleType]) -> None:
+    # The oracle writes (3) minus C (q - q_d) from the file with sympy (its own C, the exported
+    # gains): the law integrated above is that law, to rounding, at seeded points near q_d.
+    path = SYSTEMS / f"{name}.yaml"
+    mod = laws[name]
+    c = correction(build(path))
+    u = law(path, {g: sp.Rational(v) for g, v in mod.GAINS.items()}, c.C)
+    rng = np.random.default_rng(18)
+    for _ in range(12):
+        q = mod.Q_D + rng.uniform(-0.3, 0.3, mod.N)
+        p = rng.uniform(-1.0, 1.0, mod.N)
+        expect = u(q, p)
+        assert mod.u(q, p) == pytest.approx(expect, rel=1e-11, abs=1e-11 * max(1.0, np.abs(expect).max()))
 
 
 def test_cable_robot_out_of_plane_swing_is_not_damped(laws: dict[str, ModuleType]) -> None:
