@@ -17,7 +17,7 @@ VTOL |q3| < acos(3/5)) and inside the local basin found by integration. Two find
   in q2 and from 0.05 and 0.1 rad in q1, but not from 0.3 rad in q2 (it leaves at t ~ 7 s)
   nor from 0.15 rad in q1 (t ~ 3 s); Kv = 10 or k = 1200 do not enlarge the basin. The
   linear energy W = 1/2 nu^T M_d nu + 1/2 dq^T (k alpha + beta_C) dq explains it: W never
-  grows, but lambda_min(k alpha + beta_C) = 0.436 against (k alpha + beta_C)_11 = 1173, so an
+  grows, but lambda_min(k alpha + beta_C) = 0.437 against (k alpha + beta_C)_11 = 1173, so an
   offset of 0.05 rad in q1 already allows excursions up to 2.6 rad (1.33 rad observed), far
   outside the linear regime. The acrobot's offsets are therefore 0.2 rad in q2 and 0.05 rad.
 * Cable robot: C = 0 and the corrected loop is marginal, as docs/method.md says: in-plane
