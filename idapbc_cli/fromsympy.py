@@ -21,7 +21,7 @@ from sympy.core.function import AppliedUndef
 
 from .errors import IdapbcError, Position
 from .model import Invariant, System, with_annihilator
-from .spec import Scalar, SystemSpec
+from .spec import Scalar, SystemSpec, name_problem
 
 __all__ = ["FromSympyError", "from_sympy"]
 
@@ -64,12 +64,24 @@ def _as_matrix(x: Any, what: str) -> sp.Matrix:
     return sp.Matrix([[_as_expr(e, f"{what}[{i + 1},{j + 1}]") for j, e in enumerate(r)] for i, r in enumerate(rows)])
 
 
+def _name(value: object, what: str) -> str:
+    """``value`` when it passes the name rule of system files (:func:`idapbc_cli.spec.name_problem`).
+
+    Names reach generated code (``idapbc controller``): a name the YAML reader
+    refuses is refused here too.
+    """
+    problem = name_problem(value)
+    if problem is not None:
+        raise FromSympyError(f"{what}: {problem}")
+    return str(value)
+
+
 def _coordinate(c: Any, k: int) -> tuple[sp.Basic, sp.Symbol]:
     """(what the user wrote, the real Symbol that replaces it)."""
     if isinstance(c, sp.Symbol):
-        return c, sp.Symbol(c.name, real=True)
+        return c, sp.Symbol(_name(c.name, f"q[{k + 1}]"), real=True)
     if isinstance(c, AppliedUndef):  # a dynamic symbol q(t) of sympy.physics.mechanics
-        return c, sp.Symbol(c.func.__name__, real=True)
+        return c, sp.Symbol(_name(c.func.__name__, f"q[{k + 1}]"), real=True)
     raise FromSympyError(f"q[{k + 1}]: expected a sympy Symbol or a dynamic symbol q(t), got {c!r}")
 
 
@@ -131,6 +143,8 @@ def from_sympy(
     """
     if (Md is None) == (Md_inv is None):
         raise FromSympyError("give exactly one of Md and Md_inv")
+    if not isinstance(name, str):
+        raise FromSympyError(f"name: expected text, got {type(name).__name__}")
     pairs = [_coordinate(c, k) for k, c in enumerate(q)]
     if not pairs:
         raise FromSympyError("q: expected at least one coordinate")
@@ -150,7 +164,7 @@ def from_sympy(
     for sym in (params or {}):
         if not isinstance(sym, sp.Symbol):
             raise FromSympyError(f"params: keys must be sympy Symbols, got {sym!r}")
-        mine = sp.Symbol(sym.name, real=True)
+        mine = sp.Symbol(_name(sym.name, f"params[{sym.name!r}]"), real=True)
         param_syms[sym] = mine
         subs[sym] = mine
     for sym, val in (params or {}).items():
@@ -176,6 +190,7 @@ def from_sympy(
     for i, item in enumerate(invariants):
         if not (isinstance(item, tuple | list) and len(item) == 2 and isinstance(item[1], str)):
             raise FromSympyError(f"invariants[{i + 1}]: expected a pair (expression, gain name)")
+        _name(item[1], f"invariants[{i + 1}] gain")
         z = expr(item[0], f"invariants[{i + 1}]")
         invs.append(Invariant(z, item[1], str(z), _pos(f"invariants[{i + 1}]")))
     if not invs:
@@ -188,7 +203,7 @@ def from_sympy(
         qd_vals[key] = _clean(_as_expr(v, f"qd[{c}]"), subs, f"qd[{c}]", set(param_syms.values()))
     gain_vals = None
     if gains is not None:
-        gain_vals = {str(g): _clean(_as_expr(v, f"gains[{g}]"), subs, f"gains[{g}]", set(param_syms.values())) for g, v in gains.items()}
+        gain_vals = {_name(str(g) if isinstance(g, sp.Symbol) else g, f"gains[{g!r}]"): _clean(_as_expr(v, f"gains[{g}]"), subs, f"gains[{g}]", set(param_syms.values())) for g, v in gains.items()}
     Mdm, Mdi = matrix(Md, "Md"), matrix(Md_inv, "Md_inv")
     Gp = matrix(G_perp, "G_perp")
     spec = SystemSpec(

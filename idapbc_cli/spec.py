@@ -159,6 +159,35 @@ def _pos(path: str, mark: yaml.Mark) -> Position:
     return Position(path, mark.line + 1, mark.column + 1)
 
 
+def name_problem(value: object) -> str | None:
+    """Why ``value`` cannot be a declared name (coordinate, parameter, gain), or None when it can.
+
+    The one rule for every name that reaches generated code (the YAML reader,
+    ``System.from_sympy`` and the exporter of ``idapbc controller`` apply it):
+    a letter, then letters, digits or ``_``, and not reserved
+    (:func:`idapbc_cli.expr.reserved_reason`).
+
+    Parameters
+    ----------
+    value
+        The candidate name (anything: a non-string is refused).
+
+    Returns
+    -------
+    str or None
+        The message (without the place), or None for a valid name.
+    """
+    if not isinstance(value, str) or not _NAME.fullmatch(value):
+        shown = value if isinstance(value, str) else "a collection"
+        return f"expected a name (a letter, then letters, digits or _), found {shown!r}"
+    why = reserved_reason(value)
+    if why is None:
+        return None
+    if value in RESERVED_NAMES:
+        return f"'{value}' is a reserved constant and cannot be redefined"
+    return f"'{value}' is reserved ({why}) and cannot be declared"
+
+
 @dataclass
 class _Reader:
     """Walks composed YAML nodes, collecting every independent problem."""
@@ -256,21 +285,12 @@ class _Reader:
         return str(node.value)
 
     def name(self, node: yaml.Node, what: str) -> str | None:
-        if not isinstance(node, yaml.ScalarNode) or not _NAME.match(node.value):
-            shown = node.value if isinstance(node, yaml.ScalarNode) else "a collection"
-            self.error(
-                node,
-                f"{what}: expected a name (a letter, then letters, digits or _), found '{shown}'",
-            )
+        value = node.value if isinstance(node, yaml.ScalarNode) else None
+        problem = name_problem(value)
+        if problem is not None:
+            self.error(node, f"{what}: {problem}")
             return None
-        why = reserved_reason(node.value)
-        if why is not None:
-            if node.value in RESERVED_NAMES:
-                self.error(node, f"{what}: '{node.value}' is a reserved constant and cannot be redefined")
-            else:
-                self.error(node, f"{what}: '{node.value}' is reserved ({why}) and cannot be declared")
-            return None
-        return str(node.value)
+        return str(value)
 
     # -- collections -----------------------------------------------------
     def mapping(self, node: yaml.Node, what: str) -> list[tuple[yaml.Node, yaml.Node]] | None:

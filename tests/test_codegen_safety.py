@@ -1,0 +1,177 @@
+"""Generated code stays code: hostile names, paths and numbers, and where ``controller`` writes.
+
+Issue 23: names and paths that reach the C, Python and LaTeX exports; the C
+header beside a device; integer literals beyond 2^63 (C) and beyond the range of
+a double (Python); option errors of ``controller``.  Each case is judged
+independently of the exporter: by the YAML reader's verdict on the same name, by
+the C compiler (``cc -Wall -Wextra -Werror``), by Python's own tokenizer and
+importer, and by the plain numpy law of the test module of ``controller``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import importlib.util
+import io
+import shutil
+import subprocess
+import tokenize
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+import sympy as sp
+from typer.testing import CliRunner, Result
+
+from idapbc_cli.check import load_system
+from idapbc_cli.cli import app
+from idapbc_cli.controller import ControllerCode, Lang, generate_controller
+from idapbc_cli.errors import IdapbcError, SpecError, UsageError
+from idapbc_cli.model import System
+from idapbc_cli.simulate import compile_field
+
+ROOT = Path(__file__).resolve().parents[1]
+WHEEL = ROOT / "systems" / "inertia_wheel.yaml"
+CC = shutil.which("cc") or shutil.which("gcc")
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")
+
+#: Names that must never reach generated code (issue 23's, and their kin).
+HOSTILE = [
+    "k */ int injected; /*",
+    "x}\\input{/etc/passwd}\\iffalse{",
+    "q1\nimport os",
+    "a??/",
+    "k1 ",
+]
+
+
+def invoke(*args: str | Path) -> Result:
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    return result
+
+
+def _wheel(coord: str = "q1", gain: str = "k", param: str = "b", name: str = "wheel") -> System:
+    """The inertia wheel of systems/ (numbers of the file) through System.from_sympy."""
+    q1, q2, b = sp.Symbol(coord), sp.Symbol("q2"), sp.Symbol(param)
+    return System.from_sympy(
+        [q1, q2], sp.diag(1, sp.Rational(1, 10)), 10 * (sp.cos(q1) - 1) + 0 * b, sp.Matrix([[-1], [1]]),
+        Md=sp.Matrix([[1, -2], [-2, 5]]), invariants=[(q2 + 30 * q1, gain)], params={b: 1}, name=name,
+    )  # fmt: skip
+
+
+def _yaml_refuses(tmp_path: Path, field: str, value: str) -> str:
+    """The YAML reader's message for ``value`` as a coordinate, parameter or gain name."""
+    text = WHEEL.read_text()
+    quoted = '"' + value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if field == "coordinate":
+        text = text.replace("coordinates: [q1, q2]", f"coordinates: [{quoted}, q2]")
+    elif field == "gain":
+        text = text.replace("gain: k}", f"gain: {quoted}}}")
+    else:
+        text = text.replace("parameters:\n", f"parameters:\n  {quoted}: 1\n")
+    path = tmp_path / f"{field}.yaml"
+    path.write_text(text)
+    with pytest.raises(SpecError) as info:
+        load_system(path)
+    return str(info.value)
+
+
+@pytest.mark.parametrize("field", ["coordinate", "gain", "parameter"])
+@pytest.mark.parametrize("bad", HOSTILE, ids=range(len(HOSTILE)))
+def test_from_sympy_refuses_every_name_the_yaml_reader_refuses(bad: str, field: str, tmp_path: Path) -> None:
+    assert "expected a name" in _yaml_refuses(tmp_path, field, bad)
+    kw = {"coordinate": "coord", "gain": "gain", "parameter": "param"}[field]
+    with pytest.raises(IdapbcError, match="expected a name"):
+        _wheel(**{kw: bad})
+
+
+def test_from_sympy_refuses_reserved_names_as_the_yaml_reader_does(tmp_path: Path) -> None:
+    for field, kw in (("coordinate", "coord"), ("gain", "gain"), ("parameter", "param")):
+        message = _yaml_refuses(tmp_path, field, "lambda")
+        assert "reserved" in message
+        with pytest.raises(IdapbcError, match="'lambda' is reserved"):
+            _wheel(**{kw: "lambda"})
+
+
+@pytest.mark.parametrize("lang", list(Lang))
+def test_the_exporter_refuses_a_hand_built_system_with_a_hostile_name(lang: Lang) -> None:
+    s = _wheel()
+    bad = sp.Symbol("x}\\input{/etc/passwd}\\iffalse{", real=True)
+    hostile = dataclasses.replace(s, q=(bad, *s.q[1:]))
+    with pytest.raises(UsageError, match="coordinate .*expected a name"):
+        generate_controller(hostile, {"k": 5.0}, lang=lang)
+
+
+#: System names that are text (not identifiers): every target language must keep them inert.
+NAMES = [
+    "a /* b */ c",
+    "end */ int injected; /*",
+    "trigraph ??/",
+    "x??=y ???/",
+    "bidi \u202e reversed \u2066",
+    "line\nbreak\r\u2028\u2029\x85 sep",
+    "tail\\",
+    "coding: utf-7 +AAo-INJECTED = 1",
+    "x}\\input{/etc/passwd}\\iffalse{",
+    "**//**/*",
+]
+
+
+def _hostile_file(tmp_path: Path, name: str) -> Path:
+    """The inertia wheel under a hostile system name, in a directory whose path has ``/*`` and ``??/``."""
+    where = tmp_path / "d" / "*x??" / "y*"
+    where.mkdir(parents=True)
+    text = WHEEL.read_text().replace("name: inertia_wheel", "name: " + '"' + name.encode("unicode_escape").decode().replace('"', '\\"') + '"')
+    path = where / "sys.yaml"
+    path.write_text(text)
+    assert load_system(path).name == name
+    return path
+
+
+def _compile(tmp: Path, code: ControllerCode) -> ctypes.CDLL:
+    assert CC is not None and code.header is not None
+    (tmp / "law.c").write_text(code.source)
+    (tmp / "law.h").write_text(code.header)
+    (tmp / "driver.c").write_text('#include "law.h"\n#include "law.c"\nint main(void) { return 0; }\n')
+    res = subprocess.run([CC, *CFLAGS, "-fsyntax-only", "driver.c"], capture_output=True, text=True, cwd=tmp)
+    assert res.returncode == 0, res.stderr
+    res = subprocess.run([CC, *CFLAGS, "-O1", "-shared", "-fPIC", "-o", "law.so", "law.c", "-lm"], capture_output=True, text=True, cwd=tmp)
+    assert res.returncode == 0, res.stderr
+    lib = ctypes.CDLL(str(tmp / "law.so"))
+    assert not hasattr(lib, "injected")
+    return lib
+
+
+def _import(tmp: Path, source: str, stem: str) -> ModuleType:
+    path = tmp / f"{stem}.py"
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location(stem, path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@needs_cc
+@pytest.mark.parametrize("name", NAMES, ids=range(len(NAMES)))
+def test_hostile_system_names_and_paths_stay_inside_comments(name: str, tmp_path: Path) -> None:
+    path = _hostile_file(tmp_path, name)
+    s = load_system(path)
+    c = generate_controller(s, {"k": 5.0}, lang=Lang.C, name="law")
+    _compile(tmp_path, c)
+    py = generate_controller(s, {"k": 5.0}, lang=Lang.PYTHON)
+    # Python's own reading of the file: UTF-8, and the module does what the source says
+    assert tokenize.detect_encoding(io.BytesIO(py.source.encode()).readline)[0] == "utf-8"
+    mod = _import(tmp_path, py.source, "law_py")
+    assert mod.SYSTEM == name and not hasattr(mod, "INJECTED")
+    assert np.all(np.isfinite(mod.u([0.1, 0.2], [0.0, 0.1])))
+    tex = generate_controller(s, {"k": 5.0}, lang=Lang.LATEX).source
+    for line in tex.splitlines():  # everything before the align environment is comment
+        if line == "\\begin{align}":
+            break
+        assert line.startswith("%"), line
+    assert "\\input" not in tex.split("\\begin{align}")[1]
