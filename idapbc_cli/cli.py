@@ -840,7 +840,7 @@ def controller(
             raise UsageError(f"--lang {lang!r}: expected python, c or latex")
         if kv is not None and not np.isfinite(kv):
             raise UsageError(f"--kv {kv}: expected a finite number")
-        hpath = header_path(output) if output is not None and lang == Lang.C.value else None
+        hpath = header_path(output, [file]) if output is not None and lang == Lang.C.value else None
         system = load_system(file, parse_gain_args(set_ or [], "--set"))
         corr = file_correction(system, force=correct)
         gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr)
@@ -853,11 +853,15 @@ def controller(
                 _err("give --allow-fail to export it anyway")
                 raise typer.Exit(1)
             _err(f"{file}: warning: exporting the law at {at} although its verdict is fail (--allow-fail)")
-        with atomic_output(output) as fh:
+        from contextlib import nullcontext
+
+        # both files complete before either replaces anything (a failure leaves neither)
+        with atomic_output(output) as fh, (
+            atomic_output(hpath) if hpath is not None else nullcontext(None)
+        ) as hh:
             fh.write(code.source)
-        if hpath is not None and code.header is not None:
-            with atomic_output(hpath) as fh:
-                fh.write(code.header)
+            if hh is not None and code.header is not None:
+                hh.write(code.header)
     if output is not None:
         _err(f"wrote {output}" + (f" and {hpath}" if hpath is not None else ""))
     raise typer.Exit(0)

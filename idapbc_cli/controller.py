@@ -31,7 +31,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import keyword
+import os
 import re
+import stat
 import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -1178,13 +1180,18 @@ def file_correction(system: System, *, force: bool = False) -> Correction | None
     return corr
 
 
-def header_path(out: Path) -> Path:
+def header_path(out: Path, inputs: Sequence[Path] = ()) -> Path:
     """Where the C header goes for ``-o OUT``: ``OUT`` with its suffix replaced by ``.h``.
+
+    Nothing is ever written beside a non-regular output: the paths are checked
+    before anything is written, so a refusal leaves no file behind.
 
     Parameters
     ----------
     out
         The ``-o`` path of the C file.
+    inputs
+        The files the command reads (the header may not replace one).
 
     Returns
     -------
@@ -1194,11 +1201,33 @@ def header_path(out: Path) -> Path:
     Raises
     ------
     UsageError
-        When ``out`` itself ends in ``.h``.
+        When ``out`` ends in ``.h``; when ``out`` exists and is not a regular
+        file (``/dev/null``, ``/dev/stdout``, a pipe); when ``OUT.h`` exists and is
+        not a regular file, or is ``out`` or an input.
     """
     if out.suffix == ".h":
         raise UsageError(f"-o {out}: name the C file (e.g. {out.with_suffix('.c')}); its header is written beside it")
-    return out.with_suffix(".h")
+    hpath = out.with_suffix(".h")
+    for path in (out, hpath):
+        try:
+            st = os.stat(path)  # follows links, as the writer does
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise UsageError(f"-o {out}: {path}: {exc.strerror}") from None
+        if stat.S_ISREG(st.st_mode):
+            continue
+        if path == out:
+            raise UsageError(
+                f"-o {out}: not a regular file; --lang c also writes the header {hpath} beside the C file,"
+                " so -o must name a regular file (leave out -o to print the C file alone)"
+            )
+        raise UsageError(f"-o {out}: the header {hpath} exists and is not a regular file")
+    target = os.path.realpath(hpath)  # where the writer would put it (links followed)
+    for other, what in [(out, "the C file itself"), *((p, f"the input {p}") for p in inputs)]:
+        if os.path.realpath(other) == target:
+            raise UsageError(f"-o {out}: the header {hpath} is {what}")
+    return hpath
 
 
 __all__ = [

@@ -175,3 +175,54 @@ def test_hostile_system_names_and_paths_stay_inside_comments(name: str, tmp_path
             break
         assert line.startswith("%"), line
     assert "\\input" not in tex.split("\\begin{align}")[1]
+
+
+# ---------------------------------------------------------------------------
+# Nothing is written beside a non-regular output, and a refusal writes nothing
+# ---------------------------------------------------------------------------
+
+CABLE = ROOT / "systems" / "cable_robot.yaml"  # passes at its file gains: no --allow-fail needed
+
+
+def test_c_beside_a_device_is_refused_and_writes_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "law.c"
+    out.symlink_to("/dev/null")  # -o names a device (through a link, as /dev/stdout does)
+    r = invoke("controller", CABLE, "--lang", "c", "-o", out)
+    assert r.exit_code == 2
+    assert r.stderr.startswith(f"-o {out}: not a regular file;") and "header" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["law.c"] and out.is_symlink()
+
+
+def test_c_to_proc_self_fd_1_writes_nothing_and_exits_2() -> None:
+    import os
+    import sys
+
+    env = dict(os.environ, NO_COLOR="1")
+    res = subprocess.run(
+        [sys.executable, "-c", "from idapbc_cli.cli import app; app(prog_name='idapbc')", "controller", str(CABLE), "--lang", "c", "-o", "/proc/self/fd/1"],
+        capture_output=True, text=True, env=env, cwd=ROOT, check=False,
+    )  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    assert res.stdout == ""
+    assert res.stderr.startswith("-o /proc/self/fd/1: not a regular file;")
+
+
+def test_c_whose_header_is_not_a_regular_file_is_refused_before_writing(tmp_path: Path) -> None:
+    out = tmp_path / "law.c"
+    (tmp_path / "law.h").mkdir()
+    r = invoke("controller", CABLE, "--lang", "c", "-o", out)
+    assert r.exit_code == 2
+    assert r.stderr.strip() == f"-o {out}: the header {tmp_path / 'law.h'} exists and is not a regular file"
+    assert not out.exists()
+
+
+def test_the_header_never_replaces_the_input_or_the_c_file(tmp_path: Path) -> None:
+    given = tmp_path / "cable.h"  # a system file that happens to end in .h
+    given.write_bytes(CABLE.read_bytes())
+    r = invoke("controller", given, "--lang", "c", "-o", tmp_path / "cable.c")
+    assert r.exit_code == 2 and "is the input" in r.stderr
+    assert given.read_bytes() == CABLE.read_bytes() and not (tmp_path / "cable.c").exists()
+    (tmp_path / "law.h").symlink_to("law.c")  # the header would land in the C file
+    r = invoke("controller", CABLE, "--lang", "c", "-o", tmp_path / "law.c")
+    assert r.exit_code == 2 and "is the C file itself" in r.stderr
+    assert not (tmp_path / "law.c").exists()

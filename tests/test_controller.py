@@ -342,7 +342,7 @@ def _unwrapped_header(text: str, marker: str) -> list[str]:
     """The opening comment, continuation lines joined back to their line."""
     out: list[str] = []
     lines = text.splitlines()
-    for line in lines[1:] if lines[0] == "/*" else lines:
+    for line in lines[1:] if lines[0] in ("/*", "# -*- coding: utf-8 -*-") else lines:
         if not line.startswith(marker):
             break
         body = line[len(marker) :].strip()
