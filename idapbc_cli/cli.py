@@ -484,12 +484,11 @@ def simulate(
     `check` (twice the bound). With --correct (or a `correction:` key in the file) the law
     is u - C (q - q_d), and the default gains are the corrected design's probe.
     """
-    import numpy as np
 
-    from .check import CheckOptions, check_system, load_system
-    from .controller import file_correction
-    from .correction import judge
+    from .check import load_system
+    from .controller import default_gains, file_correction
     from .errors import UsageError
+    from .gains import damping_option
     from .gains import parse_assignments as parse_gain_args
     from .render import simulate_text, to_json
     from .simulate import compile_field
@@ -506,31 +505,17 @@ def simulate(
                 import matplotlib  # noqa: F401
             except ImportError:
                 raise UsageError("--plot needs matplotlib: pip install 'idapbc[plot]'") from None
+        damping_option(kv, 1)  # refused before anything slow
         system = load_system(file, parse_gain_args(set_ or [], "--set"))
         names = [str(c) for c in system.q]
-        gains_given = parse_gain_args(gain or [], "--gain")
-        res = check_system(system, CheckOptions(gains=gains_given))
         corr = file_correction(system, force=correct)
-        probe = judge(res.matrices, corr).probe() if corr is not None and res.matrices is not None else None
-        if res.given_gains is not None:
-            gains = res.given_gains
-        elif corr is not None:
-            if probe is None:
-                raise UsageError(
-                    f"{file}: no gains to simulate with: condition (8) with beta_C has no verified solution;"
-                    " give --gain NAME=VALUE"
-                )
-            gains = probe
-        elif res.linearization is not None:
-            gains = res.linearization.gains
-        else:
-            raise UsageError(f"{file}: no gains to simulate with ({res.reason}); give --gain NAME=VALUE")
+        gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr, purpose="simulate")
         qd = system.qd_floats()
         q0v = {c: v + 0.02 for c, v in zip(names, qd, strict=True)}
         q0v.update(_assignments(q0, names, "--q0"))
         p0v = dict.fromkeys(names, 0.0)
         p0v.update(_assignments(p0, names, "--p0"))
-        Kv = None if kv is None else kv * np.eye(system.m)
+        Kv = damping_option(kv, system.m)
         field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
         if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
             raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
@@ -827,24 +812,23 @@ def controller(
     the default gains are the corrected design's probe, and the corrected design's verdict
     decides --allow-fail. Exit 0 when the code was written.
     """
-    import numpy as np
 
     from .check import load_system
     from .controller import Lang, default_gains, file_correction, generate_controller, header_path
     from .errors import UsageError
+    from .gains import damping_option
     from .gains import parse_assignments as parse_gain_args
     from .writers import atomic_output
 
     with _guard():
         if lang not in {x.value for x in Lang}:
             raise UsageError(f"--lang {lang!r}: expected python, c or latex")
-        if kv is not None and not np.isfinite(kv):
-            raise UsageError(f"--kv {kv}: expected a finite number")
+        damping_option(kv, 1)  # refused before anything slow
         hpath = header_path(output, [file]) if output is not None and lang == Lang.C.value else None
         system = load_system(file, parse_gain_args(set_ or [], "--set"))
         corr = file_correction(system, force=correct)
         gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr)
-        Kv = None if kv is None else kv * np.eye(system.m)
+        Kv = damping_option(kv, system.m)
         code = generate_controller(system, gains, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
         if not code.exportable:
             at = ", ".join(f"{k} = {v:.6g}" for k, v in code.gains.items())

@@ -52,7 +52,8 @@ from .closed_loop import Stability
 from .condition import condition_matrices
 from .correction import Correction, corrected_verdict, correction_for, validate_correction
 from .errors import Problem, SpecError, UsageError
-from .model import System
+from .law import law_terms
+from .model import MAX_GAIN, System
 from .spec import name_problem
 
 FloatArray = np.ndarray
@@ -191,11 +192,19 @@ class ControllerCode:
 
 
 def default_gains(
-    system: System, gain_args: Mapping[str, str], *, correction: Correction | None = None
+    system: System,
+    gain_args: Mapping[str, str],
+    *,
+    correction: Correction | None = None,
+    purpose: str = "export",
 ) -> dict[str, float]:
-    """The gains to export: ``--gain`` values, else the file's ``gains:``, else the probe of ``check``.
+    """The gains of the law: ``--gain`` values, else the file's ``gains:``, else the probe of ``check``.
 
-    With a correction, the probe is the corrected design's
+    The one rule of ``controller``, ``simulate`` and ``ip.controller``.  Given
+    gains are taken as they are (:func:`idapbc_cli.gains.resolve_gains`), whatever
+    ``check`` says about the design: the verdict at these gains is
+    :func:`law_verdict`'s.  Without them, the probe of ``check``; with a
+    correction, the corrected design's
     (:meth:`idapbc_cli.correction.CorrectedCondition.probe`: twice each
     corrected lower bound, 1 where it is 0; several gains: twice the
     corrected LMI's gains).
@@ -206,6 +215,10 @@ def default_gains(
         A built system.
     gain_args
         ``--gain NAME=VALUE`` pairs (expression text).
+    correction
+        The correction of the law, or None.
+    purpose
+        What the gains are for, in messages: ``"export"``, ``"simulate"``.
 
     Returns
     -------
@@ -215,25 +228,29 @@ def default_gains(
     Raises
     ------
     UsageError
-        When no gains can be found (e.g. no gain satisfies (8)).
+        Free parameters, a bad ``--gain``, or no gains to be found (e.g. no gain
+        satisfies (8)).
     """
-    _require_numbers(system)
-    res = check_system(system, CheckOptions(gains=dict(gain_args)))
-    if res.given_gains is not None:
-        return dict(res.given_gains)
+    from .gains import resolve_gains
+
+    _require_numbers(system, purpose)
+    given = resolve_gains(system, gain_args, label="--gain")
+    if given is not None:
+        return {k: float(sp.N(v, 30)) for k, v in given.items()}
+    res = check_system(system, CheckOptions())
     if correction is not None and res.matrices is not None:
         from .correction import judge
 
         probe = judge(res.matrices, correction).probe()
         if probe is None:
             raise UsageError(
-                f"{system.spec.path}: no gains to export: condition (8) with beta_C has no verified solution;"
+                f"{system.spec.path}: no gains to {purpose}: condition (8) with beta_C has no verified solution;"
                 " give --gain NAME=VALUE"
             )
         return probe
     if res.linearization is not None:
         return dict(res.linearization.gains)
-    raise UsageError(f"{system.spec.path}: no gains to export ({res.reason}); give --gain NAME=VALUE")
+    raise UsageError(f"{system.spec.path}: no gains to {purpose} ({res.reason}); give --gain NAME=VALUE")
 
 
 def _require_names(system: System) -> None:
@@ -250,9 +267,9 @@ def _require_names(system: System) -> None:
             raise UsageError(f"{system.spec.path}: {what} {value!r}: {problem}")
 
 
-def _require_numbers(system: System) -> None:
+def _require_numbers(system: System, purpose: str = "export") -> None:
     if system.free:
-        raise UsageError(f"cannot export with free parameters {', '.join(map(str, system.free))}: give values with --set")
+        raise UsageError(f"cannot {purpose} with free parameters {', '.join(map(str, system.free))}: give values with --set")
 
 
 def _gain_vector(system: System, gains: Mapping[str, float]) -> dict[str, float]:
@@ -394,46 +411,27 @@ def _build_law(system: System, gains: Mapping[str, float], Kv: FloatArray, C: Fl
     s = system
     _require_numbers(s)
     pv = s.param_values
-    n, m = s.n, s.m
+    n = s.n
+    terms = law_terms(s)  # the blocks simulate integrates (one definition)
     # Fresh symbols: the generated code never uses a name from the file.
     qs = tuple(sp.Symbol(f"q_{i + 1}", real=True) for i in range(n))
     ps = tuple(sp.Symbol(f"p_{i + 1}", real=True) for i in range(n))
     ren = dict(zip(s.q, qs, strict=True)) | dict(zip(s.p, ps, strict=True))
 
     def g(e: Any) -> Any:
-        return e.xreplace(pv).xreplace(ren)
+        return e.xreplace(ren)
 
-    Mq = sp.Matrix(g(s.M))
-    md_inverse = s.Md_inv is not None
-    Md_x = sp.Matrix(g(s.Md_inv if md_inverse else s.Md))
-    V = g(s.V)
-    G = sp.Matrix(g(s.G))
-    zs = tuple(g(inv.expr) for inv in s.invariants)
-    J2 = sp.Matrix(g(s.J2)) if s.J2 is not None else None
-
-    def flat(Mx: sp.Matrix) -> tuple[sp.Expr, ...]:
-        return tuple(_rewrite(e) for e in Mx)
-
-    blocks = [
-        _Block("Mq", (n, n), flat(Mq)),
-        _Block("dM", (n, n, n), tuple(e for x in qs for e in flat(Mq.diff(x)))),
-        _Block("Mdx", (n, n), flat(Md_x)),
-        _Block("dMdx", (n, n, n), tuple(e for x in qs for e in flat(Md_x.diff(x)))),
-        _Block("gradV", (n,), tuple(_rewrite(sp.diff(V, x)) for x in qs)),
-        _Block("G", (n, m), flat(G)),
-        _Block("z", (len(zs),), tuple(_rewrite(z) for z in zs)),
-        _Block("gz", (len(zs), n), tuple(_rewrite(sp.diff(z, x)) for z in zs for x in qs)),
-    ]
-    if J2 is not None:
-        blocks.append(_Block("J2", (n, n), flat(J2)))
-    qd_sub = dict(zip(qs, (g(v) for v in s.qd), strict=True))
-    z_star_exact = tuple(z.xreplace(qd_sub) for z in zs)
+    blocks = tuple(_Block(b.name, b.shape, tuple(_rewrite(g(e)) for e in b.entries)) for b in terms.blocks)
+    Mq, V, G, Md_x, zs = g(terms.M), g(terms.V), g(terms.G), g(terms.Md_x), tuple(g(z) for z in terms.zs)
+    J2 = g(terms.J2) if terms.J2 is not None else None
+    md_inverse = terms.md_inverse
+    z_star_exact = terms.z_star
     z_star = tuple(float(sp.N(z, 30)) for z in z_star_exact)
     qd = s.qd_floats()
     K = tuple(float(gains[inv.gain]) for inv in s.invariants)
     exact_params = {str(k): v for k, v in pv.items()}
     return _Law(
-        n, m, len(zs), md_inverse, J2 is not None, tuple(blocks), qs, ps, tuple(str(x) for x in s.q),
+        n, s.m, len(zs), md_inverse, J2 is not None, blocks, qs, ps, tuple(str(x) for x in s.q),
         K, z_star, qd, Kv, C, exact_params, Mq, V, G, Md_x, J2, zs, z_star_exact,
     )
 
@@ -559,11 +557,32 @@ def header_lines(
 # ---------------------------------------------------------------------------
 
 
+#: Integers up to this size are exact doubles and print as integers; larger ones as floating literals.
+_EXACT_INT = 2**53
+
+
+def _big(p: int) -> bool:
+    return abs(p) > _EXACT_INT
+
+
 class _PyPrinter(NumPyPrinter):
-    """numpy printer; floats keep every digit."""
+    """numpy printer; floats keep every digit, integers beyond 2^53 print as floats.
+
+    A Python integer too large for a double raises OverflowError when numpy
+    meets it; :func:`idapbc_cli.law.law_terms` refuses such numbers, and those
+    that remain print as the double they stand for, as in the C export.
+    """
 
     def __init__(self) -> None:
         super().__init__({"fully_qualified_modules": True, "inline": True})
+
+    def _print_Integer(self, expr: sp.Integer) -> str:
+        return repr(float(expr)) if _big(int(expr)) else super()._print_Integer(expr)
+
+    def _print_Rational(self, expr: sp.Rational) -> str:
+        if _big(int(expr.p)) or _big(int(expr.q)):
+            return repr(float(expr))
+        return str(super()._print_Rational(expr))
 
 
 def _py_array(a: FloatArray) -> str:
@@ -697,6 +716,15 @@ class _CPrinter(C99CodePrinter):
 
     def _print_Float(self, expr: sp.Expr) -> str:
         return _c_double(float(expr))
+
+    def _print_Integer(self, expr: sp.Integer) -> str:
+        # beyond 2^63 no C integer type holds it; beyond 2^53 it is no exact double anyway
+        return _c_double(float(expr)) if _big(int(expr)) else str(super()._print_Integer(expr))
+
+    def _print_Rational(self, expr: sp.Rational) -> str:
+        if _big(int(expr.p)) or _big(int(expr.q)):
+            return _c_double(float(expr))  # one correctly rounded literal, not p.0/q.0
+        return str(super()._print_Rational(expr))
 
 
 def _c_double(v: float) -> str:
@@ -1085,6 +1113,8 @@ def generate_controller(
     _require_numbers(system)
     g = _gain_vector(system, gains)
     Kv_arr = _float_matrix(Kv, m, m, "Kv") if Kv is not None else None
+    if Kv_arr is not None and not np.max(np.abs(Kv_arr)) <= MAX_GAIN:
+        raise UsageError(f"Kv: an entry is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
     sys_k = _with_kv(system, Kv_arr)
     Kv_used = _kv_values(sys_k)
     corr: Correction | None = None
@@ -1165,13 +1195,19 @@ def file_correction(system: System, *, force: bool = False) -> Correction | None
     Raises
     ------
     UsageError
-        When free parameters remain, or no C exists for this M_d.
+        When free parameters remain, a model check fails, or no C exists for this M_d.
     SpecError
         When the file's explicit C is invalid, or its ``min-norm`` finds no C (located).
     """
     if system.correction_spec is None and not force:
         return None
     _require_numbers(system)
+    # C is built from the model at q_d: as check --correct does, only for a model that passes its checks
+    from .checks import CheckStatus, run_checks
+
+    failed = next((c for c in run_checks(system) if c.status is CheckStatus.FAIL), None)
+    if failed is not None:
+        raise UsageError(f"{system.spec.path}: cannot correct: model check '{failed.id}' failed: {failed.detail}")
     corr = correction_for(system, condition_matrices(system), force=force)
     if corr is not None and not corr.exists:
         if system.spec.correction_pos is not None:

@@ -19,11 +19,11 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 import sympy as sp
 
-from .errors import UsageError
+from .errors import ExpressionError, Position, UsageError
 from .exact import sign_of
 from .model import System
 
-__all__ = ["check_positive", "parse_assignments", "resolve_gains"]
+__all__ = ["check_positive", "damping_option", "parse_assignments", "resolve_gains"]
 
 #: Why a gain must be positive, in every message that refuses one.
 POSITIVE = "the gains k_i of V_dh (7) must be positive"
@@ -98,7 +98,12 @@ def resolve_gains(
             )
         origin[k] = label
         if isinstance(value, str):
-            gains[k] = expr_mod.parse_expression(value, names, exact_decimals=True)
+            try:
+                gains[k] = expr_mod.parse_expression(value, names, exact_decimals=True)
+            except ExpressionError as exc:  # located in the option, as --set is: <--gain k>:1:COL
+                lead = len(value) - len(value.lstrip())
+                pos = Position(f"<{label} {k}>", 1, 1 + lead + exc.col_offset)
+                raise ExpressionError(f"gain '{k}': {exc.message}", pos) from None
         elif isinstance(value, sp.Expr):
             gains[k] = value
         elif isinstance(value, bool) or not isinstance(value, int | float):
@@ -126,6 +131,31 @@ def resolve_gains(
         if not grounded.free_symbols and not abs(grounded) <= MAX_GAIN:
             raise UsageError(f"{origin[k]} {k}: gain {k} = {grounded} is out of range (the limit is {MAX_GAIN:.0e})")
     return out
+
+
+def damping_option(kv: float | None, m: int, label: str = "--kv") -> np.ndarray | None:
+    """The damping ``Kv = KV * I`` (m x m) of a scalar option, or None when not given.
+
+    ``Kv`` is a gain of the law like the k_i: it must be positive (``Kv`` positive
+    definite) and within the range of the gains (``MAX_GAIN``), so that the law and
+    its linearization stay within doubles.
+
+    Raises
+    ------
+    UsageError
+        For a non-finite, non-positive or out-of-range value (naming ``label``).
+    """
+    from .model import MAX_GAIN
+
+    if kv is None:
+        return None
+    if not np.isfinite(kv):
+        raise UsageError(f"{label} {kv}: expected a finite number")
+    if not kv > 0:
+        raise UsageError(f"{label} {kv}: expected a positive number (Kv = KV * I must be positive definite)")
+    if kv > MAX_GAIN:
+        raise UsageError(f"{label} {kv}: out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
+    return kv * np.eye(m)
 
 
 def check_positive(name: str, values: np.ndarray, where: str) -> None:

@@ -1,6 +1,7 @@
 """``idapbc simulate``: the plant (1) under the control law (3), integrated in time.
 
-This module owns the nonlinear closed loop.  Expressions are compiled once
+This module owns the nonlinear closed loop.  The model terms of the law
+(:func:`idapbc_cli.law.law_terms`, shared with ``controller``) are compiled once
 (``sympy.lambdify`` with common-subexpression elimination) into numpy
 functions of q (and p for J2); the vector field is assembled numerically, so
 no symbolic inverse of M is ever formed:
@@ -30,6 +31,7 @@ import numpy as np
 import sympy as sp
 
 from .errors import UsageError
+from .law import law_terms
 from .model import System, with_annihilator
 
 FloatArray = np.ndarray
@@ -54,6 +56,7 @@ class ClosedLoopField:
 
     n: int
     m: int
+    #: All q-dependent blocks of :func:`idapbc_cli.law.law_terms`, flat, in their order.
     f_q: Callable[..., Any]
     f_qp: Callable[..., Any] | None
     md_given_as_inverse: bool
@@ -64,19 +67,22 @@ class ClosedLoopField:
     #: Constant m x n exactness correction C: the law becomes u - C (q - q_d); None for none.
     correction: FloatArray | None = None
 
+    #: ``(name, shape)`` of each block in ``f_q``'s output.
+    shapes: tuple[tuple[str, tuple[int, ...]], ...] = ()
+
     def _parts(self, q: FloatArray) -> dict[str, Any]:
         n = self.n
-        vals = self.f_q(*q)
-        it = iter(vals)
-        M = np.asarray(next(it), float)
-        dM = [np.asarray(next(it), float) for _ in range(n)]
-        Md_x = np.asarray(next(it), float)
-        dMd_x = [np.asarray(next(it), float) for _ in range(n)]
-        gradV = np.asarray(next(it), float).reshape(n)
-        G = np.asarray(next(it), float).reshape(n, self.m)
-        z = np.asarray(next(it), float).reshape(-1)
-        gz = np.asarray(next(it), float).reshape(-1, n)
-        return {"M": M, "dM": dM, "Md_x": Md_x, "dMd_x": dMd_x, "gradV": gradV, "G": G, "z": z, "gz": gz}
+        flat = np.asarray(self.f_q(*q), dtype=float)
+        B: dict[str, FloatArray] = {}
+        k = 0
+        for name, shape in self.shapes:
+            size = int(np.prod(shape))
+            B[name] = flat[k : k + size].reshape(shape)
+            k += size
+        return {
+            "M": B["Mq"], "dM": list(B["dM"]), "Md_x": B["Mdx"], "dMd_x": list(B["dMdx"]),
+            "gradV": B["gradV"], "G": B["G"], "z": B["z"], "gz": B["gz"].reshape(-1, n),
+        }  # fmt: skip
 
     def evaluate(self, x: FloatArray) -> tuple[FloatArray, FloatArray, float]:
         """Return ``(x', u, H_d)`` at state ``x = (q, p)``."""
@@ -102,7 +108,7 @@ class ClosedLoopField:
         G = P["G"]
         J2p = np.zeros(n)
         if self.f_qp is not None:
-            J2 = np.asarray(self.f_qp(*q, *p), float).reshape(n, n)
+            J2 = np.asarray(self.f_qp(*q, *p), dtype=float).reshape(n, n)
             J2p = J2 @ Mdinv_p
         inner = dH - Md @ np.linalg.solve(M, dHd) + J2p
         u = np.linalg.solve(G.T @ G, G.T @ inner) - self.Kv @ (G.T @ Mdinv_p)
@@ -155,30 +161,24 @@ def compile_field(
     n, m = s.n, s.m
     pv = s.param_values
     q = list(s.q)
-    Mq = s.M.xreplace(pv)
-    Md_x = (s.Md_inv if s.Md_inv is not None else s.Md).xreplace(pv)  # type: ignore[union-attr]
-    V = s.V.xreplace(pv)
-    exprs: list[Any] = [Mq]
-    exprs += [Mq.diff(x) for x in q]
-    exprs.append(Md_x)
-    exprs += [Md_x.diff(x) for x in q]
-    exprs.append(sp.Matrix([sp.diff(V, x) for x in q]))
-    exprs.append(s.G.xreplace(pv))
-    zs = [inv.expr.xreplace(pv) for inv in s.invariants]
-    exprs.append(sp.Matrix(zs))
-    exprs.append(sp.Matrix([[sp.diff(z, x) for x in q] for z in zs]))
-    f_q = sp.lambdify(q, exprs, modules="numpy", dummify=True, cse=True)
+    terms = law_terms(s)
+    q_blocks = terms.q_blocks
+    f_q = sp.lambdify(q, [e for b in q_blocks for e in b.entries], modules="numpy", dummify=True, cse=True)
     f_qp = None
-    if s.J2 is not None:
-        f_qp = sp.lambdify([*q, *s.p], s.J2.xreplace(pv), modules="numpy", dummify=True, cse=True)
+    j2 = terms.block("J2")
+    if j2 is not None:
+        f_qp = sp.lambdify([*q, *s.p], list(j2.entries), modules="numpy", dummify=True, cse=True)
     qd = np.array(s.qd_floats())
-    z_star = tuple(float(sp.N(z.xreplace(dict(zip(q, s.qd, strict=True))).xreplace(pv), 30)) for z in zs)
+    z_star = tuple(float(sp.N(z, 30)) for z in terms.z_star)
     if Kv is None:
         Kv = np.eye(m) if s.Kv is None else np.array(s.Kv.xreplace(pv).evalf(30).tolist(), float)
     C = None
     if correction is not None:
         C = np.array(correction, dtype=float).reshape(m, n)
-    return ClosedLoopField(n, m, f_q, f_qp, s.Md_inv is not None, _gain_values(s, gains), z_star, Kv, qd, C)
+    return ClosedLoopField(
+        n, m, f_q, f_qp, terms.md_inverse, _gain_values(s, gains), z_star, Kv, qd, C,
+        tuple((b.name, b.shape) for b in q_blocks),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -226,3 +226,134 @@ def test_the_header_never_replaces_the_input_or_the_c_file(tmp_path: Path) -> No
     r = invoke("controller", CABLE, "--lang", "c", "-o", tmp_path / "law.c")
     assert r.exit_code == 2 and "is the C file itself" in r.stderr
     assert not (tmp_path / "law.c").exists()
+
+
+# ---------------------------------------------------------------------------
+# Numbers beyond 2^63 and beyond the range of a double
+# ---------------------------------------------------------------------------
+
+
+def _scaled_wheel(tmp_path: Path, eps: str, power: int) -> Path:
+    """The inertia wheel with ``(q2/eps)**power`` added to V (a stiff spring on the disk)."""
+    text = WHEEL.read_text()
+    text = text.replace("  a3: 5 ", f'  eps: "{eps}"\n  a3: 5 ')
+    text = text.replace('V: "m3*(cos(q1) - 1)"', f'V: "m3*(cos(q1) - 1) + (q2/eps)**{power}"')
+    path = tmp_path / f"scaled_{power}.yaml"
+    path.write_text(text)
+    return path
+
+
+@needs_cc
+def test_a_coefficient_beyond_2_63_compiles_and_c_equals_python(tmp_path: Path) -> None:
+    # eps = 1e-5: grad V has 4e20 q2^3, a 21-digit integer (more than any C integer type holds)
+    s = load_system(_scaled_wheel(tmp_path, "1/100000", 4))
+    assert 4 * sp.Integer(10) ** 20 in s.V.xreplace(s.param_values).diff(s.q[1]).atoms(sp.Integer)
+    gains = {"k": 5.0}
+    lib = _compile(tmp_path, generate_controller(s, gains, lang=Lang.C, name="law"))
+    mod = _import(tmp_path, generate_controller(s, gains, lang=Lang.PYTHON).source, "scaled_py")
+    field = compile_field(s, gains)
+    rng = np.random.default_rng(7)
+    D = ctypes.c_double
+    for _ in range(50):
+        q, p = rng.uniform(-0.2, 0.2, 2), rng.uniform(-0.2, 0.2, 2)
+        out = (D * 1)()
+        lib.law_u((D * 2)(*q), (D * 2)(*p), out)
+        ref = field.evaluate(np.concatenate([q, p]))[1]  # simulate's law (lambdified sympy)
+        assert np.max(np.abs(mod.u(q, p) - ref)) <= 1e-12 * np.max(np.abs(ref))
+        assert abs(out[0] - ref[0]) <= 1e-12 * abs(ref[0])
+
+
+def test_a_number_beyond_a_double_is_refused_located_by_export_and_simulate(tmp_path: Path) -> None:
+    # eps = 1e-50: grad V has 8e400 q2^7; no double holds it
+    path = _scaled_wheel(tmp_path, "1/10**50", 8)
+    line = next(i for i, t in enumerate(path.read_text().splitlines(), 1) if t.startswith("V: "))
+    for lang in ("python", "c", "latex"):
+        out = tmp_path / f"law.{lang}"
+        r = invoke("controller", path, "--gain", "k=5", "--allow-fail", "--lang", lang, "-o", out)
+        assert r.exit_code == 2, r.output
+        assert r.stderr.startswith(f"{path}:{line}:1: V: the control law's term grad V has the number 8.00e+400")
+        assert not out.exists()
+    r = invoke("simulate", path, "--gain", "k=5", "--t", "1")
+    assert r.exit_code == 2 and r.stderr.startswith(f"{path}:{line}:1: V:")
+    with pytest.raises(SpecError):
+        generate_controller(load_system(path), {"k": 5.0})
+
+
+def test_a_large_but_finite_coefficient_evaluates_in_python(tmp_path: Path) -> None:
+    # eps = 1e-60: grad V has 5e300 q2^4, a double; u is a number, not an OverflowError
+    s = load_system(_scaled_wheel(tmp_path, "1/10**60", 5))
+    mod = _import(tmp_path, generate_controller(s, {"k": 5.0}, lang=Lang.PYTHON).source, "large_py")
+    u = mod.u([0.0, 1e-80], [0.0, 0.0])
+    ref = compile_field(s, {"k": 5.0}).evaluate(np.array([0.0, 1e-80, 0.0, 0.0]))[1]
+    assert np.isfinite(u).all() and np.allclose(u, ref, rtol=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# Option errors of controller name the option
+# ---------------------------------------------------------------------------
+
+
+def test_given_gains_export_a_model_fail_design_with_allow_fail(tmp_path: Path) -> None:
+    # Kv = -1 fails the model check Kv_pd; the gains are given, so nothing asks for them
+    path = tmp_path / "kv_negative.yaml"
+    path.write_text(WHEEL.read_text() + "Kv: [[-1]]\n")
+    out = tmp_path / "law.py"
+    r = invoke("controller", path, "--gain", "k=5", "--allow-fail", "-o", out)
+    assert r.exit_code == 0, r.output
+    assert "give --gain" not in r.stderr and "although its verdict is fail" in r.stderr
+    head = out.read_text()
+    assert "# gains: k = 5.0" in head and "model check 'Kv_pd' failed" in head
+    r = invoke("controller", path, "--gain", "k=5")  # without --allow-fail: refused as a fail
+    assert r.exit_code == 1 and "refusing to export the law at k = 5" in r.stderr
+    r = invoke("simulate", path, "--gain", "k=5", "--t", "0.1", "--json")  # the same gains rule
+    assert r.exit_code == 0, r.output
+    assert '"gains": {\n    "k": 5.0\n  }' in r.stdout or '"k": 5.0' in r.stdout
+
+
+@pytest.mark.parametrize(
+    ("kv", "message"),
+    [
+        ("1e308", "--kv 1e+308: out of range (the limit is 1e+12, as for the gains)"),
+        ("1e200", "--kv 1e+200: out of range (the limit is 1e+12, as for the gains)"),
+        ("-1", "--kv -1.0: expected a positive number (Kv = KV * I must be positive definite)"),
+        ("0", "--kv 0.0: expected a positive number (Kv = KV * I must be positive definite)"),
+        ("inf", "--kv inf: expected a finite number"),
+    ],
+)
+@pytest.mark.parametrize("command", ["controller", "simulate"])
+def test_kv_out_of_range_is_an_error_naming_kv(command: str, kv: str, message: str, tmp_path: Path) -> None:
+    out = tmp_path / "law.py"
+    extra = ["-o", str(out)] if command == "controller" else ["--t", "1"]
+    r = invoke(command, CABLE, f"--kv={kv}", *extra)
+    assert r.exit_code == 2
+    assert r.stderr.splitlines() == [message]
+    assert not out.exists()
+
+
+def test_kv_of_the_api_is_range_checked_as_the_option() -> None:
+    s = load_system(CABLE)
+    with pytest.raises(UsageError, match=r"^Kv: an entry is out of range \(the limit is 1e\+12"):
+        generate_controller(s, {"k1": 10.0, "k2": 10.0}, Kv=1e200 * np.eye(2))
+
+
+@pytest.mark.parametrize("command", ["controller", "simulate"])
+def test_correct_on_a_design_failing_its_model_checks_is_refused_not_a_crash(command: str, tmp_path: Path) -> None:
+    # abs(q1) at q_d = 0: V has no Hessian there (check's model check 'equilibrium'); C is built from it
+    # (found by the controller fuzz campaign: an internal error before)
+    path = tmp_path / "kink.yaml"
+    path.write_text(WHEEL.read_text().replace('V: "m3*(cos(q1) - 1)"', 'V: "m3*(cos(q1) - 1) + abs(q1)"'))
+    extra = ["--allow-fail"] if command == "controller" else ["--t", "1"]
+    r = invoke(command, path, "--gain", "k=5", "--correct", *extra)
+    assert r.exit_code == 2
+    assert r.stderr.startswith(f"{path}: cannot correct: model check 'equilibrium' failed: V is not twice differentiable")
+    assert invoke("check", path, "--correct").exit_code == 1  # check's verdict on the same file: fail
+
+
+@pytest.mark.parametrize("command", ["check", "controller", "simulate"])
+def test_a_bad_gain_expression_is_located_in_the_option(command: str) -> None:
+    # as --set is: <--gain NAME>:1:COL, COL the column inside the value (found by the fuzz campaign)
+    r = invoke(command, WHEEL, "--gain", "k=2*foo")
+    assert r.exit_code == 2
+    assert r.stderr.splitlines()[0].startswith("<--gain k>:1:3: gain 'k': unknown name 'foo'")
+    r = invoke(command, WHEEL, "--gain", "k=1e12")
+    assert r.stderr.splitlines()[0].startswith("<--gain k>:1:1: gain 'k': scientific notation '1e12' is not allowed")

@@ -219,7 +219,7 @@ def test_cli_controller_correct_header(tmp_path: Path) -> None:
     out = tmp_path / "law.py"
     r = invoke("controller", PENDUBOT, "--correct", "-o", out)
     assert r.exit_code == 0, r.output
-    head = [line for line in out.read_text().splitlines() if line.startswith("#")][4:12]
+    head = [line for line in out.read_text().splitlines() if line.startswith("#")][5:13]  # after the coding line
     assert head == [
         "# gains: k = 1390.754716981132",
         "# Kv: [[1.0]]",

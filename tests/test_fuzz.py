@@ -18,11 +18,13 @@ import os
 import random
 import re
 import select
+import shutil
 import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 BASES = sorted((ROOT / "systems").glob("*.yaml")) + [ROOT / "tests" / "data" / "coupled_stable.yaml"]
@@ -222,6 +224,275 @@ def test_the_mutator_is_seeded_and_changes_the_files() -> None:
     assert sum(text != originals[name] for name, text in first) >= 8
 
 
+# ---------------------------------------------------------------------------
+# controller: mutated names, expressions and options; the generated code is compiled and called
+# ---------------------------------------------------------------------------
+#
+# Self-contained: its own bases, mutator, worker and checks.  A case is a system file
+# (a base of systems/ with hostile or unusual names, system names, directory names and
+# expression terms) plus controller options (--lang, --gain, --kv, --name, --correct,
+# --allow-fail, -o into a device or to stdout).  Besides the answer rules of the check
+# campaign (exit 2 lines located, or naming an option), an export must be code: C
+# compiles with ``cc -std=c99 -Wall -Wextra -Werror`` (the .c, and its header through a
+# driver) and defines only its own symbols; Python imports without printing and ``u()``
+# returns M floats at two points; LaTeX has only comments before its align environment
+# and no TeX primitive in it.  Nothing is written but the -o file and its header.
+
+CTRL_BASES = [ROOT / "systems" / f"{n}.yaml" for n in ("inertia_wheel", "cable_robot", "ball_beam")]
+CTRL_CASES = 40  #: controller cases in the test suite (about 30 s on the 2-core machine)
+CC = shutil.which("cc") or shutil.which("gcc")
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
+_HOSTILE_NAMES = [
+    "k */ int injected; /*", "x}\\input{/etc/passwd}\\iffalse{", "a??/", "q1\nimport os", "lambda",
+    "pi", "int", "double", "main", "u", "q_1", "w_0", "p_1", "K", "N", "M", "C", "G", "A", "s", "i",
+    "j", "dH", "inner", "fabs", "pow", "Z_STAR", "SYSTEM", "numpy", "x" * 200, "_x", "Q1",
+]  # fmt: skip
+_SYSTEM_NAMES = [
+    "a /* b */ c", "end */ int injected; /*", "trigraph ??/", "x??=y ???/", "bidi \u202e rev \u2066",
+    "line\nbreak\r\u2028 sep", "tail\\", "coding: utf-7 +AAo-INJECTED = 1", "x}\\input{/etc/passwd}",
+    "**//**/*", "%", "#include <stdio.h>", '"""', "'''", "\u00e9 \u00fc \u65e5\u672c", "",
+]  # fmt: skip
+_DIRS = ["*x??", "y*", "??", "a b", "%", "\u202e", "-o"]
+_CTRL_TERMS = [
+    " + (q1/eps)**4", " + (q1/eps)**8", " + 10**40*q1**2", " + q1**2/10**40", " + exp(q1)",
+    " + sec(q1)", " + atan2(q1, 2)", " + abs(q1)", " + sqrt(q1**2 + 1)",
+    " + 123456789012345678901234567890*q1**2",
+]  # fmt: skip
+_GAIN_VALUES = ["5", "0.5", "1000000000000", "30", "-1", "0", "nan", "1/0", "pi", "1/3", "10**20", "1e13", "x"]
+_KV_VALUES = ["1", "2", "1e-3", "1e12", "1e13", "1e200", "1e308", "0", "-1", "nan", "inf"]
+_C_NAMES = ["law", "main", "int", "1x", "a b", "u", "x" * 100, "_", "sin"]
+_TEX_PRIMITIVES = re.compile(r"\\(input|include|write|immediate|openout|openin|read|def|catcode|csname|special)\b")
+_CTRL_OK_2 = re.compile(r"^(\S.*:\d+:\d+: \S|--?[a-z][a-z-]* |.*\.yaml: \S)")
+
+
+def _yaml_quote(text: str) -> str:
+    return '"' + text.encode("unicode_escape").decode("ascii").replace('"', '\\"') + '"'
+
+
+def controller_cases(count: int, seed: int) -> Iterator[dict[str, Any]]:
+    """``count`` seeded cases: ``{"base", "text", "dirs", "args", "out", "lang"}`` (args without file, -o)."""
+    rng = random.Random(seed)
+    texts = [(p.name, p.read_text()) for p in CTRL_BASES]
+    for _ in range(count):
+        base, text = rng.choice(texts)
+        coords = re.search(r"^coordinates: \[(.*)\]", text, re.M)
+        names = [c.strip() for c in coords.group(1).split(",")] if coords else ["q1"]
+        gains = sorted(set(re.findall(r"gain: (\w+)", text)))
+        block = text.split("parameters:\n", 1)[1].split("\nM:", 1)[0] if "parameters:\n" in text else ""
+        params = re.findall(r"^  (\w+):", block, re.M)
+        for _ in range(rng.randint(1, 3)):
+            kind = rng.randrange(6)
+            if kind == 0:  # rename a coordinate, gain or parameter everywhere
+                old = rng.choice(names + gains + params)
+                new = rng.choice(_HOSTILE_NAMES)
+                shown = new if re.fullmatch(r"[A-Za-z_]\w*", new) else _yaml_quote(new)
+                text = re.sub(rf"(?<![\w.]){re.escape(old)}(?!\w)", lambda m, s=shown: s, text)
+            elif kind == 1:  # the system name
+                name = "name: " + _yaml_quote(rng.choice(_SYSTEM_NAMES))
+                text = re.sub(r"^name: .*$", lambda m, s=name: s, text, count=1, flags=re.M)
+            elif kind == 2:  # a term in V or in an invariant
+                m = re.search(rf'{rng.choice(["V: ", "expr: "])}"([^"\n]*)"', text)
+                if m:
+                    term = rng.choice(_CTRL_TERMS).replace("q1", names[0])
+                    text = text[: m.end(1)] + term + text[m.end(1) :]
+                    if "eps" in term:
+                        eps = f'  eps: "1/10**{rng.choice([5, 20, 50])}"\n'
+                        text = text.replace("parameters:\n", "parameters:\n" + eps, 1)
+            elif kind == 3 and rng.random() < 0.5:  # one mutation of the check campaign
+                text = mutate(text, rng)
+            # otherwise: the options alone
+        lang = rng.choice(["python", "c", "latex"])
+        args = ["--lang", lang]
+        if rng.random() < 0.85:
+            pool = _GAIN_VALUES[:4] if rng.random() < 0.7 else _GAIN_VALUES
+            for g in sorted(set(re.findall(r"gain: (\w+)", text))) or gains:
+                args += ["--gain", f"{g}={rng.choice(pool)}"]
+        if rng.random() < 0.4:
+            args.append(f"--kv={rng.choice(_KV_VALUES[:4] if rng.random() < 0.5 else _KV_VALUES)}")
+        if rng.random() < 0.25:
+            args += ["--name", rng.choice(_C_NAMES)]
+        if rng.random() < 0.15:
+            args.append("--correct")
+        if rng.random() < 0.7:
+            args.append("--allow-fail")
+        out = rng.choice(["law", "law", "law", "law", "devnull", "stdout"])
+        dirs = [rng.choice(_DIRS)] if rng.random() < 0.3 else []
+        yield {"base": base, "text": text, "dirs": dirs, "args": args, "out": out, "lang": lang}
+
+
+_CTRL_WORKER = r"""
+import contextlib, importlib.util, io, json, sys, traceback
+import numpy as np
+from typer.testing import CliRunner
+from idapbc_cli.cli import app
+runner = CliRunner()
+for line in sys.stdin:
+    job = json.loads(line)
+    r = runner.invoke(app, ["controller", job["file"], *job["args"]])
+    internal = r.exception is not None and not isinstance(r.exception, SystemExit)
+    code = 4 if internal else r.exit_code
+    why = "".join(traceback.format_exception(r.exception))[-800:] if internal else ""
+    called = ""
+    if code == 0 and job["lang"] == "python" and job["out"]:
+        try:
+            spec = importlib.util.spec_from_file_location("fuzz_law", job["out"])
+            mod = importlib.util.module_from_spec(spec)
+            printed = io.StringIO()
+            with contextlib.redirect_stdout(printed), np.errstate(all="ignore"):
+                spec.loader.exec_module(mod)
+                us = [np.asarray(mod.u(mod.Q_D + d, np.full(mod.N, d))) for d in (0.0, 0.05)]
+            if not all(u.shape == (mod.M,) and u.dtype.kind == "f" for u in us) or printed.getvalue():
+                called = f"u() gave {us!r}, printed {printed.getvalue()!r}"
+        except BaseException as exc:
+            called = f"{type(exc).__name__}: {exc}"[:400]
+    print(json.dumps({"code": code, "stderr": r.stderr, "why": why, "called": called}), flush=True)
+"""
+
+
+class ControllerWorker(Worker):
+    """One process running ``controller`` case after case (and importing the Python it wrote)."""
+
+    def __init__(self) -> None:
+        env = dict(os.environ, NO_COLOR="1", COLUMNS="100")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _CTRL_WORKER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL, text=True, cwd=ROOT, env=env, preexec_fn=_memory_cap,
+        )  # fmt: skip
+
+    def job(self, job: dict[str, Any]) -> dict[str, Any] | None:
+        """The answer for one job, or None after :data:`HANG_GUARD` seconds."""
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        died = {"code": 4, "stderr": "", "why": "the worker died (memory cap or crash)", "called": ""}
+        try:
+            self.proc.stdin.write(json.dumps(job) + "\n")
+            self.proc.stdin.flush()
+        except OSError:
+            return died
+        ready, _, _ = select.select([self.proc.stdout], [], [], HANG_GUARD)
+        if not ready:
+            return None
+        line = self.proc.stdout.readline()
+        return json.loads(line) if line else died
+
+
+def _c_problems(out: Path) -> list[str]:
+    """What is wrong with an exported C file and its header (empty when nothing is)."""
+    if CC is None:
+        return []
+    obj = out.parent / "law.o"
+    res = subprocess.run([CC, *CFLAGS, "-c", out.name, "-o", obj.name], capture_output=True, text=True, cwd=out.parent)
+    if res.returncode != 0:
+        return [f"cc: {res.stderr[-600:]}"]
+    found = []
+    driver = out.parent / "driver.c"
+    driver.write_text('#include "law.h"\n#include "law.c"\nint main(void) { return 0; }\n')
+    res = subprocess.run([CC, *CFLAGS, "-fsyntax-only", driver.name], capture_output=True, text=True, cwd=out.parent)
+    if res.returncode != 0:
+        found.append(f"cc (header): {res.stderr[-600:]}")
+    nm = subprocess.run(["nm", "-g", "--defined-only", obj.name], capture_output=True, text=True, cwd=out.parent)
+    symbols = {ln.split()[-1] for ln in nm.stdout.splitlines() if ln.strip()}
+    prefixes = {s[: -len("_u")] for s in symbols if s.endswith("_u")}
+    allowed = {f"{p}_{x}" for p in prefixes for x in ("u", "K", "q_d", "z_star", "Kv", "C")}
+    if len(prefixes) != 1 or symbols - allowed:
+        found.append(f"symbols defined: {sorted(symbols)}")
+    for p in (obj, driver):
+        p.unlink(missing_ok=True)
+    return found
+
+
+def _latex_problems(text: str) -> list[str]:
+    head, sep, body = text.partition("\\begin{align}")
+    found = [f"not a comment: {ln!r}" for ln in head.splitlines() if not ln.startswith("%")]
+    if not sep:
+        found.append("no align environment")
+    primitive = _TEX_PRIMITIVES.search(body)
+    if primitive:
+        found.append(f"TeX primitive in the body: {primitive.group()}")
+    return found
+
+
+def controller_problems(case: dict[str, Any], answer: dict[str, Any] | None, where: Path, out: Path | None) -> list[str]:
+    """What is wrong with one controller case (empty when nothing is)."""
+    if answer is None or answer["code"] not in (0, 1, 2, 3):
+        return problems_of(answer)
+    found: list[str] = []
+    code = answer["code"]
+    if code == 2:  # located in the file, or naming an option
+        lines = [ln for ln in str(answer["stderr"]).splitlines() if ln.strip()]
+        found += [f"unlocated: {ln}" for ln in lines if not _CTRL_OK_2.match(ln)] or ([] if lines else ["exit 2, stderr empty"])
+    written = {p.name for p in where.iterdir() if p.name != "sys.yaml" and not p.is_dir()}
+    allowed = set()
+    if out is not None:
+        allowed.add(out.name)  # the -o file itself (or the link to /dev/null)
+        if case["out"] == "law" and case["lang"] == "c" and code == 0:
+            allowed.add("law.h")
+    if written - allowed:
+        found.append(f"files written beside the output: {sorted(written - allowed)}")
+    if case["out"] == "devnull" and case["lang"] == "c" and code == 0:
+        found.append("C written to a device (its header has nowhere to go): exit 0")
+    if code != 0 or case["out"] != "law" or out is None:
+        return found
+    if answer.get("called"):
+        found.append(f"python: {answer['called']}")
+    if case["lang"] == "c":
+        found += _c_problems(out)
+    elif case["lang"] == "latex":
+        found += _latex_problems(out.read_text())
+    return found
+
+
+def controller_campaign(count: int, seed: int, keep: Path | None = None) -> tuple[dict[int, int], list[tuple[str, str, list[str]]]]:
+    """Run ``count`` controller cases; return exit-code counts and the failing cases."""
+    codes: dict[int, int] = {}
+    failures: list[tuple[str, str, list[str]]] = []
+    worker = ControllerWorker()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for i, case in enumerate(controller_cases(count, seed)):
+                where = Path(tmp, f"c{i}", *case["dirs"])
+                where.mkdir(parents=True)
+                path = where / "sys.yaml"
+                path.write_text(case["text"], encoding="utf-8", errors="surrogateescape")
+                out: Path | None = where / ("law" + {"python": ".py", "c": ".c", "latex": ".tex"}[case["lang"]])
+                if case["out"] == "devnull":
+                    out.symlink_to("/dev/null")  # type: ignore[union-attr]
+                elif case["out"] == "stdout":
+                    out = None
+                args = [*case["args"], *(["-o", str(out)] if out is not None else [])]
+                importable = str(out) if case["out"] == "law" and out is not None else ""
+                answer = worker.job({"file": str(path), "args": args, "lang": case["lang"], "out": importable})
+                found = controller_problems(case, answer, where, out)
+                if answer is not None:
+                    codes[int(answer["code"])] = codes.get(int(answer["code"]), 0) + 1
+                if found:
+                    failures.append((f"{case['base']} {' '.join(args)}", case["text"], found))
+                    if keep is not None:
+                        (keep / f"ctrl{seed}_{i}.yaml").write_text(case["text"], errors="surrogateescape")
+                        (keep / f"ctrl{seed}_{i}.json").write_text(json.dumps({"args": args, "dirs": case["dirs"]}))
+                if answer is None or not worker.alive:
+                    worker.close()
+                    worker = ControllerWorker()
+    finally:
+        worker.close()
+    return codes, failures
+
+
+def test_controller_exports_of_mutated_systems_compile_run_and_stay_code() -> None:
+    codes, failures = controller_campaign(CTRL_CASES, seed=20261221)
+    assert not failures, "\n\n".join(f"{b}: {p}\n{t}" for b, t, p in failures[:3])
+    assert sum(codes.values()) == CTRL_CASES
+    assert codes.get(0, 0) > 0 and codes.get(2, 0) > 0  # both exports and refusals are reached
+
+
+def test_the_controller_mutator_is_seeded_and_reaches_names_expressions_and_options() -> None:
+    first = list(controller_cases(40, seed=5))
+    assert first == list(controller_cases(40, seed=5))
+    originals = {p.name: p.read_text() for p in CTRL_BASES}
+    assert sum(c["text"] != originals[c["base"]] for c in first) >= 20
+    assert {c["lang"] for c in first} == {"python", "c", "latex"}
+    assert any(c["out"] == "devnull" for c in first) and any("--kv" in " ".join(c["args"]) for c in first)
+
+
 if __name__ == "__main__":
     import argparse
 
@@ -229,10 +500,11 @@ if __name__ == "__main__":
     ap.add_argument("--cases", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--keep", type=Path, default=None, help="save failing cases here")
+    ap.add_argument("--controller", action="store_true", help="run the controller campaign (generated code)")
     args = ap.parse_args()
     if args.keep:
         args.keep.mkdir(parents=True, exist_ok=True)
-    counts, bad = campaign(args.cases, args.seed, args.keep)
+    counts, bad = (controller_campaign if args.controller else campaign)(args.cases, args.seed, args.keep)
     print(json.dumps({"cases": args.cases, "seed": args.seed, "codes": counts, "failures": len(bad)}))
     for b, _, p in bad:
         print(b, "|", "; ".join(p)[:400])
