@@ -13,13 +13,19 @@ exactness correction (zero when none is given).
 How the code is built
     The parameters are substituted exactly; the entries of ``M``, ``dM/dq_j``,
     ``M_d`` (or ``M_d^-1``, whichever the file gives) and its derivatives,
-    ``grad V``, ``G``, the invariants, their gradients and ``J2`` become one
-    list of sympy expressions, whose common subexpressions are shared
+    ``grad V``, ``G``, the invariants, their gradients and ``J2`` (the blocks
+    of :func:`idapbc_cli.law.law_terms`, which ``simulate`` integrates too)
+    become one list of sympy expressions, whose common subexpressions are shared
     (``sympy.cse``) and which are printed by sympy's code printers (never by
     formatting file text).  The rest of the law is assembled numerically at run
     time with small linear solves, so no closed-form ``M^-1`` or ``M_d^-1`` is
     ever formed.  The gains, ``Kv``, ``q_d``, ``z_i*`` and ``C`` are constants
     of the generated code.
+
+Names that reach the code pass the name rule of system files
+(:func:`idapbc_cli.spec.name_problem`); free text (the system name, the path,
+the verdict's sentences) is escaped for the comments of each language at one
+place (:func:`comment_text`).
 
 Every output opens with a comment naming the system, the sha256 of its file,
 the gains, ``Kv``, whether the law is corrected, and the verdict of ``check``
@@ -52,7 +58,7 @@ from .closed_loop import Stability
 from .condition import condition_matrices
 from .correction import Correction, corrected_verdict, correction_for, validate_correction
 from .errors import Problem, SpecError, UsageError
-from .law import law_terms
+from .law import Block, law_terms
 from .model import MAX_GAIN, System
 from .spec import name_problem
 
@@ -365,22 +371,13 @@ def law_verdict(
 
 
 @dataclass(frozen=True)
-class _Block:
-    """One array of the model evaluated by the generated code (row-major, flat)."""
-
-    name: str
-    shape: tuple[int, ...]
-    entries: tuple[sp.Expr, ...]
-
-
-@dataclass(frozen=True)
 class _Law:
     n: int
     m: int
     nz: int
     md_inverse: bool
     has_j2: bool
-    blocks: tuple[_Block, ...]
+    blocks: tuple[Block, ...]  # as law_terms gives them, in fresh symbols, printable
     q: tuple[sp.Symbol, ...]
     p: tuple[sp.Symbol, ...]
     names: tuple[str, ...]
@@ -421,12 +418,12 @@ def _build_law(system: System, gains: Mapping[str, float], Kv: FloatArray, C: Fl
     def g(e: Any) -> Any:
         return e.xreplace(ren)
 
-    blocks = tuple(_Block(b.name, b.shape, tuple(_rewrite(g(e)) for e in b.entries)) for b in terms.blocks)
+    blocks = tuple(dataclasses.replace(b, entries=tuple(_rewrite(g(e)) for e in b.entries)) for b in terms.blocks)
     Mq, V, G, Md_x, zs = g(terms.M), g(terms.V), g(terms.G), g(terms.Md_x), tuple(g(z) for z in terms.zs)
     J2 = g(terms.J2) if terms.J2 is not None else None
     md_inverse = terms.md_inverse
     z_star_exact = terms.z_star
-    z_star = tuple(float(sp.N(z, 30)) for z in z_star_exact)
+    z_star = terms.z_star_floats
     qd = s.qd_floats()
     K = tuple(float(gains[inv.gain]) for inv in s.invariants)
     exact_params = {str(k): v for k, v in pv.items()}
@@ -1205,7 +1202,8 @@ def file_correction(system: System, *, force: bool = False) -> Correction | None
     # C is built from the model at q_d: as check --correct does, only for a model that passes its checks
     from .checks import CheckStatus, run_checks
 
-    failed = next((c for c in run_checks(system) if c.status is CheckStatus.FAIL), None)
+    # (the file's own C is judged below, located at its key)
+    failed = next((c for c in run_checks(system) if c.status is CheckStatus.FAIL and c.id != "correction"), None)
     if failed is not None:
         raise UsageError(f"{system.spec.path}: cannot correct: model check '{failed.id}' failed: {failed.detail}")
     corr = correction_for(system, condition_matrices(system), force=force)
@@ -1272,6 +1270,7 @@ __all__ = [
     "Lang",
     "LawVerdict",
     "c_identifier",
+    "comment_text",
     "controller",
     "default_gains",
     "file_correction",

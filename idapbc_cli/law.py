@@ -68,6 +68,8 @@ class LawTerms:
         The same terms as sympy objects (for the LaTeX export).
     z_star : tuple of sympy.Expr
         ``z_i(q_d)``, exact.
+    z_star_floats : tuple of float
+        ``z_i(q_d)`` as doubles (each finite).
     """
 
     md_inverse: bool
@@ -79,6 +81,7 @@ class LawTerms:
     J2: sp.Matrix | None
     zs: tuple[sp.Expr, ...]
     z_star: tuple[sp.Expr, ...]
+    z_star_floats: tuple[float, ...]
 
     @property
     def q_blocks(self) -> tuple[Block, ...]:
@@ -146,7 +149,26 @@ def law_terms(system: System) -> LawTerms:
     _require_doubles(s, blocks)
     qd = dict(zip(q, (g(v) for v in s.qd), strict=True))
     z_star = tuple(z.xreplace(qd) for z in zs)
-    return LawTerms(md_inverse, tuple(blocks), M, V, G, Md_x, J2, zs, z_star)
+    return LawTerms(md_inverse, tuple(blocks), M, V, G, Md_x, J2, zs, z_star, _z_star_floats(s, z_star))
+
+
+def _z_star_floats(system: System, z_star: tuple[sp.Expr, ...]) -> tuple[float, ...]:
+    """``z_i(q_d)`` as doubles; V_dh (7) needs each to be a finite real number."""
+    out = []
+    for i, z in enumerate(z_star):
+        try:
+            v = complex(sp.N(z, 30))
+        except (TypeError, ValueError, OverflowError):
+            v = complex("nan")
+        if v.imag != 0 or not abs(v.real) <= DOUBLE_MAX:
+            pos = system.spec.invariants[i].pos if i < len(system.spec.invariants) else None
+            raise SpecError([Problem(
+                f"invariants[{i + 1}]: z_{i + 1}(q_d) = {z} is not a finite real number, so"
+                " V_dh (7) and the control law are undefined at q_d",
+                pos if pos is not None else system.spec.key_pos.get("invariants"),
+            )])  # fmt: skip
+        out.append(v.real)
+    return tuple(out)
 
 
 _WHAT = {

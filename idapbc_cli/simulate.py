@@ -169,7 +169,7 @@ def compile_field(
     if j2 is not None:
         f_qp = sp.lambdify([*q, *s.p], list(j2.entries), modules="numpy", dummify=True, cse=True)
     qd = np.array(s.qd_floats())
-    z_star = tuple(float(sp.N(z, 30)) for z in terms.z_star)
+    z_star = terms.z_star_floats
     if Kv is None:
         Kv = np.eye(m) if s.Kv is None else np.array(s.Kv.xreplace(pv).evalf(30).tolist(), float)
     C = None

@@ -357,3 +357,15 @@ def test_a_bad_gain_expression_is_located_in_the_option(command: str) -> None:
     assert r.stderr.splitlines()[0].startswith("<--gain k>:1:3: gain 'k': unknown name 'foo'")
     r = invoke(command, WHEEL, "--gain", "k=1e12")
     assert r.stderr.splitlines()[0].startswith("<--gain k>:1:1: gain 'k': scientific notation '1e12' is not allowed")
+
+
+@pytest.mark.parametrize("command", ["controller", "simulate"])
+def test_an_invariant_undefined_at_q_d_is_a_located_error(command: str, tmp_path: Path) -> None:
+    # z = q2 + gam1 q1 + 1/q1 has no value at q_d = 0 (found by the controller fuzz campaign)
+    path = tmp_path / "pole.yaml"
+    path.write_text(WHEEL.read_text().replace('expr: "q2 + gam1*q1"', 'expr: "q2 + gam1*q1 + 1/q1"'))
+    line = next(i for i, t in enumerate(path.read_text().splitlines(), 1) if "1/q1" in t)
+    extra = ["--allow-fail"] if command == "controller" else ["--t", "1"]
+    r = invoke(command, path, "--gain", "k=5", *extra)
+    assert r.exit_code == 2
+    assert r.stderr.startswith(f"{path}:{line}:5: invariants[1]: z_1(q_d) = zoo is not a finite real number")
