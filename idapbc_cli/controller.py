@@ -275,7 +275,8 @@ def _require_names(system: System) -> None:
 
 def _require_numbers(system: System, purpose: str = "export") -> None:
     if system.free:
-        raise UsageError(f"cannot {purpose} with free parameters {', '.join(map(str, system.free))}: give values with --set")
+        free = ", ".join(map(str, system.free))
+        raise UsageError(f"{system.spec.path}: cannot {purpose} with free parameters {free}: give values with --set")
 
 
 def _gain_vector(system: System, gains: Mapping[str, float]) -> dict[str, float]:

@@ -109,7 +109,8 @@ def law_terms(system: System) -> LawTerms:
     Raises
     ------
     SpecError
-        When a number of a block is beyond the range of a double (e.g. the
+        When a block holds ``zoo`` or ``nan`` (a division by zero once the
+        parameters are substituted), or a number of a block is beyond the range of a double (e.g. the
         coefficient 4e400 of ``(q2/eps)**4`` with a tiny ``eps``): neither the
         integrator nor the exported code could evaluate the law.  Located at the
         file key the block comes from, when the file gives it.
@@ -177,10 +178,20 @@ _WHAT = {
 }  # fmt: skip
 
 
+_UNDEFINED = (sp.zoo, sp.nan, sp.oo, -sp.oo)
+
+
 def _require_doubles(system: System, blocks: list[Block]) -> None:
-    """Every number of the blocks is a finite double (a tiny one may round to 0)."""
+    """Every number of the blocks is a finite double (a tiny one may round to 0); none is undefined."""
     for b in blocks:
         for e in b.entries:
+            bad = next((x for x in _UNDEFINED if sp.sympify(e).has(x)), None)
+            if bad is not None:
+                raise SpecError([Problem(
+                    f"{b.key}: the control law's term {_WHAT[b.name]} is undefined: it contains {bad}"
+                    " (a division by zero once the parameters are substituted)",
+                    system.spec.key_pos.get(b.key),
+                )])  # fmt: skip
             for num in sp.sympify(e).atoms(sp.Number):
                 try:
                     ok = abs(float(num)) <= DOUBLE_MAX

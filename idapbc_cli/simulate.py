@@ -153,7 +153,7 @@ def compile_field(
     s = with_annihilator(system)
     if s.free:
         raise UsageError(
-            f"cannot simulate with free parameters {', '.join(map(str, s.free))}: give values with --set"
+            f"{s.spec.path}: cannot simulate with free parameters {', '.join(map(str, s.free))}: give values with --set"
         )
     missing = [g for g in s.gain_names if g not in gains]
     if missing:

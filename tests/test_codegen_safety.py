@@ -369,3 +369,21 @@ def test_an_invariant_undefined_at_q_d_is_a_located_error(command: str, tmp_path
     r = invoke(command, path, "--gain", "k=5", *extra)
     assert r.exit_code == 2
     assert r.stderr.startswith(f"{path}:{line}:5: invariants[1]: z_1(q_d) = zoo is not a finite real number")
+
+
+@pytest.mark.parametrize("command", ["controller", "simulate"])
+def test_a_law_term_undefined_after_set_is_a_located_error(command: str) -> None:
+    # phi = 0 divides J2 of the ball and beam by zero (found by the controller fuzz campaign)
+    path = ROOT / "systems" / "ball_beam.yaml"
+    line = next(i for i, t in enumerate(path.read_text().splitlines(), 1) if t.startswith("J2:"))
+    extra = ["--allow-fail"] if command == "controller" else ["--t", "1"]
+    r = invoke(command, path, "--gain", "k=30", "--set", "phi=0", *extra)
+    assert r.exit_code == 2
+    assert r.stderr.startswith(f"{path}:{line}:1: J2: the control law's term J2 is undefined: it contains zoo")
+
+
+@pytest.mark.parametrize(("command", "verb"), [("controller", "export"), ("simulate", "simulate")])
+def test_free_parameters_are_refused_naming_the_file(command: str, verb: str) -> None:
+    r = invoke(command, WHEEL, "--gain", "k=5", "--set", "I2=null")
+    assert r.exit_code == 2
+    assert r.stderr.splitlines() == [f"{WHEEL}: cannot {verb} with free parameters I2: give values with --set"]

@@ -425,7 +425,7 @@ def test_cli_latex_and_kv(tmp_path: Path) -> None:
         (["--gain", "kk=1"], "--gain kk: unknown gain 'kk' (gains of pendubot: k)"),
         (["--lang", "c", "-o", "law.h"], "-o law.h: name the C file (e.g. law.c); its header is written beside it"),
         (["--name", "1x", "--allow-fail"], "--name '1x': expected an identifier such as pendubot (letters, digits, _)"),
-        (["--set", "a1=null", "--gain", "k=3000"], "cannot export with free parameters a1: give values with --set"),
+        (["--set", "a1=null", "--gain", "k=3000"], f"{SYSTEMS / 'pendubot.yaml'}: cannot export with free parameters a1: give values with --set"),
     ],
 )
 def test_cli_bad_usage_exits_2(args: list[str], line: str) -> None:

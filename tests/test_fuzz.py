@@ -231,7 +231,7 @@ def test_the_mutator_is_seeded_and_changes_the_files() -> None:
 # Self-contained: its own bases, mutator, worker and checks.  A case is a system file
 # (a base of systems/ with hostile or unusual names, system names, directory names and
 # expression terms) plus controller options (--lang, --gain, --kv, --name, --correct,
-# --allow-fail, -o into a device or to stdout).  Besides the answer rules of the check
+# --allow-fail, --set, -o into a device or to stdout).  Besides the answer rules of the check
 # campaign (exit 2 lines located, or naming an option), an export must be code: C
 # compiles with ``cc -std=c99 -Wall -Wextra -Werror`` (the .c, and its header through a
 # driver) and defines only its own symbols; Python imports without printing and ``u()``
@@ -260,6 +260,7 @@ _CTRL_TERMS = [
 ]  # fmt: skip
 _GAIN_VALUES = ["5", "0.5", "1000000000000", "30", "-1", "0", "nan", "1/0", "pi", "1/3", "10**20", "1e13", "x"]
 _KV_VALUES = ["1", "2", "1e-3", "1e12", "1e13", "1e200", "1e308", "0", "-1", "nan", "inf"]
+_SET_VALUES = ["2", "1/3", "0", "-1", "null", "10**60", "sin(1)", "x y", "1e5", "pi"]
 _C_NAMES = ["law", "main", "int", "1x", "a b", "u", "x" * 100, "_", "sin"]
 _TEX_PRIMITIVES = re.compile(r"\\(input|include|write|immediate|openout|openin|read|def|catcode|csname|special)\b")
 _CTRL_OK_2 = re.compile(r"^(\S.*:\d+:\d+: \S|--?[a-z][a-z-]* |.*\.yaml: \S)")
@@ -313,6 +314,8 @@ def controller_cases(count: int, seed: int) -> Iterator[dict[str, Any]]:
             args += ["--name", rng.choice(_C_NAMES)]
         if rng.random() < 0.15:
             args.append("--correct")
+        if rng.random() < 0.15 and params:
+            args += ["--set", f"{rng.choice(params)}={rng.choice(_SET_VALUES)}"]
         if rng.random() < 0.7:
             args.append("--allow-fail")
         out = rng.choice(["law", "law", "law", "law", "devnull", "stdout"])
