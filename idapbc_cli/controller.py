@@ -13,13 +13,19 @@ exactness correction (zero when none is given).
 How the code is built
     The parameters are substituted exactly; the entries of ``M``, ``dM/dq_j``,
     ``M_d`` (or ``M_d^-1``, whichever the file gives) and its derivatives,
-    ``grad V``, ``G``, the invariants, their gradients and ``J2`` become one
-    list of sympy expressions, whose common subexpressions are shared
+    ``grad V``, ``G``, the invariants, their gradients and ``J2`` (the blocks
+    of :func:`idapbc_cli.law.law_terms`, which ``simulate`` integrates too)
+    become one list of sympy expressions, whose common subexpressions are shared
     (``sympy.cse``) and which are printed by sympy's code printers (never by
     formatting file text).  The rest of the law is assembled numerically at run
     time with small linear solves, so no closed-form ``M^-1`` or ``M_d^-1`` is
     ever formed.  The gains, ``Kv``, ``q_d``, ``z_i*`` and ``C`` are constants
     of the generated code.
+
+Names that reach the code pass the name rule of system files
+(:func:`idapbc_cli.spec.name_problem`); free text (the system name, the path,
+the verdict's sentences) is escaped for the comments of each language at one
+place (:func:`comment_text`).
 
 Every output opens with a comment naming the system, the sha256 of its file,
 the gains, ``Kv``, whether the law is corrected, and the verdict of ``check``
@@ -31,7 +37,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import keyword
+import os
 import re
+import stat
 import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -50,7 +58,9 @@ from .closed_loop import Stability
 from .condition import condition_matrices
 from .correction import Correction, corrected_verdict, correction_for, validate_correction
 from .errors import Problem, SpecError, UsageError
-from .model import System
+from .law import Block, law_terms
+from .model import MAX_GAIN, System
+from .spec import name_problem
 
 FloatArray = np.ndarray
 
@@ -188,11 +198,19 @@ class ControllerCode:
 
 
 def default_gains(
-    system: System, gain_args: Mapping[str, str], *, correction: Correction | None = None
+    system: System,
+    gain_args: Mapping[str, str],
+    *,
+    correction: Correction | None = None,
+    purpose: str = "export",
 ) -> dict[str, float]:
-    """The gains to export: ``--gain`` values, else the file's ``gains:``, else the probe of ``check``.
+    """The gains of the law: ``--gain`` values, else the file's ``gains:``, else the probe of ``check``.
 
-    With a correction, the probe is the corrected design's
+    The one rule of ``controller``, ``simulate`` and ``ip.controller``.  Given
+    gains are taken as they are (:func:`idapbc_cli.gains.resolve_gains`), whatever
+    ``check`` says about the design: the verdict at these gains is
+    :func:`law_verdict`'s.  Without them, the probe of ``check``; with a
+    correction, the corrected design's
     (:meth:`idapbc_cli.correction.CorrectedCondition.probe`: twice each
     corrected lower bound, 1 where it is 0; several gains: twice the
     corrected LMI's gains).
@@ -203,6 +221,10 @@ def default_gains(
         A built system.
     gain_args
         ``--gain NAME=VALUE`` pairs (expression text).
+    correction
+        The correction of the law, or None.
+    purpose
+        What the gains are for, in messages: ``"export"``, ``"simulate"``.
 
     Returns
     -------
@@ -212,30 +234,49 @@ def default_gains(
     Raises
     ------
     UsageError
-        When no gains can be found (e.g. no gain satisfies (8)).
+        Free parameters, a bad ``--gain``, or no gains to be found (e.g. no gain
+        satisfies (8)).
     """
-    _require_numbers(system)
-    res = check_system(system, CheckOptions(gains=dict(gain_args)))
-    if res.given_gains is not None:
-        return dict(res.given_gains)
+    from .gains import resolve_gains
+
+    _require_numbers(system, purpose)
+    given = resolve_gains(system, gain_args, label="--gain")
+    if given is not None:
+        return {k: float(sp.N(v, 30)) for k, v in given.items()}
+    res = check_system(system, CheckOptions())
     if correction is not None and res.matrices is not None:
         from .correction import judge
 
         probe = judge(res.matrices, correction).probe()
         if probe is None:
             raise UsageError(
-                f"{system.spec.path}: no gains to export: condition (8) with beta_C has no verified solution;"
+                f"{system.spec.path}: no gains to {purpose}: condition (8) with beta_C has no verified solution;"
                 " give --gain NAME=VALUE"
             )
         return probe
     if res.linearization is not None:
         return dict(res.linearization.gains)
-    raise UsageError(f"{system.spec.path}: no gains to export ({res.reason}); give --gain NAME=VALUE")
+    raise UsageError(f"{system.spec.path}: no gains to {purpose} ({res.reason}); give --gain NAME=VALUE")
 
 
-def _require_numbers(system: System) -> None:
+def _require_names(system: System) -> None:
+    """Every name that reaches the generated code passes the name rule of system files.
+
+    A file's names have passed it already (:func:`idapbc_cli.spec.name_problem`);
+    this refuses a :class:`~idapbc_cli.model.System` built another way.
+    """
+    named = [("coordinate", str(x)) for x in system.q] + [("parameter", str(x)) for x in system.params]
+    named += [("gain", g) for g in system.gain_names]
+    for what, value in named:
+        problem = name_problem(value)
+        if problem is not None:
+            raise UsageError(f"{system.spec.path}: {what} {value!r}: {problem}")
+
+
+def _require_numbers(system: System, purpose: str = "export") -> None:
     if system.free:
-        raise UsageError(f"cannot export with free parameters {', '.join(map(str, system.free))}: give values with --set")
+        free = ", ".join(map(str, system.free))
+        raise UsageError(f"{system.spec.path}: cannot {purpose} with free parameters {free}: give values with --set")
 
 
 def _gain_vector(system: System, gains: Mapping[str, float]) -> dict[str, float]:
@@ -331,22 +372,13 @@ def law_verdict(
 
 
 @dataclass(frozen=True)
-class _Block:
-    """One array of the model evaluated by the generated code (row-major, flat)."""
-
-    name: str
-    shape: tuple[int, ...]
-    entries: tuple[sp.Expr, ...]
-
-
-@dataclass(frozen=True)
 class _Law:
     n: int
     m: int
     nz: int
     md_inverse: bool
     has_j2: bool
-    blocks: tuple[_Block, ...]
+    blocks: tuple[Block, ...]  # as law_terms gives them, in fresh symbols, printable
     q: tuple[sp.Symbol, ...]
     p: tuple[sp.Symbol, ...]
     names: tuple[str, ...]
@@ -377,46 +409,27 @@ def _build_law(system: System, gains: Mapping[str, float], Kv: FloatArray, C: Fl
     s = system
     _require_numbers(s)
     pv = s.param_values
-    n, m = s.n, s.m
+    n = s.n
+    terms = law_terms(s)  # the blocks simulate integrates (one definition)
     # Fresh symbols: the generated code never uses a name from the file.
     qs = tuple(sp.Symbol(f"q_{i + 1}", real=True) for i in range(n))
     ps = tuple(sp.Symbol(f"p_{i + 1}", real=True) for i in range(n))
     ren = dict(zip(s.q, qs, strict=True)) | dict(zip(s.p, ps, strict=True))
 
     def g(e: Any) -> Any:
-        return e.xreplace(pv).xreplace(ren)
+        return e.xreplace(ren)
 
-    Mq = sp.Matrix(g(s.M))
-    md_inverse = s.Md_inv is not None
-    Md_x = sp.Matrix(g(s.Md_inv if md_inverse else s.Md))
-    V = g(s.V)
-    G = sp.Matrix(g(s.G))
-    zs = tuple(g(inv.expr) for inv in s.invariants)
-    J2 = sp.Matrix(g(s.J2)) if s.J2 is not None else None
-
-    def flat(Mx: sp.Matrix) -> tuple[sp.Expr, ...]:
-        return tuple(_rewrite(e) for e in Mx)
-
-    blocks = [
-        _Block("Mq", (n, n), flat(Mq)),
-        _Block("dM", (n, n, n), tuple(e for x in qs for e in flat(Mq.diff(x)))),
-        _Block("Mdx", (n, n), flat(Md_x)),
-        _Block("dMdx", (n, n, n), tuple(e for x in qs for e in flat(Md_x.diff(x)))),
-        _Block("gradV", (n,), tuple(_rewrite(sp.diff(V, x)) for x in qs)),
-        _Block("G", (n, m), flat(G)),
-        _Block("z", (len(zs),), tuple(_rewrite(z) for z in zs)),
-        _Block("gz", (len(zs), n), tuple(_rewrite(sp.diff(z, x)) for z in zs for x in qs)),
-    ]
-    if J2 is not None:
-        blocks.append(_Block("J2", (n, n), flat(J2)))
-    qd_sub = dict(zip(qs, (g(v) for v in s.qd), strict=True))
-    z_star_exact = tuple(z.xreplace(qd_sub) for z in zs)
-    z_star = tuple(float(sp.N(z, 30)) for z in z_star_exact)
+    blocks = tuple(dataclasses.replace(b, entries=tuple(_rewrite(g(e)) for e in b.entries)) for b in terms.blocks)
+    Mq, V, G, Md_x, zs = g(terms.M), g(terms.V), g(terms.G), g(terms.Md_x), tuple(g(z) for z in terms.zs)
+    J2 = g(terms.J2) if terms.J2 is not None else None
+    md_inverse = terms.md_inverse
+    z_star_exact = terms.z_star
+    z_star = terms.z_star_floats
     qd = s.qd_floats()
     K = tuple(float(gains[inv.gain]) for inv in s.invariants)
     exact_params = {str(k): v for k, v in pv.items()}
     return _Law(
-        n, m, len(zs), md_inverse, J2 is not None, tuple(blocks), qs, ps, tuple(str(x) for x in s.q),
+        n, s.m, len(zs), md_inverse, J2 is not None, blocks, qs, ps, tuple(str(x) for x in s.q),
         K, z_star, qd, Kv, C, exact_params, Mq, V, G, Md_x, J2, zs, z_star_exact,
     )
 
@@ -441,9 +454,39 @@ def _used_symbols(law: _Law, reps: Sequence[tuple[sp.Symbol, sp.Expr]], reduced:
 # ---------------------------------------------------------------------------
 
 
-def _safe(text: str) -> str:
-    """One line of untrusted text (a path or a name) for a comment in any target language."""
-    return re.sub(r"[\x00-\x1f\x7f]", "?", text).replace("*/", "* /")
+def _escape_char(ch: str) -> str:
+    return ch.encode("unicode_escape", "backslashreplace").decode("ascii")
+
+
+def comment_text(text: str, lang: Lang) -> str:
+    """Untrusted text (a name, a path, a sentence) made inert inside a comment of ``lang``.
+
+    This is the one escape of the comments of generated code.  Every character
+    that is not printable (controls, line and paragraph separators, bidi
+    controls, lone surrogates) becomes its ``\\x``/``\\u`` escape, so the text
+    stays on its line: nothing can end a ``#`` or ``%`` comment.  In C, a ``*``
+    and a ``/`` never touch (``/*`` in a comment is a -Wcomment error, ``*/``
+    would close it) and neither do two ``?`` (trigraphs such as ``??/``).  The
+    Python export opens with a coding line, so no comment can declare another
+    source encoding.
+
+    Parameters
+    ----------
+    text
+        Any text.
+    lang
+        The target language.
+
+    Returns
+    -------
+    str
+        One line, safe inside a comment of ``lang``.
+    """
+    out = "".join(ch if ch.isprintable() else _escape_char(ch) for ch in text)
+    if lang is Lang.C:
+        out = re.sub(r"(?<=\*)(?=/)|(?<=/)(?=\*)", " ", out)
+        out = re.sub(r"\?(?=\?)", "? ", out)
+    return out
 
 
 def _fmt(v: float) -> str:
@@ -492,8 +535,8 @@ def header_lines(
     """
     lines = [
         "idapbc controller: the IDA-PBC control law u(q, p), (3) with V_d = V_dh",
-        f"system: {_safe(system.name)}",
-        f"file: {_safe(system.spec.path)}",
+        f"system: {system.name}",
+        f"file: {system.spec.path}",
         f"sha256: {sha if sha is not None else 'unavailable (file not readable)'}",
         "gains: " + ", ".join(f"{k} = {_fmt(v)}" for k, v in gains.items()),
         f"Kv: {_matrix_text(Kv)}",
@@ -503,7 +546,7 @@ def header_lines(
     lines.append(f"generated by idapbc {__version__} (idapbc controller --lang {lang.value}); do not edit")
     out: list[str] = []
     for line in lines:
-        out += textwrap.wrap(line, 96, subsequent_indent="    ", break_long_words=False, break_on_hyphens=False) or [""]
+        out += textwrap.wrap(comment_text(line, lang), 96, subsequent_indent="    ", break_long_words=False, break_on_hyphens=False) or [""]
     return out
 
 
@@ -512,11 +555,32 @@ def header_lines(
 # ---------------------------------------------------------------------------
 
 
+#: Integers up to this size are exact doubles and print as integers; larger ones as floating literals.
+_EXACT_INT = 2**53
+
+
+def _big(p: int) -> bool:
+    return abs(p) > _EXACT_INT
+
+
 class _PyPrinter(NumPyPrinter):
-    """numpy printer; floats keep every digit."""
+    """numpy printer; floats keep every digit, integers beyond 2^53 print as floats.
+
+    A Python integer too large for a double raises OverflowError when numpy
+    meets it; :func:`idapbc_cli.law.law_terms` refuses such numbers, and those
+    that remain print as the double they stand for, as in the C export.
+    """
 
     def __init__(self) -> None:
         super().__init__({"fully_qualified_modules": True, "inline": True})
+
+    def _print_Integer(self, expr: sp.Integer) -> str:
+        return repr(float(expr)) if _big(int(expr)) else super()._print_Integer(expr)
+
+    def _print_Rational(self, expr: sp.Rational) -> str:
+        if _big(int(expr.p)) or _big(int(expr.q)):
+            return repr(float(expr))
+        return str(super()._print_Rational(expr))
 
 
 def _py_array(a: FloatArray) -> str:
@@ -527,7 +591,8 @@ def _python(law: _Law, head: list[str], system: System, sha: str | None, gains: 
     reps, reduced = _cse(law)
     pr = _PyPrinter()
     n, m = law.n, law.m
-    out = [f"# {h}" if h else "#" for h in head]
+    # The coding line comes first: a later comment can then declare no other encoding (PEP 263).
+    out = ["# -*- coding: utf-8 -*-"] + [f"# {h}" if h else "#" for h in head]
     out += [
         '"""The IDA-PBC control law u(q, p) exported by idapbc (see the comment above).',
         "",
@@ -569,7 +634,7 @@ def _python(law: _Law, head: list[str], system: System, sha: str | None, gains: 
     used = _used_symbols(law, reps, reduced)
     for i, (qs, nm) in enumerate(zip(law.q, law.names, strict=True)):
         if qs in used:
-            out.append(f"    {qs} = q[{i}]  # {_safe(nm)}")
+            out.append(f"    {qs} = q[{i}]  # {comment_text(nm, Lang.PYTHON)}")
     for i, ps in enumerate(law.p):
         if ps in used:
             out.append(f"    {ps} = p[{i}]")
@@ -649,6 +714,15 @@ class _CPrinter(C99CodePrinter):
 
     def _print_Float(self, expr: sp.Expr) -> str:
         return _c_double(float(expr))
+
+    def _print_Integer(self, expr: sp.Integer) -> str:
+        # beyond 2^63 no C integer type holds it; beyond 2^53 it is no exact double anyway
+        return _c_double(float(expr)) if _big(int(expr)) else str(super()._print_Integer(expr))
+
+    def _print_Rational(self, expr: sp.Rational) -> str:
+        if _big(int(expr.p)) or _big(int(expr.q)):
+            return _c_double(float(expr))  # one correctly rounded literal, not p.0/q.0
+        return str(super()._print_Rational(expr))
 
 
 def _c_double(v: float) -> str:
@@ -737,7 +811,7 @@ def _c_source(law: _Law, head: list[str], name: str) -> tuple[str, str, int]:
     body.append("{")
     for i, (qs, nm) in enumerate(zip(law.q, law.names, strict=True)):
         if qs in used:
-            body.append(f"    const double {qs} = q[{i}]; /* {_safe(nm)} */")
+            body.append(f"    const double {qs} = q[{i}]; /* {comment_text(nm, Lang.C)} */")
     for i, ps in enumerate(law.p):
         if ps in used:
             body.append(f"    const double {ps} = p[{i}];")
@@ -898,7 +972,7 @@ def _c_source(law: _Law, head: list[str], name: str) -> tuple[str, str, int]:
             f"#ifndef {guard}",
             f"#define {guard}",
             "",
-            f"/* n = {n} coordinates ({', '.join(_safe(x) for x in law.names)}), m = {m} inputs */",
+            f"/* n = {n} coordinates ({comment_text(', '.join(law.names), Lang.C)}), m = {m} inputs */",
             f"#define {name.upper()}_N {n}",
             f"#define {name.upper()}_M {m}",
             "",
@@ -1033,9 +1107,12 @@ def generate_controller(
         if keyword.iskeyword(name) or name in _C_KEYWORDS:
             name += "_"
     _check_name(name)
+    _require_names(system)
     _require_numbers(system)
     g = _gain_vector(system, gains)
     Kv_arr = _float_matrix(Kv, m, m, "Kv") if Kv is not None else None
+    if Kv_arr is not None and not np.max(np.abs(Kv_arr)) <= MAX_GAIN:
+        raise UsageError(f"Kv: an entry is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
     sys_k = _with_kv(system, Kv_arr)
     Kv_used = _kv_values(sys_k)
     corr: Correction | None = None
@@ -1116,13 +1193,20 @@ def file_correction(system: System, *, force: bool = False) -> Correction | None
     Raises
     ------
     UsageError
-        When free parameters remain, or no C exists for this M_d.
+        When free parameters remain, a model check fails, or no C exists for this M_d.
     SpecError
         When the file's explicit C is invalid, or its ``min-norm`` finds no C (located).
     """
     if system.correction_spec is None and not force:
         return None
     _require_numbers(system)
+    # C is built from the model at q_d: as check --correct does, only for a model that passes its checks
+    from .checks import CheckStatus, run_checks
+
+    # (the file's own C is judged below, located at its key)
+    failed = next((c for c in run_checks(system) if c.status is CheckStatus.FAIL and c.id != "correction"), None)
+    if failed is not None:
+        raise UsageError(f"{system.spec.path}: cannot correct: model check '{failed.id}' failed: {failed.detail}")
     corr = correction_for(system, condition_matrices(system), force=force)
     if corr is not None and not corr.exists:
         if system.spec.correction_pos is not None:
@@ -1131,13 +1215,18 @@ def file_correction(system: System, *, force: bool = False) -> Correction | None
     return corr
 
 
-def header_path(out: Path) -> Path:
+def header_path(out: Path, inputs: Sequence[Path] = ()) -> Path:
     """Where the C header goes for ``-o OUT``: ``OUT`` with its suffix replaced by ``.h``.
+
+    Nothing is ever written beside a non-regular output: the paths are checked
+    before anything is written, so a refusal leaves no file behind.
 
     Parameters
     ----------
     out
         The ``-o`` path of the C file.
+    inputs
+        The files the command reads (the header may not replace one).
 
     Returns
     -------
@@ -1147,11 +1236,33 @@ def header_path(out: Path) -> Path:
     Raises
     ------
     UsageError
-        When ``out`` itself ends in ``.h``.
+        When ``out`` ends in ``.h``; when ``out`` exists and is not a regular
+        file (``/dev/null``, ``/dev/stdout``, a pipe); when ``OUT.h`` exists and is
+        not a regular file, or is ``out`` or an input.
     """
     if out.suffix == ".h":
         raise UsageError(f"-o {out}: name the C file (e.g. {out.with_suffix('.c')}); its header is written beside it")
-    return out.with_suffix(".h")
+    hpath = out.with_suffix(".h")
+    for path in (out, hpath):
+        try:
+            st = os.stat(path)  # follows links, as the writer does
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise UsageError(f"-o {out}: {path}: {exc.strerror}") from None
+        if stat.S_ISREG(st.st_mode):
+            continue
+        if path == out:
+            raise UsageError(
+                f"-o {out}: not a regular file; --lang c also writes the header {hpath} beside the C file,"
+                " so -o must name a regular file (leave out -o to print the C file alone)"
+            )
+        raise UsageError(f"-o {out}: the header {hpath} exists and is not a regular file")
+    target = os.path.realpath(hpath)  # where the writer would put it (links followed)
+    for other, what in [(out, "the C file itself"), *((p, f"the input {p}") for p in inputs)]:
+        if os.path.realpath(other) == target:
+            raise UsageError(f"-o {out}: the header {hpath} is {what}")
+    return hpath
 
 
 __all__ = [
@@ -1160,6 +1271,7 @@ __all__ = [
     "Lang",
     "LawVerdict",
     "c_identifier",
+    "comment_text",
     "controller",
     "default_gains",
     "file_correction",
