@@ -37,7 +37,16 @@ from .classify import (
 )
 from .condition import ConditionMatrices, condition_matrices
 from .errors import IdapbcError, InternalError, Position, UsageError
-from .exact import REL_TOL, fmt_num, is_exact, positive_definite, sign_of, to_numpy, within
+from .exact import (
+    MAX_SYMBOLIC_NODES,
+    REL_TOL,
+    fmt_num,
+    is_exact,
+    positive_definite,
+    sign_of,
+    to_numpy,
+    within_size,
+)
 from .model import System, build_system
 from .spec import Claim, load_spec
 from .verdict import LIN_CODES, REASONS, Reason
@@ -49,10 +58,6 @@ if TYPE_CHECKING:
     from .lmi import LmiResult
 
 SCHEMA = "idapbc.check/1"
-#: Seconds the analysis of one file may take on the command line; past it the answer is
-#: inconclusive (exit 3).  The limits on the file keep ordinary designs far below it; this
-#: is the guard for the symbolic steps that have no budget of their own.
-CHECK_BUDGET = 60.0
 
 
 class Verdict(StrEnum):
@@ -438,7 +443,7 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
 
     # -- feasibility and bounds ----------------------------------------------
     undecided_fin = FinslerResult(None, 0, (), "beta on the null space of the alpha_i depends on free parameters")
-    fin = within(0.5, lambda: finsler(alphas, cm.beta), undecided_fin) if symbolic else finsler(alphas, cm.beta)
+    fin = within_size(MAX_SYMBOLIC_NODES, [*alphas, cm.beta], lambda: finsler(alphas, cm.beta), undecided_fin) if symbolic else finsler(alphas, cm.beta)
     tbt: TwoByTwo | None = None
     ex: ExactBound | None = None
     lmi_res: LmiResult | None = None
@@ -450,7 +455,7 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
         g = cm.gains[0]
         alpha = cm.alpha[g]
         undecided_ex = ExactBound(None, None, "undecided with free parameters")
-        ex = within(0.5, lambda: exact_bound(alpha, cm.beta), undecided_ex) if symbolic else exact_bound(alpha, cm.beta)
+        ex = within_size(MAX_SYMBOLIC_NODES, [alpha, cm.beta], lambda: exact_bound(alpha, cm.beta), undecided_ex) if symbolic else exact_bound(alpha, cm.beta)
         method = Method.EXACT
         if system.n == 2:
             tbt = classify_2x2(alpha, cm.beta)
@@ -601,11 +606,11 @@ def _nonzero_function(entries: list[sp.Expr]) -> bool | None:
     """Whether some entry is not identically zero as a function of the free parameters.
 
     A nonzero value at a seeded random point proves it; all zeros at three points
-    are confirmed by expansion within a time budget (None when that runs out).
+    are confirmed by expansion when the entries are small enough to expand (None otherwise).
     """
     import random
 
-    from .exact import time_budget
+    from .exact import expandable
 
     syms = sorted({x for e in entries for x in e.free_symbols}, key=str)
     rng = random.Random(7)
@@ -618,13 +623,9 @@ def _nonzero_function(entries: list[sp.Expr]) -> bool | None:
                 continue
             if abs(v) > 1e-20:
                 return True
-    with time_budget(1.0) as enforced:
-        if not enforced:
-            return None
-        try:
-            return not all(sp.expand(e) == 0 for e in entries) and None
-        except TimeoutError:
-            return None
+    if not all(expandable(e) for e in entries):
+        return None
+    return not all(sp.expand(e) == 0 for e in entries) and None
 
 
 def is_exact_matrix(*mats: sp.Matrix) -> bool:
@@ -640,9 +641,10 @@ def _exact_root_text(alpha: sp.Matrix, beta: sp.Matrix, kstar: float) -> str | N
     ``delta = 1e-6 max(1, |r|)`` of the float k*, ``C(r + delta) > 0`` and
     ``C(r - delta)`` is not (Sylvester, exact): then k* lies in that window and
     equals r (docs/method.md, "Exact bound for one gain, any n").  Returns the
-    text of r when it is rational, else None (also when the budget runs out).
+    text of r when it is rational, else None (also when the matrices are beyond the
+    size bounds of exact algebra, :func:`idapbc_cli.exact.exact_algebra_ok`).
     """
-    from .exact import within
+    from .exact import exact_algebra_ok
 
     def find() -> str | None:
         k = sp.Symbol("k")
@@ -664,7 +666,7 @@ def _exact_root_text(alpha: sp.Matrix, beta: sp.Matrix, kstar: float) -> str | N
             return None
         return str(r)
 
-    return within(1.0, find, None)
+    return find() if exact_algebra_ok(alpha.shape[0], [alpha, beta]) else None
 
 
 def _probe(
@@ -875,3 +877,20 @@ def _cross_check_linearization(
             f"the linearization at {gains} is {lin.verdict.value} (max Re {lin.max_real_part!r}) but"
             f" the float core says {num.LIN_VERDICTS[int(codes[0])]} (max Re {float(mre[0])!r})"
         )
+
+
+def out_of_time(path: str, name: str, n: int, m: int, gains: tuple[str, ...], detail: str) -> CheckResult:
+    """The inconclusive result of a file whose deadline ran out (:mod:`idapbc_cli.deadline`).
+
+    Its one check, ``deadline``, is undecided with ``detail`` (which names the step);
+    the reason is ``out-of-time``.  Nothing else is decided.
+    """
+    from types import SimpleNamespace
+
+    who = SimpleNamespace(spec=SimpleNamespace(path=path), name=name, n=n, m=m, gain_names=gains)
+    return _fail_early(
+        who,  # type: ignore[arg-type]
+        [Check("deadline", CheckStatus.UNDECIDED, detail)],
+        Reason.OUT_OF_TIME.value,
+        Verdict.INCONCLUSIVE,
+    )

@@ -8,7 +8,8 @@ full PDE (5) with a particular solution, and the kinetic PDE (4).  Checks
 never raise: an entry that is not defined (or not real) at ``q_d`` is a failed
 check naming it.  Residuals are decided by 30-digit values at seeded points
 near ``q_d`` unless free parameters remain in them (then ``simplify`` under a
-time budget); see docs/method.md, "Model checks".
+bound on the expression's size, decided before the call); see docs/method.md,
+"Model checks" and "Size bounds and the deadline".
 """
 
 from __future__ import annotations
@@ -21,14 +22,17 @@ from enum import StrEnum
 
 import sympy as sp
 
+from .deadline import step
 from .exact import (
+    MAX_SIMPLIFY_NODES,
     defect,
     eigenvalues_at,
+    expandable,
     fmt_num,
     is_exact,
     positive_definite,
     sign_of,
-    time_budget,
+    tree_size,
 )
 from .model import (
     System,
@@ -82,38 +86,36 @@ class Check:
 # ---------------------------------------------------------------------------
 
 
-#: Seconds ``expand`` may take on one entry before the question is left undecided.
-EXPAND_BUDGET = 0.5
+def _expand_zero(e: sp.Expr) -> bool | None:
+    """Whether ``expand(e)`` is 0 (True), is not (False), or is too large to expand (None).
 
-
-def _expand_zero(e: sp.Expr, budget: float = EXPAND_BUDGET) -> bool | None:
-    """Whether ``expand(e)`` is 0 (True), is not (False), or did not finish (None)."""
+    "Too large" is decided by size before the call (:func:`idapbc_cli.exact.expandable`),
+    so the answer is the same on every machine.
+    """
     if e == 0:
         return True
-    with time_budget(budget) as enforced:
-        if not enforced:
-            return None
-        try:
-            return bool(sp.expand(e) == 0)
-        except TimeoutError:
-            return None
-        except Exception:  # noqa: BLE001 - sympy internals; treat as undecided
-            return None
+    if not expandable(e):
+        return None
+    try:
+        return bool(sp.expand(e) == 0)
+    except Exception:  # noqa: BLE001 - sympy internals; treat as undecided
+        return None
 
 
-def _is_zero_symbolic(e: sp.Expr, budget: float) -> bool | None:
-    """True if ``e`` simplifies to 0 within ``budget`` seconds, None if undecided."""
-    if _expand_zero(e, budget):
+def _is_zero_symbolic(e: sp.Expr) -> bool | None:
+    """True if ``e`` expands or simplifies to 0, None if undecided.
+
+    ``simplify`` runs only on expressions of at most
+    :data:`idapbc_cli.exact.MAX_SIMPLIFY_NODES` nodes (decided before the call).
+    """
+    if _expand_zero(e):
         return True
-    with time_budget(budget) as enforced:
-        if not enforced:
-            return None
-        try:
-            return bool(sp.simplify(e) == 0) or None
-        except TimeoutError:
-            return None
-        except Exception:  # noqa: BLE001 - sympy internals; treat as undecided
-            return None
+    if tree_size(e, MAX_SIMPLIFY_NODES) > MAX_SIMPLIFY_NODES:
+        return None
+    try:
+        return bool(sp.simplify(e) == 0) or None
+    except Exception:  # noqa: BLE001 - sympy internals; treat as undecided
+        return None
 
 
 def _free_params(s: System, exprs: Iterable[sp.Expr]) -> set[sp.Basic]:
@@ -211,7 +213,7 @@ def _fmt_eigs(Mx: sp.Matrix) -> str:
 
 
 def _sym_zero(Mx: sp.Matrix) -> bool:
-    """Every entry expands to 0 (within :data:`EXPAND_BUDGET` each; False when undecided)."""
+    """Every entry expands to 0 (False when one is too large to expand)."""
     return all(_expand_zero(e) is True for e in Mx)
 
 
@@ -219,18 +221,13 @@ def _norm(Mx: sp.Matrix) -> sp.Expr:
     return sp.sqrt(sum(e**2 for e in Mx))
 
 
-def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12) -> list[Check]:
+def run_checks(system: System, *, points: int = 12) -> list[Check]:
     """Run the model checks of ``idapbc validate`` on a built system.
 
     Parameters
     ----------
     system
         The system (``G_perp`` is computed when absent).
-    symbolic_budget
-        Seconds allowed to ``sympy.simplify`` per residual when free parameters
-        remain; without them residuals are evaluated at seeded points near
-        ``q_d`` (30 digits), so that the outcome does not depend on the load of
-        the machine.
     points
         Number of random points for the numeric residual checks.
 
@@ -242,6 +239,7 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
         value that is not defined (or not real) at ``q_d`` is a failed check
         naming it, never an exception.
     """
+    step("model checks")
     s = system
     n, m = s.n, s.m
     checks: list[Check] = []
@@ -298,7 +296,7 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
         elif any(v is None for v in skew):
             open_.append("J2 + J2^T = 0")
     if not asym and open_:
-        add("symmetry", CheckStatus.UNDECIDED, f"{open_[0]} was not decided: expanding it takes longer than {EXPAND_BUDGET:g} s")
+        add("symmetry", CheckStatus.UNDECIDED, f"{open_[0]} was not decided: it is too large to expand (beyond the size bounds of docs/method.md)")
     elif asym:
         add("symmetry", CheckStatus.FAIL, asym[0] + (f" (and {len(asym) - 1} more)" if len(asym) > 1 else ""))
     else:
@@ -341,7 +339,7 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
             add("G_rank", CheckStatus.PASS, f"G has rank {m} at q_d")
         else:
             add("G_rank", CheckStatus.FAIL, f"G has rank {rank_G} at q_d, expected {m}")
-    add(*_g_perp_check(s, symbolic_budget, points))
+    add(*_g_perp_check(s, points))
 
     # -- equilibrium -----------------------------------------------------------
     gradV = sp.Matrix([sp.diff(s.V, x) for x in s.q])
@@ -371,7 +369,7 @@ def run_checks(system: System, *, symbolic_budget: float = 0.5, points: int = 12
         label = f"invariant {i + 1} ({inv.gain}: {inv.text})"
         grad = sp.Matrix([sp.diff(inv.expr, x) for x in s.q])
         residual = list(left * grad)
-        checks.append(_pde_check(s, label, residual, left, grad, symbolic_budget, points))
+        checks.append(_pde_check(s, label, residual, left, grad, points))
         bad = _undefined_at_qd(s, [("z", inv.expr), *((f"dz/d{x}", d) for x, d in zip(s.q, grad, strict=True))])
         if bad is not None:
             add("invariant_gradient", CheckStatus.FAIL, f"{label}: {bad}")
@@ -492,12 +490,12 @@ def _sign_own_scale(s: System, row: int, gradV: sp.Matrix) -> int | None:
     return sign_of(value, scale)
 
 
-def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStatus, str]:
+def _g_perp_check(s: System, points: int) -> tuple[str, CheckStatus, str]:
     """``G_perp G = 0`` and ``rank G_perp(q_d) = n - m``.
 
     Without free parameters ``G_perp G`` is evaluated at seeded points near q_d
     (30 digits; max |G_perp G| / (|G_perp| |G|) <= 1e-20 passes), so the result
-    is the same on every machine; ``simplify`` under a time budget decides it
+    is the same on every machine; ``simplify`` (bounded by size) decides it
     only when free parameters remain.
     """
     assert s.G_perp is not None
@@ -521,7 +519,7 @@ def _g_perp_check(s: System, budget: float, points: int) -> tuple[str, CheckStat
     else:
         scale = _norm(s.G_perp.xreplace(pv)) * _norm(s.G.xreplace(pv))
         if _free_params(s, [*prod, scale]):
-            decided = [_is_zero_symbolic(e, budget) for e in prod]
+            decided = [_is_zero_symbolic(e) for e in prod]
             zero = True if all(d is True for d in decided) else None
         else:
             res = sampled_residual(s, list(prod), scale, points=points, seed=20240602)
@@ -708,11 +706,10 @@ def _pde_check(
     residual: list[sp.Expr],
     left: sp.Matrix,
     grad: sp.Matrix,
-    budget: float,
     points: int,
 ) -> Check:
     """PDE (6) residual check: 30-digit values at seeded points near q_d, or
-    ``simplify`` within a budget when free parameters remain in the residual."""
+    ``simplify`` (bounded by size) when free parameters remain in the residual."""
     pv = s.param_values
     grounded = [r.xreplace(pv) for r in residual]
     if all(_expand_zero(r) is True for r in grounded):
@@ -720,7 +717,7 @@ def _pde_check(
     # Numeric: scale-free residual |G_perp Md M^-1 grad z| / (|left| |grad z|) near q_d.
     scale = _norm(left.xreplace(pv)) * _norm(grad.xreplace(pv))
     if _free_params(s, [*grounded, scale]):
-        sym = [_is_zero_symbolic(r, budget) for r in grounded]
+        sym = [_is_zero_symbolic(r) for r in grounded]
         if all(v is True for v in sym):
             return Check("pde", CheckStatus.PASS, f"{label} solves (6) identically (symbolic)")
         return Check("pde", CheckStatus.UNDECIDED, f"{label}: residual of (6) not simplified to 0 with free parameters")

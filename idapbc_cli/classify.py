@@ -23,6 +23,7 @@ from enum import StrEnum
 import numpy as np
 import sympy as sp
 
+from .deadline import step
 from .exact import REL_TOL, is_exact, positive_definite, sign_of, tidy, to_numpy
 
 
@@ -72,6 +73,7 @@ def finsler(alphas: list[sp.Matrix], beta: sp.Matrix) -> FinslerResult:
     FinslerResult
         ``feasible`` is None when free parameters keep the sign undecided.
     """
+    step("feasibility (Finsler)")
     n = beta.shape[0]
     stacked = sp.Matrix.vstack(*alphas)
     symbolic = any(e.free_symbols for e in [*stacked, *beta])
@@ -207,6 +209,7 @@ def exact_bound(alpha: sp.Matrix, beta: sp.Matrix) -> ExactBound:
     ``alpha = a a^T`` it is computed exactly as ``-S0 / (u^T alpha u)`` with u = alpha[:, j] in the
     (non-orthonormal) basis ``[a, N]``.
     """
+    step("exact bound")
     n = beta.shape[0]
     if _all_exact(alpha, beta) or any(e.free_symbols for e in [*alpha, *beta]):
         if alpha.rank() == 1:

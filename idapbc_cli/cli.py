@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 
@@ -133,6 +133,15 @@ SetOpt = Annotated[
 GainOpt = Annotated[
     list[str] | None, typer.Option("--gain", help="Gain value to check: NAME=VALUE (repeatable).")
 ]
+DeadlineOpt = Annotated[
+    float,
+    typer.Option(
+        "--deadline",
+        help="Seconds the job may take (check, validate, table: each file; report: each file's share;"
+        " the other commands: the whole command). Past it the answer is inconclusive (exit 3), naming"
+        " the step it was in. 0: no deadline.",
+    ),
+]
 JunitOpt = Annotated[
     Path | None,
     typer.Option("--junit", help="Also write JUnit XML here (one test case per file; see the README's CI section)."),
@@ -147,6 +156,49 @@ def _write_junit(path: Path | None, text: Callable[[], str]) -> None:
 
     with _guard(), atomic_output(path, option="--junit") as fh:
         fh.write(text())
+
+
+def _seconds(deadline: float) -> float | None:
+    """The ``--deadline`` value checked (None: no deadline)."""
+    from .deadline import check_deadline
+
+    with _guard():
+        return check_deadline(deadline, "--deadline")
+
+
+def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
+    """``job()`` under the deadline (:mod:`idapbc_cli.deadline`).
+
+    When the deadline runs out: ``LABEL: inconclusive: the deadline of S s ran out during
+    STEP`` on stderr and exit 3.  The job's exceptions are raised here as they were there.
+    """
+    from .deadline import DeadlineExpired, run
+
+    try:
+        return run(job, deadline)
+    except DeadlineExpired as exc:
+        _err(f"{label}: inconclusive: {exc.message}")
+        raise typer.Exit(3) from None
+
+
+def _check_file(path: Path, opts: object, deadline: float | None) -> object:
+    """``check`` of one file under the deadline; when it runs out, an inconclusive result (exit 3)."""
+    from .check import CheckOptions, check_system, load_system, out_of_time
+    from .deadline import DeadlineExpired, note, run
+
+    assert isinstance(opts, CheckOptions)
+
+    def job() -> object:
+        system = load_system(path, opts.set)
+        note("system", (system.spec.path, system.name, system.n, system.m, system.gain_names))
+        return check_system(system, opts)
+
+    try:
+        return run(job, deadline)
+    except DeadlineExpired as exc:
+        _err(f"{path}: inconclusive: {exc.message}")
+        where, name, n, m, gains = exc.notes.get("system", (str(path), path.stem, 0, 0, ()))
+        return out_of_time(where, name, n, m, gains, exc.message)
 
 
 @contextmanager
@@ -165,7 +217,9 @@ def _junit_on_error(path: Path | None, name: str, text: Callable[[Invalid], str]
 
 
 @app.command()
-def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None, junit: JunitOpt = None) -> None:
+def validate(
+    files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None, junit: JunitOpt = None, deadline: DeadlineOpt = 60.0
+) -> None:
     """Run the model checks on system files.
 
     Checks: dimensions, symmetry, M_pd, Md_pd, Kv_pd, G_rank, G_perp, equilibrium, pde,
@@ -173,33 +227,43 @@ def validate(files: FilesArg, json_out: JsonOpt = False, set_: SetOpt = None, ju
     """
     from .check import load_system
     from .checks import Check, CheckStatus, run_checks
+    from .deadline import DeadlineExpired, note, run
     from .gains import parse_assignments as parse_gain_args
     from .junit import Validated, invalid, validate_junit
     from .render import to_json, validate_dict, validate_text
 
+    seconds = _seconds(deadline)
     with _guard():
         overrides = parse_gain_args(set_ or [], "--set")
     codes: list[int] = []
     docs: list[dict[str, object]] = []
     found: list[Validated | Invalid] = []
+
+    def job(f: Path) -> tuple[str, list[Check]]:
+        system = load_system(f, overrides)
+        note("name", system.name)
+        return system.name, run_checks(system)
+
     for f in files:
-        res = _attempt(lambda f=f: load_system(f, overrides))  # type: ignore[misc]
+        try:
+            res = _attempt(lambda f=f: run(lambda: job(f), seconds))  # type: ignore[misc]
+        except DeadlineExpired as exc:
+            _err(f"{f}: inconclusive: {exc.message}")
+            res = (exc.notes.get("name", f.stem), [Check("deadline", CheckStatus.UNDECIDED, exc.message)])
         if isinstance(res, IdapbcError):
             report_error(res)
             found.append(invalid(str(f), res))
             docs.append({"schema": "idapbc.validate/1", "file": str(f), "errors": [p.as_dict() for p in res.problems]})
             codes.append(2)
             continue
-        checks = within_check_budget(lambda res=res: run_checks(res), res)  # type: ignore[misc]
-        if not isinstance(checks, list):  # out of time: one undecided entry says so
-            checks = [Check("budget", CheckStatus.UNDECIDED, checks.reason)]
-        found.append(Validated(res.name, str(f), tuple(checks)))
+        name, checks = res
+        found.append(Validated(name, str(f), tuple(checks)))
         code = 1 if any(c.status is CheckStatus.FAIL for c in checks) else (3 if any(c.status is CheckStatus.UNDECIDED for c in checks) else 0)
         codes.append(code)
         if json_out:
-            docs.append(validate_dict(res.name, str(f), checks))
+            docs.append(validate_dict(name, str(f), checks))
         else:
-            _out(validate_text(res.name, str(f), checks, color=_color()))
+            _out(validate_text(name, str(f), checks, color=_color()))
     if json_out:
         _out(to_json(docs[0] if len(docs) == 1 else docs))
     _write_junit(junit, lambda: validate_junit(found))
@@ -234,17 +298,19 @@ def check(
         ),
     ] = False,
     junit: JunitOpt = None,
+    deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Decide whether V_dh alone can stabilise each system, and for which gains.
 
     Reports condition (8) of Theorem 1, the case A1/A2/A3, rho and the bound (15) or the
     LMI gains, and the linearized closed loop, which decides when eta is not exact.
     """
-    from .check import CheckOptions, CheckResult, check_system, load_system
+    from .check import CheckOptions, CheckResult
     from .errors import UsageError
     from .gains import parse_assignments as parse_gain_args
     from .render import check_dict, check_text, summary_table, to_json
 
+    seconds = _seconds(deadline)
     with _guard():
         if objective not in ("min-gain", "max-margin", "feasible"):
             raise UsageError(f"--objective {objective!r}: expected min-gain, max-margin or feasible")
@@ -272,11 +338,7 @@ def check(
     codes: list[int] = []
     found: list[CheckResult | Invalid] = []
     for f in files:
-        def one(f: Path = f) -> object:
-            system = load_system(f, opts.set)
-            return within_check_budget(lambda: check_system(system, opts), system)
-
-        res = _attempt(one)
+        res = _attempt(lambda f=f: _check_file(f, opts, seconds))  # type: ignore[misc]
         if isinstance(res, IdapbcError):
             report_error(res)
             codes.append(2)
@@ -309,24 +371,6 @@ def check(
     raise typer.Exit(worst(codes))
 
 
-def within_check_budget(run: Callable[[], T], system: object) -> T:
-    """``run()`` under :data:`idapbc_cli.check.CHECK_BUDGET`; when it runs out, an inconclusive result."""
-    from importlib import import_module
-
-    from .exact import time_budget
-    from .verdict import Reason
-
-    check_mod = import_module("idapbc_cli.check")  # not "from . import check": that is the API function
-
-    try:
-        with time_budget(check_mod.CHECK_BUDGET):
-            return run()
-    except TimeoutError:
-        return check_mod._fail_early(  # type: ignore[return-value]
-            system, [], Reason.OUT_OF_TIME.value, check_mod.Verdict.INCONCLUSIVE  # type: ignore[arg-type]
-        )
-
-
 def _latex(res: object) -> str:
     import sympy as sp
 
@@ -341,13 +385,15 @@ def classify(
     alpha: Annotated[str, typer.Option("--alpha", help="alpha as [[a1, a2], [a2, a3]] (rank one, PSD).")],
     beta: Annotated[str, typer.Option("--beta", help="beta as [[b1, b2], [b2, b3]] (symmetric).")],
     json_out: JsonOpt = False,
+    deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Classify raw 2x2 matrices of (13) as A1/A2/A3/PD/infeasible and give rho and the bound (15)."""
     from .classify import classify_raw
     from .render import classify_dict, classify_text, to_json
 
+    seconds = _seconds(deadline)
     with _guard():
-        res = classify_raw(alpha, beta)
+        res = _job(lambda: classify_raw(alpha, beta), seconds, "classify")
     _out(to_json(classify_dict(res)) if json_out else classify_text(res, color=_color()))
     raise typer.Exit(0 if res.feasible else (3 if res.feasible is None else 1))
 
@@ -377,7 +423,7 @@ def invariants(
     ] = None,
     json_out: JsonOpt = False,
     set_: SetOpt = None,
-    budget: Annotated[float, typer.Option("--budget", help="Seconds allowed to each symbolic step.")] = 5.0,
+    deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Derive the invariants z_i of the homogeneous PDE (6) for a design.
 
@@ -385,14 +431,17 @@ def invariants(
     Gamma_i/Gamma_j depending on q_j alone (z_i = q_i - integral); n - m = 1 in general
     (first integrals of dq/ds = Gamma^T by dsolve); otherwise a Frobenius report and the
     characteristic system (exit 3). Every invariant passes the pde and invariant_gradient
-    checks before it is shown.
+    checks before it is shown. Symbolic steps are bounded by the size of their input; what
+    still takes too long ends at the deadline (exit 3).
     """
     from .gains import parse_assignments as parse_gain_args
     from .invariants import invariants_dict, invariants_text, run_invariants
     from .render import to_json
 
+    seconds = _seconds(deadline)
     with _guard():
-        res = run_invariants(file, overrides=parse_gain_args(set_ or [], "--set"), budget=budget, output=output)
+        overrides = parse_gain_args(set_ or [], "--set")
+        res = _job(lambda: run_invariants(file, overrides=overrides, output=output), seconds, file)
     _out(to_json(invariants_dict(res)) if json_out else invariants_text(res))
     raise typer.Exit(res.exit_code)
 
@@ -416,14 +465,16 @@ def table(
     update: Annotated[
         Path | None, typer.Option("--update", help="Replace the table between the idapbc table markers in this markdown file.")
     ] = None,
+    deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Print the markdown summary table of several designs (systems/README.md is made with it)."""
-    from .check import CheckOptions, run_check
+    from .check import CheckOptions
     from .errors import UsageError
     from .render import TABLE_BEGIN, TABLE_END, systems_table
 
+    seconds = _seconds(deadline)
     with _guard():
-        text = systems_table([run_check(f, CheckOptions(correct=True)) for f in files])
+        text = systems_table([_check_file(f, CheckOptions(correct=True), seconds) for f in files])  # type: ignore[misc]
         if update is None:
             _out(text)
             raise typer.Exit(0)
@@ -477,6 +528,7 @@ def simulate(
         bool,
         typer.Option("--correct", help="Integrate the corrected law u - C (q - q_d): the file's correction C, else the minimum-norm C."),
     ] = False,
+    deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Integrate the plant (1) under the control law (3) with V_d = V_dh.
 
@@ -506,61 +558,65 @@ def simulate(
                 import matplotlib  # noqa: F401
             except ImportError:
                 raise UsageError("--plot needs matplotlib: pip install 'idapbc[plot]'") from None
-        system = load_system(file, parse_gain_args(set_ or [], "--set"))
-        names = [str(c) for c in system.q]
-        gains_given = parse_gain_args(gain or [], "--gain")
-        res = check_system(system, CheckOptions(gains=gains_given))
-        corr = file_correction(system, force=correct)
-        probe = judge(res.matrices, corr).probe() if corr is not None and res.matrices is not None else None
-        if res.given_gains is not None:
-            gains = res.given_gains
-        elif corr is not None:
-            if probe is None:
-                raise UsageError(
-                    f"{file}: no gains to simulate with: condition (8) with beta_C has no verified solution;"
-                    " give --gain NAME=VALUE"
+        def work() -> tuple[str, list[str], Any, Any]:
+            system = load_system(file, parse_gain_args(set_ or [], "--set"))
+            names = [str(c) for c in system.q]
+            gains_given = parse_gain_args(gain or [], "--gain")
+            res = check_system(system, CheckOptions(gains=gains_given))
+            corr = file_correction(system, force=correct)
+            probe = judge(res.matrices, corr).probe() if corr is not None and res.matrices is not None else None
+            if res.given_gains is not None:
+                gains = res.given_gains
+            elif corr is not None:
+                if probe is None:
+                    raise UsageError(
+                        f"{file}: no gains to simulate with: condition (8) with beta_C has no verified solution;"
+                        " give --gain NAME=VALUE"
+                    )
+                gains = probe
+            elif res.linearization is not None:
+                gains = res.linearization.gains
+            else:
+                raise UsageError(f"{file}: no gains to simulate with ({res.reason}); give --gain NAME=VALUE")
+            qd = system.qd_floats()
+            q0v = {c: v + 0.02 for c, v in zip(names, qd, strict=True)}
+            q0v.update(_assignments(q0, names, "--q0"))
+            p0v = dict.fromkeys(names, 0.0)
+            p0v.update(_assignments(p0, names, "--p0"))
+            Kv = None if kv is None else kv * np.eye(system.m)
+            field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
+            if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
+                raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
+            from contextlib import nullcontext
+
+            from rich.progress import Progress
+
+            from .writers import atomic_output
+
+            # an interrupted run returns normally (exit 130), so its partial CSV is still written
+            with (
+                atomic_output(csv_path, option="--csv") if csv_path is not None else nullcontext(None)
+            ) as handle, Progress(
+                transient=True, console=__import__("rich.console").console.Console(stderr=True), disable=json_out or t < 50
+            ) as bar:
+                task = bar.add_task("simulating", total=t)
+                result, T, X, U = run_sim(
+                    field, [q0v[c] for c in names], [p0v[c] for c in names], t,
+                    samples=samples, csv_file=handle, names=names,
+                    progress=lambda now: bar.update(task, completed=now), gains=gains,
                 )
-            gains = probe
-        elif res.linearization is not None:
-            gains = res.linearization.gains
-        else:
-            raise UsageError(f"{file}: no gains to simulate with ({res.reason}); give --gain NAME=VALUE")
-        qd = system.qd_floats()
-        q0v = {c: v + 0.02 for c, v in zip(names, qd, strict=True)}
-        q0v.update(_assignments(q0, names, "--q0"))
-        p0v = dict.fromkeys(names, 0.0)
-        p0v.update(_assignments(p0, names, "--p0"))
-        Kv = None if kv is None else kv * np.eye(system.m)
-        field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
-        if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
-            raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
-        from contextlib import nullcontext
+            if plot_path is not None:
+                plot_png(plot_path, names, T, X, U, f"{system.name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in gains.items()))
+            return system.name, names, result, corr
 
-        from rich.progress import Progress
-
-        from .writers import atomic_output
-
-        # an interrupted run returns normally (exit 130), so its partial CSV is still written
-        with (
-            atomic_output(csv_path, option="--csv") if csv_path is not None else nullcontext(None)
-        ) as handle, Progress(
-            transient=True, console=__import__("rich.console").console.Console(stderr=True), disable=json_out or t < 50
-        ) as bar:
-            task = bar.add_task("simulating", total=t)
-            result, T, X, U = run_sim(
-                field, [q0v[c] for c in names], [p0v[c] for c in names], t,
-                samples=samples, csv_file=handle, names=names,
-                progress=lambda now: bar.update(task, completed=now), gains=gains,
-            )
-        if plot_path is not None:
-            plot_png(plot_path, names, T, X, U, f"{system.name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in gains.items()))
+        sys_name, names, result, corr = _job(work, _seconds(deadline), file)
     if json_out:
         doc = result.as_dict()
         if corr is not None:
             doc["correction"] = {"source": corr.source.value, "C": corr.as_dict()["C"], "C_exact": corr.C_text()}
         _out(to_json(doc))
     else:
-        lines = simulate_text(system.name, result, names, csv_path, plot_path).splitlines()
+        lines = simulate_text(sys_name, result, names, csv_path, plot_path).splitlines()
         if corr is not None:
             lines.insert(1, "  " + _correction_line(corr))
         _out("\n".join(lines))
@@ -642,6 +698,7 @@ def sweep(
             help="Also write JUnit XML here: a test case per point short of --require (the first 20), then a summary case.",
         ),
     ] = None,
+    deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Sweep parameters and gains: condition (8), case, rho and bounds per point, vectorized.
 
@@ -678,6 +735,8 @@ def sweep(
             spot=spot,
             correct=correct,
         )
+        import io
+
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -686,12 +745,23 @@ def sweep(
             TimeRemainingColumn,
         )
 
-        with Progress(
-            TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-            console=_stderr_console(), transient=True, disable=not sys.stderr.isatty(),  # type: ignore[arg-type]
-        ) as bar:
-            task = bar.add_task("sweep", total=None)
-            outcome = run_sweep(req, progress=lambda done, total: bar.update(task, completed=done, total=total))
+        tty = sys.stderr.isatty()
+
+        def work() -> tuple[Any, str]:
+            # In the worker: the bar draws on the inherited stderr; text for stdout comes back.
+            buffer = io.StringIO()
+            with Progress(
+                TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                console=_stderr_console(), transient=True, disable=not tty,  # type: ignore[arg-type]
+            ) as bar:
+                task = bar.add_task("sweep", total=None)
+                done = run_sweep(
+                    req, progress=lambda done, total: bar.update(task, completed=done, total=total), stdout=buffer
+                )
+            return done, buffer.getvalue()
+
+        outcome, text = _job(work, _seconds(deadline), file)
+        sys.stdout.write(text)
     _err(render_outcome(outcome, req.shard))
     if req.require is not None and outcome.failure_count:
         _err(f"--require {req.require.value}: {outcome.failure_count} point(s) fall short; the first {len(outcome.failures)}:")
@@ -708,6 +778,7 @@ def merge(
     require: Annotated[
         str | None, typer.Option("--require", help="feasible or pass: exit 1 when any merged point falls short.")
     ] = None,
+    deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Join the outputs of `sweep --shard I/N` into the output of one run (rows in index order)."""
     from .errors import UsageError
@@ -717,7 +788,16 @@ def merge(
     with _guard():
         if require is not None and require not in {r.value for r in Require}:
             raise UsageError(f"--require {require!r}: expected feasible or pass")
-        outcome = merge_files(files, output, require=Require(require) if require is not None else None)
+        import io
+
+        need = Require(require) if require is not None else None
+
+        def work() -> tuple[Any, str]:
+            buffer = io.StringIO()
+            return merge_files(files, output, require=need, stdout=buffer), buffer.getvalue()
+
+        outcome, text = _job(work, _seconds(deadline), files[0] if len(files) == 1 else "merge")
+        sys.stdout.write(text)
     _err(f"merged {outcome.rows} rows from {outcome.files} file(s)" + (f" into {output}" if output else ""))
     if outcome.failure_count:
         _err(f"--require {require}: {outcome.failure_count} point(s) fall short; the first {len(outcome.failures)}:")
@@ -746,6 +826,7 @@ def report(
             " then stdout stays empty unless -o is given. Without that variable: as if not given, with a note.",
         ),
     ] = False,
+    deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Write a markdown report for a pull request, with plots.
 
@@ -772,7 +853,11 @@ def report(
             plots=plots and output is not None,
             t_sim=t,
         )
-        built = make_report(files, output, opts)
+        seconds = _seconds(deadline)
+        built = _job(
+            lambda: make_report(files, output, opts), None if seconds is None else seconds * len(files),
+            files[0] if len(files) == 1 else "report",
+        )
         summary = step_summary_path() if github else None
         if github and summary is None:
             _err("--github: GITHUB_STEP_SUMMARY is not set (not in GitHub Actions?); writing the report as without --github")
@@ -816,6 +901,7 @@ def controller(
         bool,
         typer.Option("--correct", help="Export the corrected law u - C (q - q_d): the file's correction C, else the minimum-norm C."),
     ] = False,
+    deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Export the control law u(q, p) that `simulate` integrates, as Python, C99 or LaTeX.
 
@@ -841,11 +927,16 @@ def controller(
         if kv is not None and not np.isfinite(kv):
             raise UsageError(f"--kv {kv}: expected a finite number")
         hpath = header_path(output) if output is not None and lang == Lang.C.value else None
-        system = load_system(file, parse_gain_args(set_ or [], "--set"))
-        corr = file_correction(system, force=correct)
-        gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr)
-        Kv = None if kv is None else kv * np.eye(system.m)
-        code = generate_controller(system, gains, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+        overrides, given = parse_gain_args(set_ or [], "--set"), parse_gain_args(gain or [], "--gain")
+
+        def work() -> Any:
+            system = load_system(file, overrides)
+            corr = file_correction(system, force=correct)
+            gains = default_gains(system, given, correction=corr)
+            Kv = None if kv is None else kv * np.eye(system.m)
+            return generate_controller(system, gains, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+
+        code = _job(work, _seconds(deadline), file)
         if not code.exportable:
             at = ", ".join(f"{k} = {v:.6g}" for k, v in code.gains.items())
             if not allow_fail:

@@ -32,6 +32,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from idapbc_cli.errors import IdapbcError, InternalError, UsageError
 
+from .deadline import step
+
 __all__ = [
     "ClosedLoopError",
     "Interval",
@@ -341,6 +343,7 @@ def linearize(
     ValueError
         If the shapes do not fit together (a programming error).
     """
+    step("linearization")
     M_ = _matrix("M", M, None, None)
     n = M_.shape[0]
     M_ = _matrix("M", M_, n, n)
@@ -424,12 +427,13 @@ def exact_closed_loop(cm: Any, gains: Mapping[str, Any], Kv: Any, C: Any = None)
     condition matrices ``cm`` (a :class:`~idapbc_cli.condition.ConditionMatrices`),
     exact gains, an exact ``Kv`` and, for the corrected law, an exact C.  With
     rational entries :func:`assess` decides its stability exactly.  None when an
-    entry keeps a free symbol, a matrix is singular, or the algebra runs out of
-    its time budget (the float route then decides, and reports a singular matrix).
+    entry keeps a free symbol, a matrix is singular, or the matrices are beyond the
+    size bounds of exact algebra (:func:`idapbc_cli.exact.exact_algebra_ok`; the
+    float route then decides, and reports a singular matrix).
     """
     import sympy as sp
 
-    from .exact import within
+    from .exact import exact_algebra_ok
 
     parts = [cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg, Kv, *cm.alpha.values()]
     if C is not None:
@@ -453,8 +457,10 @@ def exact_closed_loop(cm: Any, gains: Mapping[str, Any], Kv: Any, C: Any = None)
         bottom = sp.Matrix.hstack(-stiff, -(cm.G * Kv * cm.G.T * Mdinv))
         return sp.Matrix.vstack(top, bottom)
 
+    if not exact_algebra_ok(2 * cm.M.shape[0], [*parts, *gains.values()]):
+        return None
     try:
-        return within(1.0, build, None)
+        return build()
     except (ValueError, ZeroDivisionError):
         return None
 
@@ -555,7 +561,6 @@ def assess(
     Kv: ArrayLike | Sequence[Sequence[float]],
     *,
     exact: Any = None,
-    budget: float = 2.0,
 ) -> Linearization:
     """Eigenvalues of ``A_cl`` and the spectral verdict, decided at 50 digits.
 
@@ -584,11 +589,10 @@ def assess(
         ``A_cl`` is the float rounding.  Its entries evaluated at 60 digits
         replace the float ones in the 50-digit computation; when every entry
         is rational, the verdict is decided exactly (:func:`exact_stability`,
-        within ``budget`` seconds) and must agree with the 50-digit one
-        wherever that one is outside the zero band.
-    budget : float, optional
-        Seconds allowed for the exact decision; when they run out the
-        50-digit verdict stands.
+        when ``exact`` is within the size bounds of
+        :func:`idapbc_cli.exact.exact_algebra_ok`, else the 50-digit verdict
+        stands) and must agree with the 50-digit one wherever that one is
+        outside the zero band.
 
     Raises
     ------
@@ -597,6 +601,7 @@ def assess(
     InternalError
         If the exact and the 50-digit verdicts contradict each other.
     """
+    step("linearization: eigenvalues")
     A = _matrix("A_cl", A_cl, None, None)
     if A.shape[0] != A.shape[1] or A.shape[0] == 0:
         raise ValueError(f"A_cl must be a non-empty square matrix, got shape {A.shape}")
@@ -607,9 +612,9 @@ def assess(
         entries = [[str(exact[i, j].evalf(MP_DIGITS + 10)) for j in range(exact.shape[1])] for i in range(exact.shape[0])]
         ev, verdict = _mp_spectrum(A, entries)
         if all(getattr(e, "is_Rational", False) for e in exact):
-            from .exact import within
+            from .exact import exact_algebra_ok
 
-            exact_verdict = within(budget, lambda: exact_stability(exact), None)
+            exact_verdict = exact_stability(exact) if exact_algebra_ok(exact.shape[0], [exact]) else None
             if exact_verdict is not None:
                 if verdict is not Stability.MARGINAL and exact_verdict is not verdict:
                     raise InternalError(
@@ -719,6 +724,7 @@ def scan_hurwitz(
     UsageError
         If the range or the number of points is invalid.
     """
+    step("linearization: gain scan")
     if not (math.isfinite(k_lo) and math.isfinite(k_hi)) or not 0.0 < k_lo < k_hi:
         raise UsageError(f"scan range must satisfy 0 < k_lo < k_hi, got [{k_lo}, {k_hi}]")
     if points < 2:

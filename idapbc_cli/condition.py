@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .exact import within
+from .deadline import step
+from .exact import MAX_CANCEL_NODES, tree_size
 from .model import System, with_annihilator
 
 
@@ -72,9 +73,12 @@ class ConditionMatrices:
 
 
 def _clean(e: sp.Expr) -> sp.Expr:
-    """Cheap normalisation: exact numbers stay as they are, expressions are cancelled."""
+    """Cheap normalisation: exact numbers stay as they are, expressions are cancelled.
+
+    An expression of more than :data:`idapbc_cli.exact.MAX_CANCEL_NODES` nodes stays as it is.
+    """
     if e.free_symbols:
-        return within(0.05, lambda: sp.cancel(e), e)
+        return sp.cancel(e) if tree_size(e, MAX_CANCEL_NODES) <= MAX_CANCEL_NODES else e
     if e.is_Rational:
         return e
     # Algebraic numbers (sqrt of parameters, cos of pi/6): radsimp keeps them exact and short.
@@ -93,6 +97,7 @@ def condition_matrices(system: System) -> ConditionMatrices:
     -------
     ConditionMatrices
     """
+    step("condition matrices")
     s = with_annihilator(system)
     assert s.G_perp is not None
     q = s.q

@@ -49,6 +49,7 @@ from .check import CheckOptions, CheckResult, Verdict, check_system
 from .closed_loop import Stability
 from .condition import condition_matrices
 from .correction import Correction, corrected_verdict, correction_for, validate_correction
+from .deadline import step
 from .errors import Problem, SpecError, UsageError
 from .model import System
 
@@ -214,6 +215,7 @@ def default_gains(
     UsageError
         When no gains can be found (e.g. no gain satisfies (8)).
     """
+    step("default gains")
     _require_numbers(system)
     res = check_system(system, CheckOptions(gains=dict(gain_args)))
     if res.given_gains is not None:
@@ -1026,6 +1028,7 @@ def generate_controller(
         Unknown, missing or non-positive gains, free parameters, a bad name or
         a wrongly shaped Kv or C.
     """
+    step("export")
     lang = Lang(lang)
     n, m = system.n, system.m
     if name is None:

@@ -3,16 +3,15 @@
 docs/method.md asks that boundaries (beta_1 = 0, rho = 0, positive definiteness) be
 decided exactly when every input is rational and with a tolerance relative to
 the scale of the data otherwise; free symbols leave a decision open (None).
-This module owns that policy and nothing else.
+This module owns that policy and the size bounds of the costly symbolic steps
+(:func:`tree_size`, :func:`expandable`): no step here, or built on it, depends on
+the wall clock, the thread or a signal.
 """
 
 from __future__ import annotations
 
-import signal
-import threading
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+import math
+from collections.abc import Callable, Iterable
 from typing import TypeVar
 
 import numpy as np
@@ -83,18 +82,15 @@ def sign_of(x: sp.Expr, scale: float = 1.0) -> int | None:
     if x.has(*_NOT_FINITE):
         raise ValueError(f"expected a finite real number, found {x}")
     if x.free_symbols:
-        # sympy's assumption queries can take very long on large expressions.
-        with time_budget(0.25) as enforced:
-            try:
-                if x.is_positive:
-                    return 1
-                if x.is_negative:
-                    return -1
-                if x.is_zero:
-                    return 0
-            except TimeoutError:
-                pass
-            del enforced
+        # sympy's assumption queries can take very long on large expressions: only small ones.
+        if tree_size(x, MAX_ASSUME_NODES) > MAX_ASSUME_NODES:
+            return None
+        if x.is_positive:
+            return 1
+        if x.is_negative:
+            return -1
+        if x.is_zero:
+            return 0
         return None
     if is_exact(x):
         return 1 if x.is_positive else (-1 if x.is_negative else 0)
@@ -175,117 +171,147 @@ def positive_definite(Mx: sp.Matrix) -> bool | None:
     return ev[0] > REL_TOL * scale
 
 
-#: Deadlines (time.monotonic) of the time budgets running now, outermost first.
-_DEADLINES: list[float] = []
-#: Whether the SIGALRM handler of :func:`time_budget` raises (False while disarming).
-_ARMED: list[bool] = [False]
-#: After the first interrupt the timer repeats at this interval, so that a
-#: ``TimeoutError`` swallowed by a broad ``except`` inside sympy is raised again.
-_REPEAT = 0.05
+# ---------------------------------------------------------------------------
+# Size bounds of the costly symbolic steps
+# ---------------------------------------------------------------------------
+#
+# docs/method.md, "Size bounds and the deadline": an exact step whose cost can explode
+# (an assumption query, an expansion, a simplify, a cancel) runs only when its input is
+# small enough, measured BEFORE the call by counting nodes of the expression tree (and,
+# for an expansion, an upper estimate of the number of terms it produces).  The choice
+# is then the same on every machine, in every thread and under every tracer; what is
+# too large is left undecided (or shown as it is), never decided differently.  The one
+# wall-clock limit is the deadline of a whole job (:mod:`idapbc_cli.deadline`), which
+# ends as inconclusive.
+
+#: Nodes of an expression on which sympy's assumption queries (``is_positive``) run.
+MAX_ASSUME_NODES = 400
+#: Nodes of an expression ``expand`` may take ...
+MAX_EXPAND_NODES = 4000
+#: ... and the most terms it may be estimated to produce (:func:`expansion_terms`).
+MAX_EXPAND_TERMS = 20000
+#: Nodes of an expression ``simplify`` may take.
+MAX_SIMPLIFY_NODES = 600
+#: Nodes of an expression ``cancel`` may take (normalising condition matrices).
+MAX_CANCEL_NODES = 1500
+#: Nodes of an expression factored for display (:func:`tidy`).
+MAX_TIDY_NODES = 600
+#: Nodes of the symbolic matrices (alpha_i, beta) of Finsler's test and of the exact bound.
+MAX_SYMBOLIC_NODES = 3000
+#: Dimension of the exact matrices (A_cl is 2n x 2n) on which exact algebra runs
+#: (inverses, Berkowitz characteristic polynomials, Hurwitz minors, real roots) ...
+MAX_EXACT_DIM = 16
+#: ... and the most bits of all their rational entries together (numerators and
+#: denominators).  Measured: the exact stability of a 16 x 16 matrix of 3800 bits
+#: takes 1.6 s, of 12 x 12 with 8400 bits 7 s, 18 x 18 with 4900 bits 5 s.
+MAX_EXACT_BITS = 4000
 
 
-def _on_alarm(signum: int, frame: object) -> None:
-    if _ARMED[0]:
-        raise TimeoutError
+def tree_size(e: object, cap: int | None = None) -> int:
+    """Number of nodes of the expression tree of ``e`` (counting stops above ``cap``).
 
-
-def _arm(deadline: float) -> None:
-    _ARMED[0] = True
-    signal.setitimer(signal.ITIMER_REAL, max(deadline - time.monotonic(), 1e-4), _REPEAT)
-
-
-def _disarm() -> None:
-    while True:
-        try:
-            _ARMED[0] = False
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            return
-        except TimeoutError:  # fired between the two statements: disarm again
-            continue
-
-
-@contextmanager
-def time_budget(seconds: float) -> Iterator[bool]:
-    """Interrupt the body with ``TimeoutError`` after ``seconds`` (main thread only).
-
-    Yields whether the budget is enforced; off the main thread it is not, and
-    callers should then skip expensive symbolic work.  After it first fires the
-    timer repeats every 50 ms until the body ends, so that a ``TimeoutError``
-    swallowed inside sympy does not turn the budget into a hang.  Budgets nest:
-    an inner budget ends no later than the one around it, and when the inner
-    one ends the outer one's timer runs on, or, when its time is up too, the
-    exit raises ``TimeoutError`` for it.
-    This is the one SIGALRM timer of the package (``invariants.bounded`` is
-    built on it).
-
-    Parameters
-    ----------
-    seconds
-        The budget of the body.
-
-    Yields
-    ------
-    bool
-        Whether the budget is enforced.
+    Deterministic and linear in the size of ``e``; a non-sympy value counts as 1.
     """
-    if threading.current_thread() is not threading.main_thread() or not hasattr(
-        signal, "setitimer"
-    ):
-        yield False
-        return
-    outer = _DEADLINES[-1] if _DEADLINES else None
-    deadline = time.monotonic() + seconds
-    if outer is not None:
-        deadline = min(deadline, outer)
-        old = None
-    else:
-        old = signal.signal(signal.SIGALRM, _on_alarm)
-    _DEADLINES.append(deadline)
-    try:
-        _arm(deadline)
-        yield True
-    finally:
-        _disarm()
-        _DEADLINES.pop()
-        if outer is None:
-            signal.signal(signal.SIGALRM, old)
-        elif time.monotonic() >= outer:
-            raise TimeoutError  # the outer budget is spent too: it ends now, not one tick later
-        else:
-            _arm(outer)
+    if not isinstance(e, sp.Basic):
+        return 1
+    n = 0
+    for _ in sp.preorder_traversal(e):
+        n += 1
+        if cap is not None and n > cap:
+            break
+    return n
 
 
-def budget_spent() -> bool:
-    """Whether the innermost running :func:`time_budget` has run out of time.
+def total_size(items: Iterable[object], cap: int | None = None) -> int:
+    """:func:`tree_size` summed over expressions and the entries of matrices (stops above ``cap``)."""
+    n = 0
+    for item in items:
+        for e in item if isinstance(item, sp.MatrixBase) else (item,):
+            n += tree_size(e, None if cap is None else cap - n + 1)
+            if cap is not None and n > cap:
+                return n
+    return n
 
-    A step that caught a ``TimeoutError`` asks this to tell the end of an
-    enclosing budget (to be passed on) from the end of its own.
+
+def within_size(limit: int, items: Iterable[object], fn: Callable[[], T], default: T) -> T:
+    """``fn()`` when ``items`` (expressions, matrices) have at most ``limit`` nodes in all, else ``default``.
+
+    The size is measured before the call, so the choice is the same on every machine.
     """
-    return bool(_DEADLINES) and time.monotonic() >= _DEADLINES[-1]
+    if total_size(items, limit) > limit:
+        return default
+    return fn()
 
 
-def tidy(e: sp.Expr, budget: float = 0.5) -> sp.Expr:
-    """Factor a symbolic expression for display within ``budget`` seconds, else leave it."""
-    if not e.free_symbols:
+def expansion_terms(e: sp.Expr, cap: int = MAX_EXPAND_TERMS) -> int:
+    """An upper estimate of the number of terms of ``sp.expand(e)``, saturating above ``cap``.
+
+    A sum has at most the sum of its terms' counts, a product at most the product,
+    ``b**k`` (k a positive integer) at most ``C(t + k - 1, k)`` for a base of t
+    terms; any other node (a function, a negative or symbolic power) counts its
+    arguments' terms once (``expand`` recurses into them) and gives one term.
+    """
+    def est(x: sp.Basic) -> int:
+        if x.is_Atom:
+            return 1
+        if x.is_Add:
+            return min(cap + 1, sum(est(a) for a in x.args))
+        if x.is_Mul:
+            out = 1
+            for a in x.args:
+                out = min(cap + 1, out * est(a))
+            return out
+        if x.is_Pow and x.exp.is_Integer and x.exp > 0:
+            t, k = est(x.base), int(x.exp)
+            if t == 1:
+                return 1
+            if k > cap:
+                return cap + 1
+            return min(cap + 1, math.comb(t + k - 1, k))
+        inner = sum(est(a) for a in x.args)
+        return 1 if inner <= cap else cap + 1
+
+    if not isinstance(e, sp.Basic):
+        return 1
+    return est(e)
+
+
+def expandable(e: sp.Expr) -> bool:
+    """Whether ``sp.expand(e)`` is within the size bounds (:data:`MAX_EXPAND_NODES`, ...)."""
+    return tree_size(e, MAX_EXPAND_NODES) <= MAX_EXPAND_NODES and expansion_terms(e) <= MAX_EXPAND_TERMS
+
+
+def rational_bits(items: Iterable[object]) -> int:
+    """Bits of the numerators and denominators of the rational entries of ``items``.
+
+    Other entries count by their number of nodes times 64.
+    """
+    n = 0
+    for item in items:
+        for e in item if isinstance(item, sp.MatrixBase) else (item,):
+            if isinstance(e, sp.Rational):
+                n += int(e.p).bit_length() + int(e.q).bit_length()
+            else:
+                n += 64 * tree_size(e, MAX_EXACT_BITS)
+    return n
+
+
+def exact_algebra_ok(dim: int, items: Iterable[object]) -> bool:
+    """Whether exact algebra on matrices of size ``dim`` with entries ``items`` is within the bounds.
+
+    :data:`MAX_EXACT_DIM` and :data:`MAX_EXACT_BITS`, decided before the call.
+    """
+    return dim <= MAX_EXACT_DIM and rational_bits(items) <= MAX_EXACT_BITS
+
+
+def tidy(e: sp.Expr) -> sp.Expr:
+    """Factor a symbolic expression for display when it has at most :data:`MAX_TIDY_NODES` nodes."""
+    if not e.free_symbols or tree_size(e, MAX_TIDY_NODES) > MAX_TIDY_NODES or not expandable(e):
         return e
-    with time_budget(budget) as enforced:
-        if not enforced:
-            return e
-        try:
-            return sp.factor(sp.cancel(e))
-        except TimeoutError:
-            return e
-
-
-def within(seconds: float, fn: Callable[[], T], default: T) -> T:
-    """``fn()`` if it finishes within ``seconds`` (main thread), else ``default``."""
-    with time_budget(seconds) as enforced:
-        if not enforced:
-            return default
-        try:
-            return fn()
-        except TimeoutError:
-            return default
+    try:
+        return sp.factor(sp.cancel(e))
+    except (sp.PolynomialError, RecursionError):
+        return e
 
 
 def to_numpy(Mx: sp.Matrix) -> np.ndarray:

@@ -21,8 +21,11 @@ file.  The methods are tried in order (docs/method.md, "Invariants of (6)"):
    rows of ``Gamma`` is reported, with the characteristic system that is left
    to solve ("no closed form found").
 
-Every symbolic step runs under a time budget (:func:`bounded`): a hang is
-worse than an honest "not found".  Every candidate goes through the model
+Every symbolic step runs only on inputs of bounded size (:func:`bounded`, decided
+before the call, so the outcome is the same on every machine); results that are
+no closed form (``RootSum``, unevaluated integrals, ``exp_polar``) are refused
+before they are differentiated; what still takes too long is ended by the
+deadline of the job (:mod:`idapbc_cli.deadline`) as inconclusive, exit 3.  Every candidate goes through the model
 checks ``pde`` and ``invariant_gradient`` of :func:`idapbc_cli.model.run_checks`
 before it is shown, and the gradients at q_d must have rank m.  Parameters
 with values are substituted; free ones (``null``, ``--set a=null``) stay
@@ -33,7 +36,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -46,8 +48,9 @@ from sympy.printing.str import StrPrinter
 
 from . import expr as expr_mod
 from .checks import Check, CheckStatus, run_checks, sampled_residual
+from .deadline import step
 from .errors import ExpressionError, IdapbcError, Position, Problem, SpecError, UsageError
-from .exact import budget_spent, defect, fmt_num, time_budget
+from .exact import MAX_CANCEL_NODES, MAX_SIMPLIFY_NODES, defect, fmt_num, total_size, tree_size
 from .model import Invariant, System, build_system, inverse, with_annihilator
 from .spec import load_spec
 from .writers import atomic_output
@@ -56,8 +59,6 @@ T = TypeVar("T")
 
 SCHEMA = "idapbc.invariants/1"
 
-#: Seconds allowed to each symbolic step (an integral, a dsolve, a solve, a simplify).
-DEFAULT_BUDGET = 5.0
 #: Relative residual below which a sampled expression counts as identically zero
 #: (the same threshold as the ``pde`` model check).
 ZERO_TOL = 1e-20
@@ -211,8 +212,19 @@ class InvariantsResult:
 
 
 # ---------------------------------------------------------------------------
-# Time budget
+# Size bounds of the symbolic steps
 # ---------------------------------------------------------------------------
+
+#: Nodes of the input of one symbolic step (a null space, a determinant, an integral, a
+#: dsolve, a solve for the constant, a rank): beyond it the step is not run ("too large").
+MAX_STEP_NODES = 1500
+#: Nodes of an antiderivative or first integral accepted as a closed form; a larger one
+#: (sympy returns some of thousands of nodes) is refused before it is differentiated.
+MAX_RESULT_NODES = 1500
+#: What makes a result of ``integrate`` or ``dsolve`` no closed form: sums over roots of a
+#: polynomial (``RootSum``, ``RootOf``), unevaluated integrals, ``exp_polar`` branches and
+#: special functions sympy cannot differentiate back into the integrand cheaply.
+_NOT_CLOSED = (sp.RootSum, sp.CRootOf, sp.Integral, sp.exp_polar, sp.Piecewise, sp.meijerg, sp.hyper)
 
 
 @dataclass(frozen=True)
@@ -224,47 +236,55 @@ class Bounded:
     why: str
 
 
-def bounded(seconds: float, fn: Callable[[], T]) -> Bounded:
-    """Run ``fn()`` for at most ``seconds`` (main thread), never letting it hang.
+def bounded(fn: Callable[[], T], inputs: Sequence[object], limit: int = MAX_STEP_NODES) -> Bounded:
+    """Run the symbolic step ``fn()`` when its ``inputs`` are small enough.
 
-    The timer is :func:`idapbc_cli.exact.time_budget`: it repeats every 50 ms
-    after it first fires, so that a ``TimeoutError`` swallowed by a broad
-    ``except`` inside sympy is raised again, and a step inside another bounded
-    step ends no later than the outer one.  Any exception of ``fn`` is an
-    answer too ("sympy could not": ``NotImplementedError`` and the like),
-    reported in ``why``.  Off the main thread nothing is run (no budget could
-    be enforced).
+    The size of ``inputs`` (nodes of the expressions and matrix entries,
+    :func:`idapbc_cli.exact.total_size`) is measured before the call: beyond
+    ``limit`` the step is not run, so the outcome is the same on every machine
+    and in every thread.  Any exception of ``fn`` is an answer too ("sympy
+    could not": ``NotImplementedError``, ``ValueError("Invalid limits")``, a
+    ``NameError`` on ``exp_polar``, a ``RecursionError``), reported in ``why``.
+    A step that hangs is ended by the deadline of the whole job
+    (:mod:`idapbc_cli.deadline`), as inconclusive.
 
     Parameters
     ----------
-    seconds
-        The budget.
     fn
         The step, without arguments.
+    inputs
+        The expressions or matrices it works on.
+    limit
+        The most nodes they may have in all.
 
     Returns
     -------
     Bounded
-        ``ok`` with ``value`` when ``fn`` returned in time, else ``why`` not.
+        ``ok`` with ``value`` when ``fn`` ran and returned, else ``why`` not.
     """
+    size = total_size(inputs, limit)
+    if size > limit:
+        return Bounded(None, False, f"not tried: the input has more than {limit} nodes")
     try:
-        with time_budget(seconds) as enforced:
-            if not enforced:
-                return Bounded(None, False, "not run: no time budget can be enforced off the main thread")
-            try:
-                value = fn()
-            except TimeoutError:
-                raise
-            except RecursionError:
-                return Bounded(None, False, "sympy gave up (recursion too deep)")
-            except Exception as exc:  # noqa: BLE001 - any sympy failure means "not found"
-                text = str(exc).splitlines()[0][:80] if str(exc) else ""
-                return Bounded(None, False, f"sympy gave up ({type(exc).__name__}{': ' + text if text else ''})")
-    except TimeoutError:
-        if budget_spent():
-            raise  # the budget of an enclosing step ran out: its answer, not this one's
-        return Bounded(None, False, f"no answer within {seconds:g} s")
+        value = fn()
+    except RecursionError:
+        return Bounded(None, False, "sympy gave up (recursion too deep)")
+    except Exception as exc:  # noqa: BLE001 - any sympy failure means "not found"
+        text = str(exc).splitlines()[0][:80] if str(exc) else ""
+        return Bounded(None, False, f"sympy gave up ({type(exc).__name__}{': ' + text if text else ''})")
     return Bounded(value, True, "")
+
+
+def closed_form_defect(e: object) -> str | None:
+    """Why ``e`` (an antiderivative, a first integral) is not a usable closed form, or None."""
+    if not isinstance(e, sp.Basic):
+        return None
+    if tree_size(e, MAX_RESULT_NODES) > MAX_RESULT_NODES:
+        return f"more than {MAX_RESULT_NODES} nodes"
+    bad = sorted({type(x).__name__ for x in sp.preorder_traversal(e) if isinstance(x, _NOT_CLOSED)})
+    if bad:
+        return "it contains " + ", ".join(bad)
+    return None
 
 
 # ---------------------------------------------------------------------------
@@ -303,9 +323,9 @@ def function_class(e: sp.Expr, q: Sequence[sp.Symbol]) -> FunctionClass:
     Returns
     -------
     FunctionClass
-        The class; transcendental when it cannot be decided within 2 s.
+        The class; transcendental when it cannot be decided (too large to expand).
     """
-    res = bounded(2.0, lambda: _function_class(e, q))
+    res = bounded(lambda: _function_class(e, q), [e])
     return res.value if res.ok else FunctionClass.TRANSCENDENTAL  # type: ignore[no-any-return]
 
 
@@ -342,12 +362,13 @@ def _norm(exprs: Sequence[sp.Expr]) -> sp.Expr:
     return sp.sqrt(sum((e**2 for e in exprs), sp.S.Zero))
 
 
-def vanishes(s: System, exprs: Sequence[sp.Expr], scale: Sequence[sp.Expr], budget: float) -> bool | None:
+def vanishes(s: System, exprs: Sequence[sp.Expr], scale: Sequence[sp.Expr]) -> bool | None:
     """Whether ``exprs`` vanish identically near q_d (relative to ``|scale|``).
 
     Without free parameters: 30-digit values at seeded points within 0.3 of
     q_d, like the ``pde`` check (the checks confirm every result anyway).  With
-    free parameters: ``simplify`` under the time budget; None when undecided.
+    free parameters: ``simplify`` (on at most
+    :data:`idapbc_cli.exact.MAX_SIMPLIFY_NODES` nodes); None when undecided.
 
     Parameters
     ----------
@@ -357,8 +378,6 @@ def vanishes(s: System, exprs: Sequence[sp.Expr], scale: Sequence[sp.Expr], budg
         Expressions in the coordinates, parameters substituted.
     scale
         Entries whose norm sets the scale of the residual.
-    budget
-        Seconds per ``simplify`` when free parameters remain.
 
     Returns
     -------
@@ -370,7 +389,7 @@ def vanishes(s: System, exprs: Sequence[sp.Expr], scale: Sequence[sp.Expr], budg
         return True
     if _free(s, [*exprs, *scale]):
         for e in exprs:
-            res = bounded(budget, _simplifies_to_zero(e))
+            res = bounded(_simplifies_to_zero(e), [e], MAX_SIMPLIFY_NODES)
             if not res.ok or not res.value:
                 return None  # simplify not finding 0 does not show the expression is not 0
         return True
@@ -380,9 +399,9 @@ def vanishes(s: System, exprs: Sequence[sp.Expr], scale: Sequence[sp.Expr], budg
     return got.worst <= ZERO_TOL
 
 
-def _quick(fn: Callable[[sp.Expr], sp.Expr], e: sp.Expr, seconds: float = 2.0) -> sp.Expr:
-    """``fn(e)`` (a cancel, an expansion) within ``seconds``, else ``e`` unchanged."""
-    res = bounded(seconds, lambda: fn(e))
+def _quick(fn: Callable[[sp.Expr], sp.Expr], e: sp.Expr) -> sp.Expr:
+    """``fn(e)`` (a cancel, an expansion) on at most :data:`MAX_CANCEL_NODES` nodes, else ``e`` unchanged."""
+    res = bounded(lambda: fn(e), [e], MAX_CANCEL_NODES)
     return res.value if res.ok else e  # type: ignore[no-any-return]
 
 
@@ -475,10 +494,10 @@ class _Candidates:
     detail: str
 
 
-def _method_constant(s: System, gamma: sp.Matrix, budget: float) -> _Candidates:
+def _method_constant(s: System, gamma: sp.Matrix) -> _Candidates:
     at = _grounded_qd(s)
     G0 = gamma.xreplace(at)
-    res = bounded(budget, lambda: G0.nullspace(simplify=True))
+    res = bounded(lambda: G0.nullspace(simplify=True), [G0])
     if not res.ok:
         return _Candidates(None, f"null space of Gamma(q_d): {res.why}")
     basis: list[sp.Matrix] = res.value
@@ -486,7 +505,7 @@ def _method_constant(s: System, gamma: sp.Matrix, budget: float) -> _Candidates:
         return _Candidates(None, f"Gamma(q_d) has rank {s.n - len(basis)}, expected {s.n - s.m}")
     for v in basis:
         residual = list(gamma * v)
-        zero = vanishes(s, residual, [*gamma, *v], budget)
+        zero = vanishes(s, residual, [*gamma, *v])
         if not zero:
             shown = ", ".join(sp.sstr(sp.nsimplify(x)) for x in v)
             how = "is not zero" if zero is False else "was not shown to vanish"
@@ -496,32 +515,35 @@ def _method_constant(s: System, gamma: sp.Matrix, budget: float) -> _Candidates:
     return _Candidates(zs, f"Gamma(q) v = 0 identically for the {len(basis)} vector(s) v spanning null(Gamma(q_d))")
 
 
-def _depends_only_on(s: System, e: sp.Expr, keep: set[sp.Symbol], budget: float) -> bool | None:
+def _depends_only_on(s: System, e: sp.Expr, keep: set[sp.Symbol]) -> bool | None:
     """Whether ``e`` depends on the coordinates in ``keep`` only (near q_d)."""
     others = [x for x in s.q if x not in keep and e.has(x)]
     if not others:
         return True
     derivs = [sp.diff(e, x) for x in others]
-    return vanishes(s, derivs, [e, sp.S.One], budget)
+    return vanishes(s, derivs, [e, sp.S.One])
 
 
-def _integrate(c: sp.Expr, x: sp.Symbol, at: dict[sp.Symbol, sp.Expr], budget: float) -> tuple[sp.Expr | None, str]:
+def _integrate(c: sp.Expr, x: sp.Symbol, at: dict[sp.Symbol, sp.Expr]) -> tuple[sp.Expr | None, str]:
     """An antiderivative of ``c(x)`` that is real at q_d, or why there is none."""
     if not c.has(x):
         return c * x, ""
-    res = bounded(budget, lambda: sp.integrate(c, x))
+    res = bounded(lambda: sp.integrate(c, x), [c])
     if not res.ok:
         return None, f"integral of {sp.sstr(c)} d{x}: {res.why}"
     F = res.value
     if F.has(sp.Integral):
         return None, f"sympy found no closed form for the integral of {sp.sstr(c)} d{x}"
+    why = closed_form_defect(F)
+    if why is not None:
+        return None, f"no closed form for the integral of {sp.sstr(c)} d{x}: {why}"
     F = _real_branch(F, at)
     if not _real_at_qd(F, at):
         return None, f"the integral of {sp.sstr(c)} d{x} is not real at q_d: {sp.sstr(F)}"
     return F, ""
 
 
-def _method_one_coordinate(s: System, gamma: sp.Matrix, budget: float) -> _Candidates:
+def _method_one_coordinate(s: System, gamma: sp.Matrix) -> _Candidates:
     n, k = s.n, gamma.shape[0]
     at = _grounded_qd(s)
     reasons: list[str] = []
@@ -529,13 +551,15 @@ def _method_one_coordinate(s: System, gamma: sp.Matrix, budget: float) -> _Candi
         F = [i for i in range(n) if i not in P]
         GP = gamma.extract(list(range(k)), list(P))
         label = ", ".join(str(s.q[p]) for p in P)
-        det0 = bounded(budget, _det(GP.xreplace(at)))
+        GP0 = GP.xreplace(at)
+        det0 = bounded(_det(GP0), [GP0])
         if not det0.ok:
             reasons.append(f"pivots {label}: det Gamma_P(q_d): {det0.why}")
             continue
         if det0.value == 0 or (not det0.value.free_symbols and sp.N(det0.value, 30) == 0):
             continue
-        solved = bounded(budget, _pivot_solve(GP, gamma.extract(list(range(k)), F)))
+        GF = gamma.extract(list(range(k)), F)
+        solved = bounded(_pivot_solve(GP, GF), [GP, GF])
         if not solved.ok:
             reasons.append(f"pivots {label}: -Gamma_P^-1 Gamma_F: {solved.why}")
             continue
@@ -545,7 +569,7 @@ def _method_one_coordinate(s: System, gamma: sp.Matrix, budget: float) -> _Candi
         for a, p in enumerate(P):
             for b, f in enumerate(F):
                 c = _quick(sp.cancel, C[a, b])
-                only = _depends_only_on(s, c, {s.q[p]}, budget)
+                only = _depends_only_on(s, c, {s.q[p]})
                 if not only:
                     ok = False
                     reasons.append(
@@ -564,7 +588,7 @@ def _method_one_coordinate(s: System, gamma: sp.Matrix, budget: float) -> _Candi
         for b, f in enumerate(F):
             z = s.q[f]
             for a, p in enumerate(P):
-                Fi, why = _integrate(cs[(a, b)], s.q[p], at, budget)
+                Fi, why = _integrate(cs[(a, b)], s.q[p], at)
                 if Fi is None:
                     ok = False
                     reasons.append(why)
@@ -580,29 +604,35 @@ def _method_one_coordinate(s: System, gamma: sp.Matrix, budget: float) -> _Candi
 
 
 def _first_integral(
-    s: System, i: int, j: int, ratio: sp.Expr, at: dict[sp.Symbol, sp.Expr], budget: float
+    s: System, i: int, j: int, ratio: sp.Expr, at: dict[sp.Symbol, sp.Expr]
 ) -> tuple[sp.Expr | None, str]:
     """A first integral of ``dq_i/dq_j = ratio(q_i, q_j)`` via dsolve, or why there is none."""
     qi, qj = s.q[i], s.q[j]
     f = sp.Function("f")
     rhs = ratio.xreplace({qi: f(qj)})
-    res = bounded(budget, lambda: sp.dsolve(sp.Eq(f(qj).diff(qj), rhs), f(qj)))
+    res = bounded(lambda: sp.dsolve(sp.Eq(f(qj).diff(qj), rhs), f(qj)), [rhs])
     if not res.ok:
         return None, f"dsolve of d{qi}/d{qj} = {sp.sstr(ratio)}: {res.why}"
     sols = res.value if isinstance(res.value, list) else [res.value]
     whys: list[str] = []
     for sol in sols:
         e = (sol.lhs - sol.rhs).subs(f(qj), qi)
+        why = closed_form_defect(e)
+        if why is not None:
+            whys.append(f"no closed form: {why}")
+            continue
         consts = sorted((c for c in e.free_symbols if c.name.startswith("C") and c not in s.q and c not in s.params), key=str)
         if len(consts) != 1 or e.has(f):
             whys.append("the solution has no single integration constant")
             continue
         C = consts[0]
-        got = bounded(budget, _solver(e, C))
+        got = bounded(_solver(e, C), [e])
         if not got.ok or not got.value:
             whys.append(f"solving for the constant: {got.why or 'no solution'}")
             continue
         for cand in got.value:
+            if closed_form_defect(cand) is not None:
+                continue
             cand = _real_branch(sp.expand(cand), at)
             if cand.has(sp.I) or not _real_at_qd(cand, at):
                 continue
@@ -611,7 +641,7 @@ def _first_integral(
     return None, f"dsolve of d{qi}/d{qj} = {sp.sstr(ratio)}: " + "; ".join(dict.fromkeys(whys))
 
 
-def _method_characteristics(s: System, gamma: sp.Matrix, budget: float) -> _Candidates:
+def _method_characteristics(s: System, gamma: sp.Matrix) -> _Candidates:
     if gamma.shape[0] != 1:
         return _Candidates(None, "applies only when n - m = 1")
     n = s.n
@@ -621,7 +651,7 @@ def _method_characteristics(s: System, gamma: sp.Matrix, budget: float) -> _Cand
     reasons: list[str] = []
     zero_coords: set[sp.Symbol] = set()
     for i, g in enumerate(row):
-        if vanishes(s, [g], row, budget):
+        if vanishes(s, [g], row):
             zero_coords.add(s.q[i])
             found.append(s.q[i])
     live = [i for i in range(n) if s.q[i] not in zero_coords]
@@ -632,12 +662,12 @@ def _method_characteristics(s: System, gamma: sp.Matrix, budget: float) -> _Cand
             continue
         ratio = _quick(sp.cancel, row[i] / row[j])
         keep = {s.q[i], s.q[j], *zero_coords}
-        only = _depends_only_on(s, ratio, keep, budget)
+        only = _depends_only_on(s, ratio, keep)
         if not only:
             reasons.append(f"d{s.q[i]}/d{s.q[j]} = Gamma_{i + 1}/Gamma_{j + 1} depends on more than {s.q[i]}, {s.q[j]}")
             continue
         fix = {x: at[x] for x in s.q if x not in keep}
-        F, why = _first_integral(s, i, j, _quick(sp.cancel, ratio.xreplace(fix)), at, budget)
+        F, why = _first_integral(s, i, j, _quick(sp.cancel, ratio.xreplace(fix)), at)
         if F is None:
             reasons.append(why)
             continue
@@ -649,7 +679,7 @@ def _method_characteristics(s: System, gamma: sp.Matrix, budget: float) -> _Cand
     return _Candidates(None, "; ".join([got, *dict.fromkeys(reasons)]))
 
 
-def frobenius(s: System, gamma: sp.Matrix, budget: float) -> Frobenius:
+def frobenius(s: System, gamma: sp.Matrix) -> Frobenius:
     """Involutivity of the distribution spanned by the rows of Gamma near q_d.
 
     m functionally independent solutions of (6) exist near q_d iff the
@@ -664,8 +694,6 @@ def frobenius(s: System, gamma: sp.Matrix, budget: float) -> Frobenius:
         The system.
     gamma
         ``Gamma(q)`` from :func:`gamma_matrix`.
-    budget
-        Seconds for the symbolic rank when free parameters remain.
 
     Returns
     -------
@@ -686,7 +714,8 @@ def frobenius(s: System, gamma: sp.Matrix, budget: float) -> Frobenius:
         brackets.append(Xb.jacobian(q) * Xa - Xa.jacobian(q) * Xb)
     aug = sp.Matrix.hstack(*fields, *brackets)
     if _free(s, list(aug)):
-        res = bounded(budget, lambda: aug.xreplace(_grounded_qd(s)).rank(simplify=True))
+        aug0 = aug.xreplace(_grounded_qd(s))
+        res = bounded(lambda: aug0.rank(simplify=True), [aug0])
         if not res.ok:
             return Frobenius(None, None, f"the Lie brackets depend on free parameters: {res.why}")
         r = int(res.value)
@@ -730,7 +759,7 @@ def _rank_at_qd(zs: Sequence[sp.Expr], s: System) -> int | None:
     """Rank of the gradients at q_d (numeric at 30 digits; sympy with free parameters)."""
     Gm = _gradients_at_qd(zs, s)
     if any(e.free_symbols for e in Gm):
-        res = bounded(2.0, lambda: Gm.rank(simplify=True))
+        res = bounded(lambda: Gm.rank(simplify=True), [Gm])
         return int(res.value) if res.ok else None
     return _numeric_rank(Gm)
 
@@ -769,18 +798,12 @@ def _dependencies(grads: sp.Matrix, labels: Sequence[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _check_invariants(
-    s: System, zs: Sequence[sp.Expr], gains: Sequence[str], budget: float
-) -> list[tuple[Check, ...]]:
-    """The ``pde`` and ``invariant_gradient`` checks of each candidate, in order.
-
-    ``budget`` is the time the checks may spend simplifying a residual that
-    still has free parameters in it.
-    """
+def _check_invariants(s: System, zs: Sequence[sp.Expr], gains: Sequence[str]) -> list[tuple[Check, ...]]:
+    """The ``pde`` and ``invariant_gradient`` checks of each candidate, in order."""
     pos = s.spec.key_pos.get("invariants", Position(s.spec.path, 1, 1))
     invs = tuple(Invariant(z, g, expression_text(z), pos) for z, g in zip(zs, gains, strict=True))
     trial = dataclasses.replace(s, invariants=invs)
-    checks = [c for c in run_checks(trial, symbolic_budget=budget) if c.id in ("pde", "invariant_gradient")]
+    checks = [c for c in run_checks(trial) if c.id in ("pde", "invariant_gradient")]
     pde = [c for c in checks if c.id == "pde"]
     grad = [c for c in checks if c.id == "invariant_gradient"]
     if len(pde) != len(zs) or len(grad) != len(zs):
@@ -798,7 +821,7 @@ def _roundtrip_ok(s: System, z: sp.Expr, text: str) -> str | None:
     except ExpressionError as exc:
         return f"cannot be written in the expression language of a system file ({exc.message})"
     if sp.expand(back - z) != 0:
-        res = vanishes(s, [back - z], [z, sp.S.One], 1.0)
+        res = vanishes(s, [back - z], [z, sp.S.One])
         if not res:
             return "its text does not parse back to the same function"
     return None
@@ -907,17 +930,13 @@ def _check_dimensions(s: System) -> None:
         raise SpecError(problems)
 
 
-def derive_invariants(
-    system: System, *, budget: float = DEFAULT_BUDGET, gain_names: Sequence[str] = ()
-) -> InvariantsResult:
+def derive_invariants(system: System, *, gain_names: Sequence[str] = ()) -> InvariantsResult:
     """Derive m functionally independent invariants of (6) for a built system.
 
     Parameters
     ----------
     system
         The system (its own ``invariants``, if any, are only compared with).
-    budget
-        Seconds allowed to each symbolic step.
     gain_names
         The names of the file's ``gains`` key, used for the invariants when
         there are m of them (see :func:`gain_names_for`).
@@ -949,7 +968,7 @@ def derive_invariants(
         )
     gains = gain_names_for(s, m, gain_names)
     attempts: list[Attempt] = []
-    methods: list[tuple[InvMethod, Callable[[System, sp.Matrix, float], _Candidates]]] = [
+    methods: list[tuple[InvMethod, Callable[[System, sp.Matrix], _Candidates]]] = [
         (InvMethod.CONSTANT, _method_constant),
         (InvMethod.ONE_COORDINATE, _method_one_coordinate),
     ]
@@ -957,13 +976,14 @@ def derive_invariants(
         methods.append((InvMethod.CHARACTERISTICS, _method_characteristics))
     best: InvariantsResult | None = None
     for method, fn in methods:
-        cand = fn(s, gamma, budget)
+        step(f"invariants: {method.value}")
+        cand = fn(s, gamma)
         if cand.exprs is None:
             attempts.append(Attempt(method, False, cand.detail))
             continue
         zs = list(cand.exprs)  # as derived: sympy's simplify took half the time and shortened none
         texts = [expression_text(z) for z in zs]
-        checks = _check_invariants(s, zs, gains, budget)
+        checks = _check_invariants(s, zs, gains)
         failed = [c for cs in checks for c in cs if c.status is CheckStatus.FAIL]
         if failed:
             attempts.append(Attempt(method, False, f"{cand.detail}, but a model check failed: {failed[0].detail}"))
@@ -1000,8 +1020,9 @@ def derive_invariants(
             characteristic=char, frobenius=None, comparison=compare_with_given(s, zs), reason=reason,
         )
     if best is not None:
-        return dataclasses.replace(best, attempts=tuple(attempts), frobenius=frobenius(s, gamma, budget))
-    fro = frobenius(s, gamma, budget)
+        return dataclasses.replace(best, attempts=tuple(attempts), frobenius=frobenius(s, gamma))
+    step("invariants: Frobenius test")
+    fro = frobenius(s, gamma)
     if fro.involutive is False:
         status, reason = InvStatus.NOT_INTEGRABLE, "no full set of invariants exists: " + fro.detail
     else:
@@ -1035,7 +1056,6 @@ def run_invariants(
     path: str | Path,
     *,
     overrides: dict[str, str] | None = None,
-    budget: float = DEFAULT_BUDGET,
     output: Path | None = None,
 ) -> InvariantsResult:
     """``idapbc invariants FILE [-o NEW.yaml]``: derive, verify and optionally write.
@@ -1046,8 +1066,6 @@ def run_invariants(
         The system file; it may omit ``invariants`` or keep them for comparison.
     overrides
         ``--set NAME=VALUE`` pairs (``null`` keeps a parameter a symbol).
-    budget
-        Seconds allowed to each symbolic step.
     output
         Where to write the completed file; only written when the invariants
         are found and verified.
@@ -1063,10 +1081,8 @@ def run_invariants(
     IdapbcError
         For invalid input (exit code 2).
     """
-    if not budget > 0 or not math.isfinite(budget):
-        raise UsageError(f"--budget {budget}: expected a positive number of seconds")
     system, gain_names = load_for_invariants(path, overrides)
-    res = derive_invariants(system, budget=budget, gain_names=gain_names)
+    res = derive_invariants(system, gain_names=gain_names)
     if output is None:
         return res
     if res.status is not InvStatus.FOUND:

@@ -49,6 +49,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .deadline import step
+
 __all__ = [
     "DEFAULT_MARGIN_REL",
     "LmiOutcome",
@@ -670,6 +672,7 @@ def solve_lmi(
     -------
     LmiResult
     """
+    step("LMI")
     al, b = _validate(alphas, beta)
     prob = _cached_problem(b.shape[0], len(al), objective, nonnegative)
     return prob.solve(al, b, k_max=k_max, margin_rel=margin_rel, with_infimum=with_infimum)

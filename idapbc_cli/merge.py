@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+from .deadline import step
 from .errors import UsageError
 from .writers import (
     IDENTITY_FIELDS,
@@ -89,6 +90,7 @@ def merge(
     UsageError
         For inputs that are not shards of one sweep.
     """
+    step("merge")
     if not paths:
         raise UsageError("merge: give the shard outputs to join")
     fmts = {_detect(p) for p in paths}

@@ -22,8 +22,9 @@ from typing import Any
 import sympy as sp
 
 from . import expr as expr_mod
+from .deadline import step
 from .errors import ExpressionError, Position, Problem, SpecError
-from .exact import defect, fmt_num, sign_of, time_budget
+from .exact import defect, fmt_num, sign_of
 from .spec import Matrix as SpecMatrix
 from .spec import Scalar, SystemSpec, override_scalar
 
@@ -263,8 +264,8 @@ class _Builder:
         """The value of a constant (parameter, q_d entry, gain), or None when reported.
 
         It is parsed with the parameter values in place (see :meth:`by_value`).  When
-        it is not a finite real number, the text parsed with symbols says why; that
-        substitution runs under :data:`PARSE_BUDGET`, so it cannot hang.
+        it is not a finite real number, the text parsed with symbols says why (the
+        deadline of the job, :mod:`idapbc_cli.deadline`, ends a substitution that hangs).
         """
         problems = len(self.problems)
         undefined: list[ExpressionError] = []
@@ -278,10 +279,9 @@ class _Builder:
             return None
         try:
             raw = _parse_within(s, self.names(coords=False))
-            with time_budget(PARSE_BUDGET):
-                if not self.finite(raw, s, what, values, deps):
-                    return None
-        except (ExpressionError, TimeoutError, RecursionError):
+            if not self.finite(raw, s, what, values, deps):
+                return None
+        except (ExpressionError, RecursionError):
             pass
         if undefined:
             self.err(_inside(s, undefined[0].col_offset), f"{what}: {undefined[0].message}")
@@ -430,21 +430,13 @@ class _Builder:
         return sp.Matrix(rows) if ok else None
 
 
-#: Seconds one expression may take to build (sympy evaluates functions of numbers).
-PARSE_BUDGET = 5.0
-
-
 def _parse_within(s: Scalar, names: Mapping[str, sp.Expr]) -> sp.Expr:
-    """Parse ``s`` with ``names`` within :data:`PARSE_BUDGET` seconds."""
+    """Parse ``s`` with ``names`` (the sizes of numbers and trees are bounded in :mod:`idapbc_cli.expr`)."""
     assert s.value is not None
-    with time_budget(PARSE_BUDGET):
-        try:
-            return expr_mod.parse_expression(s.value, names, exact_decimals=True)
-        except (TimeoutError, RecursionError):
-            raise ExpressionError(
-                f"evaluating the expression took too long (more than {PARSE_BUDGET:g} s):"
-                " its values are too large or nested too deeply"
-            ) from None
+    try:
+        return expr_mod.parse_expression(s.value, names, exact_decimals=True)
+    except RecursionError:
+        raise ExpressionError("the expression is nested too deeply to evaluate") from None
 
 
 #: Largest gain a file may give (the closed loop is decided in double precision).
@@ -583,6 +575,7 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
     SpecError
         With every problem found (unknown names, bad expressions, cycles).
     """
+    step("loading")
     b = _Builder(spec, overrides or {})
     b.check_names()
     values = b.resolve_parameters()

@@ -34,13 +34,8 @@ def reason_text(r: CheckResult) -> str:
     """The sentence for ``r.reason_code`` (see :class:`idapbc_cli.verdict.Reason`)."""
     code = Reason(r.reason_code)
     if code is Reason.OUT_OF_TIME:
-        from importlib import import_module
-
-        budget = import_module("idapbc_cli.check").CHECK_BUDGET
-        return (
-            f"the analysis did not finish within {budget:g} s (the symbolic steps are too"
-            " large for this file), so nothing is decided"
-        )
+        why = next((c.detail for c in r.checks if c.id == "deadline"), "the deadline ran out")
+        return f"{why} (raise it with --deadline, or deadline= in the API), so nothing is decided"
     if code is Reason.CORRECTED:
         assert r.correction is not None
         return r.correction.reason

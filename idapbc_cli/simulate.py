@@ -29,6 +29,7 @@ from typing import IO, Any
 import numpy as np
 import sympy as sp
 
+from .deadline import step
 from .errors import UsageError
 from .model import System, with_annihilator
 
@@ -252,6 +253,7 @@ def simulate(
     (SimulationResult, t, X, U)
         The summary, the sample times, states and inputs (rows).
     """
+    step("simulation")
     from scipy.integrate import solve_ivp
 
     n = field.n

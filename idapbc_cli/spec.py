@@ -23,6 +23,7 @@ from pathlib import Path
 
 import yaml
 
+from .deadline import step
 from .errors import Position, Problem, SpecError
 from .expr import reserved_reason
 
@@ -655,6 +656,7 @@ def load_spec(
     SpecError
         When the file cannot be read or is not a valid system description.
     """
+    step("loading")
     p = Path(path)
     try:
         raw = p.read_bytes()

@@ -49,6 +49,7 @@ import numpy as np
 
 from . import numeric as num
 from .checks import CheckStatus
+from .deadline import step
 from .exact import REL_TOL
 from .sweep_model import CheckPlan, CorrectionMode, Kind, SweepModel
 from .verdict import REASONS as ALL_REASONS
@@ -186,6 +187,7 @@ def evaluate(
     spot
         Model-check statuses computed with sympy at some of the points (by index).
     """
+    step("sweep: evaluation")
     N = len(index)
     E = model.entries(values, N)
     blk = model.blocks(E)

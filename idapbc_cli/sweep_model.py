@@ -32,6 +32,7 @@ import numpy as np
 import sympy as sp
 
 from .checks import CheckStatus, run_checks
+from .deadline import step
 from .errors import IdapbcError, UsageError
 from .model import System, build_system, with_annihilator
 from .spec import SystemSpec
@@ -226,6 +227,7 @@ def prepare(
     SpecError
         When the file does not build.
     """
+    step("sweep: model")
     set_ = dict(set_ or {})
     fixed_gains = dict(gains or {})
     params = [nm for nm, _, _ in spec.parameters]

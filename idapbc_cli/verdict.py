@@ -70,7 +70,7 @@ class Reason(StrEnum):
     MODEL_UNDECIDED = "model-undecided"
     #: The corrected law's verdict decides (docs/method.md, "The exactness correction").
     CORRECTED = "corrected"
-    #: The analysis ran out of its time budget: nothing is decided.
+    #: The deadline of the job ran out (:mod:`idapbc_cli.deadline`): nothing is decided.
     OUT_OF_TIME = "out-of-time"
     MARGINAL_KINETIC = "marginal-kinetic"
 
