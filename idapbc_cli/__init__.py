@@ -24,12 +24,15 @@ from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
-__all__ = ["CheckResult", "IdapbcError", "InternalError", "System", "check", "controller", "load", "sweep"]
+__all__ = [
+    "CheckResult", "DeadlineExpired", "IdapbcError", "InternalError", "System", "check", "controller", "load", "sweep",
+]
 
 if TYPE_CHECKING:
     from .api import check, load, sweep
     from .check import CheckResult
     from .controller import controller
+    from .deadline import DeadlineExpired
     from .errors import IdapbcError, InternalError
     from .model import System
 
@@ -37,6 +40,7 @@ _LAZY = {
     "load": ("api", "load"),
     "System": ("model", "System"),
     "CheckResult": ("check", "CheckResult"),
+    "DeadlineExpired": ("deadline", "DeadlineExpired"),
     "IdapbcError": ("errors", "IdapbcError"),
     "InternalError": ("errors", "InternalError"),
 }

@@ -7,6 +7,14 @@ of ``idapbc sweep`` as numpy arrays).  ``System.from_sympy`` builds a system
 without a file (:mod:`idapbc_cli.fromsympy`).  Results render themselves:
 ``str(result)`` is the text report and ``result._repr_markdown_()`` the markdown
 Jupyter shows.  Messages name keywords of these functions, not command-line options.
+
+Every call runs under one hard ``deadline`` (seconds, default
+:data:`idapbc_cli.deadline.DEFAULT_DEADLINE` = 60, ``None`` or 0 for none), in a
+worker process as the command line does (:mod:`idapbc_cli.deadline`), so that the
+answer is the same from the command line, from a script and from a worker thread.
+When it runs out, :func:`check` returns an inconclusive result (reason
+``out-of-time``, its check ``deadline`` naming the step), and :func:`sweep` and
+``ip.controller`` raise :class:`~idapbc_cli.deadline.DeadlineExpired`.
 """
 
 from __future__ import annotations
@@ -18,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from .check import CheckOptions, CheckResult, check_system, load_system
+from .check import CheckOptions, CheckResult, check_system, load_system, out_of_time
+from .deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
 from .errors import UsageError
 from .model import System
 
@@ -74,6 +83,7 @@ def check(
     scan_range: tuple[float, float] | None = None,
     linearize: bool = True,
     correct: bool = False,
+    deadline: float | None = DEFAULT_DEADLINE,
 ) -> CheckResult:
     """Check a system: model checks, condition (8), bounds, linearization and verdict.
 
@@ -91,6 +101,10 @@ def check(
         Judge the corrected law u - C (q - q_d) (docs/method.md, "The exactness
         correction"); its verdict becomes the result's, and ``result.correction``
         holds C, beta_C, the bounds and the corrected linearization.
+    deadline
+        Seconds the whole call may take (loading a path included); None or 0:
+        no deadline.  When it runs out the result is inconclusive (reason
+        ``out-of-time``), never a different pass or fail.
 
     Returns
     -------
@@ -98,8 +112,13 @@ def check(
         ``str()`` is the text report; ``verdict``, ``reason_code``, ``case``,
         ``rho``, ``bounds`` and ``linearization`` hold the figures.
     """
+    seconds = check_deadline(deadline, "deadline=")
     if not isinstance(system, System):
-        system = load(system)
+        path = system
+        try:
+            system = run(lambda: load(path), seconds)
+        except DeadlineExpired as exc:
+            return out_of_time(str(path), Path(path).stem, 0, 0, (), exc.message)
     if objective not in ("min-gain", "max-margin", "feasible"):
         raise UsageError(f"objective={objective!r}: expected min-gain, max-margin or feasible")
     if objective == "max-margin" and k_max is None:
@@ -110,7 +129,11 @@ def check(
         theorem_only=theorem_only, scan=scan, scan_range=scan_range, linearize=linearize, correct=correct,
         gain_label="gains=",
     )
-    return check_system(system, opts)
+    built = system
+    try:
+        return run(lambda: check_system(built, opts), seconds)
+    except DeadlineExpired as exc:
+        return out_of_time(built.spec.path, built.name, built.n, built.m, built.gain_names, exc.message)
 
 
 def _axes(grid: Mapping[str, Any] | Sequence[str]) -> list[tuple[str, np.ndarray]]:
@@ -129,6 +152,7 @@ def sweep(
     linearize: bool = False,
     chunk: int = 65536,
     correct: bool = False,
+    deadline: float | None = DEFAULT_DEADLINE,
 ) -> dict[str, np.ndarray]:
     """Evaluate a design space, as ``idapbc sweep`` does; the columns as numpy arrays.
 
@@ -150,6 +174,8 @@ def sweep(
         Judge the corrected law u - C (q - q_d) at every point (minimum-norm C,
         or the file's ``correction:`` C); the columns ``corrected``,
         ``skew_residual`` and ``C_i_j`` are added.
+    deadline
+        Seconds the whole sweep may take; None or 0: no deadline.
 
     Returns
     -------
@@ -157,7 +183,26 @@ def sweep(
         One array per column of ``idapbc sweep`` (``index``, the swept names,
         ``verdict``, ``reason``, ``feasible``, ...): floats (NaN where missing),
         integers, or objects (text, and True/False/None for yes/no columns).
+
+    Raises
+    ------
+    DeadlineExpired
+        When the deadline ran out (naming the step).
     """
+    seconds = check_deadline(deadline, "deadline=")
+    return run(lambda: _sweep(system, grid, gains=gains, linearize=linearize, chunk=chunk, correct=correct), seconds)
+
+
+def _sweep(
+    system: System | str | Path,
+    grid: Mapping[str, Any] | Sequence[str],
+    *,
+    gains: Mapping[str, Any] | None,
+    linearize: bool,
+    chunk: int,
+    correct: bool,
+) -> dict[str, np.ndarray]:
+    """:func:`sweep` without its deadline."""
     sw = import_module("idapbc_cli.sweep")  # not "from . import sweep": that is this function
     from .gains import check_positive
 

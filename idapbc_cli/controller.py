@@ -1084,6 +1084,7 @@ def controller(
     correct: bool = False,
     Kv: Any = None,
     name: str | None = None,
+    deadline: float | None = 60.0,
 ) -> ControllerCode:
     """The API of ``idapbc controller``: export the law of ``system`` (``ip.controller``).
 
@@ -1101,16 +1102,30 @@ def controller(
         minimum-norm C; docs/method.md, "The exactness correction").
     Kv, name
         As in :func:`generate_controller`.
+    deadline
+        Seconds the whole export may take (default 60, as the command's
+        ``--deadline``); None or 0: no deadline (:mod:`idapbc_cli.deadline`).
 
     Returns
     -------
     ControllerCode
         Its ``verdict`` decides whether a caller should refuse (``exportable``).
+
+    Raises
+    ------
+    DeadlineExpired
+        When the deadline ran out (naming the step).
     """
-    corr = file_correction(system, force=correct)
-    if gains is None:
-        gains = default_gains(system, {}, correction=corr)
-    return generate_controller(system, gains, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+    from .deadline import check_deadline, run
+
+    seconds = check_deadline(deadline, "deadline=")
+
+    def work() -> ControllerCode:
+        corr = file_correction(system, force=correct)
+        chosen = default_gains(system, {}, correction=corr) if gains is None else gains
+        return generate_controller(system, chosen, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+
+    return run(work, seconds)
 
 
 def file_correction(system: System, *, force: bool = False) -> Correction | None:

@@ -261,7 +261,15 @@ def run(job: Callable[[], T], deadline: float | None = DEFAULT_DEADLINE) -> T:
     notes: dict[str, Any] = {}
     end = time.monotonic() + deadline
     interrupted = False
-    worker.start()
+    import gc
+
+    # The objects of this process go to the permanent generation for the fork, so that
+    # the worker's collector does not visit (and so copy) every page it inherited.
+    gc.freeze()
+    try:
+        worker.start()
+    finally:
+        gc.unfreeze()
     send.close()
     try:
         while True:

@@ -5,7 +5,7 @@ decided exactly when every input is rational and with a tolerance relative to
 the scale of the data otherwise; free symbols leave a decision open (None).
 This module owns that policy and the size bounds of the costly symbolic steps
 (:func:`tree_size`, :func:`expandable`): no step here, or built on it, depends on
-the wall clock, the thread or a signal.
+the wall clock, the thread or signals.
 """
 
 from __future__ import annotations

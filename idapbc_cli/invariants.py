@@ -227,6 +227,24 @@ MAX_RESULT_NODES = 1500
 _NOT_CLOSED = (sp.RootSum, sp.CRootOf, sp.Integral, sp.exp_polar, sp.Piecewise, sp.meijerg, sp.hyper)
 
 
+#: The classes of first-order ODE whose ``dsolve`` gives a closed form directly (in the
+#: order sympy prefers them); an ODE of no such class (only ``1st_power_series`` or
+#: ``lie_group`` apply) is "no closed form", decided before anything slow runs.
+_CLOSED_FORM_HINTS = frozenset({
+    "factorable", "nth_algebraic", "separable", "1st_exact", "1st_linear", "Bernoulli",
+    "1st_rational_riccati", "Riccati_special_minus2", "1st_homogeneous_coeff_best",
+    "1st_homogeneous_coeff_subs_indep_div_dep", "1st_homogeneous_coeff_subs_dep_div_indep",
+    "almost_linear", "linear_coefficients", "separable_reduced",
+})
+
+
+#: What sympy raises on results it produced itself (an antiderivative with ``exp_polar``
+#: it cannot evaluate, "Invalid limits", a recursion too deep): no closed form.
+_SYMPY_FAILURES = (
+    ArithmeticError, AttributeError, LookupError, NameError, NotImplementedError, RecursionError, TypeError, ValueError,
+)
+
+
 @dataclass(frozen=True)
 class Bounded:
     """What :func:`bounded` returned: the value, or why there is none."""
@@ -610,7 +628,15 @@ def _first_integral(
     qi, qj = s.q[i], s.q[j]
     f = sp.Function("f")
     rhs = ratio.xreplace({qi: f(qj)})
-    res = bounded(lambda: sp.dsolve(sp.Eq(f(qj).diff(qj), rhs), f(qj)), [rhs])
+    ode = sp.Eq(f(qj).diff(qj), rhs)
+    kinds = bounded(lambda: sp.classify_ode(ode, f(qj)), [rhs])
+    if not kinds.ok:
+        return None, f"dsolve of d{qi}/d{qj} = {sp.sstr(ratio)}: {kinds.why}"
+    hints = [h for h in kinds.value if h in _CLOSED_FORM_HINTS]
+    if not hints:
+        # Only series or Lie-group methods apply: they give no closed form, and can run for minutes.
+        return None, f"dsolve of d{qi}/d{qj} = {sp.sstr(ratio)}: no closed-form method applies ({', '.join(kinds.value) or 'none'})"
+    res = bounded(lambda: sp.dsolve(ode, f(qj), hint=hints[0]), [rhs])
     if not res.ok:
         return None, f"dsolve of d{qi}/d{qj} = {sp.sstr(ratio)}: {res.why}"
     sols = res.value if isinstance(res.value, list) else [res.value]
@@ -977,23 +1003,30 @@ def derive_invariants(system: System, *, gain_names: Sequence[str] = ()) -> Inva
     best: InvariantsResult | None = None
     for method, fn in methods:
         step(f"invariants: {method.value}")
-        cand = fn(s, gamma)
-        if cand.exprs is None:
-            attempts.append(Attempt(method, False, cand.detail))
+        try:
+            cand = fn(s, gamma)
+            if cand.exprs is None:
+                attempts.append(Attempt(method, False, cand.detail))
+                continue
+            zs = list(cand.exprs)  # as derived: sympy's simplify took half the time and shortened none
+            texts = [expression_text(z) for z in zs]
+            checks = _check_invariants(s, zs, gains)
+            failed = [c for cs in checks for c in cs if c.status is CheckStatus.FAIL]
+            if failed:
+                attempts.append(Attempt(method, False, f"{cand.detail}, but a model check failed: {failed[0].detail}"))
+                continue
+            rank = _rank_at_qd(zs, s)
+            grads = _gradients_at_qd(zs, s)
+            derived = tuple(
+                DerivedInvariant(z, t, g, function_class(z, s.q), tuple(grads.row(i)), cs)
+                for i, (z, t, g, cs) in enumerate(zip(zs, texts, gains, checks, strict=True))
+            )
+        except _SYMPY_FAILURES as exc:
+            # sympy fails on what it produced itself ("Invalid limits", exp_polar, deep recursion):
+            # no usable closed form, as when it finds none (exit 3), not a bug of idapbc.
+            text = str(exc).splitlines()[0][:80] if str(exc) else ""
+            attempts.append(Attempt(method, False, f"no closed form: sympy failed ({type(exc).__name__}{': ' + text if text else ''})"))
             continue
-        zs = list(cand.exprs)  # as derived: sympy's simplify took half the time and shortened none
-        texts = [expression_text(z) for z in zs]
-        checks = _check_invariants(s, zs, gains)
-        failed = [c for cs in checks for c in cs if c.status is CheckStatus.FAIL]
-        if failed:
-            attempts.append(Attempt(method, False, f"{cand.detail}, but a model check failed: {failed[0].detail}"))
-            continue
-        rank = _rank_at_qd(zs, s)
-        grads = _gradients_at_qd(zs, s)
-        derived = tuple(
-            DerivedInvariant(z, t, g, function_class(z, s.q), tuple(grads.row(i)), cs)
-            for i, (z, t, g, cs) in enumerate(zip(zs, texts, gains, checks, strict=True))
-        )
         undecided = any(c.status is not CheckStatus.PASS for cs in checks for c in cs)
         if rank != m:
             labels = [f"z{i + 1}" for i in range(m)]

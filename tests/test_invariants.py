@@ -20,7 +20,6 @@ import json
 import os
 import random
 import stat
-import time
 from pathlib import Path
 
 import numpy as np
@@ -240,41 +239,32 @@ def test_free_parameters_stay_symbols() -> None:
         assert numeric_rank(np.array(both(*pt), dtype=float)) == 1
 
 
-# The time budget interrupts sympy with SIGALRM; when the signal lands inside a garbage
-# collector callback (hypothesis installs one) Python reports the exception as unraisable
-# and the budget's repeating timer raises it again 50 ms later, as designed.
-UNRAISABLE = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-
-
-@UNRAISABLE
 def test_method_4_gives_exit_3_and_the_characteristic_system() -> None:
-    res = invoke("invariants", DATA / "no_closed_form.yaml", "--budget", "0.5")
+    res = invoke("invariants", DATA / "no_closed_form.yaml")
     assert res.exit_code == 3, res.stdout
     lines = [line.strip() for line in res.stdout.splitlines()]
     assert "dq1/ds = sin(q1*q2) + 2" in lines
     assert "dq2/ds = 1" in lines
     assert "i.e. dq1/dq2 = sin(q1*q2) + 2" in lines
     assert lines[-1] == "result: no closed form found: the characteristic system below is left to solve"
-    doc = json.loads(invoke("invariants", DATA / "no_closed_form.yaml", "--budget", "0.5", "--json").stdout)
+    doc = json.loads(invoke("invariants", DATA / "no_closed_form.yaml", "--json").stdout)
     assert doc["status"] == "not-found" and doc["method"] == "none" and doc["invariants"] == []
     assert doc["frobenius"]["involutive"] is True
     assert [a["method"] for a in doc["attempts"]] == ["constant", "one-coordinate", "characteristics"]
 
 
-@UNRAISABLE
 def test_method_4_is_not_written(tmp_path: Path) -> None:
     out = tmp_path / "out.yaml"
-    res = invoke("invariants", DATA / "no_closed_form.yaml", "--budget", "0.5", "-o", out)
+    res = invoke("invariants", DATA / "no_closed_form.yaml", "-o", out)
     assert res.exit_code == 3
     assert not out.exists()
     assert f"{out} not written: the characteristic system below is left to solve" in res.stdout
     assert os.listdir(tmp_path) == []
 
 
-@UNRAISABLE
 def test_a_distribution_that_is_not_involutive_fails() -> None:
     # Header of tests/data/not_involutive.yaml: [X1, X2] = (0, 0, -2) is not in span(X1, X2) at 0.
-    res = invoke("invariants", DATA / "not_involutive.yaml", "--json", "--budget", "1")
+    res = invoke("invariants", DATA / "not_involutive.yaml", "--json")
     assert res.exit_code == 1
     doc = json.loads(res.stdout)
     assert doc["status"] == "not-integrable"
@@ -295,9 +285,9 @@ def test_invalid_input_is_a_located_error() -> None:
     res = invoke("invariants", "nope.yaml")
     assert res.exit_code == 2
     assert res.stderr.strip() == "nope.yaml:1:1: cannot read file: No such file or directory"
-    res = invoke("invariants", DATA / "toy.yaml", "--budget", "0")
+    res = invoke("invariants", DATA / "toy.yaml", "--deadline", "-1")
     assert res.exit_code == 2
-    assert res.stderr.strip() == "--budget 0.0: expected a positive number of seconds"
+    assert res.stderr.strip() == "--deadline -1.0: expected a number of seconds > 0 (0 for no deadline)"
 
 
 def test_output_onto_a_device_is_written_into_it_not_replaced() -> None:
@@ -372,35 +362,29 @@ def test_dependencies_name_the_relation() -> None:
     assert rel == "-2*grad z1 + 1*grad z2 = 0 at q_d"
 
 
-@UNRAISABLE
-def test_budget_stops_a_step_that_swallows_the_timeout() -> None:
-    swallowed = []
+def test_a_step_on_a_large_input_is_not_run() -> None:
+    # The size is counted before the call: 1 + x + ... + x**40 has 1 (Add) + 1 (One)
+    # + 1 (x) + 39 * 3 (Pow, x, exponent) = 120 nodes, so a limit of 119 refuses it.
+    x = sp.Symbol("x")
+    e = sum((x**k for k in range(41)), sp.S.Zero)
+    calls: list[int] = []
 
-    def stubborn() -> str:
-        # Swallows the first three TimeoutErrors, as a broad `except Exception` in sympy
-        # would; a one-shot alarm would then never stop it (here it would give up at 20 s).
-        end = time.monotonic() + 20
-        while time.monotonic() < end:
-            try:
-                while time.monotonic() < end:
-                    pass
-            except Exception:  # noqa: BLE001
-                swallowed.append(1)
-                if len(swallowed) > 3:
-                    raise
-        return "ran to the end"
+    def step() -> int:
+        calls.append(1)
+        return 1
 
-    res = bounded(0.1, stubborn)
-    assert not res.ok and res.value is None
-    assert res.why == "no answer within 0.1 s"
-    assert len(swallowed) >= 3
+    assert sum(1 for _ in sp.preorder_traversal(e)) == 120
+    res = bounded(step, [e], limit=119)
+    assert not res.ok and res.why == "not tried: the input has more than 119 nodes" and calls == []
+    res = bounded(step, [e], limit=120)
+    assert res.ok and res.value == 1 and calls == [1]
 
 
 def test_budget_reports_what_sympy_raised() -> None:
     def fails() -> None:
         raise NotImplementedError("cannot solve")
 
-    res = bounded(1.0, fails)
+    res = bounded(fails, [])
     assert not res.ok
     assert res.why == "sympy gave up (NotImplementedError: cannot solve)"
 
@@ -425,35 +409,6 @@ def test_a_g_perp_of_the_wrong_shape_is_a_located_error(tmp_path: Path) -> None:
     res = invoke("invariants", f)
     assert res.exit_code == 2
     assert res.stderr.strip() == f"{f}:{line}:1: G_perp is 1x3, expected 1x2"
-
-
-def test_nested_budgets_run_under_the_outer_timer() -> None:
-    inner = bounded(0.05, lambda: bounded(10.0, lambda: sum(range(1000))))
-    assert inner.ok and inner.value.ok and inner.value.value == sum(range(1000))
-
-    def spins() -> None:
-        while True:
-            pass
-
-    # The outer 0.2 s budget stops an inner step that was given 100 s.
-    outer = bounded(0.2, lambda: bounded(100.0, spins))
-    assert not outer.ok and outer.why == "no answer within 0.2 s"
-
-
-def test_a_short_budget_inside_a_step_does_not_disarm_the_steps_timer() -> None:
-    # The model checks (sign_of, within, tidy) take their own short budgets; one of
-    # them inside a bounded step must leave the step's timer running afterwards.
-    from idapbc_cli.exact import time_budget, within
-
-    def checks_then_spins() -> None:
-        assert within(1.0, lambda: 1, 0) == 1
-        with time_budget(50.0) as enforced:
-            assert enforced
-        while True:
-            pass
-
-    res = bounded(0.2, checks_then_spins)
-    assert not res.ok and res.why == "no answer within 0.2 s"
 
 
 def test_method_2_with_two_pivot_coordinates() -> None:
@@ -526,3 +481,51 @@ def test_output_into_a_directory_is_a_usage_error(tmp_path: Path) -> None:
     res = invoke("invariants", DATA / "toy.yaml", "-o", tmp_path)
     assert res.exit_code == 2
     assert res.stderr.strip() == f"-o {tmp_path}: cannot write: Is a directory"
+
+
+def _toy_with_md22(tmp_path: Path, md22: str) -> Path:
+    """tests/data/toy.yaml without invariants and with M_d[2,2] = ``md22``.
+
+    M = I and G = e1, so Gamma = [0, 1] M_d = [1, md22(q2)] and method 2 must integrate
+    Gamma_1/Gamma_2 = 1/md22 over q2 (the toy's header derives (6) by hand).
+    """
+    text = strip_invariants((DATA / "toy.yaml").read_text())
+    text = text.replace('Md: [["a", 1], [1, "c"]]', f'Md: [["a", 1], [1, "{md22}"]]')
+    assert md22 in text
+    f = tmp_path / "toy_md22.yaml"
+    f.write_text(text)
+    return f
+
+
+def test_a_rootsum_antiderivative_is_no_closed_form(tmp_path: Path) -> None:
+    # integral of 1/(q2^5 + q2 + 3) dq2 is a RootSum over the roots of a quintic with no
+    # radicals; before, its derivative (in the pde check) ran for more than 200 s.  It is
+    # refused before it is differentiated: no closed form, exit 3.
+    f = _toy_with_md22(tmp_path, "q2**5 + q2 + 3")
+    res = invoke("invariants", f)
+    assert res.exit_code == 3, res.output
+    assert "no closed form for the integral of -1/(q2**5 + q2 + 3) dq2: it contains RootSum" in res.stdout
+    assert res.stdout.rstrip().endswith("result: no closed form found: the characteristic system below is left to solve")
+    assert "i.e. dq1/dq2 = 1/(q2**5 + q2 + 3)" in res.stdout
+
+
+def test_an_integral_sympy_cannot_evaluate_back_is_no_closed_form(tmp_path: Path) -> None:
+    # 1/(exp(q2) (cos(q2) + 2)) has no elementary antiderivative; dsolve returned an
+    # unevaluated Integral, and solving it for the constant raised "Invalid limits given"
+    # (exit 4 before).  An Integral in a first integral is no closed form: exit 3.
+    f = _toy_with_md22(tmp_path, "exp(q2)*(2 + cos(q2))")
+    res = invoke("invariants", f)
+    assert res.exit_code == 3, res.output
+    assert "internal error" not in res.output
+    assert "no closed form: it contains Integral" in res.stdout
+    assert "i.e. dq1/dq2 = exp(-q2)/(cos(q2) + 2)" in res.stdout
+
+
+def test_an_ode_of_no_closed_form_class_is_not_handed_to_dsolve() -> None:
+    # tests/data/no_closed_form.yaml: dq1/dq2 = sin(q1 q2) + 2 is of no class but power
+    # series and Lie groups (sympy's classify_ode); dsolve on it ran until the deadline.
+    res = invoke("invariants", DATA / "no_closed_form.yaml", "--json")
+    assert res.exit_code == 3
+    doc = json.loads(res.stdout)
+    (char,) = [a for a in doc["attempts"] if a["method"] == "characteristics"]
+    assert "no closed-form method applies (1st_power_series, lie_group)" in char["detail"], char

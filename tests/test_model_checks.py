@@ -305,7 +305,7 @@ def test_computed_G_perp_passes_for_a_configuration_dependent_G() -> None:
     assert sp.simplify(s.G_perp[0] * -sp.cos(q2) - s.G_perp[1] * sp.sin(q2)) == 0
 
 
-def test_G_perp_is_decided_numerically_whatever_the_time_budget() -> None:
+def test_G_perp_is_decided_numerically_not_by_expansion() -> None:
     # G = [cos q2, sin q2]^T and G_perp = [sin q2 (sin^2 q2 + cos^2 q2), -cos q2]:
     # G_perp G = sin q2 cos q2 (sin^2 q2 + cos^2 q2 - 1) = 0, but not after sympy.expand.
     text = toy_variant(
@@ -314,9 +314,8 @@ def test_G_perp_is_decided_numerically_whatever_the_time_budget() -> None:
     )
     s = build_system(parse_spec(text, "f.yaml"))
     assert sp.expand((s.G_perp * s.G)[0]) != 0  # type: ignore[operator]
-    for budget in (1e-6, 5.0):  # no simplify at all, or plenty of time: the same answer
-        c = one(run_checks(s, symbolic_budget=budget), "G_perp")
-        assert c.ok is True and "annihilates G numerically" in c.detail, c.detail
+    c = one(run_checks(s), "G_perp")
+    assert c.ok is True and "annihilates G numerically" in c.detail, c.detail
 
 
 def test_G_perp_that_annihilates_G_only_at_q_d_fails_near_it() -> None:
@@ -337,7 +336,7 @@ def test_G_perp_with_free_parameters_is_decided_symbolically() -> None:
         "G: [[1], [0]]",
         'G: [["cos(q2)"], ["sin(q2)"]]\nG_perp: [["b*sin(q2)*(sin(q2)**2 + cos(q2)**2)", "-b*cos(q2)"]]',
     )
-    c = one(run_checks(build_system(parse_spec(text, "f.yaml")), symbolic_budget=10.0), "G_perp")
+    c = one(run_checks(build_system(parse_spec(text, "f.yaml"))), "G_perp")
     assert c.ok is True and "numerically" not in c.detail
 
 

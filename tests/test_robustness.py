@@ -396,14 +396,17 @@ def test_a_check_that_runs_out_of_time_is_inconclusive(tmp_path: Path, monkeypat
     import time
 
     def slow(*args: object, **kw: object) -> object:
-        time.sleep(30)  # stands for a symbolic step without a budget of its own
+        time.sleep(30)  # stands for a symbolic step that takes too long
         raise AssertionError("not interrupted")
 
-    monkeypatch.setattr(importlib.import_module("idapbc_cli.check"), "CHECK_BUDGET", 0.5)
+    # The job runs in a forked worker, which inherits the patched function; the parent
+    # kills it at the deadline and says which step it was in.
     monkeypatch.setattr(importlib.import_module("idapbc_cli.check"), "check_system", slow)
-    r = runner.invoke(app, ["check", str(write(tmp_path, BASE))])
+    f = write(tmp_path, BASE)
+    r = runner.invoke(app, ["check", str(f), "--deadline", "0.5"])
     assert r.exit_code == 3, r.output
-    assert "the analysis did not finish within 0.5 s" in " ".join(r.stdout.split())
+    assert "the deadline of 0.5 s ran out during" in " ".join(r.stdout.split())
+    assert r.stderr.startswith(f"{f}: inconclusive: the deadline of 0.5 s ran out during "), r.stderr
     monkeypatch.setattr("idapbc_cli.checks.run_checks", slow)
-    r = runner.invoke(app, ["validate", str(write(tmp_path, BASE))])
-    assert r.exit_code == 3 and "budget" in r.stdout, r.output
+    r = runner.invoke(app, ["validate", str(f), "--deadline", "0.5"])
+    assert r.exit_code == 3 and "deadline" in r.stdout, r.output

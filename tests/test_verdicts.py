@@ -174,18 +174,7 @@ def test_sweep_lmi_margin_without_given_gains_is_inconclusive_as_in_check() -> N
 # ----------------------------------------------------------------------------- symbolic
 
 
-@pytest.fixture
-def generous_budget(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Symbolic steps run under a wall-clock budget (0.5 s for Finsler): on a loaded machine a
-    cold first call can overrun it and leave the answer undecided (inconclusive, never
-    wrong). These tests are about the decision, not the budget, so give it a minute."""
-    from idapbc_cli import exact
-
-    real = exact.time_budget
-    monkeypatch.setattr(exact, "time_budget", lambda seconds: real(60.0))
-
-
-def test_symbolic_mode_decided_fail_by_finsler(generous_budget: None) -> None:
+def test_symbolic_mode_decided_fail_by_finsler() -> None:
     # symbolic_fail.yaml with w free: alpha = diag(0, w^2), null space e1 for every w != 0,
     # and e1^T beta e1 = -4: no gain for any w.
     code, doc = check_json(DATA / "symbolic_fail.yaml", "--set", "w=null")
@@ -198,7 +187,7 @@ def test_symbolic_mode_decided_fail_by_finsler(generous_budget: None) -> None:
     assert code == 1 and doc["feasible"] is False
 
 
-def test_symbolic_mode_decided_fail_by_rho(generous_budget: None) -> None:
+def test_symbolic_mode_decided_fail_by_rho() -> None:
     # Inertia wheel with a1 = 3 (a1 + a2 = 1 > 0) and I2 free. docs/method.md: for n = 2 and one
     # gain, w^T beta w = rho with w = (a2, -a1) spanning null(alpha), and a gain exists iff
     # rho > 0. By hand: gam1 = -I1 (a2 + a3)/(I2 (a1 + a2)) = -3/I2, so
@@ -231,7 +220,7 @@ def test_scan_finds_the_hurwitz_interval() -> None:
     assert doc["bounds"]["k"]["exact"] == "2/49"
 
 
-def test_symbolic_mode_messages_have_no_nan_and_no_empty_lists(generous_budget: None) -> None:
+def test_symbolic_mode_messages_have_no_nan_and_no_empty_lists() -> None:
     # In symbolic mode |S| has no numeric value and Finsler no numeric eigenvalues; the
     # messages said "|S| = nan" and "(eigenvalues )".
     code, doc = check_json(DATA / "symbolic_fail.yaml", "--set", "w=null")
