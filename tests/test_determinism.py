@@ -189,3 +189,36 @@ def test_the_library_uses_no_signal() -> None:
             if isinstance(node, ast.ImportFrom):
                 assert (node.module or "").split(".")[0] != "signal", path
         assert not re.search(r"setitimer|SIGALRM|signal\.", text), path
+
+
+def test_invariants_are_derived_the_same_in_a_worker_thread(tmp_path: Path) -> None:
+    # Issue 18: run_invariants on the Pendubot found the invariant in the main thread and
+    # not in a worker thread (no timer could be enforced there, so nothing was run).
+    from idapbc_cli.invariants import invariants_dict, run_invariants
+
+    text = (ROOT / "systems" / "pendubot.yaml").read_text()
+    lines = [line for line in text.splitlines(keepends=True) if not line.startswith(("invariants:", "  - {expr"))]
+    f = tmp_path / "pendubot.yaml"
+    f.write_text("".join(lines))
+    main = run_invariants(f)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        threaded = pool.submit(run_invariants, f).result()
+    assert main.status.value == "found" and main.exit_code == 0
+    assert to_json(invariants_dict(threaded)) == to_json(invariants_dict(main))
+
+
+def test_the_expansion_estimate_bounds_the_terms_of_expand() -> None:
+    # The estimate decides, before the call, whether expand runs (docs/method.md, "Size
+    # bounds and the deadline"); it must never be below what expand produces.
+    import sympy as sp
+
+    from idapbc_cli.exact import MAX_EXPAND_TERMS, expandable, expansion_terms
+
+    x, y, z = sp.symbols("x y z")
+    # (x + y + 1)**3: the monomials of degree <= 3 in two variables, C(3 + 2, 2) = 10.
+    assert expansion_terms((x + y + 1) ** 3) == 10 == len(sp.Add.make_args(sp.expand((x + y + 1) ** 3)))
+    for e in [(x + y) * (x - y), (x + 1) ** 5 * (y + 2) ** 2, sp.sin(x + y) * (x + z) ** 4, (x * y + z) ** 6 - x]:
+        assert expansion_terms(e) >= len(sp.Add.make_args(sp.expand(e))), e
+    # tests/test_robustness.py's (q1+q2+1)**64 (q1-q2+2)**64: C(66, 2)^2 = 4.6 million terms.
+    big = (x + y + 1) ** 64 * (x - y + 2) ** 64
+    assert expansion_terms(big) > MAX_EXPAND_TERMS and not expandable(big)
