@@ -158,6 +158,19 @@ def _write_junit(path: Path | None, text: Callable[[], str]) -> None:
         fh.write(text())
 
 
+def _stdout_for_worker() -> object:
+    """Where a worker writes what goes to stdout: None (the inherited stdout itself) when it
+    is a file descriptor, so that a large sweep streams; else a buffer the parent prints
+    (a test's captured stdout lives in this process only)."""
+    import io
+
+    try:
+        sys.stdout.fileno()
+    except (OSError, ValueError, AttributeError):
+        return io.StringIO()
+    return None
+
+
 def _seconds(deadline: float) -> float | None:
     """The ``--deadline`` value checked (None: no deadline)."""
     from .deadline import check_deadline
@@ -748,17 +761,19 @@ def sweep(
         tty = sys.stderr.isatty()
 
         def work() -> tuple[Any, str]:
-            # In the worker: the bar draws on the inherited stderr; text for stdout comes back.
-            buffer = io.StringIO()
+            # In the worker: the bar draws on the inherited stderr; stdout is written there
+            # too, or into a buffer that comes back (see _stdout_for_worker).
+            buffer = _stdout_for_worker()
             with Progress(
                 TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                 console=_stderr_console(), transient=True, disable=not tty,  # type: ignore[arg-type]
             ) as bar:
                 task = bar.add_task("sweep", total=None)
                 done = run_sweep(
-                    req, progress=lambda done, total: bar.update(task, completed=done, total=total), stdout=buffer
+                    req, progress=lambda done, total: bar.update(task, completed=done, total=total),
+                    stdout=buffer,  # type: ignore[arg-type]
                 )
-            return done, buffer.getvalue()
+            return done, buffer.getvalue() if isinstance(buffer, io.StringIO) else ""
 
         outcome, text = _job(work, _seconds(deadline), file)
         sys.stdout.write(text)
@@ -793,8 +808,9 @@ def merge(
         need = Require(require) if require is not None else None
 
         def work() -> tuple[Any, str]:
-            buffer = io.StringIO()
-            return merge_files(files, output, require=need, stdout=buffer), buffer.getvalue()
+            buffer = _stdout_for_worker()
+            done = merge_files(files, output, require=need, stdout=buffer)  # type: ignore[arg-type]
+            return done, buffer.getvalue() if isinstance(buffer, io.StringIO) else ""
 
         outcome, text = _job(work, _seconds(deadline), files[0] if len(files) == 1 else "merge")
         sys.stdout.write(text)
