@@ -380,7 +380,7 @@ def test_a_step_on_a_large_input_is_not_run() -> None:
     assert res.ok and res.value == 1 and calls == [1]
 
 
-def test_budget_reports_what_sympy_raised() -> None:
+def test_bounded_reports_what_sympy_raised() -> None:
     def fails() -> None:
         raise NotImplementedError("cannot solve")
 

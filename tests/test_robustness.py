@@ -132,9 +132,9 @@ def test_huge_values_in_expressions_are_located(tmp_path: Path, old: str, new: s
     assert "number out of range" in lines[0]
 
 
-def test_expanding_a_huge_power_is_budgeted(tmp_path: Path) -> None:
+def test_expanding_a_huge_power_is_bounded(tmp_path: Path) -> None:
     # The PDE and symmetry checks used to expand (q1+q2+1)**64*(q1-q2+2)**64 without a
-    # budget.  M is indefinite at q_d (M12 = 2**64 > sqrt(2)), so the answer is a fail.
+    # bound; its 4.6 million estimated terms are now refused before the call.  M is indefinite at q_d (M12 = 2**64 > sqrt(2)), so the answer is a fail.
     big = '"(q1+q2+1)**64*(q1-q2+2)**64"'
     text = variant("M: [[2, 1], [1, 1]]", f"M: [[2, {big}], [{big}, 1]]")
     code, out, err = check_cli(write(tmp_path, text))

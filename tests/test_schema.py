@@ -170,10 +170,9 @@ def _golden(name: str) -> dict:
     return json.loads((Path(__file__).parent / "golden" / name).read_text())
 
 
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the budget's SIGALRM, as in test_invariants
 def test_invariants_json_found_and_not_found_are_valid(validated: Counter[str]) -> None:
     checked(["invariants", SYSTEMS / "cable_robot.yaml", "--json"], "idapbc.invariants/1", validated)
-    checked(["invariants", DATA / "no_closed_form.yaml", "--json", "--budget", "0.5"], "idapbc.invariants/1", validated)
+    checked(["invariants", DATA / "no_closed_form.yaml", "--json"], "idapbc.invariants/1", validated)
     # and the schema can fail: a derived invariant without its expression is rejected
     _, out = checked(["invariants", DATA / "toy.yaml", "--json"], "idapbc.invariants/1", validated)
     assert isinstance(out, dict)
