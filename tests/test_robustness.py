@@ -206,7 +206,7 @@ def test_fewer_usable_points_than_asked_is_undecided(tmp_path: Path) -> None:
     # sqrt(-q1**2) is real only at q1 = 0: one usable point used to settle (6) "numerically"
     s = load_system(write(tmp_path, BASE))
     grad = sp.Matrix([0, 1])
-    res = checks._pde_check(s, "z", [sp.sqrt(-s.q[0] ** 2) + s.q[0] * 0], sp.eye(2), grad, 0.5, 12)
+    res = checks._pde_check(s, "z", [sp.sqrt(-s.q[0] ** 2) + s.q[0] * 0], sp.eye(2), grad, 12)
     assert res.status is CheckStatus.UNDECIDED
     assert "could be evaluated at only 1 of 12 points" in res.detail
 
