@@ -208,8 +208,8 @@ def test_invariants_are_derived_the_same_in_a_worker_thread(tmp_path: Path) -> N
 
 
 def test_the_expansion_estimate_bounds_the_terms_of_expand() -> None:
-    # The estimate decides, before the call, whether expand runs (docs/method.md, "Size
-    # bounds and the deadline"); it must never be below what expand produces.
+    # The estimate decides, before the call, whether expand runs; it must never be below
+    # what expand produces (docs/method.md, "Size bounds and the deadline").
     import sympy as sp
 
     from idapbc_cli.exact import MAX_EXPAND_TERMS, expandable, expansion_terms

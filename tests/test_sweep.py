@@ -487,7 +487,9 @@ def test_atomic_output_on_interrupt(tmp_path: Path, monkeypatch: pytest.MonkeyPa
         original(self, cols)
 
     monkeypatch.setattr(wr.CsvWriter, "rows", interrupted)
-    r = run("sweep", str(PENDUBOT), "--grid", "k=100:2000:12", "--chunk", "4", "-o", str(out))
+    # --deadline 0: in this process, so that the calls are counted here (the second run
+    # below goes through the deadline's worker, which raises the interrupt back here).
+    r = run("sweep", str(PENDUBOT), "--grid", "k=100:2000:12", "--chunk", "4", "-o", str(out), "--deadline", "0")
     assert r.exit_code == 130 and "interrupted" in r.stderr
     assert calls["n"] == 2
     assert not out.exists()
