@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .check import CheckOptions, CheckResult, check_system, load_system, out_of_time
+from .check import CheckOptions, CheckResult, check_system, identity_of, load_system, out_of_time
 from .deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
 from .errors import UsageError
 from .model import System
@@ -118,7 +118,7 @@ def check(
         try:
             system = run(lambda: load(path), seconds)
         except DeadlineExpired as exc:
-            return out_of_time(str(path), Path(path).stem, 0, 0, (), exc.message)
+            return out_of_time(*identity_of(path), exc.message)
     if objective not in ("min-gain", "max-margin", "feasible"):
         raise UsageError(f"objective={objective!r}: expected min-gain, max-margin or feasible")
     if objective == "max-margin" and k_max is None:

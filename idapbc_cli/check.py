@@ -894,3 +894,17 @@ def out_of_time(path: str, name: str, n: int, m: int, gains: tuple[str, ...], de
         Reason.OUT_OF_TIME.value,
         Verdict.INCONCLUSIVE,
     )
+
+
+def identity_of(path: str | Path) -> tuple[str, str, int, int, tuple[str, ...]]:
+    """Path, name, n, m and gains of a file whose loading ran out of time, for :func:`out_of_time`.
+
+    From the file's structure alone (no expression is built); what cannot be read counts as 1.
+    """
+    try:
+        spec = load_spec(path, partial=True)
+        n = max(1, len(spec.coordinates))
+        m = max(1, len(spec.G[0]) if spec.G else 1)
+        return spec.path, spec.name or Path(path).stem, n, m, tuple(g for g, _, _ in spec.gains or ())
+    except Exception:  # noqa: BLE001 - the file is reported as out of time either way
+        return str(path), Path(path).stem, 1, 1, ()

@@ -196,7 +196,7 @@ def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
 
 def _check_file(path: Path, opts: object, deadline: float | None) -> object:
     """``check`` of one file under the deadline; when it runs out, an inconclusive result (exit 3)."""
-    from .check import CheckOptions, check_system, load_system, out_of_time
+    from .check import CheckOptions, check_system, identity_of, load_system, out_of_time
     from .deadline import DeadlineExpired, note, run
 
     assert isinstance(opts, CheckOptions)
@@ -210,8 +210,10 @@ def _check_file(path: Path, opts: object, deadline: float | None) -> object:
         return run(job, deadline)
     except DeadlineExpired as exc:
         _err(f"{path}: inconclusive: {exc.message}")
-        where, name, n, m, gains = exc.notes.get("system", (str(path), path.stem, 0, 0, ()))
+        who = exc.notes.get("system") or identity_of(path)
+        where, name, n, m, gains = who
         return out_of_time(where, name, n, m, gains, exc.message)
+
 
 
 @contextmanager
