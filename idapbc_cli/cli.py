@@ -194,26 +194,37 @@ def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
         raise typer.Exit(3) from None
 
 
-def _check_file(path: Path, opts: object, deadline: float | None) -> object:
-    """``check`` of one file under the deadline; when it runs out, an inconclusive result (exit 3)."""
+def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> Iterator[Callable[[], Any]]:
+    """``check`` of each file under its own deadline, in order (:func:`idapbc_cli.deadline.run_each`).
+
+    Yields a function per file that returns its result or raises its input error; when
+    the file's deadline ran out it prints ``FILE: inconclusive: ...`` and returns an
+    inconclusive result (exit 3).
+    """
     from .check import CheckOptions, check_system, identity_of, load_system, out_of_time
-    from .deadline import DeadlineExpired, note, run
+    from .deadline import DeadlineExpired, note, run_each
 
     assert isinstance(opts, CheckOptions)
 
-    def job() -> object:
+    def job(path: Path) -> object:
         system = load_system(path, opts.set)
         note("system", (system.spec.path, system.name, system.n, system.m, system.gain_names))
         return check_system(system, opts)
 
-    try:
-        return run(job, deadline)
-    except DeadlineExpired as exc:
-        _err(f"{path}: inconclusive: {exc.message}")
-        who = exc.notes.get("system") or identity_of(path)
-        where, name, n, m, gains = who
-        return out_of_time(where, name, n, m, gains, exc.message)
+    def answer(path: Path, outcome: Any) -> Callable[[], Any]:
+        def get() -> Any:
+            try:
+                return outcome.get()
+            except DeadlineExpired as exc:
+                _err(f"{path}: inconclusive: {exc.message}")
+                where, name, n, m, gains = exc.notes.get("system") or identity_of(path)
+                return out_of_time(where, name, n, m, gains, exc.message)
 
+        return get
+
+    jobs = [lambda p=p: job(p) for p in paths]
+    for path, outcome in zip(paths, run_each(jobs, deadline), strict=True):
+        yield answer(path, outcome)
 
 
 @contextmanager
@@ -242,7 +253,7 @@ def validate(
     """
     from .check import load_system
     from .checks import Check, CheckStatus, run_checks
-    from .deadline import DeadlineExpired, note, run
+    from .deadline import DeadlineExpired, note, run_each
     from .gains import parse_assignments as parse_gain_args
     from .junit import Validated, invalid, validate_junit
     from .render import to_json, validate_dict, validate_text
@@ -259,9 +270,10 @@ def validate(
         note("name", system.name)
         return system.name, run_checks(system)
 
-    for f in files:
+    outcomes = run_each([lambda f=f: job(f) for f in files], seconds)  # type: ignore[misc]
+    for f, outcome in zip(files, outcomes, strict=True):
         try:
-            res = _attempt(lambda f=f: run(lambda: job(f), seconds))  # type: ignore[misc]
+            res = _attempt(outcome.get)
         except DeadlineExpired as exc:
             _err(f"{f}: inconclusive: {exc.message}")
             res = (exc.notes.get("name", f.stem), [Check("deadline", CheckStatus.UNDECIDED, exc.message)])
@@ -352,8 +364,8 @@ def check(
     results: list[object] = []
     codes: list[int] = []
     found: list[CheckResult | Invalid] = []
-    for f in files:
-        res = _attempt(lambda f=f: _check_file(f, opts, seconds))  # type: ignore[misc]
+    for f, get in zip(files, _checked_files(files, opts, seconds), strict=True):
+        res = _attempt(get)
         if isinstance(res, IdapbcError):
             report_error(res)
             codes.append(2)
@@ -489,7 +501,7 @@ def table(
 
     seconds = _seconds(deadline)
     with _guard():
-        text = systems_table([_check_file(f, CheckOptions(correct=True), seconds) for f in files])  # type: ignore[misc]
+        text = systems_table([get() for get in _checked_files(files, CheckOptions(correct=True), seconds)])
         if update is None:
             _out(text)
             raise typer.Exit(0)

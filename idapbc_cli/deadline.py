@@ -24,8 +24,9 @@ from __future__ import annotations
 import pickle
 import time
 import traceback
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, TypeVar
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 from .errors import InternalError
 
@@ -199,19 +200,22 @@ def _portable(exc: BaseException) -> tuple[Any, ...]:
     return payload
 
 
-def _work(job: Callable[[], Any], conn: Connection) -> None:
-    """The body of the worker: run the job, send its result or its exception."""
+def _work(jobs: Sequence[Callable[[], Any]], start: int, conn: Connection) -> None:
+    """The body of the worker: run the jobs from ``start`` on, send each result or exception."""
     _CHANNEL[0] = conn
-    _NOTES.clear()
-    try:
-        msg: tuple[Any, ...] = ("ok", job())
-    except BaseException as exc:  # noqa: BLE001 - every outcome goes back to the parent
-        msg = ("error", *_portable(exc))
-    try:
-        data = _dumps(msg)
-    except Exception as exc:  # noqa: BLE001 - a result that does not pickle is a bug
-        data = _dumps(("error", *_portable(InternalError(f"the result of the job could not be sent back: {exc}"))))
-    conn.send_bytes(data)
+    for i in range(start, len(jobs)):
+        _NOTES.clear()
+        _STEP[0] = "start"
+        _send(conn, ("begin", i))
+        try:
+            msg: tuple[Any, ...] = ("ok", jobs[i]())
+        except BaseException as exc:  # noqa: BLE001 - every outcome goes back to the parent
+            msg = ("error", *_portable(exc))
+        try:
+            data = _dumps(msg)
+        except Exception as exc:  # noqa: BLE001 - a result that does not pickle is a bug
+            data = _dumps(("error", *_portable(InternalError(f"the result of the job could not be sent back: {exc}"))))
+        conn.send_bytes(data)
     conn.close()
 
 
@@ -219,6 +223,20 @@ def _fork_available() -> bool:
     import multiprocessing
 
     return "fork" in multiprocessing.get_all_start_methods()
+
+
+@dataclass(frozen=True)
+class Outcome(Generic[T]):
+    """What one job of :func:`run_each` gave: a value, an exception, or the deadline's end."""
+
+    value: T | None = None
+    error: BaseException | None = None
+
+    def get(self) -> T:
+        """The value, or raise what the job raised (:class:`DeadlineExpired` at the deadline)."""
+        if self.error is not None:
+            raise self.error
+        return self.value  # type: ignore[return-value]
 
 
 def run(job: Callable[[], T], deadline: float | None = DEFAULT_DEADLINE) -> T:
@@ -243,9 +261,39 @@ def run(job: Callable[[], T], deadline: float | None = DEFAULT_DEADLINE) -> T:
         Whatever the job raised, rebuilt in the caller (same class, message,
         position and exit code).
     """
+    (outcome,) = run_each([job], deadline)
+    return outcome.get()
+
+
+def run_each(jobs: Sequence[Callable[[], T]], deadline: float | None = DEFAULT_DEADLINE) -> Iterator[Outcome[T]]:
+    """Run the ``jobs`` one after the other, each under its own ``deadline``; their outcomes in order.
+
+    One worker runs them all (the modules it imports and the caches it fills serve
+    the next job: checking seven files costs one import of cvxpy, not seven).  When
+    a job's deadline passes the worker is killed, that job's outcome is
+    :class:`DeadlineExpired`, and a new worker goes on with the next job.  An
+    exception that is not an ``Exception`` (``KeyboardInterrupt``) is raised here at once.
+    """
     if not deadline or in_worker() or not _fork_available():
-        _NOTES.clear()
-        return job()
+        for job in jobs:
+            _NOTES.clear()
+            try:
+                value = job()
+            except Exception as exc:  # noqa: BLE001 - handed to the caller as the outcome
+                yield Outcome(error=exc)
+            else:
+                yield Outcome(value=value)
+        return
+    start = 0
+    while start < len(jobs):
+        for i, outcome in _one_worker(jobs, start, deadline):
+            start = i + 1
+            yield outcome
+
+
+def _one_worker(jobs: Sequence[Callable[[], T]], start: int, deadline: float) -> Iterator[tuple[int, Outcome[T]]]:
+    """The outcomes of one worker running ``jobs[start:]``, until one runs out of time."""
+    import gc
     import multiprocessing
     import sys
 
@@ -256,13 +304,7 @@ def run(job: Callable[[], T], deadline: float | None = DEFAULT_DEADLINE) -> T:
             pass
     ctx = multiprocessing.get_context("fork")
     receive, send = ctx.Pipe(duplex=False)
-    worker = ctx.Process(target=_work, args=(job, send), name="idapbc-job", daemon=False)
-    where = current_step()
-    notes: dict[str, Any] = {}
-    end = time.monotonic() + deadline
-    interrupted = False
-    import gc
-
+    worker = ctx.Process(target=_work, args=(jobs, start, send), name="idapbc-job", daemon=False)
     # The objects of this process go to the permanent generation for the fork, so that
     # the worker's collector does not visit (and so copy) every page it inherited.
     gc.freeze()
@@ -271,6 +313,10 @@ def run(job: Callable[[], T], deadline: float | None = DEFAULT_DEADLINE) -> T:
     finally:
         gc.unfreeze()
     send.close()
+    current, where = start, "start"
+    notes: dict[str, Any] = {}
+    end = time.monotonic() + deadline
+    interrupted = False
     try:
         while True:
             left = end - time.monotonic()
@@ -280,6 +326,8 @@ def run(job: Callable[[], T], deadline: float | None = DEFAULT_DEADLINE) -> T:
                 msg = pickle.loads(receive.recv_bytes())
             except EOFError:
                 worker.join()
+                if current >= len(jobs):
+                    return
                 raise InternalError(
                     f"the worker process of the job ended (exit code {worker.exitcode}) without an answer"
                     f" during {where}"
@@ -290,20 +338,26 @@ def run(job: Callable[[], T], deadline: float | None = DEFAULT_DEADLINE) -> T:
                     raise
                 interrupted = True
                 continue
-            if msg[0] == "step":
+            kind = msg[0]
+            if kind == "begin":
+                current, where, notes = msg[1], "start", {}
+                end = time.monotonic() + deadline
+            elif kind == "step":
                 where = msg[1]
-                continue
-            if msg[0] == "note":
+            elif kind == "note":
                 notes[msg[1]] = msg[2]
-                continue
-            worker.join()
-            if msg[0] == "ok":
-                return msg[1]  # type: ignore[no-any-return]
-            raise _rebuild(*msg[1:])
+            elif kind == "ok":
+                yield current, Outcome(value=msg[1])
+                current += 1
+            else:
+                exc = _rebuild(*msg[1:])
+                if not isinstance(exc, Exception):
+                    raise exc
+                yield current, Outcome(error=exc)
+                current += 1
     finally:
         receive.close()
         if worker.is_alive():
             worker.kill()  # by its pid (SIGKILL); it holds no resource another process needs
-            worker.join()
-    raise DeadlineExpired(deadline, where, notes)
-
+        worker.join()
+    yield current, Outcome(error=DeadlineExpired(deadline, where, notes))

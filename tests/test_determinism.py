@@ -222,3 +222,34 @@ def test_the_expansion_estimate_bounds_the_terms_of_expand() -> None:
     # tests/test_robustness.py's (q1+q2+1)**64 (q1-q2+2)**64: C(66, 2)^2 = 4.6 million terms.
     big = (x + y + 1) ** 64 * (x - y + 2) ** 64
     assert expansion_terms(big) > MAX_EXPAND_TERMS and not expandable(big)
+
+
+def _sleeps() -> int:
+    import time
+
+    time.sleep(60)  # far beyond the deadline below: killed, not waited for
+    return 0
+
+
+def _fails() -> int:
+    from idapbc_cli.errors import Position, Problem, SpecError
+
+    raise SpecError([Problem("first", Position("f.yaml", 2, 3)), Problem("second", Position("f.yaml", 4, 1))])
+
+
+def test_one_worker_runs_the_jobs_and_a_killed_job_leaves_the_others() -> None:
+    import os
+
+    from idapbc_cli.deadline import DeadlineExpired, run_each
+    from idapbc_cli.errors import SpecError
+
+    outcomes = list(run_each([os.getpid, os.getpid, _sleeps, _fails, os.getpid], 1.0))
+    pids = [outcomes[0].get(), outcomes[1].get(), outcomes[4].get()]
+    # the first two jobs share one worker; after the kill a new one runs the rest
+    assert pids[0] == pids[1] != os.getpid() and pids[2] not in (pids[0], os.getpid())
+    with pytest.raises(DeadlineExpired, match=r"^the deadline of 1 s ran out during start$"):
+        outcomes[2].get()
+    with pytest.raises(SpecError) as info:
+        outcomes[3].get()
+    assert [p.format() for p in info.value.problems] == ["f.yaml:2:3: first", "f.yaml:4:1: second"]
+    assert info.value.exit_code == 2
