@@ -5,7 +5,8 @@ This module owns the hard deadline of a whole job (the analysis of one file by
 ``controller``, ``simulate``, ``invariants``, ``sweep`` and ``merge``; one call
 of the API) and the names of the steps a job goes through.  The job runs in a
 worker process (``fork``: the child inherits the loaded modules, so it starts in
-about a millisecond); its result, or the exception it raised, comes back
+about 10 ms; the files of one command run in turn in one worker,
+:func:`run_each`); its result, or the exception it raised, comes back
 pickled and is returned, or raised, in the caller exactly as if the job had run
 there.  The worker reports each step it enters (:func:`step`) through a pipe.
 When the deadline passes, the worker is killed by its pid and the job ends with
