@@ -57,6 +57,7 @@ from .check import CheckOptions, CheckResult, Verdict, check_system
 from .closed_loop import Stability
 from .condition import condition_matrices
 from .correction import Correction, corrected_verdict, correction_for, validate_correction
+from .deadline import step
 from .errors import Problem, SpecError, UsageError
 from .law import Block, law_terms
 from .model import MAX_GAIN, System
@@ -237,6 +238,7 @@ def default_gains(
         Free parameters, a bad ``--gain``, or no gains to be found (e.g. no gain
         satisfies (8)).
     """
+    step("default gains")
     from .gains import resolve_gains
 
     _require_numbers(system, purpose)
@@ -1100,6 +1102,7 @@ def generate_controller(
         Unknown, missing or non-positive gains, free parameters, a bad name or
         a wrongly shaped Kv or C.
     """
+    step("export")
     lang = Lang(lang)
     n, m = system.n, system.m
     if name is None:
@@ -1158,6 +1161,7 @@ def controller(
     correct: bool = False,
     Kv: Any = None,
     name: str | None = None,
+    deadline: float | None = 60.0,
 ) -> ControllerCode:
     """The API of ``idapbc controller``: export the law of ``system`` (``ip.controller``).
 
@@ -1175,16 +1179,30 @@ def controller(
         minimum-norm C; docs/method.md, "The exactness correction").
     Kv, name
         As in :func:`generate_controller`.
+    deadline
+        Seconds the whole export may take (default 60, as the command's
+        ``--deadline``); None or 0: no deadline (:mod:`idapbc_cli.deadline`).
 
     Returns
     -------
     ControllerCode
         Its ``verdict`` decides whether a caller should refuse (``exportable``).
+
+    Raises
+    ------
+    DeadlineExpired
+        When the deadline ran out (naming the step).
     """
-    corr = file_correction(system, force=correct)
-    if gains is None:
-        gains = default_gains(system, {}, correction=corr)
-    return generate_controller(system, gains, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+    from .deadline import check_deadline, run
+
+    seconds = check_deadline(deadline, "deadline=")
+
+    def work() -> ControllerCode:
+        corr = file_correction(system, force=correct)
+        chosen = default_gains(system, {}, correction=corr) if gains is None else gains
+        return generate_controller(system, chosen, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+
+    return run(work, seconds)
 
 
 def file_correction(system: System, *, force: bool = False) -> Correction | None:

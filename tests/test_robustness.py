@@ -132,9 +132,9 @@ def test_huge_values_in_expressions_are_located(tmp_path: Path, old: str, new: s
     assert "number out of range" in lines[0]
 
 
-def test_expanding_a_huge_power_is_budgeted(tmp_path: Path) -> None:
+def test_expanding_a_huge_power_is_bounded(tmp_path: Path) -> None:
     # The PDE and symmetry checks used to expand (q1+q2+1)**64*(q1-q2+2)**64 without a
-    # budget.  M is indefinite at q_d (M12 = 2**64 > sqrt(2)), so the answer is a fail.
+    # bound; its 4.6 million estimated terms are now refused before the call.  M is indefinite at q_d (M12 = 2**64 > sqrt(2)), so the answer is a fail.
     big = '"(q1+q2+1)**64*(q1-q2+2)**64"'
     text = variant("M: [[2, 1], [1, 1]]", f"M: [[2, {big}], [{big}, 1]]")
     code, out, err = check_cli(write(tmp_path, text))
@@ -206,7 +206,7 @@ def test_fewer_usable_points_than_asked_is_undecided(tmp_path: Path) -> None:
     # sqrt(-q1**2) is real only at q1 = 0: one usable point used to settle (6) "numerically"
     s = load_system(write(tmp_path, BASE))
     grad = sp.Matrix([0, 1])
-    res = checks._pde_check(s, "z", [sp.sqrt(-s.q[0] ** 2) + s.q[0] * 0], sp.eye(2), grad, 0.5, 12)
+    res = checks._pde_check(s, "z", [sp.sqrt(-s.q[0] ** 2) + s.q[0] * 0], sp.eye(2), grad, 12)
     assert res.status is CheckStatus.UNDECIDED
     assert "could be evaluated at only 1 of 12 points" in res.detail
 
@@ -396,14 +396,17 @@ def test_a_check_that_runs_out_of_time_is_inconclusive(tmp_path: Path, monkeypat
     import time
 
     def slow(*args: object, **kw: object) -> object:
-        time.sleep(30)  # stands for a symbolic step without a budget of its own
+        time.sleep(30)  # stands for a symbolic step that takes too long
         raise AssertionError("not interrupted")
 
-    monkeypatch.setattr(importlib.import_module("idapbc_cli.check"), "CHECK_BUDGET", 0.5)
+    # The job runs in a forked worker, which inherits the patched function; the parent
+    # kills it at the deadline and says which step it was in.
     monkeypatch.setattr(importlib.import_module("idapbc_cli.check"), "check_system", slow)
-    r = runner.invoke(app, ["check", str(write(tmp_path, BASE))])
+    f = write(tmp_path, BASE)
+    r = runner.invoke(app, ["check", str(f), "--deadline", "0.5"])
     assert r.exit_code == 3, r.output
-    assert "the analysis did not finish within 0.5 s" in " ".join(r.stdout.split())
+    assert "the deadline of 0.5 s ran out during" in " ".join(r.stdout.split())
+    assert r.stderr.startswith(f"{f}: inconclusive: the deadline of 0.5 s ran out during "), r.stderr
     monkeypatch.setattr("idapbc_cli.checks.run_checks", slow)
-    r = runner.invoke(app, ["validate", str(write(tmp_path, BASE))])
-    assert r.exit_code == 3 and "budget" in r.stdout, r.output
+    r = runner.invoke(app, ["validate", str(f), "--deadline", "0.5"])
+    assert r.exit_code == 3 and "deadline" in r.stdout, r.output
