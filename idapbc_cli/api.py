@@ -11,6 +11,7 @@ Jupyter shows.  Messages name keywords of these functions, not command-line opti
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from importlib import import_module
 from pathlib import Path
@@ -31,11 +32,16 @@ def _text(value: Any) -> str:
         return "null"
     if isinstance(value, bool):
         raise UsageError(f"expected a number or expression text, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise UsageError(f"expected a finite number, got {value!r}")
     if isinstance(value, int | float | str):
         return str(value)
     import sympy as sp
 
     if isinstance(value, sp.Expr) and not value.free_symbols:
+        from .fromsympy import admissible
+
+        admissible(value, "value")  # before str(): 10**5000 has no decimal text
         return str(value)
     raise UsageError(f"expected a number, a sympy number or expression text, got {type(value).__name__}")
 

@@ -13,6 +13,7 @@ name of the argument.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -20,10 +21,11 @@ import sympy as sp
 from sympy.core.function import AppliedUndef
 
 from .errors import IdapbcError, Position
+from .expr import ALLOWED_FUNCTIONS, MAX_EXPONENT, MAX_NUMBER_BITS, MAX_TREE_NODES, tree_size
 from .model import Invariant, System, with_annihilator
 from .spec import Scalar, SystemSpec
 
-__all__ = ["FromSympyError", "from_sympy"]
+__all__ = ["FromSympyError", "admissible", "from_sympy"]
 
 
 class FromSympyError(IdapbcError):
@@ -46,6 +48,8 @@ def _as_expr(x: Any, what: str) -> sp.Expr:
     if isinstance(x, int):
         return sp.Integer(x)
     if isinstance(x, float):
+        if not math.isfinite(x):
+            raise FromSympyError(f"{what}: expected a finite number, got {x!r}")
         return sp.Float(x)
     if isinstance(x, sp.Expr):
         return x
@@ -147,9 +151,17 @@ def from_sympy(
         subs.update(dict(zip(p, mom, strict=True)))
     param_syms: dict[sp.Symbol, sp.Symbol] = {}
     values: dict[sp.Symbol, sp.Expr] = {}
+    taken = {nm: "a coordinate" for nm in names} | {s.name: "a momentum" for s in mom}
     for sym in (params or {}):
         if not isinstance(sym, sp.Symbol):
             raise FromSympyError(f"params: keys must be sympy Symbols, got {sym!r}")
+        if sym.name in taken:
+            # Its value would replace the coordinate (or momentum) everywhere: the model
+            # checked and the law exported would freeze it.
+            raise FromSympyError(
+                f"params[{sym.name}]: {sym.name} is {taken[sym.name]}; a parameter needs another name"
+            )
+        taken[sym.name] = "a parameter"
         mine = sp.Symbol(sym.name, real=True)
         param_syms[sym] = mine
         subs[sym] = mine
@@ -231,6 +243,7 @@ def from_sympy(
 def _clean(e: sp.Expr, subs: Mapping[sp.Basic, sp.Basic], what: str, allowed: set[sp.Symbol]) -> sp.Expr:
     """``e`` in our symbols; refuse undefined functions, derivatives and unknown symbols."""
     out = e.xreplace(dict(subs))
+    admissible(out, what)
     if out.has(sp.Derivative):
         raise FromSympyError(f"{what}: contains a derivative ({out}); pass expressions in q only")
     undef = out.atoms(AppliedUndef)
@@ -245,3 +258,56 @@ def _clean(e: sp.Expr, subs: Mapping[sp.Basic, sp.Basic], what: str, allowed: se
             f"{what}: unknown symbol(s) {', '.join(extra)} (coordinates and params only)"
         )
     return out
+
+
+#: The sympy classes of the functions of the expression language (``sqrt`` is a Pow).
+_FUNCTION_CLASSES: frozenset[type] = frozenset(
+    getattr(sp, "Abs" if f == "abs" else f) for f in ALLOWED_FUNCTIONS if f != "sqrt"
+)
+_HUGE = sp.Integer(2) ** MAX_NUMBER_BITS
+
+
+def admissible(e: sp.Basic, what: str) -> None:
+    """Refuse what a system file could not say: the one validator of sympy input.
+
+    The language of :mod:`idapbc_cli.expr`: rational, finite float and symbol atoms,
+    ``pi`` and ``E``, ``+ * **`` and :data:`~idapbc_cli.expr.ALLOWED_FUNCTIONS`; numbers
+    within :data:`~idapbc_cli.expr.MAX_NUMBER_BITS` bits, numeric exponents within
+    :data:`~idapbc_cli.expr.MAX_EXPONENT` and at most :data:`~idapbc_cli.expr.MAX_TREE_NODES`
+    nodes.  Anything else (``I``, ``nan``, ``oo``, ``floor``, an unevaluated ``Integral``,
+    a ``Piecewise``, ``10**5000``) is a :class:`FromSympyError` naming ``what``.
+    """
+    if tree_size(e, MAX_TREE_NODES) > MAX_TREE_NODES:
+        raise FromSympyError(f"{what}: the expression has more than {MAX_TREE_NODES} nodes")
+    stack = [e]
+    while stack:
+        x = stack.pop()
+        if isinstance(x, sp.Symbol) or x is sp.pi or x is sp.E:
+            continue
+        if x is sp.I:
+            raise FromSympyError(f"{what}: complex numbers are not allowed (contains I)")
+        if isinstance(x, sp.Rational):
+            if max(int(x.p).bit_length(), int(x.q).bit_length()) > MAX_NUMBER_BITS:
+                raise FromSympyError(f"{what}: a number has more than {MAX_NUMBER_BITS} bits")
+            continue
+        if isinstance(x, sp.Float) and x.is_finite:
+            if x != 0 and not (1 / _HUGE <= abs(x) <= _HUGE):
+                raise FromSympyError(f"{what}: a float is out of range (beyond 2**+-{MAX_NUMBER_BITS})")
+            continue
+        if x.is_Number or x.is_NumberSymbol:
+            raise FromSympyError(f"{what}: {x} is not allowed (a finite real number, pi or E)")
+        if isinstance(x, sp.Pow):
+            ex = x.args[1]
+            if ex.is_Number and abs(ex) > MAX_EXPONENT:
+                raise FromSympyError(f"{what}: the exponent {ex} is larger than {MAX_EXPONENT} in absolute value")
+            stack.extend(x.args)
+            continue
+        if isinstance(x, sp.Add | sp.Mul) or type(x) in _FUNCTION_CLASSES:
+            stack.extend(x.args)
+            continue
+        if isinstance(x, AppliedUndef | sp.Derivative):
+            continue  # named by the checks of _clean
+        raise FromSympyError(
+            f"{what}: {type(x).__name__} is not allowed (a system file's language: numbers, pi, E,"
+            f" + - * / ** and {', '.join(sorted(ALLOWED_FUNCTIONS))})"
+        )

@@ -14,6 +14,7 @@ its own.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
@@ -100,9 +101,14 @@ def resolve_gains(
         if isinstance(value, str):
             gains[k] = expr_mod.parse_expression(value, names, exact_decimals=True)
         elif isinstance(value, sp.Expr):
+            from .fromsympy import admissible
+
+            admissible(value, f"{label} {k}")
             gains[k] = value
         elif isinstance(value, bool) or not isinstance(value, int | float):
             raise UsageError(f"{label} {k}: expected a number or a sympy expression, got {type(value).__name__}")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise UsageError(f"{label} {k}: expected a finite number, got {value!r}")
         else:
             gains[k] = sp.Integer(value) if isinstance(value, int) else sp.Float(value)
     for g in swept:

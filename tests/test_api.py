@@ -105,11 +105,53 @@ def test_from_sympy_matches_the_same_design_read_from_yaml() -> None:
         ({"invariants": [(sp.Function("f")(sp.Symbol("q1")), "k")]}, "undefined function"),
         ({"invariants": [("3*q1 - q2", "k")]}, "expected a sympy expression or a number, got str"),
         ({"Md": [[1, 2], [3]]}, "rows of one length"),
+        # A parameter named as a coordinate would replace it everywhere (its value frozen
+        # into the exported law while the header says pass): refused by name.
+        ({"params": {sp.Symbol("q1"): 3}}, r"params\[q1\]: q1 is a coordinate; a parameter needs another name"),
+        ({"params": {sp.Symbol("p2"): 3}}, r"params\[p2\]: p2 is a momentum"),
+        # What a system file could not say is refused as the package's error, not a
+        # TypeError/ValueError from deep inside sympy or numpy.
+        ({"invariants": [(3 * sp.Symbol("q1") + sp.I * sp.Symbol("q2"), "k")]}, r"invariants\[1\]: complex numbers"),
+        ({"invariants": [(sp.floor(sp.Symbol("q1")), "k")]}, r"invariants\[1\]: floor is not allowed"),
+        ({"invariants": [(sp.Integral(sp.Symbol("q1"), sp.Symbol("q1")), "k")]}, r"Integral is not allowed"),
+        ({"gains": {"k": float("nan")}}, r"gains\[k\]: expected a finite number, got nan"),
+        ({"gains": {"k": sp.nan}}, r"gains\[k\]: nan is not allowed"),
+        ({"Md": sp.Matrix([[sp.Integer(10) ** 5000, 1], [1, 3]])}, r"Md: a number has more than 8192 bits"),
+        ({"invariants": [(sp.Symbol("q1") ** 100, "k")]}, r"the exponent 100 is larger than 64"),
     ],
 )
 def test_from_sympy_validates_its_inputs(kw: dict[str, object], message: str) -> None:
     with pytest.raises(IdapbcError, match=message):
         _toy(**kw)
+
+
+def test_from_sympy_refuses_what_a_file_cannot_say_in_V() -> None:
+    """V with I, floor(), an Integral or 10**5000: the package's error naming V (exit 2
+    at the CLI), where a TypeError or ValueError escaped before."""
+    q1, q2, g = sp.symbols("q1 q2 g")
+    for extra, message in [
+        (sp.I * q1**2, "V: complex numbers are not allowed"),
+        (sp.floor(q1), "V: floor is not allowed"),
+        (sp.Integral(q1, q1), "V: Integral is not allowed"),
+        (sp.Integer(10) ** 5000 * q1**2, "V: a number has more than 8192 bits"),
+        (sp.Float("1e5000") * q1**2, "V: a float is out of range"),
+    ]:
+        with pytest.raises(IdapbcError, match=message):
+            ip.System.from_sympy(
+                [q1, q2], sp.eye(2), g * sp.cos(q2) + extra, sp.Matrix([[1], [0]]), Md=sp.Matrix([[2, 1], [1, 3]]),
+                invariants=[(3 * q1 - q2, "k")], params={g: sp.Rational(981, 100)})
+
+
+def test_check_refuses_gain_values_that_are_not_finite_reals() -> None:
+    s = _toy()
+    for value, message in [
+        (float("nan"), "expected a finite number, got nan"),
+        (sp.I, "gains= k: complex numbers are not allowed"),
+        (sp.nan, "gains= k: nan is not allowed"),
+        (sp.Integer(10) ** 5000, "gains= k: a number has more than 8192 bits"),
+    ]:
+        with pytest.raises(IdapbcError, match=message):
+            ip.check(s, gains={"k": value})
 
 
 def test_from_sympy_never_parses_text() -> None:
