@@ -5,12 +5,18 @@ index order, json shards are loaded; headers or metadata must agree, and a
 point given twice or missing is an error.  Each shard carries its sweep's identity
 (:func:`~idapbc_cli.writers.sweep_identity`: the system file's sha256, the point
 source, ``I/N``, the total and its own number of rows), so shards of different
-sweeps, a missing shard and a truncated shard are refused.
+sweeps, a missing shard and a truncated shard are refused.  Each shard also
+carries the digest of its content (CSV: the last line, the sha256 of every byte
+before it; JSON: ``digest``, of its metadata and rows), so a shard edited after
+the sweep wrote it is refused too, and each shard's indices must be those of
+its ``I/N``.  The digest detects edits; it is not a signature (whoever edits
+a file can recompute it).
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import heapq
 import json
 from collections.abc import Iterator, Mapping, Sequence
@@ -20,17 +26,25 @@ from typing import IO, Any
 
 from .errors import UsageError
 from .writers import (
+    DIGEST_PREFIX,
     IDENTITY_FIELDS,
     SCHEMA,
     SHOWN_FAILURES,
+    VERDICTS,
+    CsvWriter,
     Format,
+    JsonDigest,
     JsonWriter,
     Require,
     Summary,
     atomic_output,
-    identity_line,
+    digest_text,
+    is_digest,
     parse_identity_line,
 )
+
+#: Columns every sweep output has (what merge reads of a row).
+_NEEDED = ("index", "verdict", "reason", "feasible")
 
 # ---------------------------------------------------------------------------
 # Merge
@@ -112,11 +126,7 @@ def _check_identities(paths: Sequence[Path], ids: Sequence[Mapping[str, str]]) -
     shards: dict[int, Path] = {}
     count = None
     for p, d in zip(paths, ids, strict=True):
-        try:
-            i, n = (int(x) for x in d["shard"].split("/"))
-            int(d["total"]), int(d["rows"])
-        except ValueError:
-            raise UsageError(f"merge: {p}: the sweep identity is malformed") from None
+        i, n = _shard_of(p, d)
         if count is not None and n != count:
             raise UsageError(f"merge: {p} is shard {i}/{n}, but {paths[0]} is of {count} shards")
         count = n
@@ -128,6 +138,44 @@ def _check_identities(paths: Sequence[Path], ids: Sequence[Mapping[str, str]]) -
     if missing:
         raise UsageError(f"merge: the sweep has {count} shards; missing: {', '.join(missing)}")
     return {**first, "shard": "0/1", "rows": first["total"]}
+
+
+def _shard_of(path: Path, identity: Mapping[str, Any]) -> tuple[int, int]:
+    """``(I, N)`` of a shard's identity, refusing malformed fields."""
+    try:
+        if not all(isinstance(identity[k], str) for k in IDENTITY_FIELDS):
+            raise ValueError
+        i, n = (int(x) for x in identity["shard"].split("/"))
+        total, rows = int(identity["total"]), int(identity["rows"])
+    except ValueError:
+        raise UsageError(f"merge: {path}: the sweep identity is malformed") from None
+    if not (0 <= i < n and total >= 0 and rows >= 0):
+        raise UsageError(f"merge: {path}: the sweep identity is malformed (shard {identity['shard']})")
+    return i, n
+
+
+def _check_index(path: Path, where: str, ix: int, identity: Mapping[str, str]) -> None:
+    """A row's index must lie in the sweep and belong to the shard (``index % N == I``)."""
+    i, n = _shard_of(path, identity)
+    if not 0 <= ix < int(identity["total"]):
+        raise UsageError(f"merge: {where}: point {ix} is not in the sweep of {identity['total']} points")
+    if ix % n != i:
+        raise UsageError(f"merge: {where}: point {ix} is not in shard {i}/{n} (its index % {n} is {ix % n})")
+
+
+def _check_digest(path: Path, given: object, computed: str) -> None:
+    if given is None:
+        raise UsageError(f"merge: {path} has no digest (an older idapbc wrote it: run its shard again)")
+    if not is_digest(given):
+        raise UsageError(f"merge: {path} is truncated or malformed: its digest {str(given)[:80]!r} is not sha256:HEX")
+    if given != computed:
+        raise UsageError(f"merge: {path} was edited after the sweep wrote it: its content does not match its digest")
+
+
+def _check_columns(path: Path, header: Sequence[object]) -> None:
+    missing = [c for c in _NEEDED if c not in header]
+    if missing or not all(isinstance(c, str) for c in header) or len(set(header)) != len(header):
+        raise UsageError(f"merge: {path} is not a sweep output (its columns lack {', '.join(missing) or 'distinct names'})")
 
 
 def _check_rows(path: Path, identity: Mapping[str, str], rows: int) -> None:
@@ -155,21 +203,24 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
         for p in paths:
             fh = p.open(newline="", encoding="utf-8")
             handles.append(fh)
-            ident = parse_identity_line(fh.readline())
+            first = fh.readline()
+            ident = parse_identity_line(first)
             if ident is None:
                 raise UsageError(
                     f"merge: {p} does not begin with the '# {SCHEMA} ...' identity line of a sweep shard"
                 )
             ids.append(ident)
-            rd = csv.reader(fh)
+            _check_csv_digest(p)
+            rd = csv.reader(_rows_of(fh))
             h = next(rd, None)
             if h is None or not h or h[0] != "index":
                 raise UsageError(f"merge: {p} is not a sweep csv (its first column is not 'index')")
+            _check_columns(p, h)
             if header is None:
                 header = h
             elif h != header:
                 raise UsageError(f"merge: {p} has other columns than {paths[0]}")
-            readers.append(_keyed(rd, p, ident, fh))
+            readers.append(_keyed(rd, p, ident))
         assert header is not None
         merged = _check_identities(paths, ids)
         col = {nm: k for k, nm in enumerate(header)}
@@ -178,13 +229,12 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
         rows = 0
         prev = -1
         with atomic_output(output, stdout) as out:
-            out.write(identity_line(merged) + "\n")
-            w = csv.writer(out, lineterminator="\n")
-            w.writerow(header)
+            w = CsvWriter(out, header)
+            w.begin({"sweep": merged})
             for ix, where, row in heapq.merge(*readers, key=lambda t: t[0]):
                 _check_sequence(prev, ix, where)
                 prev = ix
-                w.writerow(row)
+                w.text_row(row)
                 rows += 1
                 if require is not None and _row_short(row, col, require):
                     count += 1
@@ -192,6 +242,7 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
                         fails.append(_row_text(row, header, col))
             if rows != int(merged["total"]):
                 raise UsageError(f"merge: {rows} rows joined, but the sweep has {merged['total']} points")
+            w.end({})
         return MergeOutcome(len(paths), rows, Format.CSV, None, tuple(fails), count)
     except csv.Error as exc:
         raise UsageError(f"merge: not a CSV file ({exc})") from None
@@ -202,24 +253,60 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
             fh.close()
 
 
-def _keyed(rd: Any, path: Path, identity: Mapping[str, str], fh: IO[str]) -> Iterator[tuple[int, str, list[str]]]:
+def _check_csv_digest(path: Path) -> None:
+    """Refuse a CSV shard whose last line is not the digest of every byte before it.
+
+    Read once, in binary, before anything is merged or written: an edited shard
+    leaves no partial output on stdout.
+    """
+    prefix = DIGEST_PREFIX.encode()
+    h = hashlib.sha256()
+    digest: bytes | None = None
+    try:
+        with path.open("rb") as fh:
+            for line in fh:
+                if digest is not None:
+                    raise UsageError(f"merge: {path}: text after its digest line (the last line of a shard)")
+                if line.startswith(prefix):
+                    digest = line[len(prefix):]
+                    continue
+                h.update(line)
+    except OSError as exc:
+        raise UsageError(f"merge: cannot read {path}: {exc.strerror}") from None
+    if digest is None:
+        raise UsageError(f"merge: {path} is truncated: it ends before its digest line (or an older idapbc wrote it)")
+    if not digest.endswith(b"\n"):
+        raise UsageError(f"merge: {path} is truncated: its digest line is incomplete")
+    _check_digest(path, digest[:-1].decode("ascii", "replace"), digest_text(h))
+
+
+def _rows_of(fh: IO[str]) -> Iterator[str]:
+    """The lines of a CSV shard without its digest line (checked already)."""
+    for line in fh:
+        if not line.startswith(DIGEST_PREFIX):
+            yield line
+
+
+def _keyed(rd: Any, path: Path, identity: Mapping[str, str]) -> Iterator[tuple[int, str, list[str]]]:
     prev = -1
     width: int | None = None
     rows = 0
     for row in rd:
+        line = rd.line_num + 1  # the line in the file: the identity line came first
         if width is None:
             width = len(row)
         if len(row) != width:
-            raise UsageError(f"merge: {path}:{rd.line_num}: the row has {len(row)} cells, not {width} (is the file truncated?)")
+            raise UsageError(f"merge: {path}:{line}: the row has {len(row)} cells, not {width} (is the file truncated?)")
         rows += 1
         try:
             ix = int(row[0])
         except (ValueError, IndexError):
-            raise UsageError(f"merge: {path}:{rd.line_num}: the index {row[:1]} is not an integer") from None
+            raise UsageError(f"merge: {path}:{line}: the index {row[:1]} is not an integer") from None
         if ix <= prev:
-            raise UsageError(f"merge: {path}:{rd.line_num}: rows are not in index order")
+            raise UsageError(f"merge: {path}:{line}: rows are not in index order")
+        _check_index(path, f"{path}:{line}", ix, identity)
         prev = ix
-        yield ix, f"{path}:{rd.line_num}", row
+        yield ix, f"{path}:{line}", row
     _check_rows(path, identity, rows)
 
 
@@ -235,6 +322,45 @@ def _row_text(row: Sequence[str], header: Sequence[str], col: Mapping[str, int])
     return f"point {row[0]} ({vals}): {row[col['verdict']]} ({row[col['reason']]})"
 
 
+def _check_json_shard(path: Path, doc: Mapping[str, Any]) -> None:
+    """The rows of a JSON shard: objects with the shard's columns, integer indices of its
+    ``I/N`` in increasing order, known verdicts; then its digest."""
+    header = doc.get("columns")
+    if not isinstance(header, list):
+        raise UsageError(f"merge: {path} is not a sweep output (no 'columns' list)")
+    _check_columns(path, header)
+    ident = doc["sweep"]
+    digest = JsonDigest()
+    try:
+        for k, v in doc.items():
+            if k not in ("rows", "summary", "digest"):
+                digest.meta(k, v)
+    except ValueError:  # NaN or Infinity: never written by a sweep
+        raise UsageError(f"merge: {path}: a metadata value is not finite") from None
+    prev = -1
+    for n, r in enumerate(doc["rows"]):
+        where = f"{path}: rows[{n}]"
+        if not isinstance(r, dict) or list(r) != header:
+            raise UsageError(f"merge: {where} is not a row object with the keys of 'columns'")
+        ix = r["index"]
+        if type(ix) is not int:  # not bool, not 1.5
+            raise UsageError(f"merge: {where}: the index {json.dumps(ix)[:40]} is not an integer")
+        if ix <= prev:
+            raise UsageError(f"merge: {where}: rows are not in index order")
+        _check_index(path, where, ix, ident)
+        prev = ix
+        if r["verdict"] not in (*VERDICTS, None) or r["feasible"] not in (True, False, None):
+            raise UsageError(f"merge: {where}: the verdict or feasible value is not one a sweep writes")
+        for key in ("failed_check", "case"):
+            if key in r and r[key] is not None and not isinstance(r[key], str):
+                raise UsageError(f"merge: {where}: {key} is not text")
+        try:
+            digest.row(r)
+        except ValueError:  # NaN or Infinity: never written by a sweep
+            raise UsageError(f"merge: {where}: a value is not finite") from None
+    _check_digest(path, doc.get("digest"), digest.text())
+
+
 def _merge_json(paths: Sequence[Path], output: Path | None, require: Require | None, stdout: IO[str] | None) -> MergeOutcome:
     docs = []
     for p in paths:
@@ -248,12 +374,14 @@ def _merge_json(paths: Sequence[Path], output: Path | None, require: Require | N
         ident = d.get("sweep")
         if not isinstance(ident, dict) or set(ident) != set(IDENTITY_FIELDS):
             raise UsageError(f"merge: {p} has no sweep identity ('sweep' key) of a sweep shard")
+        _shard_of(p, ident)
         _check_rows(p, ident, len(d["rows"]))
+        _check_json_shard(p, d)
         docs.append(d)
     merged = _check_identities(paths, [d["sweep"] for d in docs])
-    meta = {k: v for k, v in docs[0].items() if k not in ("rows", "summary", "sweep")}
+    meta = {k: v for k, v in docs[0].items() if k not in ("rows", "summary", "sweep", "digest")}
     for p, d in zip(paths[1:], docs[1:], strict=True):
-        if {k: v for k, v in d.items() if k not in ("rows", "summary", "sweep")} != meta:
+        if {k: v for k, v in d.items() if k not in ("rows", "summary", "sweep", "digest")} != meta:
             raise UsageError(f"merge: {p} is a shard of another sweep than {paths[0]}")
     meta["sweep"] = merged
     rows = sorted((r for d in docs for r in d["rows"]), key=lambda r: r["index"])

@@ -111,6 +111,31 @@ def _csv_cells(col: Column) -> list[str]:
 
 
 _CSV_SPECIAL = re.compile(r'[",\r\n]')
+#: A cell a spreadsheet would take for a formula: its first character is one of these.
+_FORMULA_START = frozenset("=+-@\t\r")
+#: Number texts the writers produce (``repr`` of a float, an integer); these stay as they are.
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?|inf|nan)")
+
+
+def csv_text(cell: str) -> str:
+    """``cell`` as a CSV cell no spreadsheet runs as a formula (the one place that says so).
+
+    A cell that starts with ``=``, ``+``, ``-``, ``@``, a tab or a carriage return and is
+    not a number gets a leading ``'`` (OWASP's advice on CSV injection); numbers such as
+    ``-1.5e-3`` and every other cell are returned unchanged.
+
+    Parameters
+    ----------
+    cell
+        The text of one cell.
+
+    Returns
+    -------
+    str
+    """
+    if cell[:1] in _FORMULA_START and cell and not _NUMBER.fullmatch(cell):
+        return "'" + cell
+    return cell
 
 
 def _json_cells(col: Column) -> list[Any]:
@@ -148,6 +173,61 @@ def _slice(col: Column, s: int) -> Column:
 #: Fields of the identity line, in order: ``# idapbc.sweep/1 system=... source=... shard=I/N
 #: total=T rows=R``.
 IDENTITY_FIELDS = ("system", "source", "shard", "total", "rows")
+#: The last line of a CSV output: ``# idapbc.sweep/1 digest=sha256:HEX``, the sha256 of
+#: every byte before it (identity line, header, rows).
+DIGEST_PREFIX = f"# {SCHEMA} digest="
+_DIGEST = re.compile(r"sha256:[0-9a-f]{64}")
+
+
+def digest_text(h: Any) -> str:
+    """``sha256:HEX`` of a hashlib object (the form of every digest of a sweep output)."""
+    return f"sha256:{h.hexdigest()}"
+
+
+def is_digest(text: object) -> bool:
+    """True when ``text`` has the form of a digest (``sha256:`` and 64 hex digits)."""
+    return isinstance(text, str) and _DIGEST.fullmatch(text) is not None
+
+
+class Digesting:
+    """A text stream that hashes what it passes on (UTF-8 bytes): a CSV output's digest."""
+
+    def __init__(self, out: IO[str], first: str = "") -> None:
+        self.out = out
+        self.hash = hashlib.sha256(first.encode("utf-8"))
+
+    def write(self, text: str) -> int:
+        """Hash ``text`` and write it."""
+        self.hash.update(text.encode("utf-8"))
+        return self.out.write(text)
+
+
+class JsonDigest:
+    """The digest of a JSON output: its metadata items and rows, as the writer prints them.
+
+    Each metadata item is hashed as ``json.dumps(key): json.dumps(value)`` and each row as
+    ``json.dumps(row)``, one per line, in document order, so a document read back with
+    :func:`json.load` (key order kept) gives the same digest however it was re-indented.
+    """
+
+    def __init__(self) -> None:
+        self.hash = hashlib.sha256()
+
+    def meta(self, key: str, value: Any) -> str:
+        """Hash one metadata item; return its text ``"key": value``."""
+        text = f"{json.dumps(key)}: {json.dumps(value, allow_nan=False)}"
+        self.hash.update(text.encode("utf-8") + b"\n")
+        return text
+
+    def row(self, row: Mapping[str, Any]) -> str:
+        """Hash one row; return its text."""
+        text = json.dumps(row, allow_nan=False)
+        self.hash.update(text.encode("utf-8") + b"\n")
+        return text
+
+    def text(self) -> str:
+        """``sha256:HEX``."""
+        return digest_text(self.hash)
 
 
 def sweep_identity(
@@ -219,10 +299,13 @@ class _Writer:
 
 
 class CsvWriter(_Writer):
-    """The identity line (a ``#`` comment), a header line, then one line per point
-    (``\\n`` line ends)."""
+    """The identity line (a ``#`` comment), a header line, one line per point (``\\n``
+    line ends), then the digest line of :data:`DIGEST_PREFIX`.  Text cells pass
+    :func:`csv_text`."""
 
     def begin(self, meta: Mapping[str, Any]) -> None:
+        self._digest = Digesting(self.out)
+        self.out = self._digest  # type: ignore[assignment]  # a write()-only stream is all csv needs
         if "sweep" in meta:
             self.out.write(identity_line(meta["sweep"]) + "\n")
         self._w = csv.writer(self.out, lineterminator="\n")
@@ -230,9 +313,17 @@ class CsvWriter(_Writer):
         self._plain = True  # no cell can need quoting: join rows directly (as csv.writer would)
 
     def rows(self, cols: Sequence[Column]) -> None:
+        cols = [Column(c.name, c.kind, c.values, tuple(map(csv_text, c.cats))) if c.cats else c for c in cols]
         if self._plain and any(_CSV_SPECIAL.search(t) for c in cols for t in c.cats):
             self._plain = False
         self._rows(cols)
+
+    def text_row(self, row: Sequence[str]) -> None:
+        """Write one row given as cell texts (merge)."""
+        self._w.writerow([csv_text(c) for c in row])
+
+    def end(self, summary: Mapping[str, Any]) -> None:
+        self._digest.out.write(DIGEST_PREFIX + digest_text(self._digest.hash) + "\n")
 
     def _rows(self, cols: Sequence[Column]) -> None:
         N = len(cols[0].values)
@@ -248,9 +339,10 @@ class JsonWriter(_Writer):
     """One JSON object: metadata, ``rows`` (one object per line), ``summary``."""
 
     def begin(self, meta: Mapping[str, Any]) -> None:
+        self._digest = JsonDigest()
         self.out.write("{\n")
         for k, v in meta.items():
-            self.out.write(f"  {json.dumps(k)}: {json.dumps(v, allow_nan=False)},\n")
+            self.out.write(f"  {self._digest.meta(k, v)},\n")
         self.out.write('  "rows": [')
         self._first = True
 
@@ -264,12 +356,13 @@ class JsonWriter(_Writer):
         """Rows given as dicts (merge)."""
         buf = []
         for r in rows:
-            buf.append(("\n    " if self._first else ",\n    ") + json.dumps(r, allow_nan=False))
+            buf.append(("\n    " if self._first else ",\n    ") + self._digest.row(r))
             self._first = False
         self.out.write("".join(buf))
 
     def end(self, summary: Mapping[str, Any]) -> None:
         self.out.write("\n  ],\n" if not self._first else "],\n")
+        self.out.write(f'  "digest": "{self._digest.text()}",\n')
         self.out.write(f'  "summary": {json.dumps(summary)}\n}}\n')
 
 

@@ -376,7 +376,7 @@ def test_merge_refuses_other_sweeps_missing_and_truncated_shards(tmp_path: Path,
     # a truncated shard
     text = s1.read_text()
     if fmt == "csv":
-        cut = text.rsplit("\n", 2)[0] + "\n"  # the last row is gone
+        cut = text.rsplit("\n", 3)[0] + "\n"  # the last row and the digest line are gone
     else:
         import json
 
@@ -385,11 +385,15 @@ def test_merge_refuses_other_sweeps_missing_and_truncated_shards(tmp_path: Path,
         cut = json.dumps(doc)
     t1 = write(tmp_path, cut, f"t1{ext}")
     r = runner.invoke(app, ["merge", str(s0), str(t1)])
-    assert r.exit_code == 2 and "is truncated: 1 of its 2 rows" in r.stderr, r.stderr
+    # (a csv file cut anywhere loses its digest line, its last line)
+    truncated = "is truncated: 1 of its 2 rows" if fmt == "json" else "is truncated: it ends before its digest line"
+    assert r.exit_code == 2 and truncated in r.stderr, r.stderr
     if fmt == "csv":
-        half = write(tmp_path, text[: len(text) - 20], f"h1{ext}")  # cut inside the last row
-        r = runner.invoke(app, ["merge", str(s0), str(half)])
-        assert r.exit_code == 2 and "truncated" in r.stderr, r.stderr
+        body = text.rsplit("\n", 2)[0]  # without the digest line
+        for cut in (body[:-20], text[:-20]):  # cut inside the last row; inside the digest line
+            half = write(tmp_path, cut, f"h1{ext}")
+            r = runner.invoke(app, ["merge", str(s0), str(half)])
+            assert r.exit_code == 2 and "truncated" in r.stderr, r.stderr
 
 
 def test_a_check_that_runs_out_of_time_is_inconclusive(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

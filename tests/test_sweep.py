@@ -429,10 +429,11 @@ def test_chunking_and_points_file_do_not_change_rows(tmp_path: Path) -> None:
     pts.write_text("k,X0\n" + "".join(f"{r['k']},{r['X0']}\n" for r in rows))
     r = run("sweep", str(PENDUBOT), "--points", str(pts), "--spot-checks", "1", "-o", str(tmp_path / "p.csv"))
     assert r.exit_code == 0, r.stderr
-    # the same rows; only the identity line differs (another point source)
-    p_head, p_rows = (tmp_path / "p.csv").read_text().split("\n", 1)
-    w_head, w_rows = whole.read_text().split("\n", 1)
-    assert p_rows == w_rows and p_head != w_head
+    # the same rows; only the identity line differs (another point source), and so the
+    # digest line, which covers every byte before it
+    p_head, *p_rows, p_digest = (tmp_path / "p.csv").read_text().splitlines()
+    w_head, *w_rows, w_digest = whole.read_text().splitlines()
+    assert p_rows == w_rows and p_head != w_head and p_digest != w_digest
 
 
 def test_markdown_output(tmp_path: Path) -> None:
