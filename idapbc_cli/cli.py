@@ -427,15 +427,20 @@ def table(
         if update is None:
             _out(text)
             raise typer.Exit(0)
-        doc = update.read_text() if update.exists() else ""
+        from .writers import atomic_output, line_ending, read_text_as_is
+
+        doc = read_text_as_is(update, option="--update") if update.exists() else ""
         if TABLE_BEGIN not in doc or TABLE_END not in doc:
             raise UsageError(f"{update}: no table markers; add the lines {TABLE_BEGIN} and {TABLE_END}")
         head, rest = doc.split(TABLE_BEGIN, 1)
+        if TABLE_END not in rest:
+            before = doc[: doc.index(TABLE_END)].replace("\r\n", "\n").replace("\r", "\n")
+            line, col = before.count("\n") + 1, len(before) - before.rfind("\n")
+            raise UsageError(f"{update}:{line}:{col}: the end marker comes before the begin marker {TABLE_BEGIN}")
         _, tail = rest.split(TABLE_END, 1)
-        from .writers import atomic_output
-
+        eol = line_ending(doc)
         with atomic_output(update, option="--update") as fh:
-            fh.write(head + TABLE_BEGIN + "\n" + text + TABLE_END + tail)
+            fh.write(head + TABLE_BEGIN + eol + text.replace("\n", eol) + TABLE_END + tail)
         _out(f"updated {update}")
 
 

@@ -8,8 +8,38 @@ unstable linearization) are *not* errors: they are statuses in result objects.
 
 from __future__ import annotations
 
+import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+
+def display_path(path: str | os.PathLike[str]) -> str:
+    """A file name as text any UTF-8 output can hold: the one place that says how.
+
+    A name that is not UTF-8 (``p\\xff.yaml`` on a POSIX system) reaches Python with
+    lone surrogates, which no report, JUnit file or terminal can encode; each such
+    byte is shown as ``\\xff`` instead.  Every other name is returned unchanged.
+
+    Parameters
+    ----------
+    path
+        A file name as Python got it (``os.fsdecode``).
+
+    Returns
+    -------
+    str
+    """
+    text = os.fspath(path)
+    if not _SURROGATES.search(text):
+        return text
+    return _SURROGATES.sub(
+        lambda m: f"\\x{ord(m[0]) - 0xDC00:02x}" if m[0] >= "\udc80" and m[0] <= "\udcff" else f"\\u{ord(m[0]):04x}",
+        text,
+    )
+
+
+_SURROGATES = re.compile("[\ud800-\udfff]")
 
 
 @dataclass(frozen=True)

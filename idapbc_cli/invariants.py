@@ -50,7 +50,7 @@ from .errors import ExpressionError, IdapbcError, Position, Problem, SpecError, 
 from .exact import budget_spent, defect, fmt_num, time_budget
 from .model import Invariant, System, build_system, inverse, with_annihilator
 from .spec import load_spec
-from .writers import atomic_output
+from .writers import atomic_output, line_ending, read_text_as_is
 
 T = TypeVar("T")
 
@@ -1065,6 +1065,17 @@ def run_invariants(
     """
     if not budget > 0 or not math.isfinite(budget):
         raise UsageError(f"--budget {budget}: expected a positive number of seconds")
+    valued = {k: v for k, v in (overrides or {}).items() if v.strip() not in ("null", "~", "")}
+    if output is not None and valued:
+        # The file written would still say the file's values while its invariants hold
+        # for the values set here (check then fails its pde check on it).  A parameter
+        # set to null stays a symbol: its invariants hold for the file's value too.
+        shown = ", ".join(f"{k} = {v}" for k, v in valued.items())
+        raise UsageError(
+            f"-o with --set: the invariants would be derived for {shown}, but {output} would keep"
+            f" the values of {path}; change the parameters in the file and run invariants -o without --set"
+            " (--set NAME=null, which keeps NAME a symbol, is fine)"
+        )
     system, gain_names = load_for_invariants(path, overrides)
     res = derive_invariants(system, budget=budget, gain_names=gain_names)
     if output is None:
@@ -1075,7 +1086,7 @@ def run_invariants(
         why = _roundtrip_ok(system, inv.expr, inv.text)
         if why is not None:
             return dataclasses.replace(res, write_error=f"{output} not written: {inv.text}: {why}")
-    text = Path(path).read_text(encoding="utf-8")
+    text = read_text_as_is(Path(path), option="invariants")
     new = fill_invariants(text, [(i.text, i.gain) for i in res.invariants], str(path))
     with atomic_output(output) as fh:
         fh.write(new)
@@ -1142,10 +1153,12 @@ def fill_invariants(text: str, entries: Sequence[tuple[str, str]], path: str = "
 
     root = yaml.compose(text, Loader=yaml.SafeLoader)
     if not isinstance(root, yaml.MappingNode) or root.flow_style:
-        raise UsageError(f"{path}: cannot fill in invariants: the top level is not a block mapping")
+        where = Position(path, root.start_mark.line + 1, root.start_mark.column + 1) if root is not None else None
+        raise UsageError("cannot fill in invariants: the top level is not a block mapping (key: value lines)", where)
+    eol = line_ending(text)  # the file's own: CRLF and CR files stay so
     lines = text.splitlines(keepends=True)
-    if lines and not lines[-1].endswith("\n"):
-        lines[-1] += "\n"
+    if lines and not lines[-1].endswith(("\n", "\r")):
+        lines[-1] += eol
     keys = [(k.value, k, v) for k, v in root.value if isinstance(k, yaml.ScalarNode)]
     found = [(k, v) for name, k, v in keys if name == "invariants"]
     if found:
@@ -1161,7 +1174,7 @@ def fill_invariants(text: str, entries: Sequence[tuple[str, str]], path: str = "
         start = stop = after
         seqs = [v for _, _, v in keys if isinstance(v, yaml.SequenceNode) and not v.flow_style and v.value]
         indent = max(seqs[0].value[0].start_mark.column - 2, 0) if seqs else 2
-    new = "".join(lines[:start] + _block(entries, indent) + lines[stop:])
+    new = "".join(lines[:start] + [ln.replace("\n", eol) for ln in _block(entries, indent)] + lines[stop:])
 
     rt = YAML(typ="rt")
     try:

@@ -15,6 +15,7 @@ Numbers written in the file are exact rationals (``9.81`` is ``981/100``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -568,6 +569,42 @@ def _in_file_order(problems: list[Problem]) -> list[Problem]:
     return sorted(problems, key=key)
 
 
+def _check_correction(
+    b: _Builder, spec: SystemSpec, C: sp.MatrixBase, g_shape: tuple[int, int], values: Mapping[sp.Symbol, sp.Expr]
+) -> None:
+    """An explicit ``correction:`` C is m x n and real (docs/method.md, "The exactness correction").
+
+    Checked where the file is built, so that every command refuses it alike (exit 2 at
+    the value's position): a C of the wrong shape or with a complex entry (``sqrt(-1)``,
+    ``asin(2)``) is not a correction of this system whatever the model checks say.
+    Whether C makes J_C symmetric at q_d stays the model check ``correction``.
+    """
+    n, m = g_shape
+    if C.shape != (m, n):
+        b.err(
+            spec.correction_pos,
+            f"correction: C must be {m} x {n} (one row per input, one column per coordinate), got"
+            f" {C.shape[0]} x {C.shape[1]}; write it as a list of rows, e.g. [[...]]",
+        )
+        return
+    assert isinstance(spec.correction, tuple)
+    for i in range(m):
+        for j in range(n):
+            e = C[i, j].xreplace(dict(values))
+            if e.free_symbols:
+                continue  # symbolic mode: judged once the parameters have values
+            try:
+                z = complex(sp.N(e, 30))
+            except (TypeError, ValueError):
+                z = complex(math.nan)
+            if z.imag != 0 or not math.isfinite(z.real):
+                b.err(
+                    spec.correction[i][j].pos,
+                    f"correction[{i + 1},{j + 1}]: {spec.correction[i][j].value} = {sp.N(e, 6)}"
+                    " is not a finite real number",
+                )
+
+
 def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -> System:
     """Interpret a spec: resolve parameters and parse every expression.
 
@@ -599,6 +636,8 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
     correction: str | sp.Matrix | None = (
         b.matrix(corr_spec, "correction", coords=False) if isinstance(corr_spec, tuple) else corr_spec
     )
+    if isinstance(correction, sp.MatrixBase) and G is not None:
+        _check_correction(b, spec, correction, (G.shape[0], G.shape[1]), values)
     invariants: list[Invariant] = []
     for i, inv in enumerate(spec.invariants):
         z = b.parse(inv.expr, b.names(), f"invariants[{i + 1}].expr")

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import yaml
 
-from .errors import Position, Problem, SpecError
+from .errors import Position, Problem, SpecError, display_path
 from .expr import reserved_reason
 
 MAX_FILE_BYTES = 1_000_000
@@ -404,6 +404,9 @@ def _correction(rd: _Reader, node: yaml.Node | None) -> tuple[Matrix | str | Non
     return rd.matrix(node, "correction"), pos
 
 
+_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
 def _iter_nodes(node: yaml.Node) -> Iterator[yaml.Node]:
     """Every distinct node once, in document order.
 
@@ -480,6 +483,10 @@ def parse_spec(
     for n in _iter_nodes(root):
         if n.tag not in _ALLOWED_TAGS:
             rd.error(n, f"YAML tag '{n.tag}' is not allowed in a system file")
+        if isinstance(n, yaml.ScalarNode) and _SURROGATE.search(n.value):
+            # A "\ud800" escape: no UTF-8 output (terminal, report, JUnit) can hold it.
+            ch = _SURROGATE.search(n.value).group()  # type: ignore[union-attr]
+            rd.error(n, f"the text holds the lone surrogate {ch.encode('unicode_escape').decode()}, which is not a character")
     if "!" in text:  # explicit standard tags (!!str, !!int) are refused too
         for token in yaml.scan(text, Loader=yaml.SafeLoader):
             if isinstance(token, yaml.TagToken):
@@ -656,17 +663,18 @@ def load_spec(
         When the file cannot be read or is not a valid system description.
     """
     p = Path(path)
+    shown = display_path(path)  # positions, reports and JUnit name the file with this text
     try:
         raw = p.read_bytes()
     except OSError as exc:
-        raise SpecError([Problem(f"cannot read file: {exc.strerror}", Position(str(path), 1, 1))]) from None
+        raise SpecError([Problem(f"cannot read file: {exc.strerror}", Position(shown, 1, 1))]) from None
     if len(raw) > MAX_FILE_BYTES:
-        raise SpecError([Problem(f"file is larger than {MAX_FILE_BYTES} bytes", Position(str(path), 1, 1))])
+        raise SpecError([Problem(f"file is larger than {MAX_FILE_BYTES} bytes", Position(shown, 1, 1))])
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise SpecError([Problem(f"file is not UTF-8 text (byte {exc.start})", Position(str(path), 1, 1))]) from None
-    return parse_spec(text, str(path), partial=partial, require_invariants=require_invariants)
+        raise SpecError([Problem(f"file is not UTF-8 text (byte {exc.start})", Position(shown, 1, 1))]) from None
+    return parse_spec(text, shown, partial=partial, require_invariants=require_invariants)
 
 
 def override_scalar(name: str, text: str) -> Scalar:

@@ -500,6 +500,38 @@ class _Failures:
 
 
 # ---------------------------------------------------------------------------
+# Text files rewritten in place (table --update, invariants -o)
+# ---------------------------------------------------------------------------
+
+
+def read_text_as_is(path: Path, *, option: str) -> str:
+    """The text of a file that is rewritten in part, its line endings (CRLF, CR) kept.
+
+    The one reader of ``table --update`` and ``invariants -o``: read without newline
+    translation, so that writing it back through :func:`atomic_output` (which does not
+    translate either) leaves every byte outside the replaced part as it was.
+
+    Raises
+    ------
+    UsageError
+        When the file cannot be read or is not UTF-8 text (``{option} PATH: ...``).
+    """
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            return fh.read()
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise UsageError(f"{option} {path}: not UTF-8 text (byte {exc.start})") from None
+
+
+def line_ending(text: str) -> str:
+    """The line ending of ``text``: that of its first line (``\\r\\n``, ``\\r`` or ``\\n``)."""
+    m = re.search(r"\r\n|\r|\n", text)
+    return m.group() if m else "\n"
+
+
+# ---------------------------------------------------------------------------
 # Atomic output
 # ---------------------------------------------------------------------------
 
