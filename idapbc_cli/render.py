@@ -14,6 +14,7 @@ import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import sympy as sp
 from rich.console import Console
@@ -23,6 +24,7 @@ from rich.text import Text
 from .check import SCHEMA, CheckResult, GainBound
 from .checks import Check, CheckStatus
 from .classify import RawClassification
+from .mdtext import md_inline
 
 VALIDATE_SCHEMA = "idapbc.validate/1"
 
@@ -482,7 +484,7 @@ def systems_table(results: Sequence[CheckResult]) -> str:
             said = "not in the paper"
         else:
             agree = claim.verdict == r.verdict.value and (not claim.case or claim.case in r.cases)
-            said = claim.text + ("" if agree else f". **Differs**: the tool says {r.verdict.value}")
+            said = md_inline(claim.text) + ("" if agree else f". **Differs**: the tool says {r.verdict.value}")
             if claim.case and claim.case not in r.cases:
                 said += f" (cases {', '.join(r.cases) or '-'})"
         a = res.correction
@@ -499,7 +501,7 @@ def systems_table(results: Sequence[CheckResult]) -> str:
         else:
             c_bound, c_verdict = "-", "no C exists" if a is not None else "-"
         row = [
-            f"[{r.system}]({Path(r.path).name})", str(r.n), str(r.m), ", ".join(r.gains),
+            f"[{md_inline(r.system)}]({quote(Path(r.path).name)})", str(r.n), str(r.m), ", ".join(r.gains),
             ", ".join(r.cases) or "-", exact_and_float(r.two_by_two.rho, 5) if r.two_by_two else "-",
             bounds, lmi, lin, f"**{r.verdict.value}**", c_bound, c_verdict, said,
         ]

@@ -45,6 +45,7 @@ from .closed_loop import Linearization
 from .correction import CorrectionAnalysis, analyse
 from .errors import IdapbcError
 from .exact import fmt_compact, to_numpy
+from .mdtext import md_cell, md_code, md_fence, md_inline, md_text
 from .model import System, with_annihilator
 
 __all__ = [
@@ -221,11 +222,11 @@ def _summary(results: Sequence[ReportEntry]) -> list[str]:
     for i, e in enumerate(results, start=1):
         r = e.result
         if r is None:
-            out.append(f"| {i} | - | `{_cell(e.path)}` | - | - | - | - | invalid input |")
+            out.append(f"| {i} | - | {md_code(e.path)} | - | - | - | - | invalid input |")
             continue
         lin = r.linearization.verdict.value if r.linearization is not None else "-"
         out.append(
-            f"| {i} | {_cell(r.system)} | `{_cell(r.path)}` | {', '.join(r.cases) or '-'} | {_f(r.rho)}"
+            f"| {i} | {md_cell(r.system)} | {md_code(r.path)} | {', '.join(r.cases) or '-'} | {_f(r.rho)}"
             f" | {_cell(_bounds_text(r))} | {lin} | **{r.verdict.value}** |"
         )
     out.append("")
@@ -234,13 +235,13 @@ def _summary(results: Sequence[ReportEntry]) -> list[str]:
 
 def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
     if e.result is None or e.system is None:
-        return [f"## {i}. `{e.path}`", "", "The file could not be checked:", "", "```", e.error or "", "```", ""]
+        return [f"## {i}. {md_code(e.path)}", "", "The file could not be checked:", "", *md_fence(e.error or ""), ""]
     r, s = e.result, e.system
-    out = [f"## {i}. {r.system}", "", f"File: `{r.path}`; n = {r.n}, m = {r.m}.", ""]
+    out = [f"## {i}. {md_inline(r.system)}", "", f"File: {md_code(r.path)}; n = {r.n}, m = {r.m}.", ""]
     if s.spec.source:
-        out += [f"Source: {s.spec.source.strip()}", ""]
+        out += [f"Source: {md_text(s.spec.source)}", ""]
     if s.spec.description:
-        out += [s.spec.description.strip(), ""]
+        out += [md_text(s.spec.description), ""]
     out += _system_section(s)
     out += _checks_section(r)
     out += _condition_section(r)
@@ -336,7 +337,7 @@ def _verdict_section(r: CheckResult) -> list[str]:
 
 def check_markdown(r: CheckResult) -> str:
     """One check result as markdown (Jupyter's ``_repr_markdown_``): no system section, no plots."""
-    out = [f"## {r.system}", "", f"File: `{r.path}`; n = {r.n}, m = {r.m}.", ""]
+    out = [f"## {md_inline(r.system)}", "", f"File: {md_code(r.path)}; n = {r.n}, m = {r.m}.", ""]
     out += _checks_section(r)
     if r.matrices is not None:
         out += _condition_section(r)

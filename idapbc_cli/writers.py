@@ -370,8 +370,10 @@ class MdWriter(_Writer):
     """A markdown table for people (6 significant digits), then the summary."""
 
     def begin(self, meta: Mapping[str, Any]) -> None:
-        self.out.write(f"# Sweep of {meta['system']} (`{meta['file']}`)\n\n")
-        self.out.write(f"{meta['points']} points: {meta['description']}\n\n")
+        from .mdtext import md_code, md_inline
+
+        self.out.write(f"# Sweep of {md_inline(meta['system'])} ({md_code(meta['file'])})\n\n")
+        self.out.write(f"{meta['points']} points: {md_inline(meta['description'])}\n\n")
         if meta.get("fixed"):
             fixed = ", ".join(f"{k} = {v}" for k, v in meta["fixed"].items())
             self.out.write(f"Fixed: {fixed}\n\n")
