@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Annotated, TypeVar
 import typer
 
 from . import __version__
-from .errors import IdapbcError, InternalError
+from .errors import IdapbcError, InternalError, display_path
 
 if TYPE_CHECKING:
     from .junit import Invalid
@@ -793,9 +793,9 @@ def report(
         if entry.error is not None:
             _err(entry.error)
     if output is not None:
-        _err(f"wrote {output}" + (f" and {len(built.images)} image(s)" if built.images else ""))
+        _err(f"wrote {display_path(output)}" + (f" and {len(built.images)} image(s)" if built.images else ""))
     if summary is not None:
-        _err(f"appended the report to the job summary ({summary})")
+        _err(f"appended the report to the job summary ({display_path(summary)})")
     raise typer.Exit(worst(built.exit_codes))
 
 

@@ -19,7 +19,9 @@ def display_path(path: str | os.PathLike[str]) -> str:
 
     A name that is not UTF-8 (``p\\xff.yaml`` on a POSIX system) reaches Python with
     lone surrogates, which no report, JUnit file or terminal can encode; each such
-    byte is shown as ``\\xff`` instead.  Every other name is returned unchanged.
+    byte is shown as ``\\xff`` instead.  Control characters (a newline would split a
+    ``FILE:LINE:COL`` line) and bidirectional overrides are shown as ``\\xNN`` /
+    ``\\uNNNN`` too.  Every other name is returned unchanged.
 
     Parameters
     ----------
@@ -31,15 +33,21 @@ def display_path(path: str | os.PathLike[str]) -> str:
     str
     """
     text = os.fspath(path)
-    if not _SURROGATES.search(text):
+    if not _UNSHOWN.search(text):
         return text
-    return _SURROGATES.sub(
-        lambda m: f"\\x{ord(m[0]) - 0xDC00:02x}" if m[0] >= "\udc80" and m[0] <= "\udcff" else f"\\u{ord(m[0]):04x}",
-        text,
-    )
+    return _UNSHOWN.sub(_escape, text)
 
 
-_SURROGATES = re.compile("[\ud800-\udfff]")
+def _escape(m: re.Match[str]) -> str:
+    c = m[0]
+    if "\udc80" <= c <= "\udcff":  # a byte that is not UTF-8 (surrogateescape)
+        return f"\\x{ord(c) - 0xDC00:02x}"
+    return f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}"
+
+
+#: Characters a file name is not shown with: surrogates (no UTF-8 output holds them), control
+#: characters (a newline would split a ``FILE:LINE:COL`` line) and bidirectional overrides.
+_UNSHOWN = re.compile("[\ud800-\udfff\x00-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
 
 
 @dataclass(frozen=True)

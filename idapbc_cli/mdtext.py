@@ -11,9 +11,11 @@ structure is returned unchanged, so reports of ordinary files keep their bytes.
 
 from __future__ import annotations
 
+import os
 import re
+from urllib.parse import quote
 
-__all__ = ["md_cell", "md_code", "md_fence", "md_inline", "md_text"]
+__all__ = ["md_cell", "md_code", "md_fence", "md_inline", "md_link", "md_text"]
 
 _LINE_BREAKS = re.compile(r"\r\n|[\r\n\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029]")
 #: A line that begins like a block: heading, list item, fence, rule, table row, quote, link definition.
@@ -83,3 +85,10 @@ def md_fence(text: str) -> list[str]:
     runs = [len(r) for r in re.findall(r"`{3,}", text)]
     fence = "`" * max(3, max(runs, default=0) + 1)
     return [fence, *_LINE_BREAKS.split(text), fence]
+
+
+def md_link(target: str) -> str:
+    """A relative file name as a link target: its bytes percent-encoded (spaces,
+    parentheses, bytes that are not UTF-8), so the link reaches the file and cannot
+    end early.  ``report-1-pendubot-min-eig.png`` stays as it is."""
+    return quote(os.fsencode(target), safe="/")

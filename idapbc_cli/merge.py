@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from .errors import UsageError
+from .errors import UsageError, display_path
 from .writers import (
     DIGEST_PREFIX,
     IDENTITY_FIELDS,
@@ -73,15 +73,15 @@ def _detect(path: Path) -> Format:
         with path.open(encoding="utf-8") as fh:
             head = fh.read(64).lstrip()
     except OSError as exc:
-        raise UsageError(f"merge: cannot read {path}: {exc.strerror}") from None
+        raise UsageError(f"merge: cannot read {display_path(path)}: {exc.strerror}") from None
     except UnicodeDecodeError:
-        raise UsageError(f"merge: {path} is not a text file") from None
+        raise UsageError(f"merge: {display_path(path)} is not a text file") from None
     if head.startswith("{"):
         return Format.JSON
     if head.startswith(f"# {SCHEMA} "):
         return Format.CSV
     if head.startswith("#") or head.startswith("|"):
-        raise UsageError(f"merge: {path} is markdown; merge joins csv or json sweep outputs")
+        raise UsageError(f"merge: {display_path(path)} is markdown; merge joins csv or json sweep outputs")
     return Format.CSV
 
 
@@ -121,17 +121,17 @@ def _check_identities(paths: Sequence[Path], ids: Sequence[Mapping[str, str]]) -
         for key, what in (("system", "system file"), ("source", "grid, point file or options"), ("total", "total")):
             if d[key] != first[key]:
                 raise UsageError(
-                    f"merge: {p} is a shard of another sweep than {paths[0]} (another {what})"
+                    f"merge: {display_path(p)} is a shard of another sweep than {display_path(paths[0])} (another {what})"
                 )
     shards: dict[int, Path] = {}
     count = None
     for p, d in zip(paths, ids, strict=True):
         i, n = _shard_of(p, d)
         if count is not None and n != count:
-            raise UsageError(f"merge: {p} is shard {i}/{n}, but {paths[0]} is of {count} shards")
+            raise UsageError(f"merge: {display_path(p)} is shard {i}/{n}, but {display_path(paths[0])} is of {count} shards")
         count = n
         if i in shards:
-            raise UsageError(f"merge: {p} and {shards[i]} are both shard {i}/{n}")
+            raise UsageError(f"merge: {display_path(p)} and {display_path(shards[i])} are both shard {i}/{n}")
         shards[i] = p
     assert count is not None
     missing = [f"{i}/{count}" for i in range(count) if i not in shards]
@@ -148,9 +148,9 @@ def _shard_of(path: Path, identity: Mapping[str, Any]) -> tuple[int, int]:
         i, n = (int(x) for x in identity["shard"].split("/"))
         total, rows = int(identity["total"]), int(identity["rows"])
     except ValueError:
-        raise UsageError(f"merge: {path}: the sweep identity is malformed") from None
+        raise UsageError(f"merge: {display_path(path)}: the sweep identity is malformed") from None
     if not (0 <= i < n and total >= 0 and rows >= 0):
-        raise UsageError(f"merge: {path}: the sweep identity is malformed (shard {identity['shard']})")
+        raise UsageError(f"merge: {display_path(path)}: the sweep identity is malformed (shard {identity['shard']})")
     return i, n
 
 
@@ -165,23 +165,23 @@ def _check_index(path: Path, where: str, ix: int, identity: Mapping[str, str]) -
 
 def _check_digest(path: Path, given: object, computed: str) -> None:
     if given is None:
-        raise UsageError(f"merge: {path} has no digest (an older idapbc wrote it: run its shard again)")
+        raise UsageError(f"merge: {display_path(path)} has no digest (an older idapbc wrote it: run its shard again)")
     if not is_digest(given):
-        raise UsageError(f"merge: {path} is truncated or malformed: its digest {str(given)[:80]!r} is not sha256:HEX")
+        raise UsageError(f"merge: {display_path(path)} is truncated or malformed: its digest {str(given)[:80]!r} is not sha256:HEX")
     if given != computed:
-        raise UsageError(f"merge: {path} was edited after the sweep wrote it: its content does not match its digest")
+        raise UsageError(f"merge: {display_path(path)} was edited after the sweep wrote it: its content does not match its digest")
 
 
 def _check_columns(path: Path, header: Sequence[object]) -> None:
     missing = [c for c in _NEEDED if c not in header]
     if missing or not all(isinstance(c, str) for c in header) or len(set(header)) != len(header):
-        raise UsageError(f"merge: {path} is not a sweep output (its columns lack {', '.join(missing) or 'distinct names'})")
+        raise UsageError(f"merge: {display_path(path)} is not a sweep output (its columns lack {', '.join(missing) or 'distinct names'})")
 
 
 def _check_rows(path: Path, identity: Mapping[str, str], rows: int) -> None:
     if rows != int(identity["rows"]):
         raise UsageError(
-            f"merge: {path} is truncated: {rows} of its {identity['rows']} rows"
+            f"merge: {display_path(path)} is truncated: {rows} of its {identity['rows']} rows"
             f" (shard {identity['shard']})"
         )
 
@@ -207,19 +207,19 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
             ident = parse_identity_line(first)
             if ident is None:
                 raise UsageError(
-                    f"merge: {p} does not begin with the '# {SCHEMA} ...' identity line of a sweep shard"
+                    f"merge: {display_path(p)} does not begin with the '# {SCHEMA} ...' identity line of a sweep shard"
                 )
             ids.append(ident)
             _check_csv_digest(p)
             rd = csv.reader(_rows_of(fh))
             h = next(rd, None)
             if h is None or not h or h[0] != "index":
-                raise UsageError(f"merge: {p} is not a sweep csv (its first column is not 'index')")
+                raise UsageError(f"merge: {display_path(p)} is not a sweep csv (its first column is not 'index')")
             _check_columns(p, h)
             if header is None:
                 header = h
             elif h != header:
-                raise UsageError(f"merge: {p} has other columns than {paths[0]}")
+                raise UsageError(f"merge: {display_path(p)} has other columns than {display_path(paths[0])}")
             readers.append(_keyed(rd, p, ident))
         assert header is not None
         merged = _check_identities(paths, ids)
@@ -247,7 +247,7 @@ def _merge_csv(paths: Sequence[Path], output: Path | None, require: Require | No
     except csv.Error as exc:
         raise UsageError(f"merge: not a CSV file ({exc})") from None
     except OSError as exc:
-        raise UsageError(f"merge: cannot read {exc.filename}: {exc.strerror}") from None
+        raise UsageError(f"merge: cannot read {display_path(exc.filename)}: {exc.strerror}") from None
     finally:
         for fh in handles:
             fh.close()
@@ -266,17 +266,17 @@ def _check_csv_digest(path: Path) -> None:
         with path.open("rb") as fh:
             for line in fh:
                 if digest is not None:
-                    raise UsageError(f"merge: {path}: text after its digest line (the last line of a shard)")
+                    raise UsageError(f"merge: {display_path(path)}: text after its digest line (the last line of a shard)")
                 if line.startswith(prefix):
                     digest = line[len(prefix):]
                     continue
                 h.update(line)
     except OSError as exc:
-        raise UsageError(f"merge: cannot read {path}: {exc.strerror}") from None
+        raise UsageError(f"merge: cannot read {display_path(path)}: {exc.strerror}") from None
     if digest is None:
-        raise UsageError(f"merge: {path} is truncated: it ends before its digest line (or an older idapbc wrote it)")
+        raise UsageError(f"merge: {display_path(path)} is truncated: it ends before its digest line (or an older idapbc wrote it)")
     if not digest.endswith(b"\n"):
-        raise UsageError(f"merge: {path} is truncated: its digest line is incomplete")
+        raise UsageError(f"merge: {display_path(path)} is truncated: its digest line is incomplete")
     _check_digest(path, digest[:-1].decode("ascii", "replace"), digest_text(h))
 
 
@@ -296,17 +296,17 @@ def _keyed(rd: Any, path: Path, identity: Mapping[str, str]) -> Iterator[tuple[i
         if width is None:
             width = len(row)
         if len(row) != width:
-            raise UsageError(f"merge: {path}:{line}: the row has {len(row)} cells, not {width} (is the file truncated?)")
+            raise UsageError(f"merge: {display_path(path)}:{line}: the row has {len(row)} cells, not {width} (is the file truncated?)")
         rows += 1
         try:
             ix = int(row[0])
         except (ValueError, IndexError):
-            raise UsageError(f"merge: {path}:{line}: the index {row[:1]} is not an integer") from None
+            raise UsageError(f"merge: {display_path(path)}:{line}: the index {row[:1]} is not an integer") from None
         if ix <= prev:
-            raise UsageError(f"merge: {path}:{line}: rows are not in index order")
-        _check_index(path, f"{path}:{line}", ix, identity)
+            raise UsageError(f"merge: {display_path(path)}:{line}: rows are not in index order")
+        _check_index(path, f"{display_path(path)}:{line}", ix, identity)
         prev = ix
-        yield ix, f"{path}:{line}", row
+        yield ix, f"{display_path(path)}:{line}", row
     _check_rows(path, identity, rows)
 
 
@@ -327,7 +327,7 @@ def _check_json_shard(path: Path, doc: Mapping[str, Any]) -> None:
     ``I/N`` in increasing order, known verdicts; then its digest."""
     header = doc.get("columns")
     if not isinstance(header, list):
-        raise UsageError(f"merge: {path} is not a sweep output (no 'columns' list)")
+        raise UsageError(f"merge: {display_path(path)} is not a sweep output (no 'columns' list)")
     _check_columns(path, header)
     ident = doc["sweep"]
     digest = JsonDigest()
@@ -336,10 +336,10 @@ def _check_json_shard(path: Path, doc: Mapping[str, Any]) -> None:
             if k not in ("rows", "summary", "digest"):
                 digest.meta(k, v)
     except ValueError:  # NaN or Infinity: never written by a sweep
-        raise UsageError(f"merge: {path}: a metadata value is not finite") from None
+        raise UsageError(f"merge: {display_path(path)}: a metadata value is not finite") from None
     prev = -1
     for n, r in enumerate(doc["rows"]):
-        where = f"{path}: rows[{n}]"
+        where = f"{display_path(path)}: rows[{n}]"
         if not isinstance(r, dict) or list(r) != header:
             raise UsageError(f"merge: {where} is not a row object with the keys of 'columns'")
         ix = r["index"]
@@ -351,9 +351,12 @@ def _check_json_shard(path: Path, doc: Mapping[str, Any]) -> None:
         prev = ix
         if r["verdict"] not in (*VERDICTS, None) or r["feasible"] not in (True, False, None):
             raise UsageError(f"merge: {where}: the verdict or feasible value is not one a sweep writes")
-        for key in ("failed_check", "case"):
+        for key in ("failed_check", "case", "reason"):
             if key in r and r[key] is not None and not isinstance(r[key], str):
                 raise UsageError(f"merge: {where}: {key} is not text")
+        odd = next((k for k, v in r.items() if v is not None and not isinstance(v, bool | int | float | str)), None)
+        if odd is not None:
+            raise UsageError(f"merge: {where}: {odd} is not a number, text, true, false or null")
         try:
             digest.row(r)
         except ValueError:  # NaN or Infinity: never written by a sweep
@@ -368,12 +371,14 @@ def _merge_json(paths: Sequence[Path], output: Path | None, require: Require | N
             with p.open(encoding="utf-8") as fh:
                 d = json.load(fh)
         except (OSError, json.JSONDecodeError) as exc:
-            raise UsageError(f"merge: cannot read {p} as JSON ({exc})") from None
+            raise UsageError(f"merge: cannot read {display_path(p)} as JSON ({exc})") from None
+        except RecursionError:
+            raise UsageError(f"merge: cannot read {display_path(p)} as JSON (nested too deeply)") from None
         if not isinstance(d, dict) or d.get("schema") != SCHEMA or not isinstance(d.get("rows"), list):
-            raise UsageError(f"merge: {p} is not an {SCHEMA} document")
+            raise UsageError(f"merge: {display_path(p)} is not an {SCHEMA} document")
         ident = d.get("sweep")
         if not isinstance(ident, dict) or set(ident) != set(IDENTITY_FIELDS):
-            raise UsageError(f"merge: {p} has no sweep identity ('sweep' key) of a sweep shard")
+            raise UsageError(f"merge: {display_path(p)} has no sweep identity ('sweep' key) of a sweep shard")
         _shard_of(p, ident)
         _check_rows(p, ident, len(d["rows"]))
         _check_json_shard(p, d)
@@ -382,7 +387,7 @@ def _merge_json(paths: Sequence[Path], output: Path | None, require: Require | N
     meta = {k: v for k, v in docs[0].items() if k not in ("rows", "summary", "sweep", "digest")}
     for p, d in zip(paths[1:], docs[1:], strict=True):
         if {k: v for k, v in d.items() if k not in ("rows", "summary", "sweep", "digest")} != meta:
-            raise UsageError(f"merge: {p} is a shard of another sweep than {paths[0]}")
+            raise UsageError(f"merge: {display_path(p)} is a shard of another sweep than {display_path(paths[0])}")
     meta["sweep"] = merged
     rows = sorted((r for d in docs for r in d["rows"]), key=lambda r: r["index"])
     prev = -1

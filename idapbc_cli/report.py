@@ -43,9 +43,9 @@ from .check import CheckOptions, CheckResult, check_system, load_system
 from .checks import CheckStatus
 from .closed_loop import Linearization
 from .correction import CorrectionAnalysis, analyse
-from .errors import IdapbcError
+from .errors import IdapbcError, display_path
 from .exact import fmt_compact, to_numpy
-from .mdtext import md_cell, md_code, md_fence, md_inline, md_text
+from .mdtext import md_cell, md_code, md_fence, md_inline, md_link, md_text
 from .model import System, with_annihilator
 
 __all__ = [
@@ -253,13 +253,13 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
     if imgs:
         out += ["### Plots", ""]
         if "min_eig" in imgs:
-            out += [f"![min eig of condition (8) against the gain, bound marked]({imgs['min_eig']})", ""]
+            out += [f"![min eig of condition (8) against the gain, bound marked]({md_link(imgs['min_eig'])})", ""]
         if "simulation" in imgs:
-            out += [f"![simulation of the closed loop from q_d + 0.02]({imgs['simulation']})", ""]
+            out += [f"![simulation of the closed loop from q_d + 0.02]({md_link(imgs['simulation'])})", ""]
         if "correction_min_eig" in imgs:
-            out += [f"![min eig of condition (8) with beta and with beta_C, both bounds marked]({imgs['correction_min_eig']})", ""]
+            out += [f"![min eig of condition (8) with beta and with beta_C, both bounds marked]({md_link(imgs['correction_min_eig'])})", ""]
         if "correction_simulation" in imgs:
-            out += [f"![the paper's law and the corrected law from q_d + 0.02]({imgs['correction_simulation']})", ""]
+            out += [f"![the paper's law and the corrected law from q_d + 0.02]({md_link(imgs['correction_simulation'])})", ""]
     return out
 
 
@@ -761,10 +761,10 @@ def make_report(paths: Sequence[Path], output: Path | None, opts: ReportOptions)
             system = load_system(p, opts.set)
             result = check_system(system, CheckOptions(set=opts.set, gains=opts.gains))
         except IdapbcError as exc:
-            entries.append(ReportEntry(str(p), None, None, "\n".join(pr.format() for pr in exc.problems)))
+            entries.append(ReportEntry(display_path(p), None, None, "\n".join(pr.format() for pr in exc.problems)))
             codes.append(2)
             continue
-        entries.append(ReportEntry(str(p), system, result, correction=report_correction(system, result)))
+        entries.append(ReportEntry(display_path(p), system, result, correction=report_correction(system, result)))
         codes.append(result.exit_code)
     images: dict[str, dict[str, str]] = {}
     written: list[Path] = []

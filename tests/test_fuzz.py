@@ -13,6 +13,7 @@ a script for a larger campaign: ``python tests/test_fuzz.py --cases 3000 --seed 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import random
@@ -23,6 +24,7 @@ import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 BASES = sorted((ROOT / "systems").glob("*.yaml")) + [ROOT / "tests" / "data" / "coupled_stable.yaml"]
@@ -220,6 +222,359 @@ def test_the_mutator_is_seeded_and_changes_the_files() -> None:
     assert first == list(cases(10, seed=3))
     originals = {p.name: p.read_text() for p in BASES}
     assert sum(text != originals[name] for name, text in first) >= 8
+
+
+# ---------------------------------------------------------------------------
+# merge and report: hostile names, edited shards, options (issue 23)
+# ---------------------------------------------------------------------------
+#
+# Self-contained: shards of one small sweep of tests/data/toy.yaml are made once, then
+# each case edits one or two of them (a verdict flipped, a digit changed, lines cut,
+# moved or duplicated, identity fields and JSON indices of other types, sometimes with
+# the digest recomputed as README documents it, so the checks after the digest are
+# reached too), renames them (newlines, bytes that are not UTF-8, a leading '-') and
+# varies the options.  merge must never exit 4; an exit 2 names a file it was given
+# (or is about the whole set of shards); an exit 0 or 1 writes exactly the merge of the
+# untouched shards.  report gets hostile names, descriptions, sources and file names:
+# never exit 4, exit-2 lines located, and no text of the file may start a markdown
+# block or open raw HTML.  Bounded by case count: ``MERGE_CASES`` and ``REPORT_CASES``.
+
+MERGE_CASES = 300  #: merge cases in the suite (about 8 s)
+REPORT_CASES = 50  #: report cases in the suite (about 15 s)
+_TOY = ROOT / "tests" / "data" / "toy.yaml"
+_GRID = "k=1:100:7"
+_HOSTILE_NAMES = [
+    "a\nb", "-o", "--require", " sp ace ", "\u202egnp.csv", "`tick`", "a|b", "<script>x", "x" * 180,
+    os.fsdecode(b"bad\xff\xfe"), "# head", "[l](javascript:x)",
+]  # fmt: skip
+_MARK = "INJ"
+_HOSTILE_TEXT = [
+    f"\\n# {_MARK}", f"\\n```\\n{_MARK}", f"</details>{_MARK}", f"<script>{_MARK}</script>", f"<!-- {_MARK}",
+    f"\\n- {_MARK}", f"\\n1. {_MARK}", f"\\n> {_MARK}", f"\\n|{_MARK}|x|", f"[{_MARK}](http://e.vil)", "\\ud800",
+    "\\t\\r\\n\\n", f"\\n===\\n{_MARK}", "&amp;", "\\u202e", f"\\n    {_MARK}", "`" * 5, "\\\\",
+]  # fmt: skip
+
+
+def _resign_csv(data: bytes) -> bytes:
+    body = data[: data.rindex(b"# idapbc.sweep/1 digest=")] if b"# idapbc.sweep/1 digest=" in data else data
+    return body + b"# idapbc.sweep/1 digest=sha256:" + hashlib.sha256(body).hexdigest().encode() + b"\n"
+
+
+def _resign_json(doc: Any) -> Any:
+    if isinstance(doc, dict) and isinstance(doc.get("rows"), list):
+        h = hashlib.sha256()
+        for k, v in doc.items():
+            if k not in ("rows", "summary", "digest"):
+                h.update(f"{json.dumps(k)}: {json.dumps(v)}\n".encode())
+        for r in doc["rows"]:
+            h.update((json.dumps(r) + "\n").encode())
+        doc["digest"] = f"sha256:{h.hexdigest()}"
+    return doc
+
+
+def _edit_csv(data: bytes, other: bytes, rng: random.Random) -> tuple[bytes, bytes, bool]:
+    lines = data.split(b"\n")
+    rows = [i for i, ln in enumerate(lines) if ln[:1].isdigit()]
+    kind = rng.randrange(13)
+    if kind == 0:
+        data = data.replace(b",fail,", b",pass,", 1) if b",fail," in data else data.replace(b",pass,", b",fail,", 1)
+    elif kind == 1 and rows:
+        i = rng.choice(rows)
+        digits = [k for k, c in enumerate(lines[i]) if chr(c).isdigit()]
+        k = rng.choice(digits)
+        lines[i] = lines[i][:k] + str((lines[i][k] - 47) % 10).encode() + lines[i][k + 1 :]
+        data = b"\n".join(lines)
+    elif kind == 2:
+        del lines[rng.randrange(len(lines))]
+        data = b"\n".join(lines)
+    elif kind == 3:
+        i = rng.randrange(len(lines))
+        lines.insert(i, lines[i])
+        data = b"\n".join(lines)
+    elif kind == 4:
+        data = data[: rng.randrange(len(data))]
+    elif kind == 5 and rows:  # a formula cell, digest recomputed: merged, neutralised
+        i = rng.choice(rows)
+        cells = lines[i].split(b",")
+        j = rng.randrange(2, len(cells))
+        cells[j] = rng.choice([b"=HYPERLINK(x)", b"+cmd", b"-x", b"@SUM(A1)", b"-1.5e3", b"=1"])
+        lines[i] = b",".join(cells)
+        data = b"\n".join(lines)
+    elif kind == 6 and rows:  # a row moved into the other shard, both digests recomputed
+        i = rng.choice(rows)
+        moved = lines.pop(i)
+        o = other.split(b"\n")
+        o.insert(2, moved)
+        data, other = _resign_csv(b"\n".join(lines)), _resign_csv(b"\n".join(o))
+    elif kind == 7:  # an identity field
+        field = rng.choice([b"shard=", b"total=", b"rows=", b"system="])
+        k = data.index(field) + len(field)
+        data = data[:k] + rng.choice([b"1", b"0/0", b"-1", b"x", b"99", b"1/2/3", b""]) + data[k:]
+    elif kind == 8:
+        data = data + rng.choice([b"junk\n", b"5,1,pass\n", b"\n", b"# idapbc.sweep/1 digest=sha256:00\n"])
+    elif kind == 9:
+        data = data.replace(b"digest=sha256:", rng.choice([b"digest=sha256:0", b"digest=md5:", b"digest="]))
+    elif kind == 10:
+        k = rng.randrange(len(data))
+        data = data[:k] + rng.choice([b"\xff", b"\x00", b"\r", b"\"", b"\r\n"]) + data[k:]
+    elif kind == 11:
+        data = data.replace(b"\n", b"\r\n")
+    else:  # index cells of other kinds, digest recomputed
+        if rows:
+            i = rng.choice(rows)
+            cells = lines[i].split(b",")
+            cells[0] = rng.choice([b"1.5", b"-1", b"99", b"x", b"", b"1e3", b" 2", b"True"])
+            lines[i] = b",".join(cells)
+            data = b"\n".join(lines)
+    resigned = kind == 6 or rng.random() < 0.4
+    if resigned:
+        data = _resign_csv(data)
+    return data, other, resigned
+
+
+def _edit_json(doc: Any, rng: random.Random) -> tuple[Any, bool]:
+    rows = doc["rows"]
+    kind = rng.randrange(10)
+    odd: list[Any] = [1.5, True, "1", None, [], {}, -1, 10**30, 2, float("nan")]
+    if kind == 0 and rows:
+        r = rng.choice(rows)
+        r["verdict"] = rng.choice(["pass", "fail", "PASS", None, 1])
+    elif kind == 1 and rows:
+        rng.choice(rows)["index"] = rng.choice(odd)
+    elif kind == 2 and rows:
+        r = rng.choice(rows)
+        r.pop(rng.choice(list(r)))
+    elif kind == 3:
+        doc["sweep"][rng.choice(list(doc["sweep"]))] = rng.choice([1, None, [], "a/b", "0/0", "-1/2", "1/1", "x"])
+    elif kind == 4:
+        doc["rows"] = rng.choice([5, "rows", {}, [1, 2], [[]], None])
+    elif kind == 5:
+        doc = rng.choice([[doc], 5, "x", None, {"schema": "idapbc.sweep/1"}])
+    elif kind == 6:
+        doc.pop(rng.choice(list(doc)))
+    elif kind == 7:
+        doc["columns"] = rng.choice([["index"], "index", [1, 2, 3], [*doc["columns"], "verdict"]])
+    elif kind == 8 and rows:
+        rng.choice(rows)[rng.choice(["feasible", "case", "rho", "failed_check"])] = rng.choice(odd)
+    resigned = rng.random() < 0.5
+    if resigned:
+        doc = _resign_json(doc)
+    return doc, resigned
+
+
+def _json_bytes(doc: Any, rng: random.Random) -> bytes:
+    text = json.dumps(doc, indent=rng.choice([None, 2]))
+    if rng.random() < 0.1:
+        text = text[: rng.randrange(len(text) + 1)]
+    elif rng.random() < 0.05:
+        text = "[" * 50000
+    return text.encode()
+
+
+def _shard_set(tmp: Path) -> dict[str, tuple[list[bytes], bytes]]:
+    """``fmt -> ([shard 0 bytes, shard 1 bytes], the merged bytes)`` of the toy sweep."""
+    from typer.testing import CliRunner
+
+    from idapbc_cli.cli import app
+
+    runner = CliRunner()
+    out: dict[str, tuple[list[bytes], bytes]] = {}
+    for fmt in ("csv", "json"):
+        parts = []
+        for i in range(2):
+            p = tmp / f"ref{i}.{fmt}"
+            r = runner.invoke(app, ["sweep", str(_TOY), "--grid", _GRID, "--spot-checks", "0", "--format", fmt,
+                                    "--shard", f"{i}/2", "-o", str(p)])
+            assert r.exit_code == 0, r.output
+            parts.append(p.read_bytes())
+        r = runner.invoke(app, ["merge", str(tmp / f"ref0.{fmt}"), str(tmp / f"ref1.{fmt}")])
+        assert r.exit_code == 0, r.output
+        out[fmt] = (parts, r.stdout_bytes)
+    return out
+
+
+_SET_LEVEL = re.compile(
+    r"^merge: (the files mix csv and json|the sweep has \d+ shards; missing|points? [\d.]+ (are|is) missing"
+    r"|point \d+ appears twice|\d+ rows joined|give the shard outputs)"
+)
+
+
+def merge_problems(
+    code: int, stderr: str, out: bytes | None, expected: bytes | None, shown: list[str]
+) -> list[str]:
+    """What is wrong with one merge answer (empty when nothing is)."""
+    if code == 4:
+        return [f"internal error: {stderr[-300:]}"]
+    if code not in (0, 1, 2):
+        return [f"exit code {code}"]
+    if code == 2:
+        lines = [ln for ln in stderr.splitlines() if ln.strip()]
+        if not lines:
+            return ["exit 2 with nothing on stderr"]
+        return [
+            f"unlocated: {ln}" for ln in lines
+            if not (any(s in ln for s in shown) or _SET_LEVEL.match(ln) or ln.startswith(("-o ", "--require")))
+        ]  # fmt: skip
+    if expected is not None and out != expected:
+        return ["an edited shard was merged: the output differs from the merge of the untouched shards"]
+    if out is not None and not out.startswith((b"# idapbc.sweep/1 ", b"{")):
+        return ["exit 0 or 1 without a sweep output"]
+    if out is not None and out.startswith(b"{"):  # what merge writes passes the tool's own schema
+        from jsonschema import Draft202012Validator
+
+        from idapbc_cli.schema import load_schema
+
+        errors = list(Draft202012Validator(load_schema("idapbc.sweep/1")).iter_errors(json.loads(out)))
+        if errors:
+            return [f"merged JSON violates idapbc.sweep/1: {errors[0].message[:200]}"]
+    return []
+
+
+def merge_case(tmp: Path, ref: dict[str, tuple[list[bytes], bytes]], rng: random.Random) -> tuple[str, list[str]]:
+    """One seeded merge case; ``(description, problems)``."""
+    from typer.testing import CliRunner
+
+    from idapbc_cli.cli import app
+    from idapbc_cli.errors import display_path
+
+    fmt = rng.choice(["csv", "json"])
+    (a, b), expected = ref[fmt]
+    what = [fmt]
+    resigned = False
+    if rng.random() < 0.8:
+        if fmt == "csv":
+            if rng.random() < 0.5:
+                a, b, resigned = _edit_csv(a, b, rng)
+            else:
+                b, a, resigned = _edit_csv(b, a, rng)
+        else:
+            which = rng.randrange(2)
+            doc, resigned = _edit_json(json.loads((a, b)[which]), rng)
+            edited = _json_bytes(doc, rng)
+            a, b = (edited, b) if which == 0 else (a, edited)
+        what.append("edited, digest recomputed" if resigned else "edited")
+    names = [f"s0.{fmt}", f"s1.{fmt}"]
+    if rng.random() < 0.3:
+        k = rng.randrange(2)
+        names[k] = rng.choice(_HOSTILE_NAMES)
+        what.append(f"name {names[k]!r}")
+    if names[0] == names[1]:
+        names[1] = "other-" + names[1]
+    case = tmp / f"m{rng.randrange(10**9)}"
+    case.mkdir()
+    paths = [case / n for n in names]
+    for p, data in zip(paths, (a, b), strict=True):
+        p.write_bytes(data)
+    args = [str(p) for p in paths]
+    rng.shuffle(args)
+    if rng.random() < 0.1:
+        args = args[:1] if rng.random() < 0.5 else [*args, args[0]]
+        what.append(f"{len(args)} file(s)")
+    opts: list[str] = []
+    out_path = None
+    if rng.random() < 0.3:
+        opts += ["--require", rng.choice(["pass", "feasible", "always"])]
+    if rng.random() < 0.3:
+        out_path = case / rng.choice(["out", *_HOSTILE_NAMES[:4]])
+        opts += ["-o", str(out_path) if rng.random() < 0.9 else str(case / "no" / "dir" / "out")]
+    what += opts
+    r = CliRunner().invoke(app, ["merge", *opts, *args])
+    code = 4 if r.exception is not None and not isinstance(r.exception, SystemExit) else r.exit_code
+    if code == 4:
+        return " ".join(what), [f"internal error {type(r.exception).__name__}: {r.exception}"]
+    written = out_path.read_bytes() if out_path is not None and out_path.is_file() else None
+    out = r.stdout_bytes if out_path is None else written
+    shown = [display_path(p) for p in args] + list(args)
+    return " ".join(what), merge_problems(code, r.stderr, out, None if resigned else expected, shown)
+
+
+def report_problems(code: int, stderr: str, md: str) -> list[str]:
+    """What is wrong with one report answer (empty when nothing is)."""
+    if code == 4:
+        return [f"internal error: {stderr[-300:]}"]
+    if code not in (0, 1, 2, 3):
+        return [f"exit code {code}"]
+    if code == 2:
+        lines = [ln for ln in stderr.splitlines() if ln.strip()]
+        bad = [ln for ln in lines if not (LOCATED.match(ln) or ln.startswith(("-o ", "--github", "wrote ", "appended ")))]
+        return ["exit 2 with nothing on stderr"] if not lines else [f"unlocated: {ln}" for ln in bad]
+    found = []
+    lines = md.splitlines()
+    for k, ln in enumerate(lines):
+        if re.match(rf" {{0,3}}(#{{1,6}} |[-*+] |\d+[.)] |> |\||<|=+$){_MARK}", ln) or re.match(r" {4}" + _MARK, ln):
+            found.append(f"the file's text starts a block: {ln[:120]}")
+        if re.match(r" {0,3}(```|~~~)", ln) and k + 1 < len(lines) and lines[k + 1].startswith(_MARK):
+            found.append(f"the file's text opens a code fence: {ln[:120]}")
+    prose = re.sub(r"(`+)(?!`).*?(?<!`)\1(?!`)", "", md)  # code spans show HTML as text
+    for tag in ("<script", "<!--", "</details>" + _MARK, f"]({'http'}://e.vil)"):
+        if tag in prose:
+            found.append(f"raw {tag!r} in the markdown")
+    return found
+
+
+def report_case(tmp: Path, rng: random.Random) -> tuple[str, list[str]]:
+    """One seeded report case: hostile name/description/source, file name and options."""
+    from typer.testing import CliRunner
+
+    from idapbc_cli.cli import app
+
+    text = _TOY.read_text()
+    what = []
+    for key, old in (("name", "toy"), ("description", "two unit masses, the first one actuated"),
+                     ("source", "tests/data (hand derivation)")):  # fmt: skip
+        if rng.random() < 0.7:
+            new = old + "".join(rng.choice(_HOSTILE_TEXT) for _ in range(rng.randint(1, 3)))
+            text = text.replace(f"{key}: {old}", f'{key}: "{new}"', 1)
+            what.append(f"{key}={new!r}")
+    case = tmp / f"r{rng.randrange(10**9)}"
+    case.mkdir()
+    name = rng.choice(["toy.yaml", *_HOSTILE_NAMES]) if rng.random() < 0.4 else "toy.yaml"
+    f = case / name
+    f.write_text(text)
+    what.append(f"file {name!r}")
+    args = ["report", str(f), "--no-plots"]
+    env: dict[str, str] = {}
+    target = None
+    mode = rng.randrange(3)
+    if mode == 1:
+        target = case / ("out-" + rng.choice(["summary.md", *_HOSTILE_NAMES[:6]]))
+        env["GITHUB_STEP_SUMMARY"] = str(target)
+        args.append("--github")
+    elif mode == 2:
+        target = case / ("out-" + rng.choice(["r.md", *_HOSTILE_NAMES[:6]]))
+        args += ["-o", str(target)]
+    if rng.random() < 0.2:
+        args.insert(2, str(case / "missing.yaml"))
+    what += args[3:]
+    r = CliRunner().invoke(app, args, env=env)
+    code = 4 if r.exception is not None and not isinstance(r.exception, SystemExit) else r.exit_code
+    if code == 4:
+        return " ".join(what), [f"internal error {type(r.exception).__name__}: {r.exception}"]
+    md = target.read_text(encoding="utf-8") if target is not None and target.is_file() else r.stdout
+    return " ".join(what), report_problems(code, r.stderr, md)
+
+
+def merge_report_campaign(merge_cases: int, report_cases: int, seed: int) -> tuple[int, list[tuple[str, list[str]]]]:
+    """Run the merge and report cases; return the number run and the failing ones."""
+    rng = random.Random(seed)
+    failures: list[tuple[str, list[str]]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        ref = _shard_set(Path(tmp))
+        for _ in range(merge_cases):
+            what, found = merge_case(Path(tmp), ref, rng)
+            if found:
+                failures.append((what, found))
+        for _ in range(report_cases):
+            what, found = report_case(Path(tmp), rng)
+            if found:
+                failures.append((what, found))
+    return merge_cases + report_cases, failures
+
+
+def test_merge_and_report_take_hostile_names_edited_shards_and_options() -> None:
+    run, failures = merge_report_campaign(MERGE_CASES, REPORT_CASES, seed=20261221)
+    assert run == MERGE_CASES + REPORT_CASES
+    assert not failures, "\n".join(f"{w}: {p}" for w, p in failures[:5])
 
 
 if __name__ == "__main__":

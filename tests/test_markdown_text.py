@@ -18,7 +18,8 @@ import pytest
 from typer.testing import CliRunner
 
 from idapbc_cli.cli import app
-from idapbc_cli.mdtext import md_cell, md_code, md_fence, md_inline, md_text
+from idapbc_cli.errors import display_path
+from idapbc_cli.mdtext import md_cell, md_code, md_fence, md_inline, md_link, md_text
 
 ROOT = Path(__file__).resolve().parents[1]
 TOY = ROOT / "tests" / "data" / "toy.yaml"
@@ -105,3 +106,16 @@ def test_md_inline_cell_code_and_fence() -> None:
     assert md_code("`x`") == "`` `x` ``"
     assert md_fence("e ``` f") == ["````", "e ``` f", "````"]
     assert md_fence("plain") == ["```", "plain", "```"]
+
+
+def test_md_link_and_display_path() -> None:
+    import os
+
+    # the link reaches the file whose name is not UTF-8 and holds a space and parentheses
+    assert md_link(os.fsdecode(b"r\xff (x)-1-min-eig.png")) == "r%FF%20%28x%29-1-min-eig.png"
+    assert md_link("report-1-pendubot-min-eig.png") == "report-1-pendubot-min-eig.png"
+    # a file name in a message stays on one line and holds only characters UTF-8 can encode
+    assert display_path("a\nb.yaml") == "a\\x0ab.yaml"
+    assert display_path(os.fsdecode(b"p\xff.yaml")) == "p\\xff.yaml"
+    assert display_path("\u202egnp.yaml") == "\\u202egnp.yaml"
+    assert display_path("systems/pendubot.yaml") == "systems/pendubot.yaml"
