@@ -460,7 +460,11 @@ def exact_closed_loop(cm: Any, gains: Mapping[str, Any], Kv: Any, C: Any = None)
 
 
 def _scale(A: FloatArray) -> float:
-    return max(1.0, float(np.linalg.norm(A, "fro")))
+    """``max(1, ||A||_F)``, without overflow when entries are near 1e154 or larger."""
+    peak = float(np.max(np.abs(A))) if A.size else 0.0
+    if not peak > 0 or not math.isfinite(peak):
+        return max(1.0, peak) if peak == peak else 1.0
+    return max(1.0, peak * float(np.linalg.norm(A / peak, "fro")))
 
 
 def _mp_spectrum(A: FloatArray, entries: Sequence[Sequence[Any]] | None = None) -> tuple[list[Any], Stability]:
@@ -617,6 +621,14 @@ def assess(
                     )
                 # 50-digit MARGINAL means |Re| <= 1e-25 |A|: the exact decision refines it.
                 verdict, decided_exactly = exact_verdict, True
+    zero_tol = ZERO_RTOL * _scale(A)
+    resolved = _resolved_spectrum(A, exact)
+    if resolved is not None:
+        # A badly scaled A_cl: the 50-digit eigenvalues below 1e-50 ||A_cl|| were rounding;
+        # these are the eigenvalues of A_cl itself (docs/method.md, "Linearized closed loop").
+        ev, res_verdict, zero_tol = resolved
+        if not decided_exactly:
+            verdict = res_verdict
     with mpmath.workdps(MP_DIGITS):
         # Exactly marginal: the largest real part is exactly 0 (roots on the axis, none right of it).
         max_re = 0.0 if decided_exactly and verdict is Stability.MARGINAL else float(mpmath.re(ev[0]))
@@ -632,8 +644,57 @@ def assess(
         eigenvalues=eigenvalues,
         verdict=verdict,
         exact=decided_exactly,
-        zero_tol=ZERO_RTOL * _scale(A),
+        zero_tol=zero_tol,
     )
+
+
+#: Largest ||A_cl||_F whose 50-digit eigenvalues are printed as they are: their rounding
+#: (about 1e-50 ||A_cl||) then stays below 1e-40, far inside the zero band of a unit matrix.
+RESOLVED_SCALE = 1e10
+#: Most digits spent to resolve a badly scaled A_cl.
+MAX_RESOLVE_DIGITS = 600
+
+
+def _resolved_spectrum(A: FloatArray, exact: Any) -> tuple[list[Any], Stability, float] | None:
+    """The eigenvalues of a badly scaled ``A_cl`` at enough digits to resolve every one.
+
+    At :data:`MP_DIGITS` digits an eigenvalue is only known to about
+    ``1e-50 ||A_cl||``; with ``||A_cl|| = 2e180`` that is 1e130, and eigenvalues such as
+    -1 and -0.375 +- 1.22e90 i come out as 0.  With ``MP_DIGITS + log10 ||A_cl||`` digits
+    the rounding is about 1e-50 in absolute terms, as for a matrix of norm 1, and the zero
+    band becomes ``ZERO_RTOL`` absolute.  None when ``||A_cl|| <= RESOLVED_SCALE`` (nothing
+    to resolve) or more than :data:`MAX_RESOLVE_DIGITS` digits would be needed.
+
+    Returns
+    -------
+    (eigenvalues, verdict, zero band) or None
+    """
+    scale = _scale(A)
+    if not scale > RESOLVED_SCALE:
+        return None
+    dps = MP_DIGITS + math.ceil(math.log10(scale)) + 10
+    if dps > MAX_RESOLVE_DIGITS:
+        return None
+    with mpmath.workdps(dps):
+        if exact is None:
+            Amp = mpmath.matrix([[mpmath.mpf(float(x)) for x in row] for row in A.tolist()])
+        else:
+            Amp = mpmath.matrix(
+                [[mpmath.mpf(str(exact[i, j].evalf(dps + 10))) for j in range(exact.shape[1])] for i in range(exact.shape[0])]
+            )
+        tol = mpmath.mpf(ZERO_RTOL)
+        # A real eigenvalue's imaginary part is rounding when inside the zero band.
+        ev = [mpmath.mpc(mpmath.re(z), 0) if abs(mpmath.im(z)) <= tol else z
+              for z in mpmath.eig(Amp, left=False, right=False)]  # fmt: skip
+        ev = sorted(ev, key=lambda z: (mpmath.re(z), mpmath.im(z)), reverse=True)
+        res = [mpmath.re(z) for z in ev]
+        if any(r > tol for r in res):
+            verdict = Stability.UNSTABLE
+        elif any(abs(r) <= tol for r in res):
+            verdict = Stability.MARGINAL
+        else:
+            verdict = Stability.HURWITZ
+    return list(ev), verdict, ZERO_RTOL
 
 
 def _float_max_real(A: FloatArray) -> float:
