@@ -10,6 +10,7 @@ report``.
 
 from __future__ import annotations
 
+import re
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -49,8 +50,17 @@ def worst(codes: list[int]) -> int:
     return max(codes, key=lambda c: _SEVERITY.get(c, 4), default=0)
 
 
+def _terminal_text(text: str) -> str:
+    """``text`` with lone surrogates (file names that are not UTF-8) shown as ``\\xNN``,
+    as :func:`~idapbc_cli.errors.display_path` shows them: any output encoding holds it."""
+    return _SURROGATE.sub(lambda m: display_path(m[0]), text)
+
+
+_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
 def _err(text: str) -> None:
-    sys.stderr.write(text.rstrip("\n") + "\n")
+    sys.stderr.write(_terminal_text(text.rstrip("\n")) + "\n")
 
 
 def _color() -> bool:
@@ -60,6 +70,7 @@ def _color() -> bool:
 
 
 def _out(text: str) -> None:
+    text = _terminal_text(text)
     sys.stdout.write(text if text.endswith("\n") else text + "\n")
 
 

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 from .check import CheckResult, Verdict
 from .checks import Check, CheckStatus
-from .errors import IdapbcError
+from .errors import IdapbcError, display_path
 
 if TYPE_CHECKING:
     from .sweep import SweepOutcome
@@ -97,7 +97,12 @@ class Suite:
 
 
 def _clean(text: str) -> str:
-    return _XML_BAD.sub("", text)
+    """Text XML 1.0 can hold: characters it forbids dropped, lone surrogates (a file name
+    that is not UTF-8) shown as ``\\xNN`` as everywhere else (:func:`~idapbc_cli.errors.display_path`)."""
+    return _XML_BAD.sub("", _SURROGATE.sub(lambda m: display_path(m[0]), text))
+
+
+_SURROGATE = re.compile("[\ud800-\udfff]")
 
 
 def render(suite: Suite) -> str:

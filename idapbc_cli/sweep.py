@@ -25,7 +25,7 @@ from typing import IO, Any
 import numpy as np
 
 from .checks import CheckStatus
-from .errors import UsageError
+from .errors import UsageError, display_path
 from .exact import REL_TOL
 from .points import CsvPoints, Grid, GridPoints, PointSource, _shard_count
 from .sweep_eval import LIN_VERDICTS, _linearize, column_names, evaluate
@@ -278,5 +278,5 @@ def render_outcome(outcome: SweepOutcome, shard: tuple[int, int]) -> str:
     if outcome.spot_points:
         text += f"\nspot checks with sympy at points {', '.join(map(str, outcome.spot_points))}"
     if outcome.output is not None:
-        text += f"\nwrote {outcome.output}"
+        text += f"\nwrote {display_path(outcome.output)}"
     return text

@@ -65,6 +65,12 @@ def test_a_file_name_that_is_not_utf8_is_shown_escaped(tmp_path: Path) -> None:
     r = _invoke("check", f, "--junit", junit)
     assert r.exit_code == 1, r.output  # the Pendubot's paper design fails (unstable linearization)
     assert f'name="{shown}"' in junit.read_text(encoding="utf-8")
+    r = _invoke("validate", f, "--junit", junit)  # the validate suite names its cases by the argument
+    assert r.exit_code == 0, r.output
+    assert f'name="{shown}"' in junit.read_text(encoding="utf-8")
+    r = _invoke("sweep", f, "--grid", "k=1000:2000:2", "--spot-checks", "0", "-o", tmp_path / os.fsdecode(b"o\xff\n.csv"))
+    assert r.exit_code == 0, r.output
+    assert r.stderr.splitlines()[-1] == f"wrote {tmp_path}/o\\xff\\x0a.csv"
     summary = tmp_path / "summary.md"
     r = runner.invoke(app, ["report", str(f), "--github", "--no-plots"], env={"GITHUB_STEP_SUMMARY": str(summary)})
     assert r.exit_code == 1, r.output
