@@ -28,7 +28,9 @@ _TAG = re.compile(r"<(?=[A-Za-z/!?])")
 
 def _line(text: str) -> str:
     text = _ENTITY.sub("&amp;", text.strip())
-    text = _TAG.sub("&lt;", text).replace("](", "]\\(")
+    # A backtick could open a code span that a later one (a file name's code span on the
+    # same line) closes, leaving that file name outside it: every backtick is escaped.
+    text = _TAG.sub("&lt;", text).replace("](", "]\\(").replace("`", "\\`")
     m = _BLOCK_START.match(text)
     if m is None:
         return text

@@ -59,7 +59,7 @@ def test_report_keeps_the_files_text_inert(tmp_path: Path) -> None:
     r = runner.invoke(app, ["report", str(f), "--no-plots"])
     assert r.exit_code == 1, r.output  # toy with these gains: fail (no admissible k), as test_report
     _assert_inert(r.stdout, own_details=True)
-    assert "## 1. toy \\# Injected heading \\``` &lt;/details>&lt;script>alert(1)&lt;/script>&lt;!-- open" in r.stdout
+    assert "## 1. toy \\# Injected heading \\`\\`\\` &lt;/details>&lt;script>alert(1)&lt;/script>&lt;!-- open" in r.stdout
 
 
 def test_github_summary_keeps_the_files_text_inert(tmp_path: Path) -> None:
@@ -76,7 +76,7 @@ def test_sweep_markdown_keeps_the_files_text_inert(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     _assert_inert(r.stdout, own_details=False)
     assert r.stdout.splitlines()[0] == (
-        f"# Sweep of toy \\# Injected heading \\``` &lt;/details>&lt;script>alert(1)&lt;/script>&lt;!-- open (`{f}`)"
+        f"# Sweep of toy \\# Injected heading \\`\\`\\` &lt;/details>&lt;script>alert(1)&lt;/script>&lt;!-- open (`{f}`)"
     )
 
 
@@ -86,7 +86,8 @@ def test_sweep_markdown_keeps_the_files_text_inert(tmp_path: Path) -> None:
         ("pendubot", "pendubot"),
         ("Harandi & Taghirad, k > 0, [1, 0]^T, q_1", "Harandi & Taghirad, k > 0, [1, 0]^T, q_1"),
         ("a\n# b", "a\n\\# b"),
-        ("a\r\n```\rc", "a\n\\```\nc"),
+        ("a\r\n```\rc", "a\n\\`\\`\\`\nc"),
+        ("toy` and `x", "toy\\` and \\`x"),
         ("  - x\n+ y\n= z\n* w\n_ v\n~~~\n| t\n[r]: http://e\n> q", "\\- x\n\\+ y\n\\= z\n\\* w\n\\_ v\n\\~~~\n\\| t\n\\[r]: http://e\n\\> q"),
         ("12. twelve\n3) three", "12\\. twelve\n3\\) three"),
         ("<!-- c --> </details> &lt; <?x <b", "&lt;!-- c --> &lt;/details> &amp;lt; &lt;?x &lt;b"),
