@@ -505,7 +505,8 @@ def report_problems(code: int, stderr: str, md: str) -> list[str]:
             found.append(f"the file's text starts a block: {ln[:120]}")
         if re.match(r" {0,3}(```|~~~)", ln) and k + 1 < len(lines) and lines[k + 1].startswith(_MARK):
             found.append(f"the file's text opens a code fence: {ln[:120]}")
-    prose = re.sub(r"(`+)(?!`).*?(?<!`)\1(?!`)", "", md)  # code spans show HTML as text
+    # code spans show HTML as text (an escaped backtick opens none)
+    prose = re.sub(r"(?<![\\`])(`+)(?!`).*?(?<!`)\1(?!`)", "", md)
     for tag in ("<script", "<!--", "</details>" + _MARK, f"]({'http'}://e.vil)"):
         if tag in prose:
             found.append(f"raw {tag!r} in the markdown")
