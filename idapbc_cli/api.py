@@ -19,6 +19,7 @@ When it runs out, :func:`check` returns an inconclusive result (reason
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from importlib import import_module
 from pathlib import Path
@@ -40,11 +41,16 @@ def _text(value: Any) -> str:
         return "null"
     if isinstance(value, bool):
         raise UsageError(f"expected a number or expression text, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise UsageError(f"expected a finite number, got {value!r}")
     if isinstance(value, int | float | str):
         return str(value)
     import sympy as sp
 
     if isinstance(value, sp.Expr) and not value.free_symbols:
+        from .fromsympy import admissible
+
+        admissible(value, "value")  # before str(): 10**5000 has no decimal text
         return str(value)
     raise UsageError(f"expected a number, a sympy number or expression text, got {type(value).__name__}")
 

@@ -10,6 +10,7 @@ report``.
 
 from __future__ import annotations
 
+import re
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -19,7 +20,7 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 import typer
 
 from . import __version__
-from .errors import IdapbcError, InternalError
+from .errors import IdapbcError, InternalError, display_path
 
 if TYPE_CHECKING:
     from .junit import Invalid
@@ -49,8 +50,17 @@ def worst(codes: list[int]) -> int:
     return max(codes, key=lambda c: _SEVERITY.get(c, 4), default=0)
 
 
+def _terminal_text(text: str) -> str:
+    """``text`` with lone surrogates (file names that are not UTF-8) shown as ``\\xNN``,
+    as :func:`~idapbc_cli.errors.display_path` shows them: any output encoding holds it."""
+    return _SURROGATE.sub(lambda m: display_path(m[0]), text)
+
+
+_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
 def _err(text: str) -> None:
-    sys.stderr.write(text.rstrip("\n") + "\n")
+    sys.stderr.write(_terminal_text(text.rstrip("\n")) + "\n")
 
 
 def _color() -> bool:
@@ -60,6 +70,7 @@ def _color() -> bool:
 
 
 def _out(text: str) -> None:
+    text = _terminal_text(text)
     sys.stdout.write(text if text.endswith("\n") else text + "\n")
 
 
@@ -505,15 +516,20 @@ def table(
         if update is None:
             _out(text)
             raise typer.Exit(0)
-        doc = update.read_text() if update.exists() else ""
+        from .writers import atomic_output, line_ending, read_text_as_is
+
+        doc = read_text_as_is(update, option="--update") if update.exists() else ""
         if TABLE_BEGIN not in doc or TABLE_END not in doc:
             raise UsageError(f"{update}: no table markers; add the lines {TABLE_BEGIN} and {TABLE_END}")
         head, rest = doc.split(TABLE_BEGIN, 1)
+        if TABLE_END not in rest:
+            before = doc[: doc.index(TABLE_END)].replace("\r\n", "\n").replace("\r", "\n")
+            line, col = before.count("\n") + 1, len(before) - before.rfind("\n")
+            raise UsageError(f"{update}:{line}:{col}: the end marker comes before the begin marker {TABLE_BEGIN}")
         _, tail = rest.split(TABLE_END, 1)
-        from .writers import atomic_output
-
+        eol = line_ending(doc)
         with atomic_output(update, option="--update") as fh:
-            fh.write(head + TABLE_BEGIN + "\n" + text + TABLE_END + tail)
+            fh.write(head + TABLE_BEGIN + eol + text.replace("\n", eol) + TABLE_END + tail)
         _out(f"updated {update}")
 
 
@@ -889,9 +905,9 @@ def report(
         if entry.error is not None:
             _err(entry.error)
     if output is not None:
-        _err(f"wrote {output}" + (f" and {len(built.images)} image(s)" if built.images else ""))
+        _err(f"wrote {display_path(output)}" + (f" and {len(built.images)} image(s)" if built.images else ""))
     if summary is not None:
-        _err(f"appended the report to the job summary ({summary})")
+        _err(f"appended the report to the job summary ({display_path(summary)})")
     raise typer.Exit(worst(built.exit_codes))
 
 

@@ -8,8 +8,46 @@ unstable linearization) are *not* errors: they are statuses in result objects.
 
 from __future__ import annotations
 
+import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+
+def display_path(path: str | os.PathLike[str]) -> str:
+    """A file name as text any UTF-8 output can hold: the one place that says how.
+
+    A name that is not UTF-8 (``p\\xff.yaml`` on a POSIX system) reaches Python with
+    lone surrogates, which no report, JUnit file or terminal can encode; each such
+    byte is shown as ``\\xff`` instead.  Control characters (a newline would split a
+    ``FILE:LINE:COL`` line) and bidirectional overrides are shown as ``\\xNN`` /
+    ``\\uNNNN`` too.  Every other name is returned unchanged.
+
+    Parameters
+    ----------
+    path
+        A file name as Python got it (``os.fsdecode``).
+
+    Returns
+    -------
+    str
+    """
+    text = os.fspath(path)
+    if not _UNSHOWN.search(text):
+        return text
+    return _UNSHOWN.sub(_escape, text)
+
+
+def _escape(m: re.Match[str]) -> str:
+    c = m[0]
+    if "\udc80" <= c <= "\udcff":  # a byte that is not UTF-8 (surrogateescape)
+        return f"\\x{ord(c) - 0xDC00:02x}"
+    return f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}"
+
+
+#: Characters a file name is not shown with: surrogates (no UTF-8 output holds them), control
+#: characters (a newline would split a ``FILE:LINE:COL`` line) and bidirectional overrides.
+_UNSHOWN = re.compile("[\ud800-\udfff\x00-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ its own.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
@@ -105,9 +106,14 @@ def resolve_gains(
                 pos = Position(f"<{label} {k}>", 1, 1 + lead + exc.col_offset)
                 raise ExpressionError(f"gain '{k}': {exc.message}", pos) from None
         elif isinstance(value, sp.Expr):
+            from .fromsympy import admissible
+
+            admissible(value, f"{label} {k}")
             gains[k] = value
         elif isinstance(value, bool) or not isinstance(value, int | float):
             raise UsageError(f"{label} {k}: expected a number or a sympy expression, got {type(value).__name__}")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise UsageError(f"{label} {k}: expected a finite number, got {value!r}")
         else:
             gains[k] = sp.Integer(value) if isinstance(value, int) else sp.Float(value)
     for g in swept:

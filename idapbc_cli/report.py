@@ -43,8 +43,9 @@ from .check import CheckOptions, CheckResult, check_system, load_system
 from .checks import CheckStatus
 from .closed_loop import Linearization
 from .correction import CorrectionAnalysis, analyse
-from .errors import IdapbcError
+from .errors import IdapbcError, display_path
 from .exact import fmt_compact, to_numpy
+from .mdtext import md_cell, md_code, md_fence, md_inline, md_link, md_text
 from .model import System, with_annihilator
 
 __all__ = [
@@ -221,11 +222,11 @@ def _summary(results: Sequence[ReportEntry]) -> list[str]:
     for i, e in enumerate(results, start=1):
         r = e.result
         if r is None:
-            out.append(f"| {i} | - | `{_cell(e.path)}` | - | - | - | - | invalid input |")
+            out.append(f"| {i} | - | {md_code(e.path)} | - | - | - | - | invalid input |")
             continue
         lin = r.linearization.verdict.value if r.linearization is not None else "-"
         out.append(
-            f"| {i} | {_cell(r.system)} | `{_cell(r.path)}` | {', '.join(r.cases) or '-'} | {_f(r.rho)}"
+            f"| {i} | {md_cell(r.system)} | {md_code(r.path)} | {', '.join(r.cases) or '-'} | {_f(r.rho)}"
             f" | {_cell(_bounds_text(r))} | {lin} | **{r.verdict.value}** |"
         )
     out.append("")
@@ -234,13 +235,13 @@ def _summary(results: Sequence[ReportEntry]) -> list[str]:
 
 def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
     if e.result is None or e.system is None:
-        return [f"## {i}. `{e.path}`", "", "The file could not be checked:", "", "```", e.error or "", "```", ""]
+        return [f"## {i}. {md_code(e.path)}", "", "The file could not be checked:", "", *md_fence(e.error or ""), ""]
     r, s = e.result, e.system
-    out = [f"## {i}. {r.system}", "", f"File: `{r.path}`; n = {r.n}, m = {r.m}.", ""]
+    out = [f"## {i}. {md_inline(r.system)}", "", f"File: {md_code(r.path)}; n = {r.n}, m = {r.m}.", ""]
     if s.spec.source:
-        out += [f"Source: {s.spec.source.strip()}", ""]
+        out += [f"Source: {md_text(s.spec.source)}", ""]
     if s.spec.description:
-        out += [s.spec.description.strip(), ""]
+        out += [md_text(s.spec.description), ""]
     out += _system_section(s)
     out += _checks_section(r)
     out += _condition_section(r)
@@ -252,13 +253,13 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
     if imgs:
         out += ["### Plots", ""]
         if "min_eig" in imgs:
-            out += [f"![min eig of condition (8) against the gain, bound marked]({imgs['min_eig']})", ""]
+            out += [f"![min eig of condition (8) against the gain, bound marked]({md_link(imgs['min_eig'])})", ""]
         if "simulation" in imgs:
-            out += [f"![simulation of the closed loop from q_d + 0.02]({imgs['simulation']})", ""]
+            out += [f"![simulation of the closed loop from q_d + 0.02]({md_link(imgs['simulation'])})", ""]
         if "correction_min_eig" in imgs:
-            out += [f"![min eig of condition (8) with beta and with beta_C, both bounds marked]({imgs['correction_min_eig']})", ""]
+            out += [f"![min eig of condition (8) with beta and with beta_C, both bounds marked]({md_link(imgs['correction_min_eig'])})", ""]
         if "correction_simulation" in imgs:
-            out += [f"![the paper's law and the corrected law from q_d + 0.02]({imgs['correction_simulation']})", ""]
+            out += [f"![the paper's law and the corrected law from q_d + 0.02]({md_link(imgs['correction_simulation'])})", ""]
     return out
 
 
@@ -336,7 +337,7 @@ def _verdict_section(r: CheckResult) -> list[str]:
 
 def check_markdown(r: CheckResult) -> str:
     """One check result as markdown (Jupyter's ``_repr_markdown_``): no system section, no plots."""
-    out = [f"## {r.system}", "", f"File: `{r.path}`; n = {r.n}, m = {r.m}.", ""]
+    out = [f"## {md_inline(r.system)}", "", f"File: {md_code(r.path)}; n = {r.n}, m = {r.m}.", ""]
     out += _checks_section(r)
     if r.matrices is not None:
         out += _condition_section(r)
@@ -760,10 +761,10 @@ def make_report(paths: Sequence[Path], output: Path | None, opts: ReportOptions)
             system = load_system(p, opts.set)
             result = check_system(system, CheckOptions(set=opts.set, gains=opts.gains))
         except IdapbcError as exc:
-            entries.append(ReportEntry(str(p), None, None, "\n".join(pr.format() for pr in exc.problems)))
+            entries.append(ReportEntry(display_path(p), None, None, "\n".join(pr.format() for pr in exc.problems)))
             codes.append(2)
             continue
-        entries.append(ReportEntry(str(p), system, result, correction=report_correction(system, result)))
+        entries.append(ReportEntry(display_path(p), system, result, correction=report_correction(system, result)))
         codes.append(result.exit_code)
     images: dict[str, dict[str, str]] = {}
     written: list[Path] = []
