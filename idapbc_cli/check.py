@@ -681,10 +681,14 @@ def _probe(
     return out
 
 
+def _kv_exact(system: System) -> sp.Matrix:
+    """Kv grounded, exact (identity when the file gives none)."""
+    return sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
+
+
 def _kv(system: System) -> np.ndarray:
-    if system.Kv is None:
-        return np.eye(system.m)
-    return to_numpy(sp.Matrix(system.ground(system.Kv)))
+    """Kv as floats (the one conversion; identity when the file gives none)."""
+    return to_numpy(_kv_exact(system)).reshape(system.m, system.m)
 
 
 def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
@@ -695,22 +699,21 @@ def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
 
 
 def _exact_A_cl(system: System, cm: ConditionMatrices, gains: Mapping[str, sp.Expr]) -> sp.Matrix | None:
-    """A_cl of (10) in sympy numbers; see :func:`idapbc_cli.closed_loop.exact_closed_loop`."""
-    from .closed_loop import exact_closed_loop
+    """A_cl of (10) in sympy numbers; see :func:`idapbc_cli.acl.exact_closed_loop`."""
+    from .acl import exact_closed_loop
 
-    Kv = sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
-    return exact_closed_loop(cm, gains, Kv)
+    return exact_closed_loop(cm, gains, _kv_exact(system))
 
 
 def _linearize(
     system: System, cm: ConditionMatrices, gains: Mapping[str, float], exact_gains: Mapping[str, sp.Expr] | None = None
 ) -> Linearization:
     """The 50-digit verdict on A_cl, decided exactly when every entry is rational (docs/method.md)."""
-    from .closed_loop import ClosedLoopError, assess, linearize
+    from .closed_loop import ClosedLoopError, assess, cm_linearize
 
     Kv = _kv(system)
     try:
-        A = linearize(to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), _H(cm, gains), Kv)
+        A = cm_linearize(cm, gains, Kv)
     except ClosedLoopError as exc:  # caused by the file: point at the key it comes from
         raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
     exact = None if exact_gains is None else _exact_A_cl(system, cm, exact_gains)
@@ -733,22 +736,18 @@ def _key_position(system: System, matrix: str) -> Position:
 def _scan(
     system: System, cm: ConditionMatrices, bounds: Mapping[str, GainBound], opts: CheckOptions
 ) -> ScanResult:
-    from .closed_loop import linearize, scan_hurwitz
+    from .closed_loop import ClosedLoopError, cm_linearize, scan_hurwitz
 
     g = cm.gains[0]
     Kv = _kv(system)
-    M, Md, G, Gp, Jg = to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg)
-    a = to_numpy(cm.alpha[g])
     if opts.scan_range is not None:
         lo, hi = opts.scan_range
     else:
         b = bounds.get(g)
         base = b.lower if b is not None and b.lower else 1.0
         lo, hi = base / 100, base * 1e4
-    from .closed_loop import ClosedLoopError
-
     try:
-        return scan_hurwitz(lambda k: linearize(M, Md, G, Gp, Jg, k * a, Kv), lo, hi, gain=g, Kv=Kv)
+        return scan_hurwitz(lambda k: cm_linearize(cm, {g: k}, Kv), lo, hi, gain=g, Kv=Kv)
     except ClosedLoopError as exc:  # caused by the file: point at the key it comes from
         raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
 
@@ -862,7 +861,9 @@ def _cross_check_linearization(
     from . import numeric as num
 
     M, Md, G, Gp, Jg = (to_numpy(x)[None] for x in (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg))
-    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, _H(cm, gains)[None], _kv(system)[None])
+    J2 = None if cm.J2 is None else to_numpy(cm.J2)[None]
+    C = None if cm.C is None else to_numpy(cm.C)[None]
+    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, _H(cm, gains)[None], _kv(system)[None], J2=J2, C=C)
     codes, mre = num.decide(A, {g: np.array([v]) for g, v in gains.items()}, _kv(system)[None])
     scale = float(np.linalg.norm(A[0]))
     core = num.LIN_VERDICTS[int(codes[0])]

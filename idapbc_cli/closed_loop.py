@@ -4,8 +4,10 @@ This module owns everything that works on *numbers* at ``q_d`` once the model
 has been evaluated there (see docs/method.md, "Linearized closed loop" and "When
 Theorem 1 does not hold"):
 
-* :func:`linearize` builds the ``2n x 2n`` matrix ``A_cl`` of the closed loop
-  (10) at ``(q_d, 0)``;
+* :func:`linearize` checks the inputs and builds the ``2n x 2n`` matrix ``A_cl``
+  of the closed loop (10) at ``(q_d, 0)`` with :func:`idapbc_cli.acl.assemble`
+  (the one builder, also of the sweep's stacks and of the exact matrix);
+  :func:`cm_linearize` does it from condition matrices;
 * :func:`assess` decides the signs of its eigenvalues with ``mpmath`` at 50
   digits and returns a :class:`Linearization` with a :class:`Stability`
   verdict;
@@ -39,6 +41,7 @@ __all__ = [
     "ScanResult",
     "Stability",
     "assess",
+    "cm_linearize",
     "eta_jacobian",
     "exact_stability",
     "eta_skew",
@@ -301,15 +304,17 @@ def linearize(
     H: ArrayLike,
     Kv: ArrayLike,
     *,
+    J2: ArrayLike | None = None,
     C: ArrayLike | None = None,
 ) -> FloatArray:
     """Build the linearization of the closed loop (10) at ``(q_d, 0)``.
 
-    ``A_cl = [[0, M^-1], [-(Md M^-1 H + D), -G Kv G^T Md^-1]]`` with
-    ``D = Gperp^T (Gperp Gperp^T)^-1 Jg`` (docs/method.md, "Linearized closed loop").
-    It holds for any ``J2`` linear in ``p`` and any ``Md(q)``.  With an
-    exactness correction ``u_C = u - C (q - q_d)`` the lower-left block is
-    ``-(Md M^-1 H + D + G C)`` (docs/method.md, "The exactness correction").
+    ``A_cl = [[0, M^-1], [-(Md M^-1 H + D + G C), (P_G J2_0 - G Kv G^T) Md^-1]]`` with
+    ``D = Gperp^T (Gperp Gperp^T)^-1 Jg`` and ``P_G = G (G^T G)^-1 G^T``
+    (docs/method.md, "Linearized closed loop"), built by :func:`idapbc_cli.acl.assemble`
+    after the inputs are checked.  ``J2_0 = J2(q_d, p = 0)``: a J2 linear in p drops
+    out, a constant one does not.  ``C`` is the exactness correction
+    ``u_C = u - C (q - q_d)`` (docs/method.md, "The exactness correction").
 
     Parameters
     ----------
@@ -325,6 +330,8 @@ def linearize(
         ``sum_i k_i alpha_i``, the Hessian of ``V_dh`` at ``q_d``.
     Kv : array_like, shape (m, m)
         Damping injection gain.
+    J2 : array_like, shape (n, n), optional
+        ``J2(q_d, p = 0)``; None (the default) when it is zero.
     C : array_like, shape (m, n), optional
         Constant gain of the exactness correction ``c(q) = C (q - q_d)``;
         None (the default) is the uncorrected law.
@@ -341,6 +348,8 @@ def linearize(
     ValueError
         If the shapes do not fit together (a programming error).
     """
+    from .acl import closed_loop_matrix
+
     M_ = _matrix("M", M, None, None)
     n = M_.shape[0]
     M_ = _matrix("M", M_, n, n)
@@ -351,16 +360,20 @@ def linearize(
     Jg_ = _matrix("Jg", Jg, n - m, n)
     H_ = _matrix("H", H, n, n)
     Kv_ = _matrix("Kv", Kv, m, m)
-
+    J2_ = None if J2 is None else _matrix("J2", J2, n, n)
+    C_ = None if C is None else _matrix("C", C, m, n)
+    # Refuse what the builder cannot invert (singular or beyond double precision).
     eye = np.eye(n)
-    Minv = _solve("M", M_, eye)
-    Mdinv = _solve("Md", Md_, eye)
-    D = _unmatched_jacobian(Gp, Jg_, n)
-    lower_left = -(Md_ @ Minv @ H_ + D)
-    if C is not None:
-        lower_left = lower_left - G_ @ _matrix("C", C, m, n)
-    lower_right = -(G_ @ Kv_ @ G_.T @ Mdinv)
-    return np.block([[np.zeros((n, n)), Minv], [lower_left, lower_right]])
+    _solve("M", M_, eye)
+    _solve("Md", Md_, eye)
+    if Gp.shape[0]:
+        _solve("G_perp G_perp^T", Gp @ Gp.T, Jg_)
+    if J2_ is not None:
+        _solve("G^T G", G_.T @ G_, G_.T @ J2_)
+    one = [X[None] for X in (M_, Md_, G_, Gp, Jg_, H_, Kv_)]
+    return closed_loop_matrix(
+        *one, J2=None if J2_ is None else J2_[None], C=None if C_ is None else C_[None]
+    )[0]
 
 
 def eta_jacobian(M: ArrayLike, Md: ArrayLike, Gperp: ArrayLike, Jg: ArrayLike) -> FloatArray:
@@ -417,46 +430,28 @@ def eta_skew(J: ArrayLike) -> float:
 
 
 
-def exact_closed_loop(cm: Any, gains: Mapping[str, Any], Kv: Any, C: Any = None) -> Any:
-    """A_cl of (10) in sympy numbers (docs/method.md, "Linearized closed loop"), or None.
+def exact_closed_loop(cm: Any, gains: Mapping[str, Any], Kv: Any) -> Any:
+    """A_cl of ``cm`` in sympy numbers, or None; see :func:`idapbc_cli.acl.exact_closed_loop`."""
+    from .acl import exact_closed_loop as build
 
-    ``[[0, M^-1], [-(Md M^-1 H + D + G C), -G Kv G^T Md^-1]]`` from the exact
-    condition matrices ``cm`` (a :class:`~idapbc_cli.condition.ConditionMatrices`),
-    exact gains, an exact ``Kv`` and, for the corrected law, an exact C.  With
-    rational entries :func:`assess` decides its stability exactly.  None when an
-    entry keeps a free symbol, a matrix is singular, or the algebra runs out of
-    its time budget (the float route then decides, and reports a singular matrix).
+    return build(cm, gains, Kv)
+
+
+def cm_linearize(cm: Any, gains: Mapping[str, float], Kv: ArrayLike) -> FloatArray:
+    """The float A_cl of condition matrices ``cm`` (the paper's law, or the corrected one).
+
+    :func:`linearize` with ``H = sum_i k_i alpha_i`` at ``gains``, ``cm.J2`` and ``cm.C``.
     """
-    import sympy as sp
+    from .exact import to_numpy
 
-    from .exact import within
-
-    parts = [cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg, Kv, *cm.alpha.values()]
-    if C is not None:
-        parts.append(C)
-    if any(e.free_symbols for P in parts for e in P) or any(
-        getattr(v, "free_symbols", None) for v in gains.values()
-    ):
-        return None
-
-    def build() -> Any:
-        n = cm.M.shape[0]
-        H = sp.zeros(n, n)
-        for g in cm.gains:
-            v = gains[g]
-            H = H + (v if isinstance(v, sp.Basic) else sp.Rational(v)) * cm.alpha[g]
-        Minv, Mdinv = cm.M.inv(), cm.Md.inv()
-        Gp = cm.G_perp
-        D = Gp.T * (Gp * Gp.T).inv() * cm.Jg if Gp.shape[0] > 0 else sp.zeros(n, n)
-        stiff = cm.Md * Minv * H + D + (cm.G * C if C is not None else sp.zeros(n, n))
-        top = sp.Matrix.hstack(sp.zeros(n, n), Minv)
-        bottom = sp.Matrix.hstack(-stiff, -(cm.G * Kv * cm.G.T * Mdinv))
-        return sp.Matrix.vstack(top, bottom)
-
-    try:
-        return within(1.0, build, None)
-    except (ValueError, ZeroDivisionError):
-        return None
+    n = cm.M.shape[0]
+    H = np.zeros((n, n))
+    for g in cm.gains:
+        H = H + float(gains[g]) * to_numpy(cm.alpha[g])
+    return linearize(
+        to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), H, Kv,
+        J2=None if cm.J2 is None else to_numpy(cm.J2), C=None if cm.C is None else to_numpy(cm.C),
+    )
 
 
 def _scale(A: FloatArray) -> float:

@@ -18,11 +18,15 @@ symbols, in which case the matrices are expressions in them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import sympy as sp
 
 from .exact import within
 from .model import System, with_annihilator
+
+if TYPE_CHECKING:
+    from .correction import Correction
 
 
 @dataclass(frozen=True)
@@ -46,6 +50,14 @@ class ConditionMatrices:
     Md_inv: sp.Matrix
     G: sp.Matrix
     G_perp: sp.Matrix
+    #: ``J2(q_d, p = 0)``, the part of J2 that makes ``J2 M_d^-1 p`` linear in p and so enters
+    #: A_cl (docs/method.md, "Linearized closed loop"); None when it is zero (no J2, or J2
+    #: linear in p).
+    J2: sp.Matrix | None = None
+    #: The exactness correction C of the law ``u - C (q - q_d)`` these matrices describe (None:
+    #: the paper's law).  With it, beta, J and skew are those of ``J_C = M M_d^-1 (D + G C)``
+    #: (see :func:`corrected`; docs/method.md, "The exactness correction").
+    C: sp.Matrix | None = None
 
     @property
     def exact(self) -> bool:
@@ -109,6 +121,11 @@ def condition_matrices(system: System) -> ConditionMatrices:
     J = (M * Md_inv * D).applyfunc(_clean)
     beta = ((J + J.T) / 2).applyfunc(_clean)
     skew = ((J - J.T) / 2).applyfunc(_clean)
+    J2 = None
+    if s.J2 is not None:
+        J2 = sp.Matrix(s.ground(s.J2)).xreplace({x: 0 for x in s.p}).applyfunc(_clean)
+        if all(e == 0 for e in J2):
+            J2 = None
     alpha: dict[str, sp.Matrix] = {}
     grads: list[sp.Matrix] = []
     for inv in s.invariants:
@@ -131,4 +148,30 @@ def condition_matrices(system: System) -> ConditionMatrices:
         Md_inv=Md_inv,
         G=G,
         G_perp=Gp,
+        J2=J2,
+    )
+
+
+def corrected(cm: ConditionMatrices, correction: Correction) -> ConditionMatrices:
+    """The condition matrices of the corrected law ``u - C (q - q_d)``.
+
+    beta -> ``beta_C``, J -> ``J_C`` and C set, so that every decision of check
+    (condition (8), the bounds, the probe, A_cl with ``G C`` in its stiffness) runs
+    unchanged on the corrected design, as the sweep's ``--correct`` does
+    (docs/method.md, "The exactness correction").  The skew part is zero: whether
+    ``J_C`` is symmetric was decided once, by the correction (``correction.exists``).
+
+    Raises
+    ------
+    ValueError
+        When the correction leaves ``J_C`` non-symmetric (there is no corrected (8)).
+    """
+    from dataclasses import replace
+
+    if not correction.exists:
+        raise ValueError(f"no corrected condition: the correction is {correction.status.value}")
+    n = cm.M.shape[0]
+    return replace(
+        cm, beta=sp.Matrix(correction.beta), J=sp.Matrix(correction.J), skew=sp.zeros(n, n),
+        C=sp.Matrix(correction.C),
     )

@@ -901,24 +901,20 @@ def corrected_linearization(
     -------
     Linearization
     """
-    from .closed_loop import assess, linearize
+    from dataclasses import replace
 
-    n, m = cm.G.shape
+    from .acl import exact_closed_loop
+    from .closed_loop import assess, cm_linearize
+
+    m = cm.G.shape[1]
     Kv_ = np.eye(m) if Kv is None else np.asarray(Kv, dtype=float)
-    H = np.zeros((n, n))
-    for g in cm.gains:
-        H = H + float(gains[g]) * to_numpy(cm.alpha[g])
-    A = linearize(
-        to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), H, Kv_,
-        C=correction.C_float(),
-    )
+    cmC = replace(cm, C=sp.Matrix(correction.C))
+    A = cm_linearize(cmC, gains, Kv_)
     # Decided exactly when every entry is rational (the float gains as the exact binary
     # rationals they are), as for the paper's design; otherwise at 50 digits.
-    from .closed_loop import exact_closed_loop
-
     Kv_exact = sp.Matrix(Kv) if isinstance(Kv, sp.MatrixBase) else sp.Matrix([[sp.Rational(float(x)) for x in row] for row in Kv_])
     exact_gains = {g: (v if isinstance(v, sp.Basic) else sp.Rational(float(v))) for g, v in gains.items()}
-    exact = exact_closed_loop(cm, exact_gains, Kv_exact, correction.C) if correction.C is not None else None
+    exact = exact_closed_loop(cmC, exact_gains, Kv_exact)
     return assess(A, {g: float(v) for g, v in gains.items()}, Kv_, exact=exact)
 
 

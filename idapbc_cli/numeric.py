@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from .acl import closed_loop_matrix
 from .exact import REL_TOL
 
 __all__ = [
@@ -328,56 +329,6 @@ def probe(
         lo = np.nan_to_num(np.asarray(bounds[g], float), nan=0.0)
         out[g] = np.where(lo > 0, 2 * lo, 1.0)
     return out
-
-
-def closed_loop_matrix(
-    M: FloatArray,
-    Md: FloatArray,
-    G: FloatArray,
-    Gp: FloatArray,
-    Jg: FloatArray,
-    H: FloatArray,
-    Kv: FloatArray,
-    *,
-    C: FloatArray | None = None,
-) -> FloatArray:
-    """A_cl on a stack: ``[[0, M^-1], [-(Md M^-1 H + D + G C), -G Kv G^T Md^-1]]``.
-
-    The batched form of :func:`idapbc_cli.closed_loop.linearize` (docs/method.md,
-    "Linearized closed loop"), with ``D = Gp^T (Gp Gp^T)^-1 Jg``.
-
-    Parameters
-    ----------
-    M, Md, H : numpy.ndarray, shape (N, n, n)
-        Inertia, desired inertia and ``sum_i k_i alpha_i`` at q_d.
-    G : numpy.ndarray, shape (N, n, m)
-    Gp, Jg : numpy.ndarray, shape (N, n - m, n)
-    Kv : numpy.ndarray, shape (N, m, m)
-    C : numpy.ndarray, shape (N, m, n), optional
-        A linear correction ``c(q) = C (q - q_d)`` (docs/method.md, "The exactness
-        correction"); None for the law (3) as it is.
-
-    Returns
-    -------
-    numpy.ndarray, shape (N, 2n, 2n)
-    """
-    N, n, _ = M.shape
-    eye = np.broadcast_to(np.eye(n), M.shape)
-    Minv = np.linalg.solve(M, eye)
-    Mdinv = np.linalg.solve(Md, eye)
-    if Gp.shape[1] == 0:
-        D = np.zeros_like(M)
-    else:
-        Gt = np.swapaxes(Gp, 1, 2)
-        D = Gt @ np.linalg.solve(Gp @ Gt, Jg)
-    stiff = Md @ Minv @ H + D
-    if C is not None:
-        stiff = stiff + G @ C
-    A = np.zeros((N, 2 * n, 2 * n))
-    A[:, :n, n:] = Minv
-    A[:, n:, :n] = -stiff
-    A[:, n:, n:] = -(G @ Kv @ np.swapaxes(G, 1, 2) @ Mdinv)
-    return A
 
 
 def screen(A: FloatArray) -> tuple[np.ndarray, FloatArray, np.ndarray]:

@@ -548,5 +548,8 @@ def _linearize(
     H = np.zeros_like(M)
     for g, a in zip(model.gains, alphas, strict=True):
         H = H + probe[g][sel][:, None, None] * a[sel]
-    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, H, Kv, C=None if C is None else np.ascontiguousarray(C[sel]))
+    J2 = np.ascontiguousarray(blk["J2"][sel]) if "J2" in blk else None
+    A = num.closed_loop_matrix(
+        M, Md, G, Gp, Jg, H, Kv, J2=J2, C=None if C is None else np.ascontiguousarray(C[sel])
+    )
     return num.decide(A, {g: probe[g][sel] for g in model.gains}, Kv)
