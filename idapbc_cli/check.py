@@ -175,7 +175,8 @@ class CheckOptions:
     """What a user can ask of ``check`` beyond the file."""
 
     set: Mapping[str, str] = field(default_factory=dict)
-    gains: Mapping[str, str] = field(default_factory=dict)
+    #: Gain name -> expression text (or an exact number, from the API and the correction).
+    gains: Mapping[str, str | sp.Expr | float] = field(default_factory=dict)
     force_lmi: bool = False
     objective: str = "min-gain"
     k_max: float | None = None
@@ -299,7 +300,9 @@ def load_system(path: str | Path, overrides: Mapping[str, str] | None = None) ->
     return build_system(load_spec(path, partial=True), overrides or {})
 
 
-def _given_gains(system: System, given: Mapping[str, str], label: str = "--gain") -> dict[str, sp.Expr] | None:
+def _given_gains(
+    system: System, given: Mapping[str, str | sp.Expr | float], label: str = "--gain"
+) -> dict[str, sp.Expr] | None:
     from .gains import resolve_gains
 
     return resolve_gains(system, given, label=label)
@@ -365,10 +368,14 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
 
     The paper's design is judged first.  When ``opts.correct`` is set or the
     file has a ``correction:`` key, the corrected law u - C (q - q_d) is judged
-    by :func:`idapbc_cli.correction.analyse` (the same rule as everywhere else)
-    and its verdict becomes the result's; otherwise a fail caused by
-    eta-not-exact carries the sentence of what the correction would give.
+    by the same pipeline (:func:`check_corrected`: condition (8) with beta_C,
+    eta's exactness from J_C, A_cl with G C, the same options) and its verdict
+    and reason code become the result's; where no C exists the paper's verdict
+    stands.  Otherwise a fail caused by eta-not-exact carries the sentence of
+    what the correction would give.
     """
+    from .correction import CorrectionAnalysis, correction_for
+
     res = _check_paper_design(system, opts)
     cm = res.matrices
     if cm is None or res.symbolic:
@@ -376,32 +383,82 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
             free = ", ".join(map(str, system.free))
             raise UsageError(f"the exactness correction needs a value for every parameter (free: {free})")
         return res
-    from .correction import analyse
-
     if opts.correct or system.correction_spec is not None:
-        given = _given_gains(system, opts.gains, opts.gain_label)
-        a = analyse(system, cm, gains=given, force=opts.correct)
-        if a is None:
+        corr = correction_for(system, cm, force=opts.correct)
+        if corr is None:
             return res
-        if a.verdict is None:  # no C exists for this M_d: the paper's verdict stands
-            return replace(res, correction=a)
+        if not corr.exists:  # no C exists for this M_d: the paper's verdict stands
+            return replace(res, correction=CorrectionAnalysis(corr, None, corr.target))
+        res_c = check_corrected(system, cm, corr, opts, checks=res.checks)
         return replace(
-            res, correction=a, verdict=Verdict(a.verdict), reason_code=Reason.CORRECTED.value, paper=res
+            res, correction=CorrectionAnalysis(corr, res_c, None), verdict=res_c.verdict,
+            reason_code=res_c.reason_code, paper=res,
         )
     if res.verdict is Verdict.FAIL and not res.eta_exact:
+        from .render_correction import hint_text
+
         try:
-            a = analyse(system, cm, force=True, with_target=False)
+            corr = correction_for(system, cm, force=True, with_target=False)
+            if corr is None or not corr.exists:
+                return res
+            res_c = check_corrected(system, cm, corr, replace(opts, scan=False), checks=res.checks)
         except IdapbcError:
             return res
-        hint = a.hint() if a is not None else None
-        if hint is not None:
-            return replace(res, correction_hint=hint)
+        return replace(res, correction_hint=hint_text(res_c))
     return res
 
 
-def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
-    """The paper's design, without a correction (see :func:`check_system`)."""
-    checks = run_checks(system)
+def check_corrected(
+    system: System,
+    cm: ConditionMatrices,
+    correction: Any,
+    opts: CheckOptions,
+    *,
+    checks: tuple[Check, ...] | None = None,
+) -> CheckResult:
+    """The corrected law ``u - C (q - q_d)`` judged by check's one pipeline.
+
+    docs/method.md, "The exactness correction": beta -> ``beta_C``, the skew part
+    of ``J_C`` decides whether eta is exact, and A_cl has ``G C`` in its stiffness
+    (:func:`idapbc_cli.condition.corrected`); everything else (Finsler, the bounds,
+    the LMI, the given gains, the probe, the linearization, the scan, the verdict
+    rule of :func:`idapbc_cli.verdict.decide`, the demotion of an undecided model
+    check) is :func:`_check_paper_design`'s, with the same options, as in
+    ``sweep --correct``.
+
+    Parameters
+    ----------
+    system
+        The system (numeric).
+    cm
+        Its condition matrices (the paper's law).
+    correction
+        A :class:`idapbc_cli.correction.Correction`; one that leaves J_C
+        non-symmetric is judged as it is (eta not exact: the linearization decides).
+    opts
+        The options of the check.
+    checks
+        The model checks already run on ``system`` (not run again).
+    """
+    from .condition import corrected
+
+    return _check_paper_design(system, opts, matrices=corrected(cm, correction), checks=checks)
+
+
+def _check_paper_design(
+    system: System,
+    opts: CheckOptions,
+    *,
+    matrices: ConditionMatrices | None = None,
+    checks: tuple[Check, ...] | None = None,
+) -> CheckResult:
+    """One design judged: the paper's (``matrices`` None), or the corrected one (see :func:`check_corrected`)."""
+    return _judge_design(system, opts, matrices, list(checks) if checks is not None else run_checks(system))
+
+
+def _judge_design(
+    system: System, opts: CheckOptions, matrices: ConditionMatrices | None, checks: list[Check]
+) -> CheckResult:
     failed = [c for c in checks if c.status is CheckStatus.FAIL]
     warnings: list[Warning_] = [
         Warning_("kinetic-pde", c.detail) for c in checks if c.id == "kinetic_pde" and c.status is CheckStatus.WARN
@@ -409,7 +466,8 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
     if failed:
         return _fail_early(system, checks, Reason.MODEL.value, Verdict.FAIL)
     given = _given_gains(system, opts.gains, opts.gain_label)
-    cm = condition_matrices(system)
+    paper = matrices is None
+    cm = condition_matrices(system) if matrices is None else matrices
     symbolic = cm.symbolic
     alphas = [cm.alpha[g] for g in cm.gains]
 
@@ -538,7 +596,7 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
             given_gains=given_f, given_min_eig=given_min, given_ok=given_ok, lmi=lmi_res,
             linearization=lin, scan=scan, warnings=tuple(warnings), verdict=verdict,
             reason_code=reason.value, eta_skew_norm=skew_norm, symbolic=symbolic,
-            classical=classical_route(system, cm), spec_claim=system.spec.claim,
+            classical=classical_route(system, cm) if paper else None, spec_claim=system.spec.claim,
             theorem_only=opts.theorem_only,
         )
 

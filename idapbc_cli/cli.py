@@ -488,7 +488,6 @@ def simulate(
 
     from .check import CheckOptions, check_system, load_system
     from .controller import file_correction
-    from .correction import judge
     from .errors import UsageError
     from .gains import parse_assignments as parse_gain_args
     from .render import simulate_text, to_json
@@ -511,7 +510,12 @@ def simulate(
         gains_given = parse_gain_args(gain or [], "--gain")
         res = check_system(system, CheckOptions(gains=gains_given))
         corr = file_correction(system, force=correct)
-        probe = judge(res.matrices, corr).probe() if corr is not None and res.matrices is not None else None
+        probe = None
+        if corr is not None and res.matrices is not None:
+            from .check import check_corrected
+
+            lin_c = check_corrected(system, res.matrices, corr, CheckOptions(gains=gains_given), checks=res.checks).linearization
+            probe = dict(lin_c.gains) if lin_c is not None else None
         if res.given_gains is not None:
             gains = res.given_gains
         elif corr is not None:

@@ -155,23 +155,16 @@ def condition_matrices(system: System) -> ConditionMatrices:
 def corrected(cm: ConditionMatrices, correction: Correction) -> ConditionMatrices:
     """The condition matrices of the corrected law ``u - C (q - q_d)``.
 
-    beta -> ``beta_C``, J -> ``J_C`` and C set, so that every decision of check
-    (condition (8), the bounds, the probe, A_cl with ``G C`` in its stiffness) runs
-    unchanged on the corrected design, as the sweep's ``--correct`` does
-    (docs/method.md, "The exactness correction").  The skew part is zero: whether
-    ``J_C`` is symmetric was decided once, by the correction (``correction.exists``).
-
-    Raises
-    ------
-    ValueError
-        When the correction leaves ``J_C`` non-symmetric (there is no corrected (8)).
+    beta -> ``beta_C = (J_C + J_C^T)/2``, J -> ``J_C``, skew -> the skew part of
+    ``J_C`` and C set, so that every decision of check (condition (8), the bounds,
+    the probe, eta's exactness, A_cl with ``G C`` in its stiffness) runs unchanged
+    on the corrected design, as the sweep's ``--correct`` does (docs/method.md,
+    "The exactness correction").  Whether ``J_C`` is symmetric was decided once,
+    by the correction (``correction.exists``): then the skew part is zero, exactly.
     """
     from dataclasses import replace
 
-    if not correction.exists:
-        raise ValueError(f"no corrected condition: the correction is {correction.status.value}")
+    J_C = sp.Matrix(correction.J)
     n = cm.M.shape[0]
-    return replace(
-        cm, beta=sp.Matrix(correction.beta), J=sp.Matrix(correction.J), skew=sp.zeros(n, n),
-        C=sp.Matrix(correction.C),
-    )
+    skew = sp.zeros(n, n) if correction.exists else (J_C - J_C.T) / 2
+    return replace(cm, beta=sp.Matrix(correction.beta), J=J_C, skew=skew, C=sp.Matrix(correction.C))

@@ -48,7 +48,13 @@ from . import __version__
 from .check import CheckOptions, CheckResult, Verdict, check_system
 from .closed_loop import Stability
 from .condition import condition_matrices
-from .correction import Correction, corrected_verdict, correction_for, validate_correction
+from .correction import (
+    Correction,
+    CorrectionAnalysis,
+    corrected_linearization,
+    correction_for,
+    validate_correction,
+)
 from .errors import Problem, SpecError, UsageError
 from .model import System
 
@@ -88,7 +94,7 @@ class LawVerdict:
     verdict : Verdict
         The verdict that decides whether the export needs ``--allow-fail``.
         Without a correction it is ``check``'s; with one it is the corrected
-        design's (:func:`idapbc_cli.correction.corrected_verdict`).
+        design's (:func:`idapbc_cli.check.check_corrected`).
     reason : str
         ``check``'s sentence for the uncorrected law at these gains.
     check_verdict : Verdict
@@ -96,7 +102,7 @@ class LawVerdict:
     corrected : CorrectedLinearization or None
         The corrected linearization, when a correction is given.
     corrected_reason : str or None
-        The sentence of :func:`idapbc_cli.correction.corrected_verdict`.
+        The sentence of the corrected verdict (:func:`idapbc_cli.render_correction.corrected_reason`).
     """
 
     verdict: Verdict
@@ -192,10 +198,9 @@ def default_gains(
 ) -> dict[str, float]:
     """The gains to export: ``--gain`` values, else the file's ``gains:``, else the probe of ``check``.
 
-    With a correction, the probe is the corrected design's
-    (:meth:`idapbc_cli.correction.CorrectedCondition.probe`: twice each
-    corrected lower bound, 1 where it is 0; several gains: twice the
-    corrected LMI's gains).
+    With a correction, the probe is the corrected design's, from check's one
+    pipeline (:func:`idapbc_cli.check.check_corrected`: twice each corrected
+    lower bound, 1 where it is 0; several gains: twice the corrected LMI's gains).
 
     Parameters
     ----------
@@ -219,9 +224,10 @@ def default_gains(
     if res.given_gains is not None:
         return dict(res.given_gains)
     if correction is not None and res.matrices is not None:
-        from .correction import judge
+        from .check import check_corrected
 
-        probe = judge(res.matrices, correction).probe()
+        res_c = check_corrected(system, res.matrices, correction, CheckOptions(gains=dict(gain_args)), checks=res.checks)
+        probe = dict(res_c.linearization.gains) if res_c.linearization is not None else None
         if probe is None:
             raise UsageError(
                 f"{system.spec.path}: no gains to export: condition (8) with beta_C has no verified solution;"
@@ -306,8 +312,8 @@ def law_verdict(
         The exported gains.
     correction
         The correction applied, or None.  Its verdict comes from
-        :func:`idapbc_cli.correction.corrected_verdict` (docs/method.md, "The
-        exactness correction"), the same rule ``check --correct`` uses.
+        :func:`idapbc_cli.check.check_corrected` (docs/method.md, "The
+        exactness correction"), the pipeline ``check --correct`` uses.
 
     Returns
     -------
@@ -320,9 +326,14 @@ def law_verdict(
     cm = res.matrices
     if cm is None or cm.symbolic:
         return LawVerdict(res.verdict, res.reason, res.verdict, None), res
-    cv = corrected_verdict(system, cm, correction, gains, _kv_values(system))
-    lin = CorrectedLinearization(cv.linearization.verdict, cv.linearization.max_real_part)
-    return LawVerdict(Verdict(cv.verdict), res.reason, res.verdict, lin, cv.reason), res
+    from .check import check_corrected
+
+    res_c = check_corrected(system, cm, correction, CheckOptions(gains={g: _gain_text(v) for g, v in gains.items()}), checks=res.checks)
+    # The corrected loop at these gains is shown also where (8) with beta_C already decides.
+    lc = res_c.linearization or corrected_linearization(cm, correction, gains, _kv_values(system))
+    lin = CorrectedLinearization(lc.verdict, lc.max_real_part)
+    reason = CorrectionAnalysis(correction, res_c, None).reason
+    return LawVerdict(res_c.verdict, res.reason, res.verdict, lin, reason), res
 
 
 # ---------------------------------------------------------------------------

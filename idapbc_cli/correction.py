@@ -20,11 +20,12 @@ correction", and nothing that renders or orchestrates it:
   n - m = 1).  When it is not, :func:`target_inertia` solves, with cvxpy and
   Clarabel, for the ``M_d(q_d)`` closest to the given one with ``M_d > 0`` and
   ``X`` symmetric positive definite, and verifies the answer with numpy.
-* :func:`judge` reruns Finsler's test, the case and bound (15), the exact
-  bound, the per-gain infima and the gain LMI with ``beta_C`` in place of
-  beta (the functions of :mod:`idapbc_cli.classify` and :mod:`idapbc_cli.lmi`,
-  not copies); :func:`corrected_linearization` builds and assesses the
-  corrected closed loop with :mod:`idapbc_cli.closed_loop`.
+* The corrected law is judged by check's one pipeline
+  (:func:`idapbc_cli.check.check_corrected` on the condition matrices of
+  :func:`idapbc_cli.condition.corrected`: beta_C, the skew part of J_C, G C in
+  A_cl), as ``sweep --correct`` does; :class:`CorrectionAnalysis` carries the
+  correction and that result, :func:`analyse` builds it, and
+  :func:`corrected_linearization` is the corrected A_cl at given gains.
 """
 
 from __future__ import annotations
@@ -40,28 +41,16 @@ import numpy as np
 import sympy as sp
 from numpy.typing import ArrayLike, NDArray
 
-from .classify import (
-    ExactBound,
-    FinslerResult,
-    TwoByTwo,
-    classify_2x2,
-    exact_bound,
-    finsler,
-    per_gain_infimum,
-)
 from .condition import ConditionMatrices
 from .errors import UsageError
-from .exact import REL_TOL, is_exact, to_numpy
+from .exact import is_exact, to_numpy
 
 if TYPE_CHECKING:
     from .closed_loop import Linearization
-    from .lmi import LmiResult
     from .model import System
 
 __all__ = [
     "BatchedCorrection",
-    "CorrectedCondition",
-    "CorrectedVerdict",
     "Correction",
     "CorrectionSource",
     "CorrectionStatus",
@@ -71,10 +60,8 @@ __all__ = [
     "batched_correction",
     "correct",
     "corrected_linearization",
-    "corrected_verdict",
     "correction_for",
     "existence_matrix",
-    "judge",
     "min_norm_correction",
     "target_inertia",
     "validate_correction",
@@ -711,167 +698,7 @@ def target_inertia(cm: ConditionMatrices, *, margin_rel: float = TARGET_MARGIN_R
     )
 
 
-# --------------------------------------------------------------------------- judging the corrected design
-
-
-@dataclass(frozen=True)
-class CorrectedCondition:
-    """Condition (8) with ``beta_C`` in place of beta, judged by the usual functions.
-
-    Attributes
-    ----------
-    correction : Correction
-        The (EXACT) correction judged.
-    finsler : FinslerResult
-        :func:`idapbc_cli.classify.finsler` on ``beta_C``.
-    two_by_two : TwoByTwo or None
-        :func:`idapbc_cli.classify.classify_2x2` (n = 2, one gain).
-    exact : ExactBound or None
-        :func:`idapbc_cli.classify.exact_bound` (one gain).
-    infima : tuple of ExactBound or None
-        :func:`idapbc_cli.classify.per_gain_infimum` (several gains).
-    lmi : LmiResult or None
-        :func:`idapbc_cli.lmi.solve_lmi`, least-effort gains (several gains).
-    feasible : bool or None
-        Whether some gains satisfy the corrected (8).
-    lower : dict
-        Gain -> infimum of the admissible values, clipped at 0 (exact sympy
-        number where the inputs are rational); None when no value is admissible.
-    """
-
-    correction: Correction
-    finsler: FinslerResult
-    two_by_two: TwoByTwo | None
-    exact: ExactBound | None
-    infima: tuple[ExactBound, ...] | None
-    lmi: LmiResult | None
-    feasible: bool | None
-    lower: dict[str, sp.Expr | float | None]
-
-    def bounds_as_dict(self) -> dict[str, dict[str, Any]]:
-        """Gain -> ``{lower, upper, strict, exact}``, the form of check's top-level ``bounds``.
-
-        ``lower`` is None when no value is admissible; ``exact`` is the rational
-        bound as text (``'36855/53'``, ``'0'``) or None when it is a float.
-        """
-        out: dict[str, dict[str, Any]] = {}
-        for g, lo in self.lower.items():
-            if lo is None:
-                out[g] = {"lower": None, "upper": None, "strict": True, "exact": None}
-                continue
-            v = float(sp.N(lo, 30)) if isinstance(lo, sp.Basic) else float(lo)
-            txt = str(lo) if isinstance(lo, sp.Basic) and is_exact(lo) else None
-            out[g] = {"lower": v, "upper": None, "strict": True, "exact": txt}
-        return out
-
-    def probe(self) -> dict[str, float] | None:
-        """Twice each lower bound (1 where it is 0); for several gains twice the LMI's gains.
-
-        None when the design is infeasible or the LMI gave no verified gains.
-        """
-        if not self.feasible:
-            return None
-        names = list(self.lower)
-        if len(names) > 1:
-            if self.lmi is None or self.lmi.gains is None:
-                return None
-            return {g: (2 * k if k > 1e-9 else 1.0) for g, k in zip(names, self.lmi.gains, strict=True)}
-        out: dict[str, float] = {}
-        for g, lo in self.lower.items():
-            if lo is None:
-                return None
-            v = float(sp.N(lo, 30)) if isinstance(lo, sp.Basic) else float(lo)
-            out[g] = 2 * v if v > 0 else 1.0
-        return out
-
-
-def _psd(beta: sp.Matrix) -> bool:
-    """``beta >= 0``: every principal minor >= 0 (exact for rationals), else numerically."""
-    n = beta.shape[0]
-    if all(is_exact(e) for e in beta):
-        from itertools import combinations
-
-        return all(beta.extract(list(ix), list(ix)).det() >= 0 for r in range(1, n + 1) for ix in combinations(range(n), r))
-    ev = np.linalg.eigvalsh(to_numpy(beta))
-    return bool(ev[0] >= -REL_TOL * max(float(np.max(np.abs(ev))), 1e-300))
-
-
-def _clip(bound: sp.Expr | float | None, alpha: sp.Matrix, beta: sp.Matrix) -> sp.Expr | float | None:
-    """The infimum clipped at 0, with float rounding noise of a zero bound removed.
-
-    A float bound (classify's route for an alpha of rank > 1) is 0 when beta is
-    positive semidefinite: then, given Finsler's test, every k > 0 satisfies (8)
-    (``v^T (k alpha + beta) v = 0`` forces v into null(alpha) where beta > 0).
-    """
-    if bound is None:
-        return None
-    v = float(sp.N(bound, 30)) if isinstance(bound, sp.Basic) else float(bound)
-    if v <= 0:
-        return sp.S.Zero
-    if not (isinstance(bound, sp.Basic) and is_exact(bound)):
-        a = float(np.max(np.abs(to_numpy(alpha)))) or 1.0
-        tiny = v <= math.sqrt(REL_TOL) * max(float(np.max(np.abs(to_numpy(beta)))), 1e-300) / a
-        if tiny and _psd(beta):
-            return sp.S.Zero
-    return bound
-
-
-def judge(cm: ConditionMatrices, correction: Correction) -> CorrectedCondition:
-    """Condition (8) of the corrected design: Finsler, (15), exact bound, infima, LMI.
-
-    Parameters
-    ----------
-    cm
-        Condition matrices at q_d (alpha_i are unchanged by the correction).
-    correction
-        An EXACT correction (from :func:`min_norm_correction` or :func:`validate_correction`).
-
-    Returns
-    -------
-    CorrectedCondition
-
-    Raises
-    ------
-    ValueError
-        When the correction is not EXACT (there is no sufficient condition to judge).
-    RuntimeError
-        When formula (15) and the exact bound disagree (an internal error).
-    """
-    if not correction.exists:
-        raise ValueError(f"judge needs an exact correction, got status {correction.status.value}")
-    beta = correction.beta
-    alphas = [cm.alpha[g] for g in cm.gains]
-    fin = finsler(alphas, beta)
-    tbt: TwoByTwo | None = None
-    ex: ExactBound | None = None
-    infima: tuple[ExactBound, ...] | None = None
-    lmi_res: LmiResult | None = None
-    lower: dict[str, sp.Expr | float | None] = {}
-    feasible = fin.feasible
-    if len(cm.gains) == 1:
-        g = cm.gains[0]
-        ex = exact_bound(alphas[0], beta)
-        lower[g] = _clip(ex.bound, alphas[0], beta) if ex.feasible else None
-        feasible = ex.feasible
-        if beta.shape == (2, 2):
-            tbt = classify_2x2(alphas[0], beta)
-            if tbt.bound15 is not None and ex.bound is not None:
-                b15 = float(sp.N(tbt.bound15, 30))
-                bx = float(sp.N(ex.bound, 30)) if isinstance(ex.bound, sp.Basic) else float(ex.bound)
-                if abs(max(b15, 0.0) - max(bx, 0.0)) > 1e-9 * max(1.0, abs(bx)):
-                    raise RuntimeError(
-                        f"internal error: bound (15) = {b15} and the exact bound = {bx} disagree"
-                        " for the corrected design; please report this"
-                    )
-    else:
-        infima = tuple(per_gain_infimum(alphas, beta))
-        for g, a, inf in zip(cm.gains, alphas, infima, strict=True):
-            lower[g] = _clip(inf.bound, a, beta) if inf.feasible and inf.bound is not None else None
-        if fin.feasible:
-            from .lmi import solve_lmi
-
-            lmi_res = solve_lmi([to_numpy(a) for a in alphas], to_numpy(beta), with_infimum=False)
-    return CorrectedCondition(correction, fin, tbt, ex, infima, lmi_res, feasible, lower)
+# --------------------------------------------------------------------------- the corrected closed loop
 
 
 def corrected_linearization(
@@ -880,18 +707,20 @@ def corrected_linearization(
     gains: Mapping[str, float],
     Kv: ArrayLike | None = None,
 ) -> Linearization:
-    """The corrected closed loop at ``(q_d, 0)``, assessed at 50 digits.
+    """The corrected closed loop at ``(q_d, 0)`` at ``gains``, assessed at 50 digits.
 
-    ``A_cl = [[0, M^-1], [-(Md M^-1 H + D + G C), -G Kv G^T Md^-1]]`` with
-    ``H = sum_i k_i alpha_i``, built by :func:`idapbc_cli.closed_loop.linearize`
-    and decided by :func:`idapbc_cli.closed_loop.assess`.
+    The A_cl of :func:`idapbc_cli.condition.corrected` (``G C`` in the stiffness,
+    ``J2(q_d, 0)`` included) from the one builder :func:`idapbc_cli.acl.assemble`,
+    decided by :func:`idapbc_cli.closed_loop.assess` (exactly when every entry is
+    rational).  It is a figure, not a verdict: :func:`idapbc_cli.check.check_corrected`
+    judges the corrected law.
 
     Parameters
     ----------
     cm
-        Condition matrices at q_d.
+        Condition matrices at q_d (the paper's law).
     correction
-        The correction (any status: a non-symmetric one is judged as it is).
+        The correction (any status: a non-symmetric one is linearized as it is).
     gains
         Gain name -> value.
     Kv
@@ -901,17 +730,14 @@ def corrected_linearization(
     -------
     Linearization
     """
-    from dataclasses import replace
-
     from .acl import exact_closed_loop
     from .closed_loop import assess, cm_linearize
+    from .condition import corrected
 
     m = cm.G.shape[1]
     Kv_ = np.eye(m) if Kv is None else np.asarray(Kv, dtype=float)
-    cmC = replace(cm, C=sp.Matrix(correction.C))
+    cmC = corrected(cm, correction)
     A = cm_linearize(cmC, gains, Kv_)
-    # Decided exactly when every entry is rational (the float gains as the exact binary
-    # rationals they are), as for the paper's design; otherwise at 50 digits.
     Kv_exact = sp.Matrix(Kv) if isinstance(Kv, sp.MatrixBase) else sp.Matrix([[sp.Rational(float(x)) for x in row] for row in Kv_])
     exact_gains = {g: (v if isinstance(v, sp.Basic) else sp.Rational(float(v))) for g, v in gains.items()}
     exact = exact_closed_loop(cmC, exact_gains, Kv_exact)
@@ -982,165 +808,43 @@ def correction_for(
     return corr
 
 
-@dataclass(frozen=True)
-class CorrectedVerdict:
-    """The verdict of the corrected law ``u_C = u - C (q - q_d)`` at given gains.
-
-    Attributes
-    ----------
-    verdict : str
-        ``"pass"``, ``"fail"`` or ``"inconclusive"`` (the values of check's Verdict).
-    reason : str
-        One sentence for the user.
-    condition_holds : bool or None
-        Whether ``sum_i k_i alpha_i + beta_C > 0`` at the gains (exact for rationals).
-    linearization : Linearization
-        The corrected closed loop at the gains (:func:`corrected_linearization`).
-    condition : CorrectedCondition or None
-        :func:`judge` of the correction (None when J_C is not symmetric).
-    """
-
-    verdict: str
-    reason: str
-    condition_holds: bool | None
-    linearization: Linearization
-    condition: CorrectedCondition | None
+# --------------------------------------------------------------------------- one result for check, report, controller and the hint
 
 
-def _bounds_text(cond: CorrectedCondition | None) -> str:
-    if cond is None:
-        return ""
-    parts = []
-    for g, lo in cond.lower.items():
-        v = None if lo is None else float(sp.N(lo, 30)) if isinstance(lo, sp.Basic) else float(lo)
-        parts.append(f"no {g} works" if v is None else f"{g} > {v:.6g}")
-    return ", ".join(parts)
+def _rational_text(text: str | None) -> sp.Rational | None:
+    """``'36855/53'`` -> Rational (digits and one slash only; no parsing of expressions)."""
+    import re
+    from fractions import Fraction
 
-
-def corrected_verdict(
-    system: System,
-    cm: ConditionMatrices,
-    corr: Correction,
-    gains: Mapping[str, float | sp.Expr],
-    Kv: ArrayLike | None = None,
-    *,
-    condition: CorrectedCondition | None = None,
-    at: str = "the given gains",
-) -> CorrectedVerdict:
-    """The verdict of the corrected design at exactly ``gains`` (check's rules, docs/method.md "Verdict").
-
-    The one place this rule lives (``controller --correct`` uses it, and so
-    should ``check --correct``):
-
-    1. Condition (8) with ``beta_C = sym(J_C)`` must hold at the gains
-       (decided exactly when the gains and beta_C are rational); else **fail**.
-    2. The corrected closed loop is linearized at the gains
-       (:func:`corrected_linearization`): hurwitz is **pass**; marginal is
-       **pass** when J_C is symmetric (eta_C is exact, so Theorem 1's
-       Lyapunov function exists; see "The exactness correction") and
-       **inconclusive** otherwise; unstable is **fail**.
-
-    Parameters
-    ----------
-    system
-        The system (for names in messages).
-    cm
-        Its condition matrices at q_d.
-    corr
-        The correction applied (any status: a non-symmetric J_C is judged as it is).
-    gains
-        Gain name -> value (floats are converted to exact rationals for (8)).
-    Kv
-        Damping injection (m x m); None: the file's, else identity.
-    condition
-        ``judge(cm, corr)`` when the caller has it already (it is not recomputed).
-    at
-        How the reason names the gains (``"the probe"`` when they are not the user's).
-
-    Returns
-    -------
-    CorrectedVerdict
-    """
-    from .exact import fmt_num, positive_definite
-
-    if Kv is None:
-        Kv = np.eye(cm.G.shape[1]) if system.Kv is None else to_numpy(system.Kv.xreplace(system.param_values))
-    Kv_ = np.asarray(Kv, dtype=float).reshape(cm.G.shape[1], cm.G.shape[1])
-    cond = (condition if condition is not None else judge(cm, corr)) if corr.exists else None
-    exact_gains = {
-        g: (sp.Rational(float(v)) if not isinstance(v, sp.Basic) else v) for g, v in gains.items()
-    }
-    Ck = sp.Matrix(corr.beta)
-    for g in cm.gains:
-        Ck = Ck + exact_gains[g] * cm.alpha[g]
-    holds = positive_definite(Ck)
-    lin = corrected_linearization(cm, corr, {g: float(v) for g, v in gains.items()}, Kv_)
-    bounds = _bounds_text(cond)
-    law = "with u_C = u - C (q - q_d)"
-    if not corr.exists:
-        law += f" (J_C not symmetric: |skew J_C| = {corr.skew_residual:.4g})"
-    if holds is False:
-        where = f" (it holds for {bounds})" if bounds else ""
-        return CorrectedVerdict(
-            "fail", f"{law}, condition (8) with beta_C fails at {at}{where}", holds, lin, cond
-        )
-    lead = f"{law}, condition (8) with beta_C holds" + (f" for {bounds}" if bounds else "")
-    mre = fmt_num(lin.max_real_part, 3)
-    st = lin.verdict.value
-    if st == "hurwitz":
-        return CorrectedVerdict("pass", f"{lead}; the corrected linearization is hurwitz at {at} (max Re = {mre})", holds, lin, cond)
-    if st == "marginal":
-        if corr.exists:
-            return CorrectedVerdict(
-                "pass",
-                f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact"
-                " (J_C symmetric): stable, not asymptotically",
-                holds, lin, cond,
-            )
-        return CorrectedVerdict(
-            "inconclusive", f"{lead}; the corrected linearization is marginal and J_C is not symmetric", holds, lin, cond
-        )
-    return CorrectedVerdict(
-        "fail", f"{lead}, but the corrected closed loop is unstable at {at} (max Re = {mre})", holds, lin, cond
-    )
-
-
-# --------------------------------------------------------------------------- one call for check, report and the hint
+    if text is None or not re.fullmatch(r"-?[0-9]+(/[0-9]+)?", text):
+        return None
+    fr = Fraction(text)
+    return sp.Rational(fr.numerator, fr.denominator)
 
 
 @dataclass(frozen=True)
 class CorrectionAnalysis:
-    """Everything check, report and the hint line need about the corrected design.
+    """The corrected design: the correction, and the corrected law judged by check's one pipeline.
 
-    docs/method.md, "The exactness correction" and "Verdict": the correction,
-    condition (8) with ``beta_C`` judged, the gains it is judged at, and the
-    verdict of the corrected law there (from :func:`corrected_verdict`, the
-    one place the rule lives).  Built by :func:`analyse`.
+    docs/method.md, "The exactness correction" and "Verdict": ``result`` is
+    :func:`idapbc_cli.check.check_corrected` (condition (8) with ``beta_C``, the
+    skew part of ``J_C``, A_cl with ``G C``, :func:`idapbc_cli.verdict.decide`),
+    the same pipeline as the paper's design and as ``sweep --correct``.  The
+    sentences are the renderers' (:mod:`idapbc_cli.render_correction`).
 
     Attributes
     ----------
     correction : Correction
-        The correction (EXACT, or NONE_EXISTS / NOT_SYMMETRIC when no C is claimed).
-    condition : CorrectedCondition or None
-        :func:`judge` of the correction; None when no C exists.
-    gains : dict or None
-        Gain name -> float value the corrected design is judged at: the given
-        gains, else :meth:`CorrectedCondition.probe`; None when there are none
-        (no C, or no gains satisfy the corrected (8), or the LMI gave none).
-    gains_given : bool
-        True when ``gains`` are the caller's, False when they are the probe.
-    corrected : CorrectedVerdict or None
-        :func:`corrected_verdict` at ``gains``; None when ``gains`` is None.
+        The correction (EXACT, or NONE_EXISTS when no C exists for this M_d).
+    result : CheckResult or None
+        The corrected law judged; None when no C exists.
     target : TargetInertia or None
         When no C exists: the ``M_d(q_d)`` a redesign should aim at (the LMI of
         :func:`target_inertia`); None otherwise.
     """
 
     correction: Correction
-    condition: CorrectedCondition | None
-    gains: dict[str, float] | None
-    gains_given: bool
-    corrected: CorrectedVerdict | None
+    result: Any
     target: TargetInertia | None
 
     @property
@@ -1150,64 +854,74 @@ class CorrectionAnalysis:
 
     @property
     def verdict(self) -> str | None:
-        """``"pass"``, ``"fail"`` or ``"inconclusive"`` for the corrected design; None when no C exists.
+        """``"pass"``, ``"fail"`` or ``"inconclusive"`` for the corrected law; None when no C exists."""
+        return None if self.result is None else str(self.result.verdict.value)
 
-        None means there is no corrected design to judge: a caller judging
-        ``--correct`` keeps the uncorrected verdict and shows :attr:`reason`.
-        Without gains (no admissible value of the corrected (8), or no verified
-        LMI gains) it is ``"fail"`` resp. ``"inconclusive"``.
-        """
-        if not self.exists:
-            return None
-        if self.corrected is not None:
-            return self.corrected.verdict
-        return "fail" if self.condition is not None and self.condition.feasible is False else "inconclusive"
+    @property
+    def reason_code(self) -> str | None:
+        """The corrected law's reason code (:class:`idapbc_cli.verdict.Reason`); None when no C exists."""
+        return None if self.result is None else str(self.result.reason_code)
 
     @property
     def reason(self) -> str:
         """One sentence: the corrected verdict's reason, or why no C exists (and the target)."""
-        if not self.exists:
-            why = str(self.correction.reason)
-            if self.target is not None:
-                why += f"; target M_d(q_d): {self.target.reason}"
-            return why
-        if self.corrected is not None:
-            return self.corrected.reason
-        law = "with u_C = u - C (q - q_d)"
-        if self.condition is not None and self.condition.feasible is False:
-            return f"{law}, condition (8) with beta_C holds for no gains ({self.condition.finsler.detail})"
-        return f"{law}, condition (8) with beta_C is feasible but the LMI gave no verified gains to judge"
+        from .render_correction import corrected_reason
+
+        return corrected_reason(self)
+
+    @property
+    def linearization(self) -> Linearization | None:
+        """The corrected closed loop at :attr:`gains` (None when it was not run)."""
+        return None if self.result is None else self.result.linearization
+
+    @property
+    def gains_given(self) -> bool:
+        """True when the corrected law is judged at the caller's gains, False at its probe."""
+        return self.result is not None and self.result.given_gains is not None
+
+    @property
+    def gains(self) -> dict[str, float] | None:
+        """The gains the corrected law is judged at: the given ones, else the probe (None: none)."""
+        if self.result is None:
+            return None
+        if self.result.given_gains is not None:
+            return dict(self.result.given_gains)
+        lin = self.result.linearization
+        return None if lin is None else dict(lin.gains)
+
+    @property
+    def feasible(self) -> bool | None:
+        """Whether some gains satisfy the corrected (8) (None: unknown or no C)."""
+        return None if self.result is None else self.result.feasible
+
+    def bounds_as_dict(self) -> dict[str, dict[str, Any]]:
+        """Gain -> ``{lower, upper, strict, exact}`` of the corrected (8), the form of check's ``bounds``."""
+        if self.result is None:
+            return {}
+        return {g: b.as_dict() for g, b in self.result.bounds.items()}
+
+    def lower(self) -> dict[str, sp.Expr | float | None]:
+        """Gain -> the corrected lower bound: an exact Rational where check has one, else a float."""
+        out: dict[str, sp.Expr | float | None] = {}
+        for g, b in (self.result.bounds if self.result is not None else {}).items():
+            exact = _rational_text(b.exact)
+            out[g] = None if b.lower is None else exact if exact is not None else float(b.lower)
+        return out
 
     def bounds_text(self, digits: int = 5) -> str:
         """``k > 695.38``-style text of the corrected bounds (empty when no C exists)."""
         from .exact import fmt_num
 
-        if self.condition is None:
-            return ""
         parts = []
-        for g, b in self.condition.bounds_as_dict().items():
+        for g, b in self.bounds_as_dict().items():
             parts.append(f"no {g} works" if b["lower"] is None else f"{g} > {fmt_num(float(b['lower']), digits)}")
         return ", ".join(parts)
 
     def hint(self) -> str | None:
-        """The one extra line of a check that fails because eta is not exact, or None.
+        """The one extra line of a check that fails because eta is not exact (None when no C exists)."""
+        from .render_correction import hint_text
 
-        ``"with u_C = u - C (q - q_d), (8) is sufficient: k > 695.38, linearization hurwitz"``:
-        the bound of the corrected (8) and the corrected linearization at
-        :attr:`gains`.  None when no C exists.  The sentence names no CLI flag
-        (core messages never do): the caller appends its own pointer, e.g.
-        ``" (run with --correct)"``.  Whether to print it (a fail caused by
-        ``eta-not-exact``) is the caller's decision.
-        """
-        if not self.exists:
-            return None
-        law = "with u_C = u - C (q - q_d), (8) is sufficient"
-        if self.condition is not None and self.condition.feasible is False:
-            return f"{law}, but it holds for no gains"
-        line = f"{law}: {self.bounds_text()}"
-        if self.corrected is not None:
-            line += f", linearization {self.corrected.linearization.verdict.value}"
-        return line
+        return None if self.result is None else hint_text(self.result)
 
     def as_dict(self) -> dict[str, Any]:
         """The ``correction`` object of ``idapbc.check/1`` (docs/method.md, "The exactness correction").
@@ -1216,7 +930,7 @@ class CorrectionAnalysis:
         linearization, verdict, reason}``; ``bounds`` has the form of check's
         top-level ``bounds``, ``linearization`` that of its top-level
         ``linearization`` (``{gains, Kv, max_real_part, eigenvalues, verdict}``)
-        or null without gains.  Without: ``{exists: false, reason, asymmetry,
+        or null when it was not run.  Without: ``{exists: false, reason, asymmetry,
         target_Md}`` (``target_Md`` the verified target rows, or null).
         """
         c = self.correction
@@ -1229,14 +943,15 @@ class CorrectionAnalysis:
                 "target_Md": None if md is None else [list(r) for r in md],
             }
         d = c.as_dict()
+        lin = self.linearization
         return {
             "exists": True,
             "C": d["C"],
             "C_exact": d["C_exact"],
             "beta": d["beta"],
             "skew_residual": c.skew_residual,
-            "bounds": self.condition.bounds_as_dict() if self.condition is not None else {},
-            "linearization": None if self.corrected is None else self.corrected.linearization.as_dict(),
+            "bounds": self.bounds_as_dict(),
+            "linearization": None if lin is None else lin.as_dict(),
             "verdict": self.verdict,
             "reason": self.reason,
         }
@@ -1247,18 +962,11 @@ def analyse(
     cm: ConditionMatrices,
     *,
     gains: Mapping[str, float | sp.Expr] | None = None,
-    Kv: ArrayLike | None = None,
+    options: Any = None,
     force: bool = False,
     with_target: bool = True,
 ) -> CorrectionAnalysis | None:
-    """The corrected design of ``system``, judged: one call for check, report and the hint line.
-
-    docs/method.md, "The exactness correction": the file's correction (its
-    ``correction:`` key) or, with ``force``, the minimum-norm C, computed
-    exactly; condition (8) with ``beta_C`` judged by :func:`judge`; the
-    corrected law's verdict by :func:`corrected_verdict` at the given gains or
-    the probe.  The target ``M_d(q_d)`` LMI is solved only when no C exists,
-    so the usual call is cheap (exact linear algebra and one 50-digit spectrum).
+    """The corrected design of ``system``, judged by check's pipeline (:func:`idapbc_cli.check.check_corrected`).
 
     Parameters
     ----------
@@ -1267,46 +975,29 @@ def analyse(
     cm
         Its condition matrices at q_d.
     gains
-        Gain name -> value to judge at (every gain); None: the probe (twice the bounds).
-    Kv
-        Damping injection; None: the file's, else identity.
+        Gain name -> value to judge at (overrides the file's ``gains:``, as ``--gain`` does).
+    options
+        A :class:`idapbc_cli.check.CheckOptions` (default: the defaults); ``gains`` is applied on top.
     force
         Analyse the minimum-norm C even when the file has no ``correction:`` key.
     with_target
-        Solve the target-M_d(q_d) LMI when no C exists (False: skip it, e.g. for the hint line).
+        Solve the target-M_d(q_d) LMI when no C exists.
 
     Returns
     -------
     CorrectionAnalysis or None
         None when the file has no ``correction:`` key and ``force`` is False.
-
-    Raises
-    ------
-    UsageError
-        Free parameters remain, or ``gains`` misses a gain.
-    SpecError
-        The file's explicit C is invalid (see :func:`correction_for`).
     """
+    from dataclasses import replace
+
+    from .check import CheckOptions, check_corrected
+
     corr = correction_for(system, cm, force=force, with_target=with_target)
     if corr is None:
         return None
     if not corr.exists:
-        return CorrectionAnalysis(corr, None, None, gains is not None, None, corr.target)
-    cond = judge(cm, corr)
+        return CorrectionAnalysis(corr, None, corr.target)
+    opts = options if options is not None else CheckOptions()
     if gains is not None:
-        missing = [g for g in cm.gains if g not in gains]
-        if missing:
-            raise UsageError(f"no value for gain(s) {', '.join(missing)} to judge the corrected design at")
-        judged: dict[str, float] | None = {g: float(sp.N(gains[g], 30)) for g in cm.gains}
-        exact_gains: Mapping[str, float | sp.Expr] = {g: gains[g] for g in cm.gains}
-    else:
-        judged = cond.probe()
-        exact_gains = dict(judged or {})
-    verdict = None
-    if judged is not None:
-        from .exact import fmt_num
-
-        probe = "the probe " + ", ".join(f"{g} = {fmt_num(v)}" for g, v in judged.items())
-        at = "the given gains" if gains is not None else probe
-        verdict = corrected_verdict(system, cm, corr, exact_gains, Kv, condition=cond, at=at)
-    return CorrectionAnalysis(corr, cond, judged, gains is not None, verdict, None)
+        opts = replace(opts, gains={**dict(opts.gains), **{g: v for g, v in gains.items()}})
+    return CorrectionAnalysis(corr, check_corrected(system, cm, corr, opts), None)

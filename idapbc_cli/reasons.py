@@ -32,6 +32,9 @@ def _condition_text(r: CheckResult) -> str:
 
 def reason_text(r: CheckResult) -> str:
     """The sentence for ``r.reason_code`` (see :class:`idapbc_cli.verdict.Reason`)."""
+    if r.paper is not None and r.correction is not None:
+        # The corrected law decided (check --correct): its own sentence.
+        return r.correction.reason
     code = Reason(r.reason_code)
     if code is Reason.OUT_OF_TIME:
         from importlib import import_module
@@ -41,9 +44,6 @@ def reason_text(r: CheckResult) -> str:
             f"the analysis did not finish within {budget:g} s (the symbolic steps are too"
             " large for this file), so nothing is decided"
         )
-    if code is Reason.CORRECTED:
-        assert r.correction is not None
-        return r.correction.reason
     if code is Reason.MODEL:
         c = next(c for c in r.checks if c.status.value == "fail")
         return f"model check '{c.id}' failed: {c.detail}"

@@ -322,7 +322,7 @@ def check_text(
         title, *lines = correction_text_lines(r.correction)
         con.print(Text(title, style="bold underline"))
         for line in lines:
-            if r.reason_code == "corrected" and line.startswith("  verdict (corrected)"):
+            if r.paper is not None and line.startswith("  verdict (corrected)"):
                 continue  # the verdict line below is the corrected design's
             con.print(line, markup=False, highlight=False, soft_wrap=True)
     if r.correction_hint is not None:
@@ -368,7 +368,7 @@ def summary_table(results: Sequence[CheckResult | tuple[str, int, str]], *, colo
         a = r.correction
         if r.paper is not None and a is not None:  # the corrected law decided: show its figures
             bounds = f"{a.bounds_text()} (corrected)"
-            lin = f"{a.corrected.linearization.verdict.value} (corrected)" if a.corrected is not None else "-"
+            lin = f"{a.linearization.verdict.value} (corrected)" if a.linearization is not None else "-"
         t.add_row(
             r.path, r.system, ", ".join(r.cases) or "-", num(r.rho, 5) if r.rho is not None else "-",
             bounds, lin, Text(r.verdict.value, style=_VERDICT_STYLE[r.verdict.value]), str(r.exit_code),
@@ -486,15 +486,15 @@ def systems_table(results: Sequence[CheckResult]) -> str:
             if claim.case and claim.case not in r.cases:
                 said += f" (cases {', '.join(r.cases) or '-'})"
         a = res.correction
-        if a is not None and a.exists and a.condition is not None:
+        if a is not None and a.exists and a.result is not None:
             c_bound = "; ".join(
                 f"{g} > {num(d['lower'])}" + (f" (= {d['exact']})" if d.get("exact") and "/" in d["exact"] else "")
                 if d.get("lower") is not None
                 else f"{g}: none"
-                for g, d in a.condition.bounds_as_dict().items()
+                for g, d in a.bounds_as_dict().items()
             ) or "-"
             c_verdict = f"**{res.verdict.value}**" + (
-                f" (max Re {num(a.corrected.linearization.max_real_part, 3)})" if a.corrected is not None else ""
+                f" (max Re {num(a.linearization.max_real_part, 3)})" if a.linearization is not None else ""
             )
         else:
             c_bound, c_verdict = "-", "no C exists" if a is not None else "-"

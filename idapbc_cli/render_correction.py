@@ -13,6 +13,9 @@ exact rationals stand beside floats as in the rest of check's output.
   They contain square brackets: print them with rich's ``markup=False``.
 * :func:`correction_markdown_lines`: the same content as markdown (LaTeX in
   ``$$`` blocks), for the report and job summaries.
+* :func:`corrected_reason`: the sentence of the corrected law's verdict, made
+  from the reason code of check's one pipeline (:func:`idapbc_cli.check.check_corrected`);
+  :func:`hint_text`: the one line a failing check adds about the correction.
 """
 
 from __future__ import annotations
@@ -24,10 +27,14 @@ import sympy as sp
 from . import render as _render
 
 if TYPE_CHECKING:
+    from .check import CheckResult
     from .closed_loop import Linearization
     from .correction import CorrectionAnalysis
 
-__all__ = ["correction_markdown_lines", "correction_text_lines", "gains_text", "linearization_text"]
+__all__ = [
+    "corrected_reason", "correction_markdown_lines", "correction_text_lines", "gains_text", "hint_text",
+    "linearization_text",
+]
 
 _LAW = "u_C = u - C (q - q_d)"
 
@@ -44,6 +51,100 @@ def _eig(z: complex) -> str:
     return f"{_render.num(z.real, 4)} {sign} {_render.num(abs(z.imag), 4)}i"
 
 
+def _bounds(r: CheckResult) -> str:
+    """``k > 695.377`` per gain of the corrected (8) (``no k works`` without an admissible value)."""
+    return ", ".join(
+        f"no {g} works" if b.lower is None else f"{g} > {b.lower:.6g}" for g, b in r.bounds.items()
+    )
+
+
+def _sentence(r: CheckResult, law: str) -> str:
+    """The corrected verdict's sentence from its reason code (docs/method.md, "Verdict")."""
+    from .exact import fmt_num
+    from .reasons import reason_text
+    from .verdict import Reason
+
+    code = Reason(r.reason_code)
+    bounds = _bounds(r)
+    lin = r.linearization
+    if r.given_gains is not None or lin is None:
+        at = "the given gains"
+    else:
+        at = "the probe " + ", ".join(f"{g} = {fmt_num(v)}" for g, v in lin.gains.items())
+    lead = f"{law}, condition (8) with beta_C holds" + (f" for {bounds}" if bounds else "")
+    if code is Reason.INFEASIBLE:
+        detail = f" ({r.finsler.detail})" if r.finsler is not None else ""
+        return f"{law}, condition (8) with beta_C holds for no gains{detail}"
+    if code is Reason.LMI_INCONCLUSIVE:
+        why = f": {r.lmi.reason}" if r.lmi is not None else ""
+        return f"{law}, the LMI gave no verified answer for condition (8) with beta_C{why}"
+    if code is Reason.GAINS_VIOLATE:
+        where = f" (it holds for {bounds})" if bounds else ""
+        return f"{law}, condition (8) with beta_C fails at the given gains{where}"
+    if code is Reason.THEOREM_ONLY:
+        return f"{lead} (judged by condition (8) alone, as the paper does)"
+    if code is Reason.THEOREM_1:
+        return f"{lead}, and it is sufficient (J_C symmetric: Theorem 1); the linearization was not run"
+    if code is Reason.NOT_SUFFICIENT:
+        return f"{lead}, but J_C is not symmetric and the linearization was not run, so nothing decides stability"
+    if code is Reason.MODEL_UNDECIDED:
+        return f"{law}: {reason_text(r)}"
+    if lin is None:  # pragma: no cover - every other code comes with a linearization
+        return f"{law}: {reason_text(r)}"
+    mre = fmt_num(lin.max_real_part, 3)
+    if code is Reason.HURWITZ:
+        return f"{lead}; the corrected linearization is hurwitz at {at} (max Re = {mre})"
+    if code is Reason.MARGINAL_EXACT:
+        return (
+            f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact"
+            " (J_C symmetric): stable, not asymptotically"
+        )
+    if code is Reason.MARGINAL_KINETIC:
+        return (
+            f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact (J_C"
+            " symmetric) but the kinetic PDE (4) is not shown to hold, so Theorem 1 does not decide"
+        )
+    if code is Reason.MARGINAL:
+        return f"{lead}; the corrected linearization is marginal and J_C is not symmetric"
+    if code is Reason.UNSTABLE:
+        return f"{lead}, but the corrected closed loop is unstable at {at} (max Re = {mre})"
+    return f"{law}: {reason_text(r)}"  # pragma: no cover
+
+
+def corrected_reason(a: CorrectionAnalysis) -> str:
+    """One sentence: the corrected law's verdict and why, or why no C exists (and the target)."""
+    c = a.correction
+    if a.result is None:
+        why = str(c.reason)
+        if a.target is not None:
+            why += f"; target M_d(q_d): {a.target.reason}"
+        return why
+    law = "with u_C = u - C (q - q_d)"
+    if not c.exists:
+        law += f" (J_C not symmetric: |skew J_C| = {c.skew_residual:.4g})"
+    return _sentence(a.result, law)
+
+
+def hint_text(r: CheckResult) -> str:
+    """The line a check failing on eta-not-exact adds: what the corrected law ``r`` achieves.
+
+    ``"with u_C = u - C (q - q_d), (8) is sufficient: k > 695.38, linearization hurwitz"``.
+    It names no CLI flag (the caller appends ``" (run with --correct)"``).
+    """
+    from .exact import fmt_num
+
+    law = "with u_C = u - C (q - q_d), (8) is sufficient"
+    if r.feasible is False:
+        return f"{law}, but it holds for no gains"
+    bounds = ", ".join(
+        f"no {g} works" if b.lower is None else f"{g} > {fmt_num(float(b.lower), 5)}" for g, b in r.bounds.items()
+    )
+    line = f"{law}: {bounds}"
+    if r.linearization is not None:
+        line += f", linearization {r.linearization.verdict.value}"
+    return line
+
+
 def linearization_text(lin: Linearization, given: bool) -> str:
     """``at k = 1390.75 (probe), Kv = [[1.0]]: hurwitz (max Re = -0.09794)``."""
     where = "given" if given else "probe"
@@ -55,11 +156,8 @@ def linearization_text(lin: Linearization, given: bool) -> str:
 
 def _bound_lines(a: CorrectionAnalysis) -> list[tuple[str, str]]:
     """(gain, ``k > 695.377 (= 36855/53)``) per gain of the corrected (8)."""
-    cond = a.condition
-    if cond is None:
-        return []
     out = []
-    for g, lo in cond.lower.items():
+    for g, lo in a.lower().items():
         if lo is None:
             out.append((g, f"no admissible {g}"))
             continue
@@ -119,9 +217,10 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
         pad = " " * (len(label) + 5)
         out += [("  " + label + " = " if i == 0 else pad) + row for i, row in enumerate(rows)]
     out.append(f"  |skew J_C| = {_render.num(c.skew_residual, 4)}   (J_C = M M_d^-1 (D + G C) at q_d)")
-    cond = a.condition
+    cond = a.result
     if cond is not None:
-        out.append(f"  Finsler: {cond.finsler.detail}")
+        if cond.finsler is not None:
+            out.append(f"  Finsler: {cond.finsler.detail}")
         tbt = cond.two_by_two
         if tbt is not None:
             cases = ", ".join(x.value for x in tbt.cases) if tbt.cases else "undecided"
@@ -129,7 +228,7 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
         bounds = _bound_lines(a)
         if bounds:
             out.append("  bound: " + "; ".join(t for _, t in bounds))
-    lin = a.corrected.linearization if a.corrected is not None else None
+    lin = a.linearization
     if lin is not None:
         out.append(f"  linearization {linearization_text(lin, a.gains_given)}")
         out.append("  eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues))
@@ -170,16 +269,17 @@ def correction_markdown_lines(a: CorrectionAnalysis, heading: str | None = "### 
         "",
         f"- $|\\mathrm{{skew}}\\,J_C|_F$ = {_render.num(c.skew_residual, 4)}",
     ]
-    cond = a.condition
+    cond = a.result
     if cond is not None:
-        out.append(f"- Finsler: {cond.finsler.detail}")
+        if cond.finsler is not None:
+            out.append(f"- Finsler: {cond.finsler.detail}")
         tbt = cond.two_by_two
         if tbt is not None:
             cases = ", ".join(x.value for x in tbt.cases) if tbt.cases else "undecided"
             out.append(f"- case (14): **{cases}**; rho = {_render.exact_and_float(tbt.rho)}")
         for _, text in _bound_lines(a):
             out.append(f"- bound: {text}")
-    lin = a.corrected.linearization if a.corrected is not None else None
+    lin = a.linearization
     if lin is not None:
         out.append(f"- linearization {linearization_text(lin, a.gains_given)}")
         out.append("- eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues))

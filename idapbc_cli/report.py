@@ -277,11 +277,10 @@ def _lin_cell(lin: Linearization | None) -> str:
 
 
 def _corrected_bounds_cell(a: CorrectionAnalysis) -> str:
-    cond = a.condition
-    if cond is None:
+    if a.result is None:
         return "-"
     parts = []
-    for g, lo in cond.lower.items():
+    for g, lo in a.lower().items():
         parts.append(f"no admissible {g}" if lo is None else f"{g} > {_num(lo)}")
     return "; ".join(parts)
 
@@ -301,8 +300,7 @@ def _correction_section(r: CheckResult, a: CorrectionAnalysis) -> list[str]:
     cm = r.matrices
     assert cm is not None
     n, m = cm.G.shape
-    cond = a.condition
-    tbt_c = cond.two_by_two if cond is not None else None
+    tbt_c = a.result.two_by_two if a.result is not None else None
     exact = {g: b.exact for g, b in r.bounds.items() if b.exact and b.exact != "0"}
     paper_bounds = _bounds_text(r) + (" (= " + ", ".join(exact.values()) + ")" if exact else "")
     rows = [
@@ -314,7 +312,7 @@ def _correction_section(r: CheckResult, a: CorrectionAnalysis) -> list[str]:
         ("rho", _num(r.two_by_two.rho) if r.two_by_two is not None else "-", _num(tbt_c.rho) if tbt_c is not None else "-"),
         ("bound", paper_bounds, _corrected_bounds_cell(a)),
         ("linearization at the probe" if not a.gains_given else "linearization at the given gains",
-         _lin_cell(r.linearization), _lin_cell(a.corrected.linearization if a.corrected is not None else None)),
+         _lin_cell(r.linearization), _lin_cell(a.linearization)),
         ("verdict", f"**{r.verdict.value}**", f"**{a.verdict}**"),
     ]
     out += ["| | paper's design | corrected |", "|---|---|---|"]
@@ -738,6 +736,8 @@ def report_correction(system: System, result: CheckResult) -> CorrectionAnalysis
     which ``check`` reports itself).  The corrected design is judged at the
     given gains when there are some, else at its probe.
     """
+    if result.correction is not None:  # check --correct judged it already: the same result
+        return result.correction
     cm = result.matrices
     if cm is None or cm.symbolic or system.free:
         return None

@@ -14,10 +14,6 @@ Rules, in order:
 2. symbolic mode: ``undecided`` (inconclusive), ``symbolic-feasible``
    (inconclusive: free parameters) or ``infeasible`` (fail);
 3. no gain satisfies (8): fail, ``infeasible``;
-3a. the corrected law was asked for but no C makes J_C symmetric at the point
-   (n - m > 1 and ``Jg M^-1 M_d G_perp^T`` not symmetric): inconclusive,
-   ``no-correction`` (docs/method.md, "The exactness correction": the design
-   asked about does not exist there; the figures are the uncorrected ones);
 4. given gains that violate (8): fail, ``gains-violate``;
 5. feasibility unknown (no verified LMI answer) and no given gains that satisfy
    (8): inconclusive, ``lmi-inconclusive``; given gains that satisfy (8) settle it;
@@ -32,6 +28,13 @@ Rules, in order:
 
 Finally, a model check that stayed *undecided* never lets a point pass: the
 verdict becomes inconclusive with ``model-undecided`` (as ``validate`` exits 3).
+
+The corrected law (``check --correct``, ``sweep --correct``) goes through the
+same rule with beta_C for beta and the skew part of J_C for that of J, and
+``G C`` in A_cl.  Where no C makes J_C symmetric (n - m > 1 and
+``Jg M^-1 M_d G_perp^T`` not symmetric) there is no corrected law: both keep
+the paper's design, its figures and its verdict, and say that no C exists
+(docs/method.md, "The exactness correction").
 """
 
 from __future__ import annotations
@@ -68,7 +71,9 @@ class Reason(StrEnum):
     SYMBOLIC_FEASIBLE = "symbolic-feasible"
     MODEL = "model"
     MODEL_UNDECIDED = "model-undecided"
-    #: The corrected law's verdict decides (docs/method.md, "The exactness correction").
+    #: No longer given: the corrected law is judged by this same rule, so its reason is one
+    #: of the others (docs/method.md, "The exactness correction").  Kept so that the other
+    #: codes and the sweep's reason categories keep their indices.
     CORRECTED = "corrected"
     #: The analysis ran out of its time budget: nothing is decided.
     OUT_OF_TIME = "out-of-time"

@@ -20,8 +20,8 @@ import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from idapbc_cli.check import load_system
-from idapbc_cli.classify import Case, finsler
+from idapbc_cli.check import CheckOptions, CheckResult, check_corrected, load_system
+from idapbc_cli.classify import Case, exact_bound, finsler
 from idapbc_cli.closed_loop import Stability, linearize
 from idapbc_cli.condition import ConditionMatrices, condition_matrices
 from idapbc_cli.correction import (
@@ -31,7 +31,6 @@ from idapbc_cli.correction import (
     correct,
     corrected_linearization,
     existence_matrix,
-    judge,
     min_norm_correction,
     target_inertia,
     validate_correction,
@@ -46,6 +45,23 @@ R = sp.Rational
 
 def cm_of(path: str | Path) -> ConditionMatrices:
     return condition_matrices(load_system(path))
+
+
+def judged(path: str | Path, C: object = None) -> tuple[CheckResult, object]:
+    """The corrected law of a file judged by check's one pipeline, and its correction."""
+    system = load_system(path)
+    cm = condition_matrices(system)
+    corr = correct(cm) if C is None else correct(cm, C)
+    return check_corrected(system, cm, corr, CheckOptions()), corr
+
+
+def one_gain_bound(cm: ConditionMatrices, beta: sp.Matrix) -> sp.Expr | float | None:
+    """The exact one-gain bound of ``k alpha + beta > 0`` (classify), clipped at 0; None: infeasible."""
+    ex = exact_bound(cm.alpha["k"], beta)
+    if not ex.feasible or ex.bound is None:
+        return None
+    v = float(sp.N(ex.bound, 30)) if isinstance(ex.bound, sp.Basic) else float(ex.bound)
+    return ex.bound if v > 0 else sp.S.Zero
 
 
 def f(Mx: sp.Matrix) -> np.ndarray:
@@ -132,8 +148,7 @@ def test_brief_figure_for_C_belongs_to_g_981_over_100():
 
 
 def test_pendubot_corrected_condition_8():
-    cm = cm_of(ROOT / "systems" / "pendubot.yaml")
-    cc = judge(cm, min_norm_correction(cm))
+    cc, _ = judged(ROOT / "systems" / "pendubot.yaml")
     # By hand: alpha = [[1, 5/9], [5/9, 25/81]] (printed), beta_C as above.
     a1, a2, a3 = 1, R(5, 9), R(25, 81)
     b1, b2, b3 = R(-35000, 53), R(-18620, 53), R(-9520, 53)
@@ -147,10 +162,11 @@ def test_pendubot_corrected_condition_8():
     assert cc.two_by_two.rho == rho
     assert cc.two_by_two.bound15 == bound
     assert cc.exact is not None and cc.exact.bound == bound
-    assert cc.lower == {"k": bound}
+    assert cc.bounds["k"].exact == str(bound) and cc.bounds["k"].lower == float(bound)
     assert cc.feasible is True
     assert float(bound) == pytest.approx(695.377, abs=1e-3)
-    assert cc.probe() == {"k": pytest.approx(2 * 36855 / 53, rel=1e-15)}
+    assert cc.linearization is not None
+    assert cc.linearization.gains == {"k": pytest.approx(2 * 36855 / 53, rel=1e-15)}
 
 
 def test_pendubot_corrected_linearization_is_hurwitz_uncorrected_unstable():
@@ -214,12 +230,13 @@ def test_benchmark_corrected_design_passes(path: str):
     # Independent: J_C = M Md^-1 (D + G C), written out here, is symmetric.
     JC = f(cm.M) @ np.linalg.inv(f(cm.Md)) @ (f(cm.D) + f(cm.G) @ corr.C_float())
     assert np.allclose(JC, JC.T, rtol=0, atol=1e-9 * max(1.0, np.abs(JC).max()))
-    cc = judge(cm, corr)
+    cc = check_corrected(system, cm, corr, CheckOptions())
     assert cc.feasible is True
     # A full set of invariants: Finsler's restricted eigenvalues (and rho) do not move.
+    assert cc.finsler is not None
     assert cc.finsler.restricted_eigenvalues == pytest.approx(fin0.restricted_eigenvalues, rel=1e-9, abs=1e-12)
-    probe = cc.probe()
-    assert probe is not None
+    assert cc.linearization is not None
+    probe = cc.linearization.gains
     # The probe satisfies the corrected (8): sum k_i alpha_i + beta_C > 0 (numpy).
     Ck = f(corr.beta) + sum(probe[g] * f(cm.alpha[g]) for g in cm.gains)
     assert np.linalg.eigvalsh(Ck)[0] > 0
@@ -236,7 +253,7 @@ def test_benchmark_corrected_design_passes(path: str):
         assert mre < 0
     if len(cm.gains) == 1:
         # The corrected one-gain bound is sharp: just above it (8) holds, just below it fails.
-        lo = float(sp.N(cc.lower[cm.gains[0]], 30))  # type: ignore[arg-type]
+        lo = float(cc.bounds[cm.gains[0]].lower)  # type: ignore[arg-type]
         a = f(cm.alpha[cm.gains[0]])
         assert np.linalg.eigvalsh(f(corr.beta) + lo * (1 + 1e-6) * a)[0] > 0
         if lo > 0:
@@ -321,8 +338,6 @@ def test_4dof_fixture_has_no_correction_and_a_target_inertia():
     assert corr.asymmetry == pytest.approx(3 * np.sqrt(2), rel=1e-12)  # |[[0, -3], [3, 0]]|_F
     assert corr.skew_residual > 0
     assert corr.reason is not None and "no C makes J_C symmetric" in corr.reason
-    with pytest.raises(ValueError, match="exact correction"):
-        judge(cm, corr)
     t = corr.target
     assert t is not None and t.found, t
     Md = np.array(t.Md)
@@ -452,9 +467,7 @@ def test_random_corrected_designs_are_never_unstable(design: tuple[ConditionMatr
     b = batched_correction(*(f(x)[None] for x in (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg)))
     assert _rel(b.C[0], corr.C_float()) <= 1e-9 or np.abs(corr.C_float()).max() == 0
     assert _rel(b.beta[0], f(corr.beta)) <= 1e-9
-    cc = judge(cm, corr)
-    assert cc.feasible
-    lo = cc.lower["k"]
+    lo = one_gain_bound(cm, corr.beta)
     assert lo is not None
     lo_f = float(sp.N(lo, 30)) if isinstance(lo, sp.Basic) else float(lo)
     k = factor * lo_f if lo_f > 0 else factor
@@ -468,10 +481,12 @@ def test_correct_dispatches_and_bounds_have_check_form():
     assert correct(cm).C == min_norm_correction(cm).C
     given_C = sp.Matrix([[1, 2]])
     assert correct(cm, given_C).source is CorrectionSource.GIVEN
-    cc = judge(cm, correct(cm))
-    assert cc.bounds_as_dict() == {"k": {"lower": 36855 / 53, "upper": None, "strict": True, "exact": "36855/53"}}
-    vtol = cm_of(ROOT / "systems" / "vtol.yaml")
-    b = judge(vtol, correct(vtol)).bounds_as_dict()
+    cc, _ = judged(ROOT / "systems" / "pendubot.yaml")
+    assert {g: b.as_dict() for g, b in cc.bounds.items()} == {
+        "k": {"lower": 36855 / 53, "upper": None, "strict": True, "exact": "36855/53"}
+    }
+    vt, _ = judged(ROOT / "systems" / "vtol.yaml")
+    b = {g: x.as_dict() for g, x in vt.bounds.items()}
     assert b["k2"]["exact"] == "0" and b["k2"]["lower"] == 0.0
     assert json.dumps(b, allow_nan=False)
 
@@ -541,9 +556,8 @@ def test_zero_bound_is_not_rounding_noise_for_rank_two_alpha():
     beta = (J + J.T) / 2
     assert beta.rank() == 1 and beta.trace() > 0  # so beta >= 0
     assert (J - J.T) == sp.zeros(3, 3)
-    cc = judge(cm, min_norm_correction(cm))
-    assert cc.lower == {"k": 0}
-    assert cc.probe() == {"k": 1.0}
+    corr = min_norm_correction(cm)
+    assert one_gain_bound(cm, corr.beta) == 0  # the probe is then k = 1 (docs/method.md, "Verdict")
 
 
 # ----------------------------------------------------------------------------- the nonlinear corrected law

@@ -97,17 +97,17 @@ def test_pendubot_through_analyse() -> None:
     assert a.exists and a.correction.exact
     assert a.correction.C == hand["C"]
     assert a.correction.beta == hand["betaC"]
-    assert a.condition is not None and a.condition.lower["k"] == hand["kstar"]
-    assert a.condition.two_by_two is not None and a.condition.two_by_two.rho == R(560, 81)
+    assert a.result is not None and a.lower()["k"] == hand["kstar"]
+    assert a.result.two_by_two is not None and a.result.two_by_two.rho == R(560, 81)
     # The probe is twice the bound; the corrected loop there is hurwitz, the paper's is not.
     k = 2 * 36855 / 53
     assert a.gains == pytest.approx({"k": k}, rel=1e-12) and a.gains_given is False
     mre = hand_max_re(hand, k, f(hand["C"]))  # type: ignore[arg-type]
     assert mre == pytest.approx(-0.09794, abs=5e-5)
     assert hand_max_re(hand, k, None) > 3.9  # uncorrected at the same k: max Re ~ +4.0
-    assert a.corrected is not None
-    assert a.corrected.linearization.verdict.value == "hurwitz"
-    assert a.corrected.linearization.max_real_part == pytest.approx(mre, rel=1e-8)
+    assert a.linearization is not None
+    assert a.linearization.verdict.value == "hurwitz"
+    assert a.linearization.max_real_part == pytest.approx(mre, rel=1e-8)
     assert a.verdict == "pass" and a.target is None
 
 
@@ -117,7 +117,7 @@ def test_pendubot_at_given_gains_below_the_corrected_bound_fails() -> None:
     # By hand: det(600 alpha + beta_C) < 0, so (8) with beta_C fails at k = 600.
     assert sp.det(600 * hand["alpha"] + hand["betaC"]) < 0  # type: ignore[operator]
     assert a.gains == {"k": 600.0} and a.gains_given is True
-    assert a.corrected is not None and a.corrected.condition_holds is False
+    assert a.result is not None and a.result.given_ok is False and a.reason_code == "gains-violate"
     assert a.verdict == "fail" and "fails at the given gains" in a.reason
 
 
@@ -144,11 +144,11 @@ def test_every_finsler_design_passes_when_corrected(path: str) -> None:
         pytest.skip("the design does not pass Finsler's test")
     a = analysed(path)
     assert a.exists and a.verdict == "pass"
-    assert a.corrected is not None
+    assert a.linearization is not None
     # Independent: J_C = M Md^-1 (D + G C) is symmetric (numpy).
     JC = f(cm.M) @ np.linalg.inv(f(cm.Md)) @ (f(cm.D) + f(cm.G) @ a.correction.C_float())
     assert np.allclose(JC, JC.T, rtol=0, atol=1e-9 * max(1.0, float(np.abs(JC).max())))
-    verdict = a.corrected.linearization.verdict.value
+    verdict = a.linearization.verdict.value
     if Path(path).stem == "cable_robot":
         assert a.correction.C == sp.zeros(2, 3)
         assert verdict == "marginal"  # eta exact: pass, stable but not asymptotically
@@ -171,8 +171,8 @@ def test_symmetric_J_gives_C_zero_and_the_same_verdict(path: Path) -> None:
     assert a.correction.C == sp.zeros(*cm.G.shape[::-1])
     assert a.correction.beta == cm.beta
     assert a.verdict == r.verdict.value
-    assert a.corrected is not None
-    assert a.corrected.linearization.eigenvalues == pytest.approx(r.linearization.eigenvalues, abs=1e-12)
+    assert a.linearization is not None
+    assert a.linearization.eigenvalues == pytest.approx(r.linearization.eigenvalues, abs=1e-12)
 
 
 # ----------------------------------------------------------------------------- no C: the n = 4 fixture
@@ -181,7 +181,7 @@ def test_symmetric_J_gives_C_zero_and_the_same_verdict(path: Path) -> None:
 def test_4dof_fixture_has_no_correction_and_a_verified_target() -> None:
     a = analysed(FIXTURE_4DOF)
     assert not a.exists and a.verdict is None and a.hint() is None
-    assert a.condition is None and a.gains is None and a.corrected is None
+    assert a.result is None and a.gains is None and a.linearization is None
     d = a.as_dict()
     assert d["exists"] is False and set(d) == {"exists", "reason", "asymmetry", "target_Md"}
     # X = 3 B - 2 I = [[1, -3], [3, 1]]: |X - X^T|_F / 2 = sqrt(18) (fixture comments).

@@ -26,20 +26,20 @@ import pytest
 import sympy as sp
 from test_controller import _system, invoke
 
-from idapbc_cli.check import load_system
+from idapbc_cli.check import CheckOptions, check_corrected, load_system
 from idapbc_cli.closed_loop import linearize
 from idapbc_cli.condition import condition_matrices
 from idapbc_cli.controller import controller, default_gains, file_correction
 from idapbc_cli.correction import (
     Correction,
+    CorrectionAnalysis,
     CorrectionSource,
     corrected_linearization,
-    corrected_verdict,
     correction_for,
-    judge,
 )
 from idapbc_cli.errors import SpecError
 from idapbc_cli.exact import to_numpy
+from idapbc_cli.model import System
 from idapbc_cli.simulate import ClosedLoopField, compile_field, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -152,14 +152,20 @@ def test_uncorrected_pendubot_diverges_from_the_same_offset() -> None:
 # ---------------------------------------------------------------------------
 
 
+def _verdict_at(s: System, corr: Correction, gains: dict[str, float]) -> CorrectionAnalysis:
+    """The corrected law judged at ``gains`` by check's one pipeline."""
+    cm = condition_matrices(s)
+    return CorrectionAnalysis(corr, check_corrected(s, cm, corr, CheckOptions(gains=gains)), None)
+
+
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
 def test_every_corrected_design_passes_at_its_default_gains(path: Path) -> None:
     s = _system(path)
     corr, gains = _corrected(path)
-    v = corrected_verdict(s, condition_matrices(s), corr, gains)
-    assert v.verdict == "pass" and v.condition_holds is True
+    v = _verdict_at(s, corr, gains)
+    assert v.verdict == "pass" and v.result.given_ok is True
     expected = "marginal" if path.stem == "cable_robot" else "hurwitz"
-    assert v.linearization.verdict.value == expected
+    assert v.linearization is not None and v.linearization.verdict.value == expected
 
 
 def test_pendubot_corrected_verdict_figures() -> None:
@@ -167,14 +173,14 @@ def test_pendubot_corrected_verdict_figures() -> None:
     corr, gains = _corrected(PENDUBOT)
     assert corr.C == sp.Matrix([[sp.Rational(1300, 53), sp.Rational(-2340, 53)]])
     assert gains == {"k": pytest.approx(2 * 36855 / 53, rel=1e-15)}
-    v = corrected_verdict(s, condition_matrices(s), corr, gains)
+    v = _verdict_at(s, corr, gains)
     assert v.reason == (
         "with u_C = u - C (q - q_d), condition (8) with beta_C holds for k > 695.377;"
         " the corrected linearization is hurwitz at the given gains (max Re = -0.0979)"
     )
     # Below the corrected bound (8) fails, whatever the linearization says.
-    low = corrected_verdict(s, condition_matrices(s), corr, {"k": 600.0})
-    assert low.verdict == "fail" and low.condition_holds is False
+    low = _verdict_at(s, corr, {"k": 600.0})
+    assert low.verdict == "fail" and low.result.given_ok is False
     assert low.reason == (
         "with u_C = u - C (q - q_d), condition (8) with beta_C fails at the given gains (it holds for k > 695.377)"
     )
@@ -294,8 +300,8 @@ def test_key_explicit_c_derived_by_hand(tmp_path: Path) -> None:
     corr = correction_for(s, cm)
     assert corr is not None and corr.exists and corr.source is CorrectionSource.GIVEN
     assert corr.C == sp.Matrix([[104, 0]])
-    cond = judge(cm, corr)
-    assert cond.lower == {"k": sp.Rational(55809, 53)}
+    cond = check_corrected(s, cm, corr, CheckOptions())
+    assert cond.bounds["k"].exact == str(sp.Rational(55809, 53))  # = 1053
     # --correct keeps the file's C (it does not replace it by the minimum-norm one).
     forced = correction_for(s, cm, force=True)
     assert forced is not None and forced.C == sp.Matrix([[104, 0]])

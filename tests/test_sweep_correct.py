@@ -2,12 +2,12 @@
 
 The sweep computes the minimum-norm C by the batched least-norm solve (floats,
 N = chunk) and judges the corrected design through the shared numeric core.
-The exact route is :func:`idapbc_cli.correction.correct` (rational least
-squares), :func:`~idapbc_cli.correction.judge` (classify's functions with
-beta_C) and :func:`~idapbc_cli.correction.corrected_verdict` at the row's gains
-(docs/method.md, "The exactness correction").  At seeded random points of
-n - m = 1 designs (the parity test's generator) and of every systems/ file, the
-two agree on the verdict, the bounds and the largest real part (1e-9 relative).
+The exact route is ``check --correct``: :func:`idapbc_cli.correction.correct`
+(rational least squares) and check's one pipeline on the corrected law
+(:func:`idapbc_cli.check.check_corrected`, docs/method.md, "The exactness
+correction").  At seeded random points of n - m = 1 designs (the parity test's
+generator) and of every systems/ file, the two agree on the verdict, the reason,
+C, the bounds and the largest real part (1e-9 relative).
 
 The figures pinned by hand come from docs/method.md (Pendubot, the paper's
 numbers): C = [1300/53, -2340/53], k > 36855/53, and at k = 2 * 36855/53 the
@@ -33,8 +33,9 @@ from typer.testing import CliRunner
 from idapbc_cli import points as pts
 from idapbc_cli import writers as wr
 from idapbc_cli.cli import app
+from idapbc_cli.check import CheckOptions, check_system
 from idapbc_cli.condition import condition_matrices
-from idapbc_cli.correction import correct, corrected_verdict, judge
+from idapbc_cli.correction import analyse
 from idapbc_cli.exact import to_numpy
 from idapbc_cli.model import build_system
 from idapbc_cli.spec import load_spec, parse_spec
@@ -61,45 +62,39 @@ def _near_singular(beta_c: np.ndarray, alphas: list[np.ndarray], gains: dict[str
 
 def _agree(spec_text_or_path: str | Path, over: dict[str, str], row: dict[str, Any],
            given_gains: dict[str, str] | None) -> None:
-    """The sweep row against correct + judge + corrected_verdict at the row's point."""
+    """The sweep row against ``check --correct`` at the row's point."""
     spec = load_spec(spec_text_or_path) if isinstance(spec_text_or_path, Path) else parse_spec(spec_text_or_path, "<drawn>")
     system = build_system(spec, over)
-    cm = condition_matrices(system)
-    corr = correct(cm, with_target=False)
-    assert corr.exists  # n - m = 1: a correction always exists
+    res = check_system(system, CheckOptions(set=over, gains=given_gains or {}, correct=True))
+    a = res.correction
+    assert a is not None and a.exists  # n - m = 1: a correction always exists
     assert row["corrected"] is True
-    Cf = corr.C_float()
+    Cf = a.correction.C_float()
     for i in range(Cf.shape[0]):
         for j in range(Cf.shape[1]):
             assert _close(row[f"C_{i + 1}_{j + 1}"], float(Cf[i, j]), max(1.0, float(np.max(np.abs(Cf))))), (row, Cf)
-    cond = judge(cm, corr)
-    names = list(cm.gains)
-    for g in names:
-        lo = _lower(cond.lower[g])
-        if len(names) == 1 or row["feasible"] is not True or row.get("lmi") == "feasible":
-            assert _close(row[f"bound_{g}"], lo, max(1.0, abs(lo or 0.0))), (g, row[f"bound_{g}"], lo)
-    if not cond.feasible:
-        assert (row["verdict"], row["reason"]) == ("fail", "infeasible"), row
-        return
-    if given_gains is not None:
-        gains: dict[str, float | sp.Expr] = {g: sp.Rational(v) for g, v in given_gains.items()}
+    r = a.result
+    names = list(r.gains)
+    for g, b in r.bounds.items():
+        assert _close(row[f"bound_{g}"], b.lower, max(1.0, abs(b.lower or 0.0))), (g, row[f"bound_{g}"], b)
+    lin = r.linearization
+    code = res.reason_code
+    if lin is not None and row["linearization"] != lin.verdict.value:
+        # Inside the float band of zero the sweep is never hurwitz (test_parity.py).
+        assert row["linearization"] != "hurwitz", (row, lin)
+        assert _on_the_axis(row["max_re"], lin.max_real_part, lin.eigenvalues, 1e-6), (row, lin)
+        assert row["verdict"] != "pass" or res.verdict.value == "pass", (row, res.reason)
+    elif r.given_gains is not None and _near_singular(
+        to_numpy(a.correction.beta), [to_numpy(r.matrices.alpha[g]) for g in names], r.given_gains, names
+    ):
+        # C(k) > 0 decided exactly by check, within REL_TOL of singular in floats: only a
+        # fail that check calls gains-violate may be a pass or a linearization verdict in floats.
+        assert row["verdict"] == res.verdict.value or code == "gains-violate" or row["reason"] == "gains-violate"
     else:
-        assert row["reason"] != "infeasible", row
-        gains = {g: float(row[f"probe_{g}"]) for g in names}
-    cv = corrected_verdict(system, cm, corr, gains)
-    lin = cv.linearization
-    betac = to_numpy(corr.beta)
-    alphas = [to_numpy(cm.alpha[g]) for g in names]
-    if row["reason"] == "gains-violate" or cv.condition_holds is False:
-        if not _near_singular(betac, alphas, {g: float(v) for g, v in gains.items()}, names):
-            assert row["verdict"] == cv.verdict == "fail", (row, cv.reason)
-            assert (row["reason"] == "gains-violate") == (cv.condition_holds is False), (row, cv.reason)
-        return
-    scale = max(1.0, max(abs(z) for z in lin.eigenvalues))
-    assert _close(row["max_re"], lin.max_real_part, scale), (row["max_re"], lin.max_real_part)
-    if not _on_the_axis(row["max_re"], lin.max_real_part, lin.eigenvalues, 1e-6):
-        assert row["verdict"] == cv.verdict, (row, cv.reason)
-        assert row["linearization"] == lin.verdict.value
+        assert (row["verdict"], row["reason"]) == (res.verdict.value, code), (row, res.reason)
+    if lin is not None and row["max_re"] is not None:
+        scale = max(1.0, max(abs(z) for z in lin.eigenvalues))
+        assert _close(row["max_re"], lin.max_real_part, scale), (row["max_re"], lin.max_real_part)
 
 
 def _rows(spec_text: str, names: list[str], vals: dict[str, np.ndarray],
@@ -141,10 +136,11 @@ def test_sweep_correct_agrees_on_the_systems_files(path: Path) -> None:
     spec = load_spec(path)
     system = build_system(spec, {})
     cm = condition_matrices(system)
-    cond = judge(cm, correct(cm, with_target=False))
+    a = analyse(system, cm, force=True, with_target=False)
+    assert a is not None and a.result is not None
     rng = random.Random(f"sweep-correct:{path.stem}")
     names = list(cm.gains)
-    ref = {g: max(_lower(cond.lower[g]) or 1.0, 1.0) for g in names}
+    ref = {g: max(_lower(a.lower().get(g)) or 1.0, 1.0) for g in names}
     count = 4
     vals = {g: np.array([_exact_float(rng.uniform(0.5, 3.0) * ref[g]) for _ in range(count)]) for g in names}
     if path.stem == "pendubot":
