@@ -134,3 +134,92 @@ def test_summary_table_of_corrected_checks_shows_the_corrected_figures() -> None
     assert res.exit_code == 0
     row = next(ln for ln in res.stdout.splitlines() if "│ pendubot" in ln)
     assert "k > 695.38" in row and "hurwitz (corrected)" in row and "2444.46" not in row
+
+
+# ----------------------------------------------------------------------------- one rule (issue 18)
+# check --correct runs check's own pipeline on the corrected law, as sweep --correct does.
+# Each test below failed with the former separate rule (correction.corrected_verdict).
+
+
+def _sweep_rows(path: Path, *args: str) -> list[dict[str, str]]:
+    res = runner.invoke(app, ["sweep", str(path), *args, "--correct"])
+    assert res.exit_code in (0, 1, 3), res.output
+    lines = [ln for ln in res.stdout.splitlines() if not ln.startswith("#")]
+    header = lines[0].split(",")
+    return [dict(zip(header, ln.split(","), strict=True)) for ln in lines[1:]]
+
+
+def test_correct_without_linearization_is_theorem_1_like_the_sweep() -> None:
+    import idapbc_cli as ip
+
+    s = ip.load(SYSTEMS / "cart_pole.yaml")
+    r = ip.check(s, correct=True, linearize=False)
+    # J_C is symmetric, so (8) with beta_C is sufficient: Theorem 1, nothing linearized.
+    assert (r.verdict.value, r.reason_code) == ("pass", "theorem-1")
+    assert r.correction is not None and r.correction.linearization is None
+    k = 2 * r.correction.bounds_as_dict()["k"]["lower"]
+    (row,) = _sweep_rows(SYSTEMS / "cart_pole.yaml", "--grid", f"k={k}:{k}:1")
+    assert (row["verdict"], row["reason"]) == ("pass", "theorem-1")
+
+
+def test_correct_theorem_only_judges_by_condition_8_alone() -> None:
+    import idapbc_cli as ip
+
+    r = ip.check(ip.load(SYSTEMS / "cart_pole.yaml"), correct=True, theorem_only=True)
+    assert (r.verdict.value, r.reason_code) == ("pass", "theorem-only")
+    assert r.correction is not None and r.correction.linearization is None
+    assert "judged by condition (8) alone" in r.reason
+
+
+def test_marginal_corrected_loop_needs_the_kinetic_pde() -> None:
+    # tests/data/marginal_kinetic.yaml (hand derivation in the file): C = 0, eta exact, the
+    # loop marginal (+-2i undamped), (4) not shown: inconclusive, with or without --correct.
+    code, d = _json(str(DATA / "marginal_kinetic.yaml"))
+    assert (code, d["verdict"]) == (3, "inconclusive")
+    code, d = _json(str(DATA / "marginal_kinetic.yaml"), "--correct")
+    assert (code, d["verdict"]) == (3, "inconclusive")
+    assert d["correction"]["C"] == [[0.0, 0.0]]
+    assert d["correction"]["linearization"]["verdict"] == "marginal"
+    assert "(4) is not shown to hold" in d["reason"]
+    (row,) = _sweep_rows(DATA / "marginal_kinetic.yaml", "--grid", "k=1:1:1", "--linearize")
+    assert (row["verdict"], row["reason"]) == ("inconclusive", "marginal-kinetic")
+
+
+def test_an_undecided_model_check_demotes_the_corrected_verdict(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib
+
+    from idapbc_cli.check import CheckOptions, check_system, load_system
+    from idapbc_cli.checks import Check, CheckStatus
+
+    check_mod = importlib.import_module("idapbc_cli.check")  # idapbc_cli.check is also ip.check
+
+    real = check_mod.run_checks
+
+    def with_undecided(system: object) -> list[Check]:
+        return [*real(system), Check("pde", CheckStatus.UNDECIDED, "mocked: not decided")]  # type: ignore[arg-type]
+
+    monkeypatch.setattr(check_mod, "run_checks", with_undecided)
+    res = check_system(load_system(SYSTEMS / "pendubot.yaml"), CheckOptions(correct=True))
+    # The corrected loop is hurwitz (k > 36855/53), but an undecided model check never passes.
+    assert (res.verdict.value, res.reason_code, res.exit_code) == ("inconclusive", "model-undecided", 3)
+    assert res.correction is not None and res.correction.linearization is not None
+    assert res.correction.linearization.verdict.value == "hurwitz"
+    assert "'pde' is undecided" in res.reason
+
+
+def test_no_correction_keeps_the_papers_verdict_in_check_and_sweep() -> None:
+    # tests/data/coupled_4dof_no_correction.yaml: X = [[1, -3], [3, 1]] is not symmetric, so
+    # no C exists; check --correct and sweep --correct both keep the paper's verdict and reason.
+    from idapbc_cli.check import CheckOptions, check_system, load_system
+
+    path = DATA / "coupled_4dof_no_correction.yaml"
+    probe = check_system(load_system(path), CheckOptions()).linearization
+    assert probe is not None
+    gains = {g: repr(v) for g, v in probe.gains.items()}
+    plain = check_system(load_system(path), CheckOptions(gains=gains))
+    res = check_system(load_system(path), CheckOptions(gains=gains, correct=True))
+    assert res.correction is not None and not res.correction.exists
+    assert (res.verdict.value, res.reason_code) == (plain.verdict.value, plain.reason_code) == ("fail", "unstable")
+    grids = [a for g, v in gains.items() for a in ("--grid", f"{g}={v}:{v}:1")]
+    rows = _sweep_rows(path, *grids, "--linearize")
+    assert [(r["verdict"], r["reason"], r["corrected"]) for r in rows] == [("fail", "unstable", "false")]
