@@ -32,8 +32,8 @@ from typer.testing import CliRunner
 
 from idapbc_cli import points as pts
 from idapbc_cli import writers as wr
-from idapbc_cli.cli import app
 from idapbc_cli.check import CheckOptions, check_system
+from idapbc_cli.cli import app
 from idapbc_cli.condition import condition_matrices
 from idapbc_cli.correction import analyse
 from idapbc_cli.exact import to_numpy
