@@ -232,6 +232,8 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
     if lin is not None:
         out.append(f"  linearization {linearization_text(lin, a.gains_given)}")
         out.append("  eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues))
+    if a.result is not None and a.result.scan is not None:
+        out.append(f"  scan (corrected A_cl): {a.result.scan.describe()}")
     out.append(f"  verdict (corrected): {str(a.verdict).upper()}  {a.reason}")
     return out
 

@@ -223,3 +223,16 @@ def test_no_correction_keeps_the_papers_verdict_in_check_and_sweep() -> None:
     grids = [a for g, v in gains.items() for a in ("--grid", f"{g}={v}:{v}:1")]
     rows = _sweep_rows(path, *grids, "--linearize")
     assert [(r["verdict"], r["reason"], r["corrected"]) for r in rows] == [("fail", "unstable", "false")]
+
+
+def test_correct_scan_scans_the_corrected_loop() -> None:
+    import idapbc_cli as ip
+
+    r = ip.check(ip.load(SYSTEMS / "pendubot.yaml"), correct=True, scan=True)
+    assert r.correction is not None and r.correction.result is not None
+    scan = r.correction.result.scan
+    assert scan is not None and len(scan.intervals) == 1
+    # J_C symmetric: the corrected loop is port-Hamiltonian, hurwitz exactly where (8) with
+    # beta_C holds (k > 36855/53, hand figure above) and its energy is indefinite below.
+    assert scan.intervals[0].lo == pytest.approx(36855 / 53, rel=1e-8)
+    assert r.scan is not None and not r.scan.intervals  # the paper's law: never hurwitz there
