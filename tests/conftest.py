@@ -124,11 +124,19 @@ def _invoke(self: CliRunner, app: Any, args: Any = None, *rest: Any, **kwargs: A
 CliRunner.invoke = _invoke  # type: ignore[method-assign]
 
 
+#: tests/test_parity.py: how many points were compared in full, and how many only on what
+#: floats can decide (the sweep not more permissive than check), by law.
+PARITY: Counter[str] = Counter()
+
+
 def pytest_terminal_summary(terminalreporter: Any) -> None:
-    """One line: how many JSON documents were validated against each schema."""
+    """How many JSON documents were validated against each schema; the parity test's counts."""
     if VALIDATED:
         counts = ", ".join(f"{sid} {n}" for sid, n in sorted(VALIDATED.items()))
         terminalreporter.write_line(f"JSON documents validated against their schemas: {counts}")
+    if PARITY:
+        counts = ", ".join(f"{k} {n}" for k, n in sorted(PARITY.items()))
+        terminalreporter.write_line(f"parity points (check vs sweep): {counts}")
 
 
 @pytest.fixture

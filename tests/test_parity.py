@@ -10,6 +10,19 @@ inexact factor exp(1) on the invariants (check's tolerance route), sometimes an
 LMI that gives no verified answer.  Agreement: verdict, reason code, case, rho,
 bounds and max real part (1e-9 relative).  The explicit examples are the three
 branches where check and sweep used to diverge.
+
+The same property holds for the corrected law (``check --correct`` against
+``sweep --correct``): verdict, reason, C, bounds and max real part.  For n - m >= 2
+the generator sometimes takes M_d = c M, so that X = Jg M^-1 M_d G_perp^T =
+c G_perp Hess V G_perp^T is symmetric and a C exists; otherwise X is generally
+not symmetric and no C exists (both keep the paper's design).
+
+Where check decides exactly a C(k) > 0 whose smallest eigenvalue is within
+1e-11 of its scale (floats, with their tolerance 1e-12, may call it singular) and
+where the linearization sits in the float band of zero, only what floats can
+decide is compared: the sweep is never more permissive than check.  Every other
+point is compared in full; the counts are printed at the end of the run
+(tests/conftest.py, ``PARITY``).
 """
 
 from __future__ import annotations
@@ -20,6 +33,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
+import numpy as np
 import pytest
 import sympy as sp
 from hypothesis import HealthCheck, assume, example, given, settings
@@ -32,6 +46,7 @@ from idapbc_cli.check import CheckOptions, check_system
 from idapbc_cli.errors import UsageError
 from idapbc_cli.model import build_system
 from idapbc_cli.spec import parse_spec
+from idapbc_cli.sweep_model import spot_statuses
 
 sw = importlib.import_module("idapbc_cli.sweep")  # the module; idapbc_cli.sweep is ip.sweep
 
@@ -63,6 +78,9 @@ def designs(draw: st.DrawFn) -> Design:
         return L * L.T + sp.diag(*[draw(st.integers(1, 3)) for _ in range(n)])
 
     M, Md = pd(), pd()
+    if n - m >= 2 and draw(st.booleans()):
+        # X = Jg M^-1 M_d G_perp^T = c G_perp Hess V G_perp^T is symmetric: a C exists.
+        Md = draw(st.integers(1, 3)) * M
     G = sp.Matrix(n, m, lambda i, j: draw(small))
     assume(G.rank() == m)
     Gp = sp.Matrix.hstack(*G.T.nullspace()).T  # (n - m) x n, G_perp G = 0
@@ -155,28 +173,41 @@ def _on_the_axis(a: float | None, b: float, eigenvalues: tuple[complex, ...], rt
     return a is not None and abs(a) <= rtol * scale and abs(b) <= rtol * scale
 
 
-def _near_singular(res: object) -> bool:
-    """The given gains' C(k) has min eig within 1e-9 of its largest eigenvalue (a boundary)."""
+def _float_ambiguous(res: object) -> bool:
+    """check decided exactly that C(k) > 0, but its min eig is within 1e-11 of its scale.
+
+    Floats decide C(k) > 0 with the tolerance 1e-12 (exact.REL_TOL) on rounded data, so
+    there the sweep may call it singular (gains-violate) where check passes it on.  A C(k)
+    that is exactly not positive definite (given_ok False) is decidable in floats too.
+    """
     import numpy as np
 
     from idapbc_cli.exact import to_numpy
 
+    if res.given_gains is None or res.given_ok is not True:  # type: ignore[attr-defined]
+        return False
     cm = res.matrices  # type: ignore[attr-defined]
     C = to_numpy(cm.beta) + sum(v * to_numpy(cm.alpha[g]) for g, v in res.given_gains.items())  # type: ignore[attr-defined]
     ev = np.linalg.eigvalsh((C + C.T) / 2)
-    return bool(abs(ev[0]) <= 1e-9 * max(1.0, float(np.max(np.abs(ev)))))
+    return bool(abs(ev[0]) <= 1e-11 * max(1.0, float(np.max(np.abs(ev)))))
 
 
-def _compare(d: Design) -> None:
+def _compare(d: Design, correct: bool = False) -> None:
+    from conftest import PARITY
+
     spec = parse_spec(d.yaml, "<drawn>")
     src = pts.GridPoints([pts.parse_grid(g) for g in d.grids])
     fixed = dict(d.fixed_gains)
     params = {nm for nm, _, _ in spec.parameters}
     idx, vals = next(src.chunks((0, 1), 10))
     first = {k: float(v[0]) for k, v in vals.items()}
+    mode = "corrected" if correct else "paper"
     try:
-        model = sw.prepare(spec, src.names, gains=fixed, linearize=True, first_point=first)
-        rows = wr.as_rows(sw.evaluate(model, idx, vals))
+        model = sw.prepare(spec, src.names, gains=fixed, linearize=True, first_point=first, correct=correct)
+        # The checks without a vectorized form run with sympy at every point (as with
+        # --spot-checks at least the number of points), so that both decide them.
+        spot = {int(ix): spot_statuses(model, {nm: float(v[j]) for nm, v in vals.items()}) for j, ix in enumerate(idx)}
+        rows = wr.as_rows(sw.evaluate(model, idx, vals, spot))
     except UsageError as exc:
         sweep_error: str | None = exc.message
     else:
@@ -186,7 +217,7 @@ def _compare(d: Design) -> None:
         over = {nm: _exact(vals[nm][k]) for nm in src.names if nm in params}
         gains = {**fixed, **{nm: _exact(vals[nm][k]) for nm in src.names if nm not in params}}
         try:
-            res = check_system(build_system(spec, over), CheckOptions(set=over, gains=gains))
+            res = check_system(build_system(spec, over), CheckOptions(set=over, gains=gains, correct=correct))
         except UsageError:
             # check refuses this point (e.g. a gain that is not positive): sweep refuses the sweep.
             assert sweep_error is not None
@@ -197,7 +228,19 @@ def _compare(d: Design) -> None:
         row = rows[k]
         failed = next((c.id for c in res.checks if c.status.value == "fail"), None)
         code = f"model:{failed}" if res.reason_code == "model" else res.reason_code
-        lin = res.linearization
+        # The law whose figures decide: the corrected one where a C exists, else the paper's.
+        a = res.correction
+        fig = a.result if a is not None and a.result is not None else res
+        if correct and failed is None:
+            assert a is not None
+            assert row["corrected"] is a.exists, (row, a.reason)
+            if a.exists:
+                Cf = a.correction.C_float()
+                top = max(1.0, float(abs(Cf).max()))
+                for (i, j), c in np.ndenumerate(Cf):
+                    assert _close(row[f"C_{i + 1}_{j + 1}"], float(c), top), (row, Cf)
+            PARITY[f"{mode}: {'C exists' if a.exists else 'no C'}, n - m = {res.n - res.m}"] += 1
+        lin = fig.linearization
         if lin is not None and row["linearization"] != lin.verdict.value:
             # The sweep has only the float A_cl: inside its band sqrt(eps) |A| of zero it is
             # never hurwitz (marginal, or unstable at 50 digits on the rounded matrix), while
@@ -205,19 +248,25 @@ def _compare(d: Design) -> None:
             assert row["linearization"] != "hurwitz", (row, lin)
             assert _on_the_axis(row["max_re"], lin.max_real_part, lin.eigenvalues, 1e-6), (row, lin)
             assert row["verdict"] != "pass" or res.verdict.value == "pass", (row, res.reason)
-        elif res.given_gains is not None and _near_singular(res):
-            # C(k) > 0 decided exactly by check, within REL_TOL of singular in floats.
-            pass
+            PARITY[f"{mode}: float band of A_cl, not more permissive"] += 1
+        elif _float_ambiguous(fig):
+            # C(k) > 0 exactly, within float tolerance of singular: the sweep may stop at
+            # gains-violate; otherwise it decides what check decides.
+            assert row["verdict"] != "pass" or res.verdict.value == "pass", (row, res.reason)
+            if row["reason"] != "gains-violate":
+                assert (row["verdict"], row["reason"]) == (res.verdict.value, code), (d.yaml, row, res.reason)
+            PARITY[f"{mode}: C(k) within 1e-11 of singular, not more permissive"] += 1
         else:
             assert (row["verdict"], row["reason"]) == (res.verdict.value, code), (d.yaml, row, res.reason)
             if lin is not None:
                 assert row["linearization"] == lin.verdict.value
+            PARITY[f"{mode}: compared in full"] += 1
         if failed is not None:
             continue
-        assert row.get("case") == res.case
-        if res.rho is not None:
-            assert _close(row["rho"], res.rho, max(1.0, abs(res.rho))), (row["rho"], res.rho)
-        for g, b in res.bounds.items():
+        assert row.get("case") == fig.case
+        if fig.rho is not None:
+            assert _close(row["rho"], fig.rho, max(1.0, abs(fig.rho))), (row["rho"], fig.rho)
+        for g, b in fig.bounds.items():
             assert _close(row[f"bound_{g}"], b.lower, max(1.0, abs(b.lower or 0.0))), (g, row, b)
         if lin is not None:
             scale = max(1.0, max(abs(z) for z in lin.eigenvalues))
@@ -254,3 +303,31 @@ def test_sweep_and_check_agree(d: Design) -> None:
         if d.lmi_inconclusive:
             mp.setattr(lmi_mod, "solve_lmi", _inconclusive_lmi)
         _compare(d)
+
+
+#: n - m = 2 with M_d = 2 M: X = 2 G_perp Hess V G_perp^T is symmetric, so a C exists
+#: (V = q1 q3 + q3^2 + 2 q1^2 couples the unactuated q1, q3 to each other).
+_N4_SYMMETRIC_X = (
+    'name: drawn\ncoordinates: [q1, q2, q3, q4]\nparameters:\n  s: 1\n'
+    'M: [["2", "0", "1", "0"], ["0", "1", "0", "0"], ["1", "0", "2", "0"], ["0", "0", "0", "1"]]\n'
+    'V: "s*((1)*q1*q3 + (1)*q3*q3 + (2)*q1*q1 + (1)*q2*q4)"\n'
+    'G: [["0", "0"], ["1", "0"], ["0", "0"], ["0", "1"]]\n'
+    'Md: [["4", "0", "2", "0"], ["0", "2", "0", "0"], ["2", "0", "4", "0"], ["0", "0", "0", "2"]]\n'
+    'invariants:\n  - {expr: "((1)*q2)", gain: k1}\n  - {expr: "((1)*q4)", gain: k2}\n'
+    'equilibrium: {q1: 0, q2: 0, q3: 0, q4: 0}\n'
+)
+
+
+@settings(max_examples=120, derandomize=True, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(designs())
+# n - m = 2 where X is symmetric (a C exists) and where it is not (the 4-DOF fixture: no C).
+@example(Design(_N4_SYMMETRIC_X, ("s=1:2:2",), (), False))
+@example(Design(_file("coupled_4dof_no_correction.yaml").replace("coordinates:", "parameters:\n  s: 1\ncoordinates:", 1),
+                ("s=1:1:1",), (), False))
+@example(Design(_file("../../systems/vtol.yaml"), ("k1=5:10:2",), (("k2", "10"),), True))
+def test_corrected_sweep_and_check_agree(d: Design) -> None:
+    with pytest.MonkeyPatch.context() as mp:
+        if d.lmi_inconclusive:
+            mp.setattr(lmi_mod, "solve_lmi", _inconclusive_lmi)
+        _compare(d, correct=True)
