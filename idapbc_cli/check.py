@@ -728,25 +728,32 @@ def _exact_root_text(alpha: sp.Matrix, beta: sp.Matrix, kstar: float) -> str | N
 def _probe(
     gains: tuple[str, ...], bounds: Mapping[str, GainBound], lmi_res: LmiResult | None
 ) -> dict[str, float]:
-    """Twice the lower bound, or 1 where the bound is 0 (docs/method.md, "Verdict")."""
-    if lmi_res is not None and lmi_res.gains is not None and len(gains) > 1:
-        return {g: (2 * k if k > 1e-9 else 1.0) for g, k in zip(gains, lmi_res.gains, strict=True)}
-    out = {}
+    """The gains the linearization is judged at: :func:`idapbc_cli.numeric.probe` at one point.
+
+    Twice the LMI's gains for several gains (1 where one is ~0), else twice each
+    lower bound (1 where it is 0 or missing); the rule the sweep applies per point
+    (docs/method.md, "Verdict").
+    """
+    from . import numeric as num
+
+    lmi = None
+    if lmi_res is not None and lmi_res.gains is not None:
+        lmi = {g: np.array([float(k)]) for g, k in zip(gains, lmi_res.gains, strict=True)}
+    lows = {}
     for g in gains:
         b = bounds.get(g)
-        lo = b.lower if b is not None and b.lower is not None else 0.0
-        out[g] = 2 * lo if lo > 0 else 1.0
-    return out
+        lows[g] = np.array([b.lower if b is not None and b.lower is not None else np.nan])
+    return {g: float(v[0]) for g, v in num.probe(gains, lows, lmi_gains=lmi).items()}
 
 
 def _kv_exact(system: System) -> sp.Matrix:
-    """Kv grounded, exact (identity when the file gives none)."""
-    return sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
+    """Kv grounded, exact (:meth:`idapbc_cli.model.System.kv_at_qd`)."""
+    return system.kv_at_qd()
 
 
 def _kv(system: System) -> np.ndarray:
-    """Kv as floats (the one conversion; identity when the file gives none)."""
-    return to_numpy(_kv_exact(system)).reshape(system.m, system.m)
+    """Kv as floats (:meth:`idapbc_cli.model.System.kv_floats`)."""
+    return np.asarray(system.kv_floats(), dtype=float)
 
 
 def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:

@@ -606,6 +606,19 @@ def _mp_finite_real(values: Iterable[object]) -> bool:
     return all(mpmath.isfinite(x) and mpmath.im(x) == 0 for x in values)
 
 
+def kinetic_holds_trivially(system: System) -> bool:
+    """(4) holds with J2 = 0 at once: no J2 is given and M and M_d do not depend on q.
+
+    Then ``grad_q(p^T M^-1 p)`` and ``grad_q(p^T M_d^-1 p)`` vanish identically.  The one
+    place this is decided (the ``kinetic_pde`` check, and the sweep for every point).
+    """
+    Mdx = system.Md_inv if system.Md_inv is not None else system.Md
+    if system.J2 is not None or Mdx is None:
+        return False
+    qset = set(system.q)
+    return all(not (e.free_symbols & qset) for e in [*Mdx, *system.M])
+
+
 def kinetic_check(system: System, points: int = 8) -> Check:
     """The kinetic-energy PDE (4), checked at seeded points (q near q_d, random p).
 
@@ -634,10 +647,8 @@ def kinetic_check(system: System, points: int = 8) -> Check:
     Gp = s.G_perp.xreplace(pv)
     if _free_params(s, [*Mdx, *M, *J2, *Gp]):
         return Check("kinetic_pde", CheckStatus.SKIP, "(4) is not checked: M, M_d or J2 depend on free parameters")
-    qset = set(s.q)
-    constant = all(not (e.free_symbols & qset) for e in [*Mdx, *M])
     with_j2 = "with the given J2" if s.J2 is not None else "with J2 = 0"
-    if s.J2 is None and constant:
+    if kinetic_holds_trivially(s):
         return Check("kinetic_pde", CheckStatus.PASS, "M and M_d are constant: (4) holds with J2 = 0")
     qs = list(s.q)
     # Entrywise: the same matrices as ``Mx.diff(x)``, which goes through sympy's array

@@ -284,9 +284,7 @@ def _with_kv(system: System, Kv: FloatArray | None) -> System:
 
 
 def _kv_values(system: System) -> FloatArray:
-    if system.Kv is None:
-        return np.eye(system.m)
-    return np.array(system.Kv.xreplace(system.param_values).evalf(30).tolist(), dtype=float)
+    return np.asarray(system.kv_floats(), dtype=float)  # the one conversion (model.System)
 
 
 def _gain_text(v: float) -> str:

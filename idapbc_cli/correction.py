@@ -62,6 +62,7 @@ __all__ = [
     "corrected_linearization",
     "correction_for",
     "existence_matrix",
+    "jc_symmetric",
     "min_norm_correction",
     "target_inertia",
     "validate_correction",
@@ -240,6 +241,18 @@ def _require_numeric(cm: ConditionMatrices) -> None:
         )
 
 
+def jc_symmetric(residual: Any, J_norm: Any, P_norm: Any, C_norm: Any) -> Any:
+    """Whether a float ``J_C = J + P C`` counts as symmetric: the one rule (scalars or arrays).
+
+    ``|skew J_C|_F <= RESIDUAL_RTOL max(|J|_F, |P|_F |C|_F)`` (docs/method.md,
+    "Sweeps"): used by :func:`min_norm_correction` and :func:`validate_correction`
+    for inexact input, by :func:`batched_correction` and by the sweep's given C.
+    Rational input is decided exactly instead (``skew J_C == 0``).
+    """
+    scale = np.maximum(np.maximum(J_norm, np.multiply(P_norm, C_norm)), 1e-300)
+    return residual <= RESIDUAL_RTOL * scale
+
+
 def _skew_system_rows(n: int) -> list[tuple[int, int]]:
     return [(i, j) for i in range(n) for j in range(i + 1, n)]
 
@@ -325,8 +338,7 @@ def _finish(
     if exact:
         symmetric = all(e == 0 for e in skew)
     else:
-        scale = max(_fro(cm.J), _fro(P) * _fro(C), 1e-300)
-        symmetric = residual <= RESIDUAL_RTOL * scale
+        symmetric = bool(jc_symmetric(residual, _fro(cm.J), _fro(P), _fro(C)))
     beta = ((JC + JC.T) / 2).applyfunc(sp.expand) if exact else (JC + JC.T) / 2
     asym, asym_zero = _asymmetry(existence_matrix(cm), exact)
     if symmetric:
@@ -570,17 +582,15 @@ def batched_correction(
     JC = J + P @ C
     skew = (JC - np.swapaxes(JC, 1, 2)) / 2
     resid = np.linalg.norm(skew, axis=(1, 2))
-    scale = np.maximum(
-        np.maximum(np.linalg.norm(J, axis=(1, 2)), np.linalg.norm(P, axis=(1, 2)) * np.linalg.norm(C, axis=(1, 2))),
-        1e-300,
-    )
     if n > m:
         X = Jg_ @ Minv @ Md_ @ np.swapaxes(Gp, 1, 2)
         asym = np.linalg.norm((X - np.swapaxes(X, 1, 2)) / 2, axis=(1, 2))
     else:
         asym = np.zeros(N)
     beta = (JC + np.swapaxes(JC, 1, 2)) / 2
-    return BatchedCorrection(C, JC, beta, resid, asym, resid <= RESIDUAL_RTOL * scale)
+    fro = np.linalg.norm
+    exists = jc_symmetric(resid, fro(J, axis=(1, 2)), fro(P, axis=(1, 2)), fro(C, axis=(1, 2)))
+    return BatchedCorrection(C, JC, beta, resid, asym, exists)
 
 
 # --------------------------------------------------------------------------- target M_d(q_d)

@@ -133,6 +133,20 @@ class System:
             return sp.Matrix(self.ground(self.Md_inv))
         return inverse(sp.Matrix(self.ground(self.Md)))
 
+    def kv_at_qd(self) -> sp.Matrix:
+        """The damping gain Kv, grounded and exact (identity when the file gives none).
+
+        The one place Kv's default and its parameters are resolved; :meth:`kv_floats`
+        is its float form.
+        """
+        return sp.eye(self.m) if self.Kv is None else sp.Matrix(self.ground(self.Kv))
+
+    def kv_floats(self) -> Any:
+        """:meth:`kv_at_qd` as an (m, m) float array (entries evaluated at 30 digits first)."""
+        import numpy as np
+
+        return np.array(self.kv_at_qd().evalf(30).tolist(), dtype=float).reshape(self.m, self.m)
+
     def inertia_desired_at_qd(self) -> sp.Matrix:
         """M_d(q_d) grounded."""
         if self.Md is not None:

@@ -99,11 +99,10 @@ def _kinetic_holds(
     inconclusive: at least as strict as ``check`` (docs/method.md, "Verdict").
     """
     out = np.zeros(N, dtype=bool)
-    sysm = model.system
-    Mdx = sysm.Md_inv if sysm.Md_inv is not None else sysm.Md
-    qset = set(sysm.q)
-    if sysm.J2 is None and Mdx is not None and all(not (e.free_symbols & qset) for e in [*Mdx, *sysm.M]):
-        # M and M_d constant in q: (4) holds with J2 = 0 whatever the swept values (checks.py).
+    from .checks import kinetic_holds_trivially
+
+    if kinetic_holds_trivially(model.system):
+        # M and M_d constant in q: (4) holds with J2 = 0 whatever the swept values.
         out[:] = True
     for p in model.plans:
         if p.id != "kinetic_pde":
@@ -450,10 +449,9 @@ def _given_correction(
 ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
     """The file's C at the points ``idx``: C, ``J_C = J + M Md^-1 G C``, its skew residual, symmetric.
 
-    Symmetric means a residual within :data:`idapbc_cli.correction.RESIDUAL_RTOL` of
-    ``max(|J|, |M Md^-1 G| |C|)``, the rule of :func:`idapbc_cli.correction.batched_correction`.
+    Symmetric by the one rule :func:`idapbc_cli.correction.jc_symmetric`.
     """
-    from .correction import RESIDUAL_RTOL
+    from .correction import jc_symmetric
 
     M, Md, G = (np.ascontiguousarray(blk[k][idx]) for k in ("M", "Md", "G"))
     Cg, J0 = np.ascontiguousarray(blk["C"][idx]), blk["J"][idx]
@@ -462,8 +460,8 @@ def _given_correction(
         Jc = J0 + P @ Cg
         r = np.linalg.norm((Jc - np.swapaxes(Jc, 1, 2)) / 2, axis=(1, 2))
         fro = np.linalg.norm
-        scale = np.maximum(np.maximum(fro(J0, axis=(1, 2)), fro(P, axis=(1, 2)) * fro(Cg, axis=(1, 2))), 1e-300)
-    return Cg, Jc, r, r <= RESIDUAL_RTOL * scale
+        symmetric = jc_symmetric(r, fro(J0, axis=(1, 2)), fro(P, axis=(1, 2)), fro(Cg, axis=(1, 2)))
+    return Cg, Jc, r, symmetric
 
 
 def _find(index: np.ndarray, ix: int) -> int | None:

@@ -310,8 +310,7 @@ def prepare(
             blocks["Gp"] = cm.G_perp
             blocks["Jg"] = cm.Jg
         if linearize:
-            Kv = sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
-            blocks["Kv"] = Kv
+            blocks["Kv"] = system.kv_at_qd()
             if cm.J2 is not None:
                 blocks["J2"] = cm.J2  # J2(q_d, p = 0) enters A_cl (docs/method.md, "Linearized closed loop")
     for g, e in gain_exprs.items():
