@@ -510,8 +510,8 @@ def _vector_check(p: CheckPlan, blk: Mapping[str, FloatArray]) -> FloatArray:
             v = num.max_abs(blk["eqv"])
             return v <= REL_TOL * scale
         if p.id == "correction":
-            # Only an explicit C can fail (check and simulate refuse it); no minimum-norm C
-            # existing is the reason no-correction, not a failed check (validate warns).
+            # Only an explicit C can fail (check and simulate refuse it); where no minimum-norm
+            # C exists the point keeps the paper's design (corrected false), not a failed check.
             N = blk["M"].shape[0] if "M" in blk else next(iter(blk.values())).shape[0]
             if "C" not in blk:
                 return np.ones(N, dtype=bool)

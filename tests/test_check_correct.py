@@ -236,3 +236,22 @@ def test_correct_scan_scans_the_corrected_loop() -> None:
     # beta_C holds (k > 36855/53, hand figure above) and its energy is indefinite below.
     assert scan.intervals[0].lo == pytest.approx(36855 / 53, rel=1e-8)
     assert r.scan is not None and not r.scan.intervals  # the paper's law: never hurwitz there
+
+
+def test_controller_correct_uses_check_corrects_result() -> None:
+    # controller --correct decides --allow-fail by the corrected verdict at its gains: the
+    # same result as check --correct at those gains, also where the former rule passed a
+    # marginal loop without (4) (tests/data/marginal_kinetic.yaml: inconclusive).
+    from idapbc_cli.check import CheckOptions, check_system, load_system
+    from idapbc_cli.condition import condition_matrices
+    from idapbc_cli.controller import law_verdict
+    from idapbc_cli.correction import correction_for
+
+    for path, gains in ((SYSTEMS / "pendubot.yaml", {"k": 1390.0}), (DATA / "marginal_kinetic.yaml", {"k": 1.0})):
+        s = load_system(path)
+        corr = correction_for(s, condition_matrices(s), force=True)
+        assert corr is not None
+        lv, _ = law_verdict(s, gains, corr)
+        res = check_system(s, CheckOptions(gains={g: repr(v) for g, v in gains.items()}, correct=True))
+        assert (lv.verdict, lv.corrected_reason) == (res.verdict, res.reason)
+    assert lv.verdict.value == "inconclusive"
