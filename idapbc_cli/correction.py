@@ -46,6 +46,7 @@ from .errors import UsageError
 from .exact import is_exact, to_numpy
 
 if TYPE_CHECKING:
+    from .check import CheckResult
     from .closed_loop import Linearization
     from .model import System
 
@@ -854,7 +855,7 @@ class CorrectionAnalysis:
     """
 
     correction: Correction
-    result: Any
+    result: CheckResult | None
     target: TargetInertia | None
 
     @property
