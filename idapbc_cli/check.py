@@ -180,7 +180,8 @@ class CheckOptions:
     """What a user can ask of ``check`` beyond the file."""
 
     set: Mapping[str, str] = field(default_factory=dict)
-    gains: Mapping[str, str] = field(default_factory=dict)
+    #: Gain name -> expression text (or an exact number, from the API and the correction).
+    gains: Mapping[str, str | sp.Expr | float] = field(default_factory=dict)
     force_lmi: bool = False
     objective: str = "min-gain"
     k_max: float | None = None
@@ -304,7 +305,9 @@ def load_system(path: str | Path, overrides: Mapping[str, str] | None = None) ->
     return build_system(load_spec(path, partial=True), overrides or {})
 
 
-def _given_gains(system: System, given: Mapping[str, str], label: str = "--gain") -> dict[str, sp.Expr] | None:
+def _given_gains(
+    system: System, given: Mapping[str, str | sp.Expr | float], label: str = "--gain"
+) -> dict[str, sp.Expr] | None:
     from .gains import resolve_gains
 
     return resolve_gains(system, given, label=label)
@@ -370,10 +373,14 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
 
     The paper's design is judged first.  When ``opts.correct`` is set or the
     file has a ``correction:`` key, the corrected law u - C (q - q_d) is judged
-    by :func:`idapbc_cli.correction.analyse` (the same rule as everywhere else)
-    and its verdict becomes the result's; otherwise a fail caused by
-    eta-not-exact carries the sentence of what the correction would give.
+    by the same pipeline (:func:`check_corrected`: condition (8) with beta_C,
+    eta's exactness from J_C, A_cl with G C, the same options) and its verdict
+    and reason code become the result's; where no C exists the paper's verdict
+    stands.  Otherwise a fail caused by eta-not-exact carries the sentence of
+    what the correction would give.
     """
+    from .correction import CorrectionAnalysis, correction_for
+
     res = _check_paper_design(system, opts)
     cm = res.matrices
     if cm is None or res.symbolic:
@@ -381,32 +388,82 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
             free = ", ".join(map(str, system.free))
             raise UsageError(f"the exactness correction needs a value for every parameter (free: {free})")
         return res
-    from .correction import analyse
-
     if opts.correct or system.correction_spec is not None:
-        given = _given_gains(system, opts.gains, opts.gain_label)
-        a = analyse(system, cm, gains=given, force=opts.correct)
-        if a is None:
+        corr = correction_for(system, cm, force=opts.correct)
+        if corr is None:
             return res
-        if a.verdict is None:  # no C exists for this M_d: the paper's verdict stands
-            return replace(res, correction=a)
+        if not corr.exists:  # no C exists for this M_d: the paper's verdict stands
+            return replace(res, correction=CorrectionAnalysis(corr, None, corr.target))
+        res_c = check_corrected(system, cm, corr, opts, checks=res.checks)
         return replace(
-            res, correction=a, verdict=Verdict(a.verdict), reason_code=Reason.CORRECTED.value, paper=res
+            res, correction=CorrectionAnalysis(corr, res_c, None), verdict=res_c.verdict,
+            reason_code=res_c.reason_code, paper=res,
         )
     if res.verdict is Verdict.FAIL and not res.eta_exact:
+        from .render_correction import hint_text
+
         try:
-            a = analyse(system, cm, force=True, with_target=False)
+            corr = correction_for(system, cm, force=True, with_target=False)
+            if corr is None or not corr.exists:
+                return res
+            res_c = check_corrected(system, cm, corr, replace(opts, scan=False), checks=res.checks)
         except IdapbcError:
             return res
-        hint = a.hint() if a is not None else None
-        if hint is not None:
-            return replace(res, correction_hint=hint)
+        return replace(res, correction_hint=hint_text(res_c))
     return res
 
 
-def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
-    """The paper's design, without a correction (see :func:`check_system`)."""
-    checks = run_checks(system)
+def check_corrected(
+    system: System,
+    cm: ConditionMatrices,
+    correction: Any,
+    opts: CheckOptions,
+    *,
+    checks: tuple[Check, ...] | None = None,
+) -> CheckResult:
+    """The corrected law ``u - C (q - q_d)`` judged by check's one pipeline.
+
+    docs/method.md, "The exactness correction": beta -> ``beta_C``, the skew part
+    of ``J_C`` decides whether eta is exact, and A_cl has ``G C`` in its stiffness
+    (:func:`idapbc_cli.condition.corrected`); everything else (Finsler, the bounds,
+    the LMI, the given gains, the probe, the linearization, the scan, the verdict
+    rule of :func:`idapbc_cli.verdict.decide`, the demotion of an undecided model
+    check) is :func:`_check_paper_design`'s, with the same options, as in
+    ``sweep --correct``.
+
+    Parameters
+    ----------
+    system
+        The system (numeric).
+    cm
+        Its condition matrices (the paper's law).
+    correction
+        A :class:`idapbc_cli.correction.Correction`; one that leaves J_C
+        non-symmetric is judged as it is (eta not exact: the linearization decides).
+    opts
+        The options of the check.
+    checks
+        The model checks already run on ``system`` (not run again).
+    """
+    from .condition import corrected
+
+    return _check_paper_design(system, opts, matrices=corrected(cm, correction), checks=checks)
+
+
+def _check_paper_design(
+    system: System,
+    opts: CheckOptions,
+    *,
+    matrices: ConditionMatrices | None = None,
+    checks: tuple[Check, ...] | None = None,
+) -> CheckResult:
+    """One design judged: the paper's (``matrices`` None), or the corrected one (see :func:`check_corrected`)."""
+    return _judge_design(system, opts, matrices, list(checks) if checks is not None else run_checks(system))
+
+
+def _judge_design(
+    system: System, opts: CheckOptions, matrices: ConditionMatrices | None, checks: list[Check]
+) -> CheckResult:
     failed = [c for c in checks if c.status is CheckStatus.FAIL]
     warnings: list[Warning_] = [
         Warning_("kinetic-pde", c.detail) for c in checks if c.id == "kinetic_pde" and c.status is CheckStatus.WARN
@@ -414,7 +471,8 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
     if failed:
         return _fail_early(system, checks, Reason.MODEL.value, Verdict.FAIL)
     given = _given_gains(system, opts.gains, opts.gain_label)
-    cm = condition_matrices(system)
+    paper = matrices is None
+    cm = condition_matrices(system) if matrices is None else matrices
     symbolic = cm.symbolic
     alphas = [cm.alpha[g] for g in cm.gains]
 
@@ -543,7 +601,7 @@ def _check_paper_design(system: System, opts: CheckOptions) -> CheckResult:
             given_gains=given_f, given_min_eig=given_min, given_ok=given_ok, lmi=lmi_res,
             linearization=lin, scan=scan, warnings=tuple(warnings), verdict=verdict,
             reason_code=reason.value, eta_skew_norm=skew_norm, symbolic=symbolic,
-            classical=classical_route(system, cm), spec_claim=system.spec.claim,
+            classical=classical_route(system, cm) if paper else None, spec_claim=system.spec.claim,
             theorem_only=opts.theorem_only,
         )
 
@@ -672,21 +730,32 @@ def _exact_root_text(alpha: sp.Matrix, beta: sp.Matrix, kstar: float) -> str | N
 def _probe(
     gains: tuple[str, ...], bounds: Mapping[str, GainBound], lmi_res: LmiResult | None
 ) -> dict[str, float]:
-    """Twice the lower bound, or 1 where the bound is 0 (docs/method.md, "Verdict")."""
-    if lmi_res is not None and lmi_res.gains is not None and len(gains) > 1:
-        return {g: (2 * k if k > 1e-9 else 1.0) for g, k in zip(gains, lmi_res.gains, strict=True)}
-    out = {}
+    """The gains the linearization is judged at: :func:`idapbc_cli.numeric.probe` at one point.
+
+    Twice the LMI's gains for several gains (1 where one is ~0), else twice each
+    lower bound (1 where it is 0 or missing); the rule the sweep applies per point
+    (docs/method.md, "Verdict").
+    """
+    from . import numeric as num
+
+    lmi = None
+    if lmi_res is not None and lmi_res.gains is not None:
+        lmi = {g: np.array([float(k)]) for g, k in zip(gains, lmi_res.gains, strict=True)}
+    lows = {}
     for g in gains:
         b = bounds.get(g)
-        lo = b.lower if b is not None and b.lower is not None else 0.0
-        out[g] = 2 * lo if lo > 0 else 1.0
-    return out
+        lows[g] = np.array([b.lower if b is not None and b.lower is not None else np.nan])
+    return {g: float(v[0]) for g, v in num.probe(gains, lows, lmi_gains=lmi).items()}
+
+
+def _kv_exact(system: System) -> sp.Matrix:
+    """Kv grounded, exact (:meth:`idapbc_cli.model.System.kv_at_qd`)."""
+    return system.kv_at_qd()
 
 
 def _kv(system: System) -> np.ndarray:
-    if system.Kv is None:
-        return np.eye(system.m)
-    return to_numpy(sp.Matrix(system.ground(system.Kv)))
+    """Kv as floats (:meth:`idapbc_cli.model.System.kv_floats`)."""
+    return np.asarray(system.kv_floats(), dtype=float)
 
 
 def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
@@ -697,22 +766,21 @@ def _H(cm: ConditionMatrices, gains: Mapping[str, float]) -> np.ndarray:
 
 
 def _exact_A_cl(system: System, cm: ConditionMatrices, gains: Mapping[str, sp.Expr]) -> sp.Matrix | None:
-    """A_cl of (10) in sympy numbers; see :func:`idapbc_cli.closed_loop.exact_closed_loop`."""
-    from .closed_loop import exact_closed_loop
+    """A_cl of (10) in sympy numbers; see :func:`idapbc_cli.acl.exact_closed_loop`."""
+    from .acl import exact_closed_loop
 
-    Kv = sp.eye(system.m) if system.Kv is None else sp.Matrix(system.ground(system.Kv))
-    return exact_closed_loop(cm, gains, Kv)
+    return exact_closed_loop(cm, gains, _kv_exact(system))
 
 
 def _linearize(
     system: System, cm: ConditionMatrices, gains: Mapping[str, float], exact_gains: Mapping[str, sp.Expr] | None = None
 ) -> Linearization:
     """The 50-digit verdict on A_cl, decided exactly when every entry is rational (docs/method.md)."""
-    from .closed_loop import ClosedLoopError, assess, linearize
+    from .closed_loop import ClosedLoopError, assess, cm_linearize
 
     Kv = _kv(system)
     try:
-        A = linearize(to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg), _H(cm, gains), Kv)
+        A = cm_linearize(cm, gains, Kv)
     except ClosedLoopError as exc:  # caused by the file: point at the key it comes from
         raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
     exact = None if exact_gains is None else _exact_A_cl(system, cm, exact_gains)
@@ -735,22 +803,18 @@ def _key_position(system: System, matrix: str) -> Position:
 def _scan(
     system: System, cm: ConditionMatrices, bounds: Mapping[str, GainBound], opts: CheckOptions
 ) -> ScanResult:
-    from .closed_loop import linearize, scan_hurwitz
+    from .closed_loop import ClosedLoopError, cm_linearize, scan_hurwitz
 
     g = cm.gains[0]
     Kv = _kv(system)
-    M, Md, G, Gp, Jg = to_numpy(cm.M), to_numpy(cm.Md), to_numpy(cm.G), to_numpy(cm.G_perp), to_numpy(cm.Jg)
-    a = to_numpy(cm.alpha[g])
     if opts.scan_range is not None:
         lo, hi = opts.scan_range
     else:
         b = bounds.get(g)
         base = b.lower if b is not None and b.lower else 1.0
         lo, hi = base / 100, base * 1e4
-    from .closed_loop import ClosedLoopError
-
     try:
-        return scan_hurwitz(lambda k: linearize(M, Md, G, Gp, Jg, k * a, Kv), lo, hi, gain=g, Kv=Kv)
+        return scan_hurwitz(lambda k: cm_linearize(cm, {g: k}, Kv), lo, hi, gain=g, Kv=Kv)
     except ClosedLoopError as exc:  # caused by the file: point at the key it comes from
         raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
 
@@ -864,7 +928,9 @@ def _cross_check_linearization(
     from . import numeric as num
 
     M, Md, G, Gp, Jg = (to_numpy(x)[None] for x in (cm.M, cm.Md, cm.G, cm.G_perp, cm.Jg))
-    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, _H(cm, gains)[None], _kv(system)[None])
+    J2 = None if cm.J2 is None else to_numpy(cm.J2)[None]
+    C = None if cm.C is None else to_numpy(cm.C)[None]
+    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, _H(cm, gains)[None], _kv(system)[None], J2=J2, C=C)
     codes, mre = num.decide(A, {g: np.array([v]) for g, v in gains.items()}, _kv(system)[None])
     scale = float(np.linalg.norm(A[0]))
     core = num.LIN_VERDICTS[int(codes[0])]

@@ -18,12 +18,16 @@ symbols, in which case the matrices are expressions in them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import sympy as sp
 
 from .deadline import step
 from .exact import MAX_CANCEL_NODES, tree_size
 from .model import System, with_annihilator
+
+if TYPE_CHECKING:
+    from .correction import Correction
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,14 @@ class ConditionMatrices:
     Md_inv: sp.Matrix
     G: sp.Matrix
     G_perp: sp.Matrix
+    #: ``J2(q_d, p = 0)``, the part of J2 that makes ``J2 M_d^-1 p`` linear in p and so enters
+    #: A_cl (docs/method.md, "Linearized closed loop"); None when it is zero (no J2, or J2
+    #: linear in p).
+    J2: sp.Matrix | None = None
+    #: The exactness correction C of the law ``u - C (q - q_d)`` these matrices describe (None:
+    #: the paper's law).  With it, beta, J and skew are those of ``J_C = M M_d^-1 (D + G C)``
+    #: (see :func:`corrected`; docs/method.md, "The exactness correction").
+    C: sp.Matrix | None = None
 
     @property
     def exact(self) -> bool:
@@ -114,6 +126,11 @@ def condition_matrices(system: System) -> ConditionMatrices:
     J = (M * Md_inv * D).applyfunc(_clean)
     beta = ((J + J.T) / 2).applyfunc(_clean)
     skew = ((J - J.T) / 2).applyfunc(_clean)
+    J2 = None
+    if s.J2 is not None:
+        J2 = sp.Matrix(s.ground(s.J2)).xreplace({x: 0 for x in s.p}).applyfunc(_clean)
+        if all(e == 0 for e in J2):
+            J2 = None
     alpha: dict[str, sp.Matrix] = {}
     grads: list[sp.Matrix] = []
     for inv in s.invariants:
@@ -136,4 +153,23 @@ def condition_matrices(system: System) -> ConditionMatrices:
         Md_inv=Md_inv,
         G=G,
         G_perp=Gp,
+        J2=J2,
     )
+
+
+def corrected(cm: ConditionMatrices, correction: Correction) -> ConditionMatrices:
+    """The condition matrices of the corrected law ``u - C (q - q_d)``.
+
+    beta -> ``beta_C = (J_C + J_C^T)/2``, J -> ``J_C``, skew -> the skew part of
+    ``J_C`` and C set, so that every decision of check (condition (8), the bounds,
+    the probe, eta's exactness, A_cl with ``G C`` in its stiffness) runs unchanged
+    on the corrected design, as the sweep's ``--correct`` does (docs/method.md,
+    "The exactness correction").  Whether ``J_C`` is symmetric was decided once,
+    by the correction (``correction.exists``): then the skew part is zero, exactly.
+    """
+    from dataclasses import replace
+
+    J_C = sp.Matrix(correction.J)
+    n = cm.M.shape[0]
+    skew = sp.zeros(n, n) if correction.exists else (J_C - J_C.T) / 2
+    return replace(cm, beta=sp.Matrix(correction.beta), J=J_C, skew=skew, C=sp.Matrix(correction.C))

@@ -56,7 +56,13 @@ from . import __version__
 from .check import CheckOptions, CheckResult, Verdict, check_system
 from .closed_loop import Stability
 from .condition import condition_matrices
-from .correction import Correction, corrected_verdict, correction_for, validate_correction
+from .correction import (
+    Correction,
+    CorrectionAnalysis,
+    corrected_linearization,
+    correction_for,
+    validate_correction,
+)
 from .deadline import step
 from .errors import Problem, SpecError, UsageError
 from .law import Block, law_terms
@@ -99,7 +105,7 @@ class LawVerdict:
     verdict : Verdict
         The verdict that decides whether the export needs ``--allow-fail``.
         Without a correction it is ``check``'s; with one it is the corrected
-        design's (:func:`idapbc_cli.correction.corrected_verdict`).
+        design's (:func:`idapbc_cli.check.check_corrected`).
     reason : str
         ``check``'s sentence for the uncorrected law at these gains.
     check_verdict : Verdict
@@ -107,7 +113,7 @@ class LawVerdict:
     corrected : CorrectedLinearization or None
         The corrected linearization, when a correction is given.
     corrected_reason : str or None
-        The sentence of :func:`idapbc_cli.correction.corrected_verdict`.
+        The sentence of the corrected verdict (:func:`idapbc_cli.render_correction.corrected_reason`).
     """
 
     verdict: Verdict
@@ -211,10 +217,9 @@ def default_gains(
     gains are taken as they are (:func:`idapbc_cli.gains.resolve_gains`), whatever
     ``check`` says about the design: the verdict at these gains is
     :func:`law_verdict`'s.  Without them, the probe of ``check``; with a
-    correction, the corrected design's
-    (:meth:`idapbc_cli.correction.CorrectedCondition.probe`: twice each
-    corrected lower bound, 1 where it is 0; several gains: twice the
-    corrected LMI's gains).
+    correction, the corrected design's probe from check's one pipeline
+    (:func:`idapbc_cli.check.check_corrected`: twice each corrected lower bound,
+    1 where it is 0; several gains: twice the corrected LMI's gains).
 
     Parameters
     ----------
@@ -247,9 +252,10 @@ def default_gains(
         return {k: float(sp.N(v, 30)) for k, v in given.items()}
     res = check_system(system, CheckOptions())
     if correction is not None and res.matrices is not None:
-        from .correction import judge
+        from .check import check_corrected
 
-        probe = judge(res.matrices, correction).probe()
+        res_c = check_corrected(system, res.matrices, correction, CheckOptions(), checks=res.checks)
+        probe = dict(res_c.linearization.gains) if res_c.linearization is not None else None
         if probe is None:
             raise UsageError(
                 f"{system.spec.path}: no gains to {purpose}: condition (8) with beta_C has no verified solution;"
@@ -321,9 +327,7 @@ def _with_kv(system: System, Kv: FloatArray | None) -> System:
 
 
 def _kv_values(system: System) -> FloatArray:
-    if system.Kv is None:
-        return np.eye(system.m)
-    return np.array(system.Kv.xreplace(system.param_values).evalf(30).tolist(), dtype=float)
+    return np.asarray(system.kv_floats(), dtype=float)  # the one conversion (model.System)
 
 
 def _gain_text(v: float) -> str:
@@ -349,8 +353,8 @@ def law_verdict(
         The exported gains.
     correction
         The correction applied, or None.  Its verdict comes from
-        :func:`idapbc_cli.correction.corrected_verdict` (docs/method.md, "The
-        exactness correction"), the same rule ``check --correct`` uses.
+        :func:`idapbc_cli.check.check_corrected` (docs/method.md, "The
+        exactness correction"), the pipeline ``check --correct`` uses.
 
     Returns
     -------
@@ -363,9 +367,14 @@ def law_verdict(
     cm = res.matrices
     if cm is None or cm.symbolic:
         return LawVerdict(res.verdict, res.reason, res.verdict, None), res
-    cv = corrected_verdict(system, cm, correction, gains, _kv_values(system))
-    lin = CorrectedLinearization(cv.linearization.verdict, cv.linearization.max_real_part)
-    return LawVerdict(Verdict(cv.verdict), res.reason, res.verdict, lin, cv.reason), res
+    from .check import check_corrected
+
+    res_c = check_corrected(system, cm, correction, CheckOptions(gains={g: _gain_text(v) for g, v in gains.items()}), checks=res.checks)
+    # The corrected loop at these gains is shown also where (8) with beta_C already decides.
+    lc = res_c.linearization or corrected_linearization(cm, correction, gains, _kv_values(system))
+    lin = CorrectedLinearization(lc.verdict, lc.max_real_part)
+    reason = CorrectionAnalysis(correction, res_c, None).reason
+    return LawVerdict(res_c.verdict, res.reason, res.verdict, lin, reason), res
 
 
 # ---------------------------------------------------------------------------
