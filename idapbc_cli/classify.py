@@ -92,7 +92,9 @@ def finsler(alphas: list[sp.Matrix], beta: sp.Matrix) -> FinslerResult:
             # Rounding residue of an exact zero prints as 0, not 4.9e-32.
             eig = tuple(0.0 if abs(x) <= REL_TOL * _scale(beta) else float(x) for x in raw)
     else:
-        A = to_numpy(stacked)
+        from .numeric import common_null_stack
+
+        A = common_null_stack([to_numpy(a)[None] for a in alphas])[0]
         _, sv, vt = np.linalg.svd(A)
         tol = REL_TOL * max(1.0, sv[0] if sv.size else 1.0) * n
         rank = int((sv > tol).sum())

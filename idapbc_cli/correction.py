@@ -334,6 +334,12 @@ def _finish(
     JC = cm.J + P * C
     if exact:
         JC = JC.applyfunc(sp.expand)
+    else:
+        # A float C beside exact irrational entries (sin(1)) would leave expressions that
+        # mix 15-digit Floats with symbols; every later decision (cases, (15), bounds)
+        # then works on the cancellation of their terms and loses the digits.  J_C is
+        # a number here: evaluate it once, at 30 digits.
+        JC = JC.evalf(30)
     skew = (JC - JC.T) / 2
     residual = _fro(skew)
     if exact:

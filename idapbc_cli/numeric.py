@@ -185,10 +185,25 @@ def exact_bound(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray]:
     return feas, kstar
 
 
+def common_null_stack(alphas: Sequence[FloatArray]) -> FloatArray:
+    """The alphas of each point stacked row-wise, each scaled to max |entry| 1: shape (N, g n, n).
+
+    The common null space of the alpha_i does not depend on their scales (a gain
+    absorbs any factor), so each is normalised before the rank decision: an alpha
+    of size 1e159 beside one of size 1 must not make the second look like zero
+    (docs/method.md, "Feasibility before choosing gains").
+    """
+    scaled = []
+    for a in alphas:
+        s = max_abs(a)
+        scaled.append(a / np.where(s > 0, s, 1.0)[:, None, None])
+    return np.concatenate(scaled, axis=1)
+
+
 def finsler(alphas: Sequence[FloatArray], B: FloatArray) -> FloatArray:
     """Finsler's test on a stack: beta positive definite on the common null space of the alphas."""
     N, n, _ = B.shape
-    S = np.concatenate(list(alphas), axis=1)
+    S = common_null_stack(alphas)
     feas = np.zeros(N, dtype=bool)
     ok = finite_rows(S.reshape(N, -1)) & finite_rows(B.reshape(N, -1))
     if not ok.any():
