@@ -215,9 +215,7 @@ def test_infeasible_corrected_design_fails_whatever_the_wording(args: list[str])
     assert all(v["lower"] is None for v in cj["bounds"].values())
 
 
-@pytest.mark.xfail(strict=True, reason="bug: with given gains, check --correct words an infeasible (8) as "
-                   "'fails at the given gains (it holds for no k1 works, no k2 works)' (toy: 'no k works') "
-                   "instead of the 'holds for no gains' reason it gives without gains")
+# Failed before the one rule of issue 18 (the corrected verdict had its own wording).
 @pytest.mark.parametrize("args", INFEASIBLE_GIVEN)
 def test_infeasible_corrected_reason_does_not_depend_on_given_gains(args: list[str]) -> None:
     _, doc = _json("check", *args, "--correct")
@@ -225,9 +223,7 @@ def test_infeasible_corrected_reason_does_not_depend_on_given_gains(args: list[s
     assert "holds for no gains" in reason and "works" not in reason
 
 
-@pytest.mark.xfail(strict=True, reason="divergence (issue 18, one rule): when no gain satisfies (8), the "
-                   "paper's law is not linearized (linearization null), but the corrected law is still "
-                   "linearized at the given gains")
+# Failed before the one rule of issue 18: the corrected law was linearized although no gain satisfies (8).
 @pytest.mark.parametrize("args", INFEASIBLE_GIVEN)
 def test_infeasible_corrected_design_is_not_linearized_like_the_papers(args: list[str]) -> None:
     _, plain = _json("check", *args)
