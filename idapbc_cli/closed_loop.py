@@ -480,15 +480,18 @@ def _mp_spectrum(A: FloatArray, entries: Sequence[Sequence[Any]] | None = None) 
             Amp = mpmath.matrix([[mpmath.mpf(x) for x in row] for row in entries])
         ev = mpmath.eig(Amp, left=False, right=False)
         ev = sorted(ev, key=lambda z: (mpmath.re(z), mpmath.im(z)), reverse=True)
-        mtol = mpmath.mpf(tol)
-        res = [mpmath.re(z) for z in ev]
-        if any(r > mtol for r in res):
-            verdict = Stability.UNSTABLE
-        elif any(abs(r) <= mtol for r in res):
-            verdict = Stability.MARGINAL
-        else:
-            verdict = Stability.HURWITZ
+        verdict = _stability_of(ev, mpmath.mpf(tol))
     return list(ev), verdict
+
+
+def _stability_of(ev: Sequence[Any], tol: Any) -> Stability:
+    """Unstable if a real part is above ``tol``, marginal if one is within it, else hurwitz."""
+    res = [mpmath.re(z) for z in ev]
+    if any(r > tol for r in res):
+        return Stability.UNSTABLE
+    if any(abs(r) <= tol for r in res):
+        return Stability.MARGINAL
+    return Stability.HURWITZ
 
 
 def _hurwitz_minors(coeffs: Sequence[Any]) -> bool:
@@ -684,13 +687,7 @@ def _resolved_spectrum(A: FloatArray, exact: Any) -> tuple[list[Any], Stability,
         ev = [mpmath.mpc(mpmath.re(z), 0) if abs(mpmath.im(z)) <= tol else z
               for z in mpmath.eig(Amp, left=False, right=False)]  # fmt: skip
         ev = sorted(ev, key=lambda z: (mpmath.re(z), mpmath.im(z)), reverse=True)
-        res = [mpmath.re(z) for z in ev]
-        if any(r > tol for r in res):
-            verdict = Stability.UNSTABLE
-        elif any(abs(r) <= tol for r in res):
-            verdict = Stability.MARGINAL
-        else:
-            verdict = Stability.HURWITZ
+        verdict = _stability_of(ev, tol)
     return list(ev), verdict, ZERO_RTOL
 
 
