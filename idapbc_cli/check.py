@@ -382,6 +382,7 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     from .correction import CorrectionAnalysis, correction_for
 
     res = _check_paper_design(system, opts)
+    _refuse_given_correction(system, res.checks)
     cm = res.matrices
     if cm is None or res.symbolic:
         if opts.correct and res.symbolic:
@@ -411,6 +412,27 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
             return res
         return replace(res, correction_hint=hint_text(res_c))
     return res
+
+
+def _refuse_given_correction(system: System, checks: tuple[Check, ...]) -> None:
+    """An explicit ``correction:`` C that leaves J_C non-symmetric is an input error.
+
+    docs/method.md, "The exactness correction"; README: the error is located at
+    the ``correction:`` value (exit 2), in check as in simulate and controller.
+    The model check ``correction`` (what validate reports) found it; here the
+    same :func:`idapbc_cli.correction.correction_for` raises it.
+    """
+    from .correction import correction_for
+
+    if not isinstance(system.correction_spec, sp.MatrixBase):
+        return
+    if not any(c.id == "correction" and c.status is CheckStatus.FAIL for c in checks):
+        return
+    try:
+        cm = condition_matrices(system)
+    except IdapbcError:
+        return  # the model check failed on the condition matrices themselves: its FAIL stands
+    correction_for(system, cm)
 
 
 def check_corrected(

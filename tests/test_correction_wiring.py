@@ -26,6 +26,7 @@ import pytest
 import sympy as sp
 from test_controller import _system, invoke
 
+import idapbc_cli as ip
 from idapbc_cli.check import CheckOptions, check_corrected, load_system
 from idapbc_cli.closed_loop import linearize
 from idapbc_cli.condition import condition_matrices
@@ -321,10 +322,14 @@ def test_key_invalid_c_is_a_located_error(tmp_path: Path) -> None:
     with pytest.raises(SpecError) as exc:
         correction_for(s, condition_matrices(s))
     assert [p.format() for p in exc.value.problems] == [message]
-    for cmd in ("simulate", "controller"):
-        r = invoke(cmd, path)
-        assert r.exit_code == 2
-        assert r.stderr.splitlines() == [message]
+    # check agrees with simulate and controller (README: a located exit 2), with and
+    # without --correct, and through the API; validate reports the model check.
+    for args in (("check",), ("check", "--correct"), ("check", "--json"), ("simulate",), ("controller",)):
+        r = invoke(*args, path)
+        assert (r.exit_code, r.stderr.splitlines()) == (2, [message]), args
+    with pytest.raises(SpecError) as exc:
+        ip.check(s)
+    assert [p.format() for p in exc.value.problems] == [message]
     r = invoke("validate", path)
     assert r.exit_code == 1
 

@@ -275,8 +275,8 @@ def test_the_file_key_explicit_c_is_judged_per_point(tmp_path: Path) -> None:
     assert math.isclose(at10["bound_k"], 55809 / 53, rel_tol=1e-12)
     assert at10["verdict"] == "pass"
     assert (at20["verdict"], at20["reason"], at20["failed_check"]) == ("fail", "model:correction", "correction")
-    # Without a swept parameter the check is decided once: every point fails it, as check
-    # fails the design (the model check 'correction').
+    # Without a swept parameter the check is decided once: every point fails it (check
+    # refuses the same file, a located exit 2 at the value: test_correction_wiring).
     bad = _pendubot_with(tmp_path, "[[100, 0]]")
     code, doc = _json_sweep(str(bad), "--grid", "k=1000:2000:2")
     assert code == 0
