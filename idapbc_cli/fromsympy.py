@@ -21,8 +21,9 @@ import sympy as sp
 from sympy.core.function import AppliedUndef
 
 from .errors import IdapbcError, Position
+from .exact import fmt_num
 from .expr import ALLOWED_FUNCTIONS, MAX_EXPONENT, MAX_NUMBER_BITS, MAX_TREE_NODES, tree_size
-from .model import Invariant, System, with_annihilator
+from .model import MAX_GAIN, Invariant, System, kv_beyond_range, with_annihilator
 from .spec import Scalar, SystemSpec, name_problem
 
 __all__ = ["FromSympyError", "admissible", "from_sympy"]
@@ -217,6 +218,9 @@ def from_sympy(
     if gains is not None:
         gain_vals = {_name(str(g) if isinstance(g, sp.Symbol) else g, f"gains[{g!r}]"): _clean(_as_expr(v, f"gains[{g}]"), subs, f"gains[{g}]", set(param_syms.values())) for g, v in gains.items()}
     Mdm, Mdi = matrix(Md, "Md"), matrix(Md_inv, "Md_inv")
+    Kvm = matrix(Kv, "Kv", coords=False)
+    for i, j, v in kv_beyond_range(Kvm, values) if Kvm is not None else ():
+        raise FromSympyError(f"Kv[{i + 1},{j + 1}]: {fmt_num(v)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
     Gp = matrix(G_perp, "G_perp")
     spec = SystemSpec(
         path=f"<{name}>",
@@ -248,7 +252,7 @@ def from_sympy(
         invariants=tuple(invs),
         qd=tuple(qd_vals[s] for s in qs),
         gains=gain_vals,
-        Kv=matrix(Kv, "Kv", coords=False),
+        Kv=Kvm,
         J2=matrix(J2, "J2", momenta=True),
         Vdn=None if Vdn is None else expr(Vdn, "Vdn"),
     )

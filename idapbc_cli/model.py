@@ -460,6 +460,28 @@ MAX_GAIN = 1e12
 MAX_MAGNITUDE = 1e100
 
 
+def kv_beyond_range(Kv: sp.MatrixBase, values: Mapping[sp.Symbol, sp.Expr]) -> list[tuple[int, int, sp.Expr]]:
+    """Entries of the damping gain Kv beyond ``MAX_GAIN``, with their values.
+
+    Kv is a gain of the law like the k_i, so a file's or the API's Kv has the
+    limit of the gains and of ``--kv`` (:func:`idapbc_cli.gains.damping_option`).
+    Entries that still hold free parameters are judged once those have values.
+    """
+    out = []
+    for i in range(Kv.rows):
+        for j in range(Kv.cols):
+            v = Kv[i, j].xreplace(dict(values))
+            if v.free_symbols:
+                continue
+            try:
+                size = abs(complex(sp.N(v, 30)))
+            except (TypeError, ValueError):
+                continue  # not a number: the checks of finite real values report it
+            if not size <= MAX_GAIN:
+                out.append((i, j, v))
+    return out
+
+
 _MAY_LEAVE_REALS = (sp.log, sp.asin, sp.acos, sp.acosh, sp.atanh)
 
 
@@ -695,6 +717,12 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
     # substituted (coordinates symbolic), then at q_d (when q_d is known).
     if not b.problems:
         b.check_resolved(spec, values, qd_values if len(qd_values) == len(coord_names) else None)
+    if Kv is not None and spec.Kv is not None and not b.problems:
+        for i, j, v in kv_beyond_range(Kv, values):
+            b.err(
+                spec.Kv[i][j].pos,
+                f"Kv[{i + 1},{j + 1}]: {fmt_num(v)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)",
+            )
     if b.problems:
         raise SpecError(_in_file_order(b.problems))
     assert V is not None and M is not None and G is not None

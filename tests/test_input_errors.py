@@ -193,3 +193,43 @@ def test_invariants_output_with_set_is_refused(tmp_path: Path) -> None:
     assert not new.exists()
     r = _invoke("invariants", TOY, "--set", "a=3")  # without -o it derives them as asked
     assert r.exit_code == 0, r.output
+
+
+# ---------------------------------------------------------------------------- one limit for Kv
+
+KV_MATRIX = ROOT / "tests" / "data" / "kv_matrix.yaml"
+
+
+@pytest.mark.parametrize("cmd", [["check"], ["controller", "--allow-fail"], ["simulate"]])
+def test_a_file_kv_beyond_the_gains_limit_is_a_located_error(tmp_path: Path, cmd: list[str]) -> None:
+    """A file's Kv has the limit of ``--kv`` and of the gains (1e12), not the 1e100 of
+    other values: Kv is a gain of the law (README, gains.damping_option)."""
+    text = KV_MATRIX.read_text().replace("  kv: 2", '  kv: "10**12 + 1"')
+    f = tmp_path / "kv.yaml"
+    f.write_text(text)
+    line, col = _line_of(text, '"kv", "1/2"')
+    r = _invoke(*cmd, f)
+    assert r.exit_code == 2, r.output
+    assert r.stderr.splitlines() == [
+        f"{f}:{line}:{col}: Kv[1,1]: 1000000000001 is out of range (the limit is 1e+12, as for the gains)"
+    ]
+
+
+def test_kv_at_the_limit_is_accepted_and_the_option_has_the_same_limit(tmp_path: Path) -> None:
+    import idapbc_cli as ip
+    from idapbc_cli.check import load_system
+    from idapbc_cli.errors import IdapbcError
+
+    f = tmp_path / "kv.yaml"
+    f.write_text(KV_MATRIX.read_text().replace("  kv: 2", '  kv: "10**12"'))
+    assert float(load_system(f).kv_floats()[0, 0]) == 1e12
+    r = _invoke("controller", PENDUBOT, "--kv", "1.000001e12")
+    assert (r.exit_code, r.stderr.splitlines()) == (2, ["--kv 1000001000000.0: out of range (the limit is 1e+12, as for the gains)"])
+    import sympy as sp
+
+    q1, q2 = sp.symbols("q1 q2")
+    with pytest.raises(IdapbcError, match=r"Kv\[1,1\]: 1000000000001 is out of range \(the limit is 1e\+12, as for the gains\)"):
+        ip.System.from_sympy(
+            [q1, q2], sp.eye(2), sp.cos(q2), sp.Matrix([[1], [0]]), Md=sp.Matrix([[2, 1], [1, 3]]),
+            invariants=[(3 * q1 - q2, "k")], gains={"k": 5}, Kv=sp.Matrix([[10**12 + 1]]), name="toy",
+        )
