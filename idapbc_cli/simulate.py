@@ -160,7 +160,6 @@ def compile_field(
     if missing:
         raise UsageError(f"no value for gain(s) {', '.join(missing)}: give --gain NAME=VALUE or gains: in the file")
     n, m = s.n, s.m
-    pv = s.param_values
     q = list(s.q)
     terms = law_terms(s)
     q_blocks = terms.q_blocks
@@ -172,7 +171,7 @@ def compile_field(
     qd = np.array(s.qd_floats())
     z_star = terms.z_star_floats
     if Kv is None:
-        Kv = np.eye(m) if s.Kv is None else np.array(s.Kv.xreplace(pv).evalf(30).tolist(), float)
+        Kv = s.kv_floats()
     C = None
     if correction is not None:
         C = np.array(correction, dtype=float).reshape(m, n)

@@ -127,3 +127,16 @@ def test_plot_written(tmp_path: Path) -> None:
     result = runner.invoke(app, ["simulate", str(SYSTEMS / "cable_robot.yaml"), "--t", "1", "--samples", "11", "--plot", str(out)])
     assert result.exit_code == 0, result.output
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_field_takes_kv_from_the_one_accessor(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Kv as floats is decided once (System.kv_floats, issue 18): simulate's field uses it
+    rather than converting the file's Kv itself."""
+    from idapbc_cli.model import System
+
+    s = load_system(DATA / "kv_matrix.yaml")
+    # The file's Kv = [["kv", "1/2"], ["1/2", 1]] with kv = 2 (read off the file).
+    assert np.array_equal(compile_field(s, {"k": 3.0}).Kv, np.array([[2.0, 0.5], [0.5, 1.0]]))
+    other = np.array([[7.0, 0.0], [0.0, 7.0]])
+    monkeypatch.setattr(System, "kv_floats", lambda self: other)
+    assert np.array_equal(compile_field(s, {"k": 3.0}).Kv, other)
