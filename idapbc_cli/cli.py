@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import re
 import sys
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Generator, Iterator
+from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
@@ -205,7 +205,7 @@ def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
         raise typer.Exit(3) from None
 
 
-def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> Iterator[Callable[[], Any]]:
+def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> Generator[Callable[[], Any], None, None]:
     """``check`` of each file under its own deadline, in order (:func:`idapbc_cli.deadline.run_each`).
 
     Yields a function per file that returns its result or raises its input error; when
@@ -512,7 +512,10 @@ def table(
 
     seconds = _seconds(deadline)
     with _guard():
-        text = systems_table([get() for get in _checked_files(files, CheckOptions(correct=True), seconds)])
+        # Closed here, not left to the interpreter's shutdown when a file's error ends the
+        # loop: the worker's pipe is closed while it is still open.
+        with closing(_checked_files(files, CheckOptions(correct=True), seconds)) as checked:
+            text = systems_table([get() for get in checked])
         if update is None:
             _out(text)
             raise typer.Exit(0)

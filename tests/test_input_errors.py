@@ -233,3 +233,22 @@ def test_kv_at_the_limit_is_accepted_and_the_option_has_the_same_limit(tmp_path:
             [q1, q2], sp.eye(2), sp.cos(q2), sp.Matrix([[1], [0]]), Md=sp.Matrix([[2, 1], [1, 3]]),
             invariants=[(3 * q1 - q2, "k")], gains={"k": 5}, Kv=sp.Matrix([[10**12 + 1]]), name="toy",
         )
+
+
+# ---------------------------------------------------------------------------- no traceback at exit
+
+
+def test_table_of_a_missing_file_exits_2_without_a_traceback(tmp_path: Path) -> None:
+    """table stopped reading its files' outcomes at the first input error and left the
+    worker's generator to the interpreter's shutdown, which printed "Exception ignored
+    ... OSError: [Errno 9] Bad file descriptor" with a traceback after the located error."""
+    import subprocess
+    import sys
+
+    missing = tmp_path / "missing.yaml"
+    r = subprocess.run(
+        [sys.executable, "-c", "from idapbc_cli.cli import main; main()", "table", str(missing), str(TOY)],
+        capture_output=True, text=True, timeout=600, check=False,
+    )
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [f"{missing}:1:1: cannot read file: No such file or directory"]
