@@ -465,6 +465,15 @@ def _scale(A: FloatArray) -> float:
     return max(1.0, peak * float(np.linalg.norm(A / peak, "fro")))
 
 
+def _real_in_band(ev: Sequence[Any], tol: Any) -> list[Any]:
+    """The eigenvalues with an imaginary part inside the zero band ``tol`` made real.
+
+    A real A_cl has real eigenvalues or conjugate pairs; the solver's imaginary
+    rounding of a real one (``-1.612 + 1.9e-50i``) is not a property of A_cl.
+    """
+    return [mpmath.mpc(mpmath.re(z), 0) if abs(mpmath.im(z)) <= tol else z for z in ev]
+
+
 def _mp_spectrum(A: FloatArray, entries: Sequence[Sequence[Any]] | None = None) -> tuple[list[Any], Stability]:
     """Eigenvalues of ``A`` at 50 digits (real part descending) and their verdict.
 
@@ -478,9 +487,9 @@ def _mp_spectrum(A: FloatArray, entries: Sequence[Sequence[Any]] | None = None) 
             Amp = mpmath.matrix([[mpmath.mpf(float(x)) for x in row] for row in A.tolist()])
         else:
             Amp = mpmath.matrix([[mpmath.mpf(x) for x in row] for row in entries])
-        ev = mpmath.eig(Amp, left=False, right=False)
-        ev = sorted(ev, key=lambda z: (mpmath.re(z), mpmath.im(z)), reverse=True)
         mtol = mpmath.mpf(tol)
+        ev = _real_in_band(mpmath.eig(Amp, left=False, right=False), mtol)
+        ev = sorted(ev, key=lambda z: (mpmath.re(z), mpmath.im(z)), reverse=True)
         res = [mpmath.re(z) for z in ev]
         if any(r > mtol for r in res):
             verdict = Stability.UNSTABLE
@@ -680,9 +689,7 @@ def _resolved_spectrum(A: FloatArray, exact: Any) -> tuple[list[Any], Stability,
                 [[mpmath.mpf(str(exact[i, j].evalf(dps + 10))) for j in range(exact.shape[1])] for i in range(exact.shape[0])]
             )
         tol = mpmath.mpf(ZERO_RTOL)
-        # A real eigenvalue's imaginary part is rounding when inside the zero band.
-        ev = [mpmath.mpc(mpmath.re(z), 0) if abs(mpmath.im(z)) <= tol else z
-              for z in mpmath.eig(Amp, left=False, right=False)]  # fmt: skip
+        ev = _real_in_band(mpmath.eig(Amp, left=False, right=False), tol)
         ev = sorted(ev, key=lambda z: (mpmath.re(z), mpmath.im(z)), reverse=True)
         res = [mpmath.re(z) for z in ev]
         if any(r > tol for r in res):

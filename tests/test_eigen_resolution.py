@@ -65,3 +65,19 @@ def test_the_eigenvalues_of_a_badly_scaled_A_cl_are_resolved(tmp_path: Path) -> 
     assert lin["max_real_part"] == pytest.approx(-4.905, rel=1e-12) and lin["verdict"] == "hurwitz"
     text = CliRunner().invoke(app, ["check", str(f)]).stdout
     assert "  eigenvalues: -4.905 + 3.132e+90i, -4.905 - 3.132e+90i, -5, -1e+180" in text
+
+
+def test_a_real_eigenvalue_prints_no_imaginary_rounding() -> None:
+    """The eigenvalues of a real A_cl are real or come in conjugate pairs.  The corrected
+    n - m = 2 fixture's A_cl has two real eigenvalues, which printed with the 50-digit
+    solver's imaginary rounding (-1.612 + 1.861e-50i, with no conjugate) in the JSON and
+    the text; the zero band applies to imaginary parts as in the resolved spectrum."""
+    root = Path(__file__).resolve().parent
+    r = CliRunner().invoke(app, ["check", str(root / "data" / "coupled_4dof_corrected.yaml"), "--correct", "--json"])
+    assert r.exit_code == 0, r.output
+    lin = json.loads(r.stdout)["correction"]["linearization"]
+    eig = [complex(re, im) for re, im in lin["eigenvalues"]]
+    assert len(eig) == 8
+    unpaired = [z for z in eig if z.imag != 0 and not any(w == z.conjugate() for w in eig)]
+    assert unpaired == []
+    assert sum(1 for z in eig if z.imag == 0) == 2
