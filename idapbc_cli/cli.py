@@ -509,16 +509,20 @@ def table(
     from .check import CheckOptions
     from .errors import UsageError
     from .render import TABLE_BEGIN, TABLE_END, systems_table
+    from .verdict import Reason
 
     seconds = _seconds(deadline)
     with _guard():
         # Closed here, not left to the interpreter's shutdown when a file's error ends the
         # loop: the worker's pipe is closed while it is still open.
         with closing(_checked_files(files, CheckOptions(correct=True), seconds)) as checked:
-            text = systems_table([get() for get in checked])
+            results = [get() for get in checked]
+        text = systems_table(results)
+        # A file whose deadline ran out is an honest inconclusive (exit 3), as in check.
+        code = 3 if any(r.reason_code == Reason.OUT_OF_TIME.value for r in results) else 0
         if update is None:
             _out(text)
-            raise typer.Exit(0)
+            raise typer.Exit(code)
         from .writers import atomic_output, line_ending, read_text_as_is
 
         doc = read_text_as_is(update, option="--update") if update.exists() else ""
@@ -534,6 +538,7 @@ def table(
         with atomic_output(update, option="--update") as fh:
             fh.write(head + TABLE_BEGIN + eol + text.replace("\n", eol) + TABLE_END + tail)
         _out(f"updated {update}")
+    raise typer.Exit(code)
 
 
 def _assignments(items: list[str] | None, valid: list[str], what: str) -> dict[str, float]:

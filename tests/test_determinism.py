@@ -146,6 +146,23 @@ def test_a_deadline_ends_as_exit_3_naming_the_step(tmp_path: Path) -> None:
     assert r.stderr.startswith(f"{f}: inconclusive: the deadline of 0.05 s ran out during "), r.stderr
 
 
+def test_table_ends_as_exit_3_when_a_files_deadline_runs_out(tmp_path: Path) -> None:
+    # README, limits: each file of table has its own deadline, "then inconclusive (exit 3)".
+    # The table is still printed (and --update still written), with the file's row
+    # inconclusive; table exited 0 there, as if every design had been judged.
+    f = ROOT / "systems" / "vtol.yaml"
+    doc = tmp_path / "t.md"
+    from idapbc_cli.render import TABLE_BEGIN, TABLE_END
+
+    doc.write_text(f"x\n{TABLE_BEGIN}\n{TABLE_END}\n")
+    for extra in ([], ["--update", str(doc)]):
+        cmd = [sys.executable, "-c", ENTRY, "table", str(f), "--deadline", "0.05", *extra]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=TIMEOUT, cwd=tmp_path, check=False)
+        assert r.returncode == 3, (r.stdout, r.stderr)
+        assert r.stderr.startswith(f"{f}: inconclusive: the deadline of 0.05 s ran out during "), r.stderr
+    assert "**inconclusive**" in doc.read_text()
+
+
 def test_the_api_deadline_gives_an_inconclusive_result() -> None:
     system = ip.load(ROOT / "systems" / "vtol.yaml")
     res = ip.check(system, deadline=0.05)
