@@ -120,8 +120,8 @@ from typer.testing import CliRunner
 from idapbc_cli.cli import app
 runner = CliRunner()
 for line in sys.stdin:
-    path = json.loads(line)
-    r = runner.invoke(app, ["check", path])
+    job = json.loads(line)  # a file for check, or a whole command line
+    r = runner.invoke(app, ["check", job] if isinstance(job, str) else job)
     internal = r.exception is not None and not isinstance(r.exception, SystemExit)
     code = 4 if internal else r.exit_code
     why = f"{type(r.exception).__name__}: {r.exception}" if internal else ""
@@ -145,8 +145,9 @@ class Worker:
             stderr=subprocess.DEVNULL, text=True, cwd=ROOT, env=env, preexec_fn=_memory_cap,
         )  # fmt: skip
 
-    def run(self, path: str) -> dict[str, object] | None:
-        """The answer for ``path``, or None when it did not come within :data:`HANG_GUARD`."""
+    def run(self, path: str | list[str]) -> dict[str, object] | None:
+        """The answer for ``check path`` (or the command line ``path``), or None when it did
+        not come within :data:`HANG_GUARD`."""
         assert self.proc.stdin is not None and self.proc.stdout is not None
         died = {"code": 4, "stderr": "", "why": "the worker died (memory cap or crash)"}
         try:
@@ -223,6 +224,65 @@ def test_the_mutator_is_seeded_and_changes_the_files() -> None:
     assert first == list(cases(10, seed=3))
     originals = {p.name: p.read_text() for p in BASES}
     assert sum(text != originals[name] for name, text in first) >= 8
+
+
+# ---------------------------------------------------------------------------
+# invariants: mutated files (names, expressions, structure) and options
+# ---------------------------------------------------------------------------
+
+INVARIANT_CASES = 40  #: cases of the invariants campaign in the suite
+
+
+def invariants_cases(count: int, seed: int, tmp: Path) -> Iterator[tuple[str, str, list[str]]]:
+    """``(base name, mutated text, command line)``: ``idapbc invariants`` on a mutated file
+    with seeded options (``--json``, ``-o``, ``--set`` of a parameter to a blow-up or to
+    null, a short ``--deadline``)."""
+    rng = random.Random(seed)
+    for i, (name, text) in enumerate(cases(count, seed)):
+        path = tmp / f"inv{i}.yaml"
+        args = ["invariants", str(path)]
+        kind = rng.randrange(5)
+        if kind == 1:
+            args.append("--json")
+        elif kind == 2:
+            args += ["-o", str(tmp / f"inv{i}.out.yaml")]
+        elif kind == 3:
+            names = re.findall(r"^  ([A-Za-z_][A-Za-z0-9_]*):", text, flags=re.M) or ["a"]
+            args += ["--set", f"{rng.choice(names)}={rng.choice([*_BLOWUPS, 'null', '3'])}"]
+        elif kind == 4:
+            args += ["--deadline", rng.choice(["0.05", "0.5"])]
+        yield name, text, args
+
+
+def invariants_campaign(count: int, seed: int) -> tuple[dict[int, int], list[tuple[str, str, list[str]]]]:
+    """Run ``count`` invariants cases; exit-code counts and the failing cases (base, args, problems)."""
+    codes: dict[int, int] = {}
+    failures: list[tuple[str, str, list[str]]] = []
+    worker = Worker()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for base, text, args in invariants_cases(count, seed, Path(tmp)):
+                Path(args[1]).write_text(text)
+                answer = worker.run(args)
+                found = problems_of(answer)
+                if answer is not None:
+                    codes[int(answer["code"])] = codes.get(int(answer["code"]), 0) + 1  # type: ignore[call-overload]
+                if found:
+                    failures.append((base, " ".join(args[2:]) + "\n" + text, found))
+                if answer is None or not worker.alive:
+                    worker.close()
+                    worker = Worker()
+    finally:
+        worker.close()
+    return codes, failures
+
+
+def test_invariants_of_mutated_systems_never_crash_hang_or_answer_unlocated() -> None:
+    # Issue 23, done when: the seeded fuzz test also mutates invariants' inputs and options.
+    codes, failures = invariants_campaign(INVARIANT_CASES, seed=20261221)
+    assert not failures, "\n\n".join(f"{b}: {p}\n{t}" for b, t, p in failures[:3])
+    assert sum(codes.values()) == INVARIANT_CASES
+    assert codes.get(2, 0) > 0 and codes.get(0, 0) > 0  # both the error paths and derivations are reached
 
 
 # ---------------------------------------------------------------------------
