@@ -13,8 +13,8 @@ Every call runs under one hard ``deadline`` (seconds, default
 worker process as the command line does (:mod:`idapbc_cli.deadline`), so that the
 answer is the same from the command line, from a script and from a worker thread.
 When it runs out, :func:`check` returns an inconclusive result (reason
-``out-of-time``, its check ``deadline`` naming the step), and :func:`sweep` and
-``ip.controller`` raise :class:`~idapbc_cli.deadline.DeadlineExpired`.
+``out-of-time``, its check ``deadline`` naming the step), and :func:`load`,
+:func:`sweep` and ``ip.controller`` raise :class:`~idapbc_cli.deadline.DeadlineExpired`.
 """
 
 from __future__ import annotations
@@ -55,7 +55,12 @@ def _text(value: Any) -> str:
     raise UsageError(f"expected a number, a sympy number or expression text, got {type(value).__name__}")
 
 
-def load(path: str | Path, set: Mapping[str, Any] | None = None) -> System:  # noqa: A002 - the CLI's --set
+def load(
+    path: str | Path,
+    set: Mapping[str, Any] | None = None,  # noqa: A002 - the CLI's --set
+    *,
+    deadline: float | None = DEFAULT_DEADLINE,
+) -> System:
     """Read and build a system file.
 
     Parameters
@@ -64,6 +69,9 @@ def load(path: str | Path, set: Mapping[str, Any] | None = None) -> System:  # n
         The YAML system file.
     set
         Parameter overrides: name -> number, expression text or None (a free symbol).
+    deadline
+        Seconds the loading may take (the values of parameters and expressions are
+        resolved exactly); None or 0: no deadline.
 
     Returns
     -------
@@ -73,8 +81,12 @@ def load(path: str | Path, set: Mapping[str, Any] | None = None) -> System:  # n
     ------
     IdapbcError
         When the file or an override is invalid (``FILE:LINE:COL: message``).
+    DeadlineExpired
+        When the deadline ran out (naming the step).
     """
-    return load_system(path, {k: _text(v) for k, v in (set or {}).items()})
+    seconds = check_deadline(deadline, "deadline=")
+    overrides = {k: _text(v) for k, v in (set or {}).items()}
+    return run(lambda: load_system(path, overrides), seconds)
 
 
 def check(
@@ -122,7 +134,7 @@ def check(
     if not isinstance(system, System):
         path = system
         try:
-            system = run(lambda: load(path), seconds)
+            system = load(path, deadline=seconds)
         except DeadlineExpired as exc:
             return out_of_time(*identity_of(path), exc.message)
     if objective not in ("min-gain", "max-margin", "feasible"):

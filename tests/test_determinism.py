@@ -173,6 +173,13 @@ def test_the_api_deadline_gives_an_inconclusive_result() -> None:
     assert info.value.exit_code == 3 and info.value.seconds == 0.05
     with pytest.raises(ip.IdapbcError, match=r"deadline= -1: expected a number of seconds > 0"):
         ip.check(system, deadline=-1)
+    # Loading is a call of the API too (it resolves every value exactly): the same deadline.
+    with pytest.raises(ip.DeadlineExpired) as info:
+        ip.load(ROOT / "systems" / "vtol.yaml", deadline=0.001)
+    assert info.value.exit_code == 3 and info.value.seconds == 0.001
+    with pytest.raises(ip.IdapbcError, match=r"deadline= -1: expected a number of seconds > 0"):
+        ip.load(ROOT / "systems" / "vtol.yaml", deadline=-1)
+    assert ip.load(ROOT / "systems" / "vtol.yaml", deadline=None).name == system.name
 
 
 def test_errors_raised_in_the_worker_come_back_unchanged(tmp_path: Path) -> None:
