@@ -477,7 +477,7 @@ def kv_beyond_range(Kv: sp.MatrixBase, values: Mapping[sp.Symbol, sp.Expr]) -> l
                 size = abs(complex(sp.N(v, 30)))
             except (TypeError, ValueError):
                 continue  # not a number: the checks of finite real values report it
-            if not size <= MAX_GAIN:
+            if math.isfinite(size) and size > MAX_GAIN:  # zoo, nan: the model check Kv_pd says so
                 out.append((i, j, v))
     return out
 
