@@ -254,6 +254,16 @@ def invariants_cases(count: int, seed: int, tmp: Path) -> Iterator[tuple[str, st
         yield name, text, args
 
 
+def invariants_problems(answer: dict[str, object] | None) -> list[str]:
+    """What is wrong with one invariants answer: as :func:`problems_of`, except that an
+    exit-2 line may name the option it is about (``--set g: unknown parameter``), as
+    the controller's may (``_CTRL_OK_2``)."""
+    if answer is None or answer["code"] != 2:
+        return problems_of(answer)
+    lines = [ln for ln in str(answer["stderr"]).splitlines() if ln.strip()]
+    return [f"unlocated: {ln}" for ln in lines if not _CTRL_OK_2.match(ln)] or ([] if lines else ["exit 2, stderr empty"])
+
+
 def invariants_campaign(count: int, seed: int) -> tuple[dict[int, int], list[tuple[str, str, list[str]]]]:
     """Run ``count`` invariants cases; exit-code counts and the failing cases (base, args, problems)."""
     codes: dict[int, int] = {}
@@ -264,7 +274,7 @@ def invariants_campaign(count: int, seed: int) -> tuple[dict[int, int], list[tup
             for base, text, args in invariants_cases(count, seed, Path(tmp)):
                 Path(args[1]).write_text(text)
                 answer = worker.run(args)
-                found = problems_of(answer)
+                found = invariants_problems(answer)
                 if answer is not None:
                     codes[int(answer["code"])] = codes.get(int(answer["code"]), 0) + 1  # type: ignore[call-overload]
                 if found:
