@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import re
 import sys
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Generator, Iterator
+from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
@@ -205,7 +205,7 @@ def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
         raise typer.Exit(3) from None
 
 
-def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> Iterator[Callable[[], Any]]:
+def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> Generator[Callable[[], Any], None, None]:
     """``check`` of each file under its own deadline, in order (:func:`idapbc_cli.deadline.run_each`).
 
     Yields a function per file that returns its result or raises its input error; when
@@ -509,13 +509,20 @@ def table(
     from .check import CheckOptions
     from .errors import UsageError
     from .render import TABLE_BEGIN, TABLE_END, systems_table
+    from .verdict import Reason
 
     seconds = _seconds(deadline)
     with _guard():
-        text = systems_table([get() for get in _checked_files(files, CheckOptions(correct=True), seconds)])
+        # Closed here, not left to the interpreter's shutdown when a file's error ends the
+        # loop: the worker's pipe is closed while it is still open.
+        with closing(_checked_files(files, CheckOptions(correct=True), seconds)) as checked:
+            results = [get() for get in checked]
+        text = systems_table(results)
+        # A file whose deadline ran out is an honest inconclusive (exit 3), as in check.
+        code = 3 if any(r.reason_code == Reason.OUT_OF_TIME.value for r in results) else 0
         if update is None:
             _out(text)
-            raise typer.Exit(0)
+            raise typer.Exit(code)
         from .writers import atomic_output, line_ending, read_text_as_is
 
         doc = read_text_as_is(update, option="--update") if update.exists() else ""
@@ -531,6 +538,7 @@ def table(
         with atomic_output(update, option="--update") as fh:
             fh.write(head + TABLE_BEGIN + eol + text.replace("\n", eol) + TABLE_END + tail)
         _out(f"updated {update}")
+    raise typer.Exit(code)
 
 
 def _assignments(items: list[str] | None, valid: list[str], what: str) -> dict[str, float]:
