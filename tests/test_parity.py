@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -167,10 +168,37 @@ def _close(a: float | None, b: float | None, scale: float = 1.0) -> bool:
     return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9 * scale)
 
 
-def _on_the_axis(a: float | None, b: float, eigenvalues: tuple[complex, ...], rtol: float) -> bool:
-    """Both largest real parts within ``rtol`` |eigenvalues| of zero."""
-    scale = max(1.0, max(abs(z) for z in eigenvalues))
-    return a is not None and abs(a) <= rtol * scale and abs(b) <= rtol * scale
+def _float_band(res: Any) -> float:
+    """The sweep's float band of zero for the A_cl that ``res`` linearized: sqrt(eps) max(1, |A_cl|_F).
+
+    docs/method.md, "Linearized closed loop": A_cl = [[0, M^-1], [-(M_d M^-1 H + D + G C),
+    (P_G J2 - G Kv G^T) M_d^-1]], rebuilt here in numpy from the condition matrices and the
+    linearization's gains and Kv (not with the package's builder).  |A_cl|_F can be far
+    larger than its largest eigenvalue, so a band in eigenvalue units is too narrow.
+    """
+    cm, lin = res.matrices, res.linearization
+
+    def f(X: Any) -> np.ndarray:
+        return np.array(X.evalf(30).tolist(), dtype=float).reshape(X.shape)
+
+    M, Md, G = f(cm.M), f(cm.Md), f(cm.G)
+    n = M.shape[0]
+    Minv, Mdinv = np.linalg.inv(M), np.linalg.inv(Md)
+    H = sum((lin.gains[g] * f(cm.alpha[g]) for g in cm.gains), np.zeros((n, n)))
+    Gp = f(cm.G_perp)
+    D = Gp.T @ np.linalg.solve(Gp @ Gp.T, f(cm.Jg)) if Gp.shape[0] else np.zeros((n, n))
+    stiff = Md @ Minv @ H + D + (G @ f(cm.C) if cm.C is not None else 0.0)
+    PG = G @ np.linalg.solve(G.T @ G, G.T)
+    J2 = f(cm.J2) if cm.J2 is not None else np.zeros((n, n))
+    Kv = np.array(lin.Kv, dtype=float)
+    A = np.block([[np.zeros((n, n)), Minv], [-stiff, (PG @ J2 - G @ Kv @ G.T) @ Mdinv]])
+    return math.sqrt(float(np.finfo(float).eps)) * max(1.0, float(np.linalg.norm(A)))
+
+
+def _in_the_float_band(a: float | None, res: Any) -> bool:
+    """The sweep's and check's largest real parts both inside the sweep's float band of zero."""
+    band = _float_band(res)
+    return a is not None and abs(a) <= band and abs(res.linearization.max_real_part) <= band
 
 
 def _float_ambiguous(res: object) -> bool:
@@ -246,7 +274,7 @@ def _compare(d: Design, correct: bool = False) -> None:
             # never hurwitz (marginal, or unstable at 50 digits on the rounded matrix), while
             # check decides the exact A_cl. The sweep may be more cautious, never less.
             assert row["linearization"] != "hurwitz", (row, lin)
-            assert _on_the_axis(row["max_re"], lin.max_real_part, lin.eigenvalues, 1e-6), (row, lin)
+            assert _in_the_float_band(row["max_re"], fig), (row, lin)
             assert row["verdict"] != "pass" or res.verdict.value == "pass", (row, res.reason)
             PARITY[f"{mode}: float band of A_cl, not more permissive"] += 1
         elif _float_ambiguous(fig):

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import sympy as sp
 from hypothesis import HealthCheck, assume, given, settings
-from test_parity import Design, _close, _exact, _on_the_axis, designs
+from test_parity import Design, _close, _exact, _in_the_float_band, designs
 from typer.testing import CliRunner
 
 from idapbc_cli import points as pts
@@ -82,7 +82,7 @@ def _agree(spec_text_or_path: str | Path, over: dict[str, str], row: dict[str, A
     if lin is not None and row["linearization"] != lin.verdict.value:
         # Inside the float band of zero the sweep is never hurwitz (test_parity.py).
         assert row["linearization"] != "hurwitz", (row, lin)
-        assert _on_the_axis(row["max_re"], lin.max_real_part, lin.eigenvalues, 1e-6), (row, lin)
+        assert _in_the_float_band(row["max_re"], r), (row, lin)
         assert row["verdict"] != "pass" or res.verdict.value == "pass", (row, res.reason)
     elif r.given_gains is not None and _near_singular(
         to_numpy(a.correction.beta), [to_numpy(r.matrices.alpha[g]) for g in names], r.given_gains, names
