@@ -33,7 +33,7 @@ def is_exact(x: sp.Expr) -> bool:
 _NOT_FINITE = (sp.zoo, sp.oo, sp.S.NegativeInfinity, sp.nan)
 
 
-def _as_expr(x: sp.Expr | float | int) -> sp.Expr:
+def as_expr(x: sp.Expr | float | int) -> sp.Expr:
     """A sympy number for a Python number; sympy objects pass through (no text is parsed)."""
     if isinstance(x, sp.Basic):
         return x
@@ -49,7 +49,7 @@ def defect(x: sp.Expr) -> str | None:
     symbols (other than ``zoo`` or ``nan`` in them: no assumption queries, which
     can take very long).
     """
-    x = _as_expr(x)
+    x = as_expr(x)
     if x.has(sp.nan):
         return "undefined"
     if x.has(*_NOT_FINITE):
@@ -78,7 +78,7 @@ def sign_of(x: sp.Expr, scale: float = 1.0) -> int | None:
     ValueError
         When ``x`` is a number that is not finite and real (see :func:`defect`).
     """
-    x = _as_expr(x)
+    x = as_expr(x)
     if x.has(*_NOT_FINITE):
         raise ValueError(f"expected a finite real number, found {x}")
     if x.free_symbols:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .errors import Problem, SpecError
+from .exact import as_expr
 from .model import System
 
 __all__ = ["Block", "LawTerms", "law_terms"]
@@ -184,15 +185,16 @@ _UNDEFINED = (sp.zoo, sp.nan, sp.oo, -sp.oo)
 def _require_doubles(system: System, blocks: list[Block]) -> None:
     """Every number of the blocks is a finite double (a tiny one may round to 0); none is undefined."""
     for b in blocks:
-        for e in b.entries:
-            bad = next((x for x in _UNDEFINED if sp.sympify(e).has(x)), None)
+        for raw in b.entries:
+            e = as_expr(raw)  # entries come from sympy matrices; numbers pass, no text is parsed
+            bad = next((x for x in _UNDEFINED if e.has(x)), None)
             if bad is not None:
                 raise SpecError([Problem(
                     f"{b.key}: the control law's term {_WHAT[b.name]} is undefined: it contains {bad}"
                     " (a division by zero once the parameters are substituted)",
                     system.spec.key_pos.get(b.key),
                 )])  # fmt: skip
-            for num in sp.sympify(e).atoms(sp.Number):
+            for num in e.atoms(sp.Number):
                 try:
                     ok = abs(float(num)) <= DOUBLE_MAX
                 except (OverflowError, TypeError, ValueError):
