@@ -31,8 +31,9 @@ from .check import CheckOptions, CheckResult, check_system, identity_of, load_sy
 from .deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
 from .errors import UsageError
 from .model import System
+from .sweep_result import SweepResult
 
-__all__ = ["check", "load", "sweep"]
+__all__ = ["SweepResult", "check", "load", "sweep"]
 
 
 def _text(value: Any) -> str:
@@ -53,6 +54,49 @@ def _text(value: Any) -> str:
         admissible(value, "value")  # before str(): 10**5000 has no decimal text
         return str(value)
     raise UsageError(f"expected a number, a sympy number or expression text, got {type(value).__name__}")
+
+
+def _found(value: Any) -> str:
+    """The value a caller gave, for a message: its repr, shortened, with its type when that helps."""
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return text if isinstance(value, int | float | str | bool | None) else f"{text} ({type(value).__name__})"
+
+
+def _path_or_system(value: Any, what: str = "system") -> System | str | Path:
+    """``value`` when it is a System, a file name or a path."""
+    if isinstance(value, System | Path) or (isinstance(value, str) and value):
+        return value
+    raise UsageError(f"{what}: expected a System (ip.load, System.from_sympy) or a file name, got {_found(value)}")
+
+
+def _mapping(value: Any, what: str) -> Mapping[str, Any]:
+    """``value`` when it is None (an empty mapping) or a mapping with text keys."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise UsageError(f"{what}: expected a mapping of name to value (a dict), got {_found(value)}")
+    for key in value:
+        if not isinstance(key, str):
+            raise UsageError(f"{what}: expected names (text) as keys, got {_found(key)}")
+    return value
+
+
+def _flag(value: Any, what: str) -> bool:
+    """``value`` when it is True or False (numpy's bools too)."""
+    if not isinstance(value, bool | np.bool_):
+        raise UsageError(f"{what}: expected True or False, got {_found(value)}")
+    return bool(value)
+
+
+def _positive(value: Any, what: str) -> float:
+    """``value`` when it is a finite real number > 0."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise UsageError(f"{what}: expected a finite number > 0, got {_found(value)}")
+    if not (math.isfinite(float(value)) and value > 0):
+        raise UsageError(f"{what}: expected a finite number > 0, got {_found(value)}")
+    return float(value)
 
 
 def load(
@@ -85,7 +129,9 @@ def load(
         When the deadline ran out (naming the step).
     """
     seconds = check_deadline(deadline, "deadline=")
-    overrides = {k: _text(v) for k, v in (set or {}).items()}
+    if not isinstance(path, str | Path) or isinstance(path, str) and not path:
+        raise UsageError(f"path: expected a file name or a path, got {_found(path)}")
+    overrides = {k: _text(v) for k, v in _mapping(set, "set").items()}
     return run(lambda: load_system(path, overrides), seconds)
 
 
@@ -131,21 +177,29 @@ def check(
         ``rho``, ``bounds`` and ``linearization`` hold the figures.
     """
     seconds = check_deadline(deadline, "deadline=")
+    system = _path_or_system(system)
+    flags = {
+        what: _flag(value, what)
+        for what, value in (("lmi", lmi), ("theorem_only", theorem_only), ("scan", scan),
+                            ("linearize", linearize), ("correct", correct))
+    }
+    if objective not in ("min-gain", "max-margin", "feasible"):
+        raise UsageError(f"objective: expected 'min-gain', 'max-margin' or 'feasible', got {_found(objective)}")
+    if objective == "max-margin" and k_max is None:
+        raise UsageError("objective='max-margin' needs k_max (the bound on every gain), got k_max=None")
+    bound = None if k_max is None else _positive(k_max, "k_max")
+    given = {k: (v if not isinstance(v, int | float) else _text(v)) for k, v in _mapping(gains, "gains").items()}
+    rng = _scan_range(scan_range)
     if not isinstance(system, System):
         path = system
         try:
             system = load(path, deadline=seconds)
         except DeadlineExpired as exc:
             return out_of_time(*identity_of(path), exc.message)
-    if objective not in ("min-gain", "max-margin", "feasible"):
-        raise UsageError(f"objective={objective!r}: expected min-gain, max-margin or feasible")
-    if objective == "max-margin" and k_max is None:
-        raise UsageError("objective='max-margin' needs k_max (the bound on every gain)")
-    given = {k: (v if not isinstance(v, int | float) else _text(v)) for k, v in (gains or {}).items()}
     opts = CheckOptions(
-        set=dict(system.overrides), gains=given, force_lmi=lmi, objective=objective, k_max=k_max,
-        theorem_only=theorem_only, scan=scan, scan_range=scan_range, linearize=linearize, correct=correct,
-        gain_label="gains=",
+        set=dict(system.overrides), gains=given, force_lmi=flags["lmi"], objective=objective, k_max=bound,
+        theorem_only=flags["theorem_only"], scan=flags["scan"], scan_range=rng, linearize=flags["linearize"],
+        correct=flags["correct"], gain_label="gains=",
     )
     built = system
     try:
@@ -154,12 +208,51 @@ def check(
         return out_of_time(built.spec.path, built.name, built.n, built.m, built.gain_names, exc.message)
 
 
-def _axes(grid: Mapping[str, Any] | Sequence[str]) -> list[tuple[str, np.ndarray]]:
+def _scan_range(value: Any) -> tuple[float, float] | None:
+    """``scan_range`` as (lo, hi) with 0 < lo < hi, or None."""
+    if value is None:
+        return None
+    if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != 2:
+        raise UsageError(f"scan_range: expected a pair (lo, hi) of numbers with 0 < lo < hi, got {_found(value)}")
+    lo, hi = (_positive(v, "scan_range") for v in value)
+    if not lo < hi:
+        raise UsageError(f"scan_range: expected a pair (lo, hi) of numbers with 0 < lo < hi, got {_found(value)}")
+    return lo, hi
+
+
+def _axes(grid: Any) -> list[tuple[str, np.ndarray]]:
+    """The swept names and their values: a mapping name -> values, or grid texts."""
     from .points import parse_grid
 
+    expected = "a mapping of name to values (a dict) or grid texts 'NAME=START:STOP:NUM[:log]'"
     if isinstance(grid, Mapping):
-        return [(str(k), np.atleast_1d(np.asarray(v, dtype=float))) for k, v in grid.items()]
+        axes = []
+        for k, v in grid.items():
+            if not isinstance(k, str):
+                raise UsageError(f"grid: expected names (text) as keys, got {_found(k)}")
+            try:
+                values = np.atleast_1d(np.asarray(v, dtype=float))
+            except (TypeError, ValueError):
+                raise UsageError(f"grid[{k!r}]: expected a list of numbers, got {_found(v)}") from None
+            if values.ndim != 1 or values.size == 0:
+                raise UsageError(f"grid[{k!r}]: expected a non-empty list of numbers, got {_found(v)}")
+            if not np.isfinite(values).all():
+                raise UsageError(f"grid[{k!r}]: expected finite numbers, got {float(values[~np.isfinite(values)][0])}")
+            axes.append((k, values))
+        return axes
+    if isinstance(grid, str) or not isinstance(grid, Sequence):
+        raise UsageError(f"grid: expected {expected}, got {_found(grid)}")
+    for text in grid:
+        if not isinstance(text, str):
+            raise UsageError(f"grid: expected {expected}, got the item {_found(text)}")
     return [(g.name, g.values()) for g in (parse_grid(text) for text in grid)]
+
+
+def _chunk(value: Any) -> int:
+    """``chunk`` when it is a whole number >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise UsageError(f"chunk: expected a whole number of points >= 1, got {_found(value)}")
+    return int(value)
 
 
 def sweep(
@@ -171,7 +264,7 @@ def sweep(
     chunk: int = 65536,
     correct: bool = False,
     deadline: float | None = DEFAULT_DEADLINE,
-) -> dict[str, np.ndarray]:
+) -> SweepResult:
     """Evaluate a design space, as ``idapbc sweep`` does; the columns as numpy arrays.
 
     Parameters
@@ -197,47 +290,64 @@ def sweep(
 
     Returns
     -------
-    dict of str to numpy.ndarray
-        One array per column of ``idapbc sweep`` (``index``, the swept names,
-        ``verdict``, ``reason``, ``feasible``, ...): floats (NaN where missing),
-        integers, or objects (text, and True/False/None for yes/no columns).
+    SweepResult
+        One read-only array per column of ``idapbc sweep`` (``result["k"]``;
+        ``result.columns``: ``index``, the swept names, ``verdict``, ``reason``,
+        ``feasible``, ...): floats (NaN where missing), integers, or objects (text,
+        and True/False/None for yes/no columns).  ``len(result)`` points; iterating
+        yields each row as a dict; ``to_pandas()`` / ``to_polars()`` give a data frame.
 
     Raises
     ------
+    UsageError
+        When an argument is not what is expected (naming it, the expected and the
+        found value), or a swept gain is not positive.
     DeadlineExpired
         When the deadline ran out (naming the step).
     """
     seconds = check_deadline(deadline, "deadline=")
-    return run(lambda: _sweep(system, grid, gains=gains, linearize=linearize, chunk=chunk, correct=correct), seconds)
+    system = _path_or_system(system)
+    axes = _axes(grid)
+    if not axes:
+        raise UsageError(f"grid: expected at least one name, got {_found(grid)}")
+    fixed = {k: _text(v) for k, v in _mapping(gains, "gains").items()}
+    options = (_flag(linearize, "linearize"), _chunk(chunk), _flag(correct, "correct"))
+    return run(lambda: _sweep(system, axes, fixed, *options), seconds)
 
 
 def _sweep(
     system: System | str | Path,
-    grid: Mapping[str, Any] | Sequence[str],
-    *,
-    gains: Mapping[str, Any] | None,
+    axes: list[tuple[str, np.ndarray]],
+    gains: Mapping[str, str],
     linearize: bool,
     chunk: int,
     correct: bool,
-) -> dict[str, np.ndarray]:
-    """:func:`sweep` without its deadline."""
+) -> SweepResult:
+    """:func:`sweep` without its deadline, its arguments checked."""
     sw = import_module("idapbc_cli.sweep")  # not "from . import sweep": that is this function
     from .gains import check_positive
 
     if not isinstance(system, System):
         system = load(system)
-    axes = _axes(grid)
-    if not axes:
-        raise UsageError("grid: expected at least one name")
     names = [nm for nm, _ in axes]
+    params = {str(s) for s in system.params}
+    for nm in names:
+        if nm not in params and nm not in system.gain_names:
+            raise UsageError(
+                f"grid: expected the name of a parameter ({', '.join(str(p) for p in system.params) or '-'}) or a gain"
+                f" ({', '.join(system.gain_names) or '-'}) of {system.name}, got {nm!r}"
+            )
+        if names.count(nm) > 1:
+            raise UsageError(f"grid: expected each name once, got {nm!r} {names.count(nm)} times")
+        if nm in gains:
+            raise UsageError(f"grid: {nm!r} is both swept and fixed by gains=; expected one of them")
     mesh = np.meshgrid(*[v for _, v in axes], indexing="ij")
     values = {nm: m.ravel() for nm, m in zip(names, mesh, strict=True)}
     total = len(values[names[0]])
-    params = {str(s) for s in system.params}
     swept_params = [nm for nm in names if nm in params]
     model = sw.prepare(
         system.spec, names, set_=dict(system.overrides),
-        gains={k: _text(v) for k, v in (gains or {}).items()}, linearize=linearize,
+        gains=dict(gains), linearize=linearize,
         first_point={nm: float(values[nm][0]) for nm in names}, correct=correct,
         # A file's system is rebuilt from its spec when parameters are swept; one from
         # System.from_sympy has no spec to rebuild (its spec.M is empty): prepare refuses.
@@ -257,12 +367,14 @@ def _sweep(
         local = {ix: st for ix, st in spot_status.items() if idx[0] <= ix <= idx[-1]}
         parts.append(sw.evaluate(model, idx, {nm: v[idx] for nm, v in values.items()}, local))
     out: dict[str, np.ndarray] = {}
+    flags: set[str] = set()
     for j, col in enumerate(parts[0]):
         if col.kind == "cat":
             out[col.name] = np.array([t for p in parts for t in p[j].texts()], dtype=object)
         elif col.kind == "tri":
             table = np.array([None, False, True], dtype=object)
             out[col.name] = np.concatenate([table[np.asarray(p[j].values, dtype=np.int64) + 1] for p in parts])
+            flags.add(col.name)
         else:
             out[col.name] = np.concatenate([p[j].values for p in parts])
-    return out
+    return SweepResult(system.name, out, frozenset(flags))

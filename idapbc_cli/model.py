@@ -116,11 +116,74 @@ class System:
         return e.xreplace(self.param_values)
 
     @classmethod
-    def from_sympy(cls, *args: Any, **kwargs: Any) -> System:
-        """A System from sympy objects (no file); see :func:`idapbc_cli.fromsympy.from_sympy`."""
+    def from_sympy(
+        cls,
+        q: Sequence[Any],
+        M: Any,
+        V: Any,
+        G: Any,
+        *,
+        Md: Any = None,
+        Md_inv: Any = None,
+        invariants: Sequence[tuple[Any, str]] = (),
+        qd: Mapping[Any, Any] | None = None,
+        Kv: Any = None,
+        J2: Any = None,
+        G_perp: Any = None,
+        Vdn: Any = None,
+        params: Mapping[Any, Any] | None = None,
+        p: Sequence[Any] | None = None,
+        gains: Mapping[str, Any] | None = None,
+        name: str = "system",
+    ) -> System:
+        """Build a System from sympy objects, without a system file.
+
+        Nothing is parsed: every entry must be a sympy expression (or a Python number)
+        in the coordinates and the declared parameters (:mod:`idapbc_cli.fromsympy`).
+
+        Parameters
+        ----------
+        q
+            The coordinates: sympy Symbols or dynamic symbols ``q(t)``.
+        M, V, G
+            Inertia (n x n), potential energy and input matrix (n x m) in ``q``
+            (sympy Matrix or nested lists).
+        Md, Md_inv
+            The desired inertia or its inverse (exactly one).
+        invariants
+            ``(z_i(q), gain name)`` pairs: the invariants of (6) and their gains in (7).
+        qd
+            The equilibrium, coordinate -> value (default 0 for each coordinate).
+        Kv, J2, G_perp, Vdn
+            Damping gain (m x m), the J2 of (3) (in the momenta ``p``), the left
+            annihilator of G (computed when not given) and a particular solution of (5).
+        params
+            Parameter symbols and their values (None leaves one free: symbolic mode).
+        p
+            The momenta symbols ``J2`` is written in (default ``p1 .. pn``).
+        gains
+            Gain values (numbers or sympy numbers), as the ``gains:`` of a file.
+        name
+            Shown in reports.
+
+        Returns
+        -------
+        System
+            Ready for ``ip.check`` and ``ip.sweep`` (gains only).
+
+        Raises
+        ------
+        FromSympyError
+            An :class:`~idapbc_cli.errors.IdapbcError` naming the argument: not a sympy
+            expression or matrix, a symbol that is neither a coordinate nor a parameter,
+            an undefined function, or a value outside what a system file may say.
+        """
         from .fromsympy import from_sympy
 
-        return from_sympy(*args, **kwargs)
+        return from_sympy(
+            q, M, V, G, Md=Md, Md_inv=Md_inv, invariants=invariants, qd=qd, Kv=Kv, J2=J2, G_perp=G_perp,
+            Vdn=Vdn, params=params, p=p, gains=gains, name=name,
+        )
 
     def inertia_desired(self) -> sp.Matrix:
         """M_d(q) with parameters symbolic (inverting ``Md_inv`` when that was given)."""
