@@ -25,7 +25,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
-    from idapbc_cli.check import CheckOptions, check_system, load_system
+    from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
 
     exe = Path(sys.executable).with_name("idapbc")
     files = sorted((ROOT / "systems").glob("*.yaml"))

@@ -37,9 +37,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
-    from idapbc_cli.check import load_system
-    from idapbc_cli.controller import Lang, default_gains, generate_controller, law_verdict
-    from idapbc_cli.simulate import compile_field
+    from idapbc_cli.analysis.check import load_system
+    from idapbc_cli.analysis.simulate import compile_field
+    from idapbc_cli.design.controller import Lang, default_gains, generate_controller, law_verdict
 
     cc = shutil.which("cc") or shutil.which("gcc")
     tmp = Path(tempfile.mkdtemp(prefix="idapbc-bench-"))

@@ -1,4 +1,4 @@
-"""Cost of the deadline's worker process (idapbc_cli/deadline.py), per job.
+"""Cost of the deadline's worker process (idapbc_cli/base/deadline.py), per job.
 
 Three figures, medians over repeats, in one warm process:
 * empty: ``run(lambda: None, 60)``, the fork, the pipe and the join alone;
@@ -34,8 +34,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
-    from idapbc_cli.check import CheckOptions, check_system, load_system
-    from idapbc_cli.deadline import run
+    from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
+    from idapbc_cli.base.deadline import run
 
     empty = _median(lambda: run(lambda: None, 60.0), max(args.repeats, 20))
     print(f"empty job in a worker: {empty * 1e3:.1f} ms")

@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
-    from idapbc_cli.invariants import run_invariants
+    from idapbc_cli.design.invariants import run_invariants
 
     exe = Path(sys.executable).with_name("idapbc")
     with tempfile.TemporaryDirectory() as tmp:

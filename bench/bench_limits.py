@@ -64,9 +64,9 @@ def main() -> None:
     sys.path.insert(0, str(ROOT))
     import sympy
 
-    from idapbc_cli.errors import IdapbcError
-    from idapbc_cli.expr import parse_expression
-    from idapbc_cli.spec import parse_spec
+    from idapbc_cli.base.errors import IdapbcError
+    from idapbc_cli.model.expr import parse_expression
+    from idapbc_cli.model.spec import parse_spec
 
     names = {"q1": sympy.Symbol("q1"), "c": sympy.Integer(9)}
 

@@ -3,12 +3,12 @@
 Run as ``python bench/bench_lmi.py``.  For a 3x3 LMI with two rank-one ``alpha_i``
 and random feasible data (fixed seed) it times, over several repeats,
 
-* ``reuse``:   one :class:`idapbc_cli.lmi.LmiProblem`, re-solved with new numbers
+* ``reuse``:   one :class:`idapbc_cli.analysis.lmi.LmiProblem`, re-solved with new numbers
   (parameter update only; cvxpy skips canonicalisation after the first solve);
 * ``rebuild``: a new ``LmiProblem`` (new cvxpy Problem) for every solve;
 * ``const``:   a plain cvxpy Problem with the data as constants, built every time
   (what code without Parameters would do); same scaling-free SDP, CLARABEL;
-* ``solve_lmi+inf``: the cached :func:`idapbc_cli.lmi.solve_lmi` including the
+* ``solve_lmi+inf``: the cached :func:`idapbc_cli.analysis.lmi.solve_lmi` including the
   per-gain infima (1 + 2 SDPs per call),
 
 and prints the median solves per second and the reuse/rebuild ratio.
@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from idapbc_cli.lmi import LmiOutcome, LmiProblem, solve_lmi  # noqa: E402
+from idapbc_cli.analysis.lmi import LmiOutcome, LmiProblem, solve_lmi  # noqa: E402
 
 Data = tuple[list[np.ndarray], np.ndarray]
 

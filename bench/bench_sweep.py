@@ -35,11 +35,11 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import sympy as sp  # noqa: E402
 
-from idapbc_cli import points as pts  # noqa: E402
-from idapbc_cli import writers as wr  # noqa: E402
-from idapbc_cli.spec import load_spec  # noqa: E402
+from idapbc_cli.model.spec import load_spec  # noqa: E402
+from idapbc_cli.sweeps import points as pts  # noqa: E402
+from idapbc_cli.sweeps import writers as wr  # noqa: E402
 
-sw = importlib.import_module("idapbc_cli.sweep")  # the module (idapbc_cli.sweep is ip.sweep)
+sw = importlib.import_module("idapbc_cli.sweeps.run")  # the module (idapbc_cli.sweeps.run is ip.sweep)
 
 PENDUBOT = ROOT / "systems" / "pendubot.yaml"
 
@@ -77,10 +77,10 @@ def whole_sweep(side: int, fmt: wr.Format = wr.Format.CSV) -> float:
 
 def sympy_per_point(samples: int, *, exact: bool) -> float:
     """Seconds per point to get the same figures by substituting into the sympy matrices."""
-    from idapbc_cli.classify import classify_2x2, exact_bound, finsler, min_eig
-    from idapbc_cli.condition import condition_matrices
-    from idapbc_cli.exact import positive_definite
-    from idapbc_cli.model import build_system
+    from idapbc_cli.analysis.classify import classify_2x2, exact_bound, finsler, min_eig
+    from idapbc_cli.analysis.condition import condition_matrices
+    from idapbc_cli.base.exact import positive_definite
+    from idapbc_cli.model.system import build_system
 
     system = build_system(load_spec(PENDUBOT), {"X0": "null"})
     cm = condition_matrices(system)
@@ -123,9 +123,9 @@ def child_preparation(path: str) -> None:
     """Run in a fresh subprocess (cold caches): time the steps of sweep.prepare, then prepare."""
     import json
 
-    from idapbc_cli.checks import run_checks
-    from idapbc_cli.condition import condition_matrices
-    from idapbc_cli.model import build_system, with_annihilator
+    from idapbc_cli.analysis.condition import condition_matrices
+    from idapbc_cli.analysis.model_checks import run_checks
+    from idapbc_cli.model.system import build_system, with_annihilator
 
     t0 = time.perf_counter()
     spec = load_spec(path)

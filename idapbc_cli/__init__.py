@@ -2,24 +2,28 @@
 
 The Python API (``import idapbc_cli as ip``): :func:`ip.load <idapbc_cli.api.load>`,
 :func:`ip.check <idapbc_cli.api.check>`, :func:`ip.sweep <idapbc_cli.api.sweep>`,
-:func:`ip.controller <idapbc_cli.controller.controller>` and ``ip.System.from_sympy``.  They are imported on first use (module ``__getattr__``),
-so that ``import idapbc_cli`` stays cheap for the command line.
+:func:`ip.controller <idapbc_cli.design.controller.controller>` and ``ip.System.from_sympy``.
+They are imported on first use (module ``__getattr__``), so that ``import idapbc_cli``
+stays cheap for the command line.
 
-``ip.check``, ``ip.sweep`` and ``ip.controller`` are the API functions although
-:mod:`idapbc_cli.check`, :mod:`idapbc_cli.sweep` and :mod:`idapbc_cli.controller`
-are also submodules:
-importing a submodule sets the attribute of that name on its package, so the
-package's class makes ``check`` and ``sweep`` properties that the import system
-cannot overwrite.  Import those submodules by their full name
-(``from idapbc_cli.sweep import run_sweep`` or
-``importlib.import_module("idapbc_cli.sweep")``), never as
-``from idapbc_cli import sweep``.
+The package is layered; each folder is a layer and imports only go down
+(``make test`` checks it, see ``[tool.importlinter]`` in pyproject.toml)::
+
+    cli, api      the command line and the Python API
+    output        renderers (text, markdown, JSON, JUnit), the report, the schemas
+    design        the controller export, the invariants, the tuner
+    sweeps        grids, preparation, vectorized evaluation, writers, merge
+    analysis      condition (8), cases, LMI, the float core, the verdict, the correction,
+                  the model checks, the closed loop, check, simulation
+    model         the system file, expressions, the System, gains, from_sympy
+    base          errors, the deadline, exact-arithmetic primitives, formatting
+
+No module of the package shares its name with an API function, so
+``import idapbc_cli.analysis.check`` gives the module and ``ip.check`` the function.
 """
 
 from __future__ import annotations
 
-import sys
-import types
 from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
@@ -29,20 +33,23 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
+    from .analysis.check import CheckResult
     from .api import check, load, sweep
-    from .check import CheckResult
-    from .controller import controller
-    from .deadline import DeadlineExpired
-    from .errors import IdapbcError, InternalError
-    from .model import System
+    from .base.deadline import DeadlineExpired
+    from .base.errors import IdapbcError, InternalError
+    from .design.controller import controller
+    from .model.system import System
 
 _LAZY = {
     "load": ("api", "load"),
-    "System": ("model", "System"),
-    "CheckResult": ("check", "CheckResult"),
-    "DeadlineExpired": ("deadline", "DeadlineExpired"),
-    "IdapbcError": ("errors", "IdapbcError"),
-    "InternalError": ("errors", "InternalError"),
+    "check": ("api", "check"),
+    "sweep": ("api", "sweep"),
+    "controller": ("design.controller", "controller"),
+    "System": ("model.system", "System"),
+    "CheckResult": ("analysis.check", "CheckResult"),
+    "DeadlineExpired": ("base.deadline", "DeadlineExpired"),
+    "IdapbcError": ("base.errors", "IdapbcError"),
+    "InternalError": ("base.errors", "InternalError"),
 }
 
 
@@ -59,48 +66,3 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted([*globals(), *_LAZY])
-
-
-class _Package(types.ModuleType):
-    """The class of this package's module object: ``check`` is always the API function."""
-
-    @property
-    def check(self) -> Any:
-        """:func:`idapbc_cli.api.check`."""
-        from .api import check
-
-        return check
-
-    @check.setter
-    def check(self, value: Any) -> None:
-        # The import system records the submodule idapbc_cli.check here; it stays in
-        # sys.modules, and the package attribute keeps naming the API function.
-        pass
-
-    @property
-    def sweep(self) -> Any:
-        """:func:`idapbc_cli.api.sweep`."""
-        from .api import sweep
-
-        return sweep
-
-    @sweep.setter
-    def sweep(self, value: Any) -> None:
-        # As for check: the submodule idapbc_cli.sweep stays in sys.modules only.
-        pass
-
-
-    @property
-    def controller(self) -> Any:
-        """:func:`idapbc_cli.controller.controller`."""
-        from .controller import controller
-
-        return controller
-
-    @controller.setter
-    def controller(self, value: Any) -> None:
-        # As for check: the submodule idapbc_cli.controller stays in sys.modules only.
-        pass
-
-
-sys.modules[__name__].__class__ = _Package

@@ -4,33 +4,39 @@ This module owns the functions a notebook or script calls instead of the command
 line: :func:`load` (a system file), :func:`check` (the full analysis of one
 system, the same result ``idapbc check`` renders) and :func:`sweep` (the columns
 of ``idapbc sweep`` as numpy arrays).  ``System.from_sympy`` builds a system
-without a file (:mod:`idapbc_cli.fromsympy`).  Results render themselves:
+without a file (:mod:`idapbc_cli.model.fromsympy`).  Results render themselves:
 ``str(result)`` is the text report and ``result._repr_markdown_()`` the markdown
 Jupyter shows.  Messages name keywords of these functions, not command-line options.
 
 Every call runs under one hard ``deadline`` (seconds, default
-:data:`idapbc_cli.deadline.DEFAULT_DEADLINE` = 60, ``None`` or 0 for none), in a
-worker process as the command line does (:mod:`idapbc_cli.deadline`), so that the
+:data:`idapbc_cli.base.deadline.DEFAULT_DEADLINE` = 60, ``None`` or 0 for none), in a
+worker process as the command line does (:mod:`idapbc_cli.base.deadline`), so that the
 answer is the same from the command line, from a script and from a worker thread.
 When it runs out, :func:`check` returns an inconclusive result (reason
 ``out-of-time``, its check ``deadline`` naming the step), and :func:`load`,
-:func:`sweep` and ``ip.controller`` raise :class:`~idapbc_cli.deadline.DeadlineExpired`.
+:func:`sweep` and ``ip.controller`` raise :class:`~idapbc_cli.base.deadline.DeadlineExpired`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from importlib import import_module
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .check import CheckOptions, CheckResult, check_system, identity_of, load_system, out_of_time
-from .deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
-from .errors import UsageError
-from .model import System
+from .analysis.check import (
+    CheckOptions,
+    CheckResult,
+    check_system,
+    identity_of,
+    load_system,
+    out_of_time,
+)
+from .base.deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
+from .base.errors import UsageError
+from .model.system import System
 
 __all__ = ["check", "load", "sweep"]
 
@@ -48,7 +54,7 @@ def _text(value: Any) -> str:
     import sympy as sp
 
     if isinstance(value, sp.Expr) and not value.free_symbols:
-        from .fromsympy import admissible
+        from .model.fromsympy import admissible
 
         admissible(value, "value")  # before str(): 10**5000 has no decimal text
         return str(value)
@@ -155,7 +161,7 @@ def check(
 
 
 def _axes(grid: Mapping[str, Any] | Sequence[str]) -> list[tuple[str, np.ndarray]]:
-    from .points import parse_grid
+    from .sweeps.points import parse_grid
 
     if isinstance(grid, Mapping):
         return [(str(k), np.atleast_1d(np.asarray(v, dtype=float))) for k, v in grid.items()]
@@ -221,8 +227,10 @@ def _sweep(
     correct: bool,
 ) -> dict[str, np.ndarray]:
     """:func:`sweep` without its deadline."""
-    sw = import_module("idapbc_cli.sweep")  # not "from . import sweep": that is this function
-    from .gains import check_positive
+    from .model.gains import check_positive
+    from .sweeps.evaluate import evaluate
+    from .sweeps.prepare import prepare, spot_statuses
+    from .sweeps.run import spot_indices
 
     if not isinstance(system, System):
         system = load(system)
@@ -235,7 +243,7 @@ def _sweep(
     total = len(values[names[0]])
     params = {str(s) for s in system.params}
     swept_params = [nm for nm in names if nm in params]
-    model = sw.prepare(
+    model = prepare(
         system.spec, names, set_=dict(system.overrides),
         gains={k: _text(v) for k, v in (gains or {}).items()}, linearize=linearize,
         first_point={nm: float(values[nm][0]) for nm in names}, correct=correct,
@@ -245,17 +253,17 @@ def _sweep(
     )
     for g in model.swept_gains:
         check_positive(g, values[g], f"grid {g}")
-    spots = sw._spot_indices(total, 3) if model.spot_ids else ()
+    spots = spot_indices(total, 3) if model.spot_ids else ()
     spot_status = {}
     for ix in spots:
-        st = sw._spot_statuses(model, {nm: float(values[nm][ix]) for nm in names})
+        st = spot_statuses(model, {nm: float(values[nm][ix]) for nm in names})
         if st:
             spot_status[ix] = st
     parts: list[list[Any]] = []
     for start in range(0, total, chunk):
         idx = np.arange(start, min(total, start + chunk), dtype=np.int64)
         local = {ix: st for ix, st in spot_status.items() if idx[0] <= ix <= idx[-1]}
-        parts.append(sw.evaluate(model, idx, {nm: v[idx] for nm, v in values.items()}, local))
+        parts.append(evaluate(model, idx, {nm: v[idx] for nm, v in values.items()}, local))
     out: dict[str, np.ndarray] = {}
     for j, col in enumerate(parts[0]):
         if col.kind == "cat":

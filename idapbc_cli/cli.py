@@ -1,6 +1,6 @@
 """The command line: parse arguments, call one core function, render its result.
 
-Every error a user can cause is an :class:`~idapbc_cli.errors.IdapbcError`; it
+Every error a user can cause is an :class:`~idapbc_cli.base.errors.IdapbcError`; it
 is caught in one place (:func:`_guard`) and printed as ``FILE:LINE:COL: message``
 lines on stderr with exit code 2.  Exit codes: 0 pass, 1 a check failed,
 2 invalid input or usage, 3 inconclusive, 4 internal error (a bug: two methods
@@ -20,10 +20,10 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 import typer
 
 from . import __version__
-from .errors import IdapbcError, InternalError, display_path
+from .base.errors import IdapbcError, InternalError, display_path
 
 if TYPE_CHECKING:
-    from .junit import Invalid
+    from .output.junit import Invalid
 
 T = TypeVar("T")
 
@@ -52,7 +52,7 @@ def worst(codes: list[int]) -> int:
 
 def _terminal_text(text: str) -> str:
     """``text`` with lone surrogates (file names that are not UTF-8) shown as ``\\xNN``,
-    as :func:`~idapbc_cli.errors.display_path` shows them: any output encoding holds it."""
+    as :func:`~idapbc_cli.base.errors.display_path` shows them: any output encoding holds it."""
     return _SURROGATE.sub(lambda m: display_path(m[0]), text)
 
 
@@ -163,7 +163,7 @@ def _write_junit(path: Path | None, text: Callable[[], str]) -> None:
     """Write the JUnit XML ``text()`` to ``path`` (atomically) when ``--junit`` was given."""
     if path is None:
         return
-    from .writers import atomic_output
+    from .sweeps.writers import atomic_output
 
     with _guard(), atomic_output(path, option="--junit") as fh:
         fh.write(text())
@@ -184,19 +184,19 @@ def _stdout_for_worker() -> object:
 
 def _seconds(deadline: float) -> float | None:
     """The ``--deadline`` value checked (None: no deadline)."""
-    from .deadline import check_deadline
+    from .base.deadline import check_deadline
 
     with _guard():
         return check_deadline(deadline, "--deadline")
 
 
 def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
-    """``job()`` under the deadline (:mod:`idapbc_cli.deadline`).
+    """``job()`` under the deadline (:mod:`idapbc_cli.base.deadline`).
 
     When the deadline runs out: ``LABEL: inconclusive: the deadline of S s ran out during
     STEP`` on stderr and exit 3.  The job's exceptions are raised here as they were there.
     """
-    from .deadline import DeadlineExpired, run
+    from .base.deadline import DeadlineExpired, run
 
     try:
         return run(job, deadline)
@@ -206,14 +206,14 @@ def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
 
 
 def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> Generator[Callable[[], Any], None, None]:
-    """``check`` of each file under its own deadline, in order (:func:`idapbc_cli.deadline.run_each`).
+    """``check`` of each file under its own deadline, in order (:func:`idapbc_cli.base.deadline.run_each`).
 
     Yields a function per file that returns its result or raises its input error; when
     the file's deadline ran out it prints ``FILE: inconclusive: ...`` and returns an
     inconclusive result (exit 3).
     """
-    from .check import CheckOptions, check_system, identity_of, load_system, out_of_time
-    from .deadline import DeadlineExpired, note, run_each
+    from .analysis.check import CheckOptions, check_system, identity_of, load_system, out_of_time
+    from .base.deadline import DeadlineExpired, note, run_each
 
     assert isinstance(opts, CheckOptions)
 
@@ -245,8 +245,8 @@ def _junit_on_error(path: Path | None, name: str, text: Callable[[Invalid], str]
         yield
     except IdapbcError as exc:
         if path is not None:
-            from .junit import invalid
-            from .writers import atomic_output
+            from .output.junit import invalid
+            from .sweeps.writers import atomic_output
 
             with atomic_output(path, option="--junit") as fh:
                 fh.write(text(invalid(name, exc)))
@@ -262,12 +262,12 @@ def validate(
     Checks: dimensions, symmetry, M_pd, Md_pd, Kv_pd, G_rank, G_perp, equilibrium, pde,
     invariant_gradient, pde_full (with Vdn), kinetic_pde and correction (with a correction: key).
     """
-    from .check import load_system
-    from .checks import Check, CheckStatus, run_checks
-    from .deadline import DeadlineExpired, note, run_each
-    from .gains import parse_assignments as parse_gain_args
-    from .junit import Validated, invalid, validate_junit
-    from .render import to_json, validate_dict, validate_text
+    from .analysis.check import load_system
+    from .analysis.model_checks import Check, CheckStatus, run_checks
+    from .base.deadline import DeadlineExpired, note, run_each
+    from .model.gains import parse_assignments as parse_gain_args
+    from .output.junit import Validated, invalid, validate_junit
+    from .output.render import to_json, validate_dict, validate_text
 
     seconds = _seconds(deadline)
     with _guard():
@@ -343,10 +343,10 @@ def check(
     Reports condition (8) of Theorem 1, the case A1/A2/A3, rho and the bound (15) or the
     LMI gains, and the linearized closed loop, which decides when eta is not exact.
     """
-    from .check import CheckOptions, CheckResult
-    from .errors import UsageError
-    from .gains import parse_assignments as parse_gain_args
-    from .render import check_dict, check_text, summary_table, to_json
+    from .analysis.check import CheckOptions, CheckResult
+    from .base.errors import UsageError
+    from .model.gains import parse_assignments as parse_gain_args
+    from .output.render import check_dict, check_text, summary_table, to_json
 
     seconds = _seconds(deadline)
     with _guard():
@@ -381,7 +381,9 @@ def check(
             report_error(res)
             codes.append(2)
             results.append((str(f), 2, res.message))
-            from .junit import invalid  # only on invalid input: xml.etree is not free at start-up
+            from .output.junit import (
+                invalid,  # only on invalid input: xml.etree is not free at start-up
+            )
 
             found.append(invalid(str(f), res))
             continue
@@ -401,7 +403,7 @@ def check(
     elif len(files) > 1:
         _out(summary_table(results, color=_color()))  # type: ignore[arg-type]
     def check_xml() -> str:
-        from .junit import check_junit
+        from .output.junit import check_junit
 
         return check_junit(found)
 
@@ -426,8 +428,8 @@ def classify(
     deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Classify raw 2x2 matrices of (13) as A1/A2/A3/PD/infeasible and give rho and the bound (15)."""
-    from .classify import classify_raw
-    from .render import classify_dict, classify_text, to_json
+    from .analysis.classify import classify_raw
+    from .output.render import classify_dict, classify_text, to_json
 
     seconds = _seconds(deadline)
     with _guard():
@@ -444,7 +446,7 @@ def schema(
     ],
 ) -> None:
     """Print the JSON Schema of a JSON output: idapbc.check/1, idapbc.validate/1, idapbc.sweep/1 or idapbc.invariants/1."""
-    from .schema import schema_text
+    from .output.schema import schema_text
 
     with _guard():
         text = schema_text(name)
@@ -472,9 +474,9 @@ def invariants(
     checks before it is shown. Symbolic steps are bounded by the size of their input; what
     still takes too long ends at the deadline (exit 3).
     """
-    from .gains import parse_assignments as parse_gain_args
-    from .invariants import invariants_dict, invariants_text, run_invariants
-    from .render import to_json
+    from .design.invariants import invariants_dict, invariants_text, run_invariants
+    from .model.gains import parse_assignments as parse_gain_args
+    from .output.render import to_json
 
     seconds = _seconds(deadline)
     with _guard():
@@ -506,10 +508,10 @@ def table(
     deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Print the markdown summary table of several designs (systems/README.md is made with it)."""
-    from .check import CheckOptions
-    from .errors import UsageError
-    from .render import TABLE_BEGIN, TABLE_END, systems_table
-    from .verdict import Reason
+    from .analysis.check import CheckOptions
+    from .analysis.verdict import Reason
+    from .base.errors import UsageError
+    from .output.render import TABLE_BEGIN, TABLE_END, systems_table
 
     seconds = _seconds(deadline)
     with _guard():
@@ -523,7 +525,7 @@ def table(
         if update is None:
             _out(text)
             raise typer.Exit(code)
-        from .writers import atomic_output, line_ending, read_text_as_is
+        from .sweeps.writers import atomic_output, line_ending, read_text_as_is
 
         doc = read_text_as_is(update, option="--update") if update.exists() else ""
         if TABLE_BEGIN not in doc or TABLE_END not in doc:
@@ -542,7 +544,7 @@ def table(
 
 
 def _assignments(items: list[str] | None, valid: list[str], what: str) -> dict[str, float]:
-    from .errors import UsageError
+    from .base.errors import UsageError
 
     out: dict[str, float] = {}
     for item in items or []:
@@ -588,15 +590,15 @@ def simulate(
     is u - C (q - q_d), and the default gains are the corrected design's probe.
     """
 
-    from .check import load_system
-    from .controller import default_gains, file_correction
-    from .errors import UsageError
-    from .gains import damping_option
-    from .gains import parse_assignments as parse_gain_args
-    from .render import simulate_text, to_json
-    from .simulate import compile_field
-    from .simulate import plot as plot_png
-    from .simulate import simulate as run_sim
+    from .analysis.check import load_system
+    from .analysis.simulate import compile_field
+    from .analysis.simulate import plot as plot_png
+    from .analysis.simulate import simulate as run_sim
+    from .base.errors import UsageError
+    from .design.controller import default_gains, file_correction
+    from .model.gains import damping_option
+    from .model.gains import parse_assignments as parse_gain_args
+    from .output.render import simulate_text, to_json
 
     with _guard():
         if not t > 0:
@@ -628,7 +630,7 @@ def simulate(
 
             from rich.progress import Progress
 
-            from .writers import atomic_output
+            from .sweeps.writers import atomic_output
 
             # an interrupted run returns normally (exit 130), so its partial CSV is still written
             with (
@@ -662,7 +664,7 @@ def simulate(
 
 def _correction_line(corr: object) -> str:
     """``corrected: u_C = u - C (q - q_d) with C = ...`` (exact text where C is exact)."""
-    from .correction import Correction, CorrectionSource
+    from .analysis.correction import Correction, CorrectionSource
 
     assert isinstance(corr, Correction)
     rows = corr.C_text()
@@ -742,12 +744,12 @@ def sweep(
     With --linearize also the linearized closed loop. Points come from --grid (Cartesian
     product) or --points CSV.
     """
-    from .errors import UsageError
-    from .gains import parse_assignments as parse_gain_args
-    from .junit import sweep_junit
-    from .points import parse_grid, parse_shard
-    from .sweep import SweepRequest, render_outcome, run_sweep
-    from .writers import Format, Require
+    from .base.errors import UsageError
+    from .model.gains import parse_assignments as parse_gain_args
+    from .output.junit import sweep_junit
+    from .sweeps.points import parse_grid, parse_shard
+    from .sweeps.run import SweepRequest, render_outcome, run_sweep
+    from .sweeps.writers import Format, Require
 
     on_error = _junit_on_error(junit, str(file), lambda inv: sweep_junit(str(file), None, require, error=inv))
     with _guard(), on_error:
@@ -820,9 +822,9 @@ def merge(
     deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Join the outputs of `sweep --shard I/N` into the output of one run (rows in index order)."""
-    from .errors import UsageError
-    from .merge import merge as merge_files
-    from .writers import Require
+    from .base.errors import UsageError
+    from .sweeps.merge import merge as merge_files
+    from .sweeps.writers import Require
 
     with _guard():
         if require is not None and require not in {r.value for r in Require}:
@@ -873,16 +875,16 @@ def report(
     The system in LaTeX, the model checks, condition (8), case and bounds, the LMI, the
     linearization and the verdict.
     """
-    from .errors import UsageError
-    from .gains import parse_assignments as parse_gain_args
-    from .report import (
+    from .base.errors import UsageError
+    from .model.gains import parse_assignments as parse_gain_args
+    from .output.report import (
         ReportOptions,
         append_step_summary,
         make_report,
         render_report,
         step_summary_path,
     )
-    from .writers import atomic_output
+    from .sweeps.writers import atomic_output
 
     with _guard():
         if not t > 0:
@@ -954,12 +956,18 @@ def controller(
     decides --allow-fail. Exit 0 when the code was written.
     """
 
-    from .check import load_system
-    from .controller import Lang, default_gains, file_correction, generate_controller, header_path
-    from .errors import UsageError
-    from .gains import damping_option
-    from .gains import parse_assignments as parse_gain_args
-    from .writers import atomic_output
+    from .analysis.check import load_system
+    from .base.errors import UsageError
+    from .design.controller import (
+        Lang,
+        default_gains,
+        file_correction,
+        generate_controller,
+        header_path,
+    )
+    from .model.gains import damping_option
+    from .model.gains import parse_assignments as parse_gain_args
+    from .sweeps.writers import atomic_output
 
     with _guard():
         if lang not in {x.value for x in Lang}:

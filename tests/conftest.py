@@ -31,7 +31,7 @@ from hypothesis import settings
 from jsonschema import Draft202012Validator, FormatChecker
 from typer.testing import CliRunner, Result
 
-from idapbc_cli.schema import SCHEMAS, load_schema
+from idapbc_cli.output.schema import SCHEMAS, load_schema
 
 settings.register_profile("ci", derandomize=True, max_examples=100, deadline=None, database=None)
 settings.register_profile("dev", derandomize=False, max_examples=100, deadline=None)

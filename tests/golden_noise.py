@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from idapbc_cli import lmi
-from idapbc_cli.check import CheckResult
+from idapbc_cli.analysis import lmi
+from idapbc_cli.analysis.check import CheckResult
 
 # Scaled cable-robot LMI (lmi.py divides alpha_i by |alpha_i| and everything by
 # s = |beta| = 9.81): C = diag(g1, g2, 1) >= (eps/s) I with eps/s = 1e-6, so the least

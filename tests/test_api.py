@@ -13,8 +13,8 @@ import pytest
 import sympy as sp
 
 import idapbc_cli as ip
-from idapbc_cli.check import CheckOptions, check_system, run_check
-from idapbc_cli.errors import IdapbcError
+from idapbc_cli.analysis.check import CheckOptions, check_system, run_check
+from idapbc_cli.base.errors import IdapbcError
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
@@ -28,11 +28,20 @@ def test_import_is_cheap() -> None:
 
 
 def test_api_names_are_the_functions() -> None:
-    import idapbc_cli.check  # noqa: F401 - the submodules of the same names must not shadow
-    import idapbc_cli.sweep  # noqa: F401 - ip.check and ip.sweep
+    import types
 
+    import idapbc_cli.analysis.check as check_module
+    import idapbc_cli.design.controller as controller_module
+    import idapbc_cli.sweeps.run as sweep_module
+
+    # The modules are modules (no class hack on the package), and importing them does
+    # not shadow the API functions: no module of the package has an API function's name.
+    for mod in (check_module, controller_module, sweep_module):
+        assert isinstance(mod, types.ModuleType)
     assert callable(ip.check) and ip.check.__module__ == "idapbc_cli.api"
     assert callable(ip.sweep) and ip.sweep.__module__ == "idapbc_cli.api"
+    assert ip.controller is controller_module.controller
+    assert type(ip) is types.ModuleType
     assert ip.System.from_sympy is not None
 
 

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from idapbc_cli.errors import UsageError
-from idapbc_cli.writers import atomic_output
+from idapbc_cli.base.errors import UsageError
+from idapbc_cli.sweeps.writers import atomic_output
 
 
 def test_a_new_file_gets_the_umask_mode(tmp_path: Path) -> None:
@@ -41,7 +41,7 @@ def test_dev_stdout_on_a_pipe_reaches_the_pipe() -> None:
     # stream must be opened through the link, not through its resolved name.
     code = (
         "from pathlib import Path\n"
-        "from idapbc_cli.writers import atomic_output\n"
+        "from idapbc_cli.sweeps.writers import atomic_output\n"
         "with atomic_output(Path('/dev/stdout')) as fh:\n"
         "    fh.write('through the pipe\\n')\n"
     )

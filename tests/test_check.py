@@ -17,7 +17,7 @@ import sympy as sp
 import yaml
 from typer.testing import CliRunner
 
-from idapbc_cli.check import CheckOptions, check_system, load_system, run_check
+from idapbc_cli.analysis.check import CheckOptions, check_system, load_system, run_check
 from idapbc_cli.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -138,7 +138,7 @@ def test_one_gain_lmi_agrees_with_exact_bound() -> None:
 def test_solver_failure_is_inconclusive(monkeypatch: pytest.MonkeyPatch) -> None:
     import cvxpy
 
-    from idapbc_cli import lmi
+    from idapbc_cli.analysis import lmi
 
     def broken(problem: object, solver: str) -> str:
         raise cvxpy.error.SolverError(f"{solver} exploded (mocked)")
@@ -284,7 +284,7 @@ def test_given_gains_decide_when_the_solver_fails(monkeypatch: pytest.MonkeyPatc
     # so feasibility is settled and the linearization decides, as without the failure.
     import cvxpy
 
-    from idapbc_cli import lmi
+    from idapbc_cli.analysis import lmi
 
     def broken(problem: object, solver: str) -> str:
         raise cvxpy.error.SolverError("mocked")

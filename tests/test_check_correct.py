@@ -1,6 +1,6 @@
 """``idapbc check --correct``: the corrected law judged like any other design (issue 11).
 
-The figures are derived here by hand, independently of idapbc_cli.correction: for the
+The figures are derived here by hand, independently of idapbc_cli.analysis.correction: for the
 Pendubot (systems/pendubot.yaml, the paper's numbers with g = 10) the one symmetry
 condition of J_C = M M_d^-1 (D + G C) is linear in C = [c1, c2], its minimum-norm
 solution is C = [1300/53, -2340/53], beta_C = J_C, and the bound of (8) with beta_C is
@@ -188,10 +188,10 @@ def test_marginal_corrected_loop_needs_the_kinetic_pde() -> None:
 def test_an_undecided_model_check_demotes_the_corrected_verdict(monkeypatch: pytest.MonkeyPatch) -> None:
     import importlib
 
-    from idapbc_cli.check import CheckOptions, check_system, load_system
-    from idapbc_cli.checks import Check, CheckStatus
+    from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
+    from idapbc_cli.analysis.model_checks import Check, CheckStatus
 
-    check_mod = importlib.import_module("idapbc_cli.check")  # idapbc_cli.check is also ip.check
+    check_mod = importlib.import_module("idapbc_cli.analysis.check")  # idapbc_cli.analysis.check is also ip.check
 
     real = check_mod.run_checks
 
@@ -210,7 +210,7 @@ def test_an_undecided_model_check_demotes_the_corrected_verdict(monkeypatch: pyt
 def test_no_correction_keeps_the_papers_verdict_in_check_and_sweep() -> None:
     # tests/data/coupled_4dof_no_correction.yaml: X = [[1, -3], [3, 1]] is not symmetric, so
     # no C exists; check --correct and sweep --correct both keep the paper's verdict and reason.
-    from idapbc_cli.check import CheckOptions, check_system, load_system
+    from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
 
     path = DATA / "coupled_4dof_no_correction.yaml"
     probe = check_system(load_system(path), CheckOptions()).linearization
@@ -242,10 +242,10 @@ def test_controller_correct_uses_check_corrects_result() -> None:
     # controller --correct decides --allow-fail by the corrected verdict at its gains: the
     # same result as check --correct at those gains, also where the former rule passed a
     # marginal loop without (4) (tests/data/marginal_kinetic.yaml: inconclusive).
-    from idapbc_cli.check import CheckOptions, check_system, load_system
-    from idapbc_cli.condition import condition_matrices
-    from idapbc_cli.controller import law_verdict
-    from idapbc_cli.correction import correction_for
+    from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
+    from idapbc_cli.analysis.condition import condition_matrices
+    from idapbc_cli.analysis.correction import correction_for
+    from idapbc_cli.design.controller import law_verdict
 
     for path, gains in ((SYSTEMS / "pendubot.yaml", {"k": 1390.0}), (DATA / "marginal_kinetic.yaml", {"k": 1.0})):
         s = load_system(path)

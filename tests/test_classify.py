@@ -14,7 +14,7 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from idapbc_cli.classify import Case, classify_2x2, classify_raw, exact_bound, finsler
+from idapbc_cli.analysis.classify import Case, classify_2x2, classify_raw, exact_bound, finsler
 
 R = sp.Rational
 
@@ -131,7 +131,7 @@ def test_symbolic_signs_undecided() -> None:
 
 
 def test_classify_raw_rejects_bad_matrices() -> None:
-    from idapbc_cli.errors import IdapbcError
+    from idapbc_cli.base.errors import IdapbcError
 
     with pytest.raises(IdapbcError, match="rank one"):
         classify_raw("[[1, 0], [0, 1]]", "[[1, 0], [0, 1]]")

@@ -20,7 +20,7 @@ import typer
 from typer.testing import CliRunner, Result
 
 from idapbc_cli.cli import app
-from idapbc_cli.spec import KEYS
+from idapbc_cli.model.spec import KEYS
 
 DATA = Path(__file__).parent / "data"
 CHECKS = DATA / "checks"

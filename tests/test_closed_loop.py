@@ -1,4 +1,4 @@
-"""Tests of idapbc_cli.closed_loop against hand derivations and second methods.
+"""Tests of idapbc_cli.analysis.closed_loop against hand derivations and second methods.
 
 Every expected figure is derived here independently: by hand (1-DOF, cable
 robot, Pendubot beta from the paper), by sympy (Jacobians, characteristic
@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from idapbc_cli.check import run_check
-from idapbc_cli.closed_loop import (
+from idapbc_cli.analysis.check import run_check
+from idapbc_cli.analysis.closed_loop import (
     ClosedLoopError,
     Stability,
     assess,
@@ -28,7 +28,7 @@ from idapbc_cli.closed_loop import (
     linearize,
     scan_hurwitz,
 )
-from idapbc_cli.errors import IdapbcError, UsageError
+from idapbc_cli.base.errors import IdapbcError, UsageError
 
 # ----------------------------------------------------------------------------- helpers
 

@@ -25,12 +25,12 @@ import pytest
 import sympy as sp
 from typer.testing import CliRunner, Result
 
-from idapbc_cli.check import load_system
+from idapbc_cli.analysis.check import load_system
+from idapbc_cli.analysis.simulate import compile_field
+from idapbc_cli.base.errors import IdapbcError, SpecError, UsageError
 from idapbc_cli.cli import app
-from idapbc_cli.controller import ControllerCode, Lang, generate_controller
-from idapbc_cli.errors import IdapbcError, SpecError, UsageError
-from idapbc_cli.model import System
-from idapbc_cli.simulate import compile_field
+from idapbc_cli.design.controller import ControllerCode, Lang, generate_controller
+from idapbc_cli.model.system import System
 
 ROOT = Path(__file__).resolve().parents[1]
 WHEEL = ROOT / "systems" / "inertia_wheel.yaml"

@@ -19,9 +19,9 @@ import numpy as np
 import sympy as sp
 from typer.testing import CliRunner
 
-from idapbc_cli.check import CheckOptions, check_system, load_system
+from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
 from idapbc_cli.cli import app
-from idapbc_cli.controller import Lang, generate_controller
+from idapbc_cli.design.controller import Lang, generate_controller
 
 DATA = Path(__file__).resolve().parent / "data"
 FILE = DATA / "constant_j2.yaml"

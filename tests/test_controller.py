@@ -1,6 +1,6 @@
 """`idapbc controller`: the exported code is the law that `simulate` integrates.
 
-The reference is :meth:`idapbc_cli.simulate.ClosedLoopField.evaluate` (lambdified
+The reference is :meth:`idapbc_cli.analysis.simulate.ClosedLoopField.evaluate` (lambdified
 model terms, numpy solves and inverses).  The generated Python module is written
 to a file and imported; the generated C is compiled with ``cc -std=c99 -Wall
 -Wextra -Werror`` and called through ctypes.  Each must agree with the other
@@ -27,18 +27,18 @@ from scipy.integrate import solve_ivp
 from typer.testing import CliRunner, Result
 
 from idapbc_cli import __version__
-from idapbc_cli.check import CheckOptions, check_system, load_system
+from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
+from idapbc_cli.analysis.closed_loop import Stability
+from idapbc_cli.analysis.simulate import ClosedLoopField, compile_field
 from idapbc_cli.cli import app
-from idapbc_cli.closed_loop import Stability
-from idapbc_cli.controller import (
+from idapbc_cli.design.controller import (
     ControllerCode,
     Lang,
     c_identifier,
     default_gains,
     generate_controller,
 )
-from idapbc_cli.model import System
-from idapbc_cli.simulate import ClosedLoopField, compile_field
+from idapbc_cli.model.system import System
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"

@@ -1,7 +1,7 @@
 """The shared decision core: the three check/sweep divergences, the verdict rule, internal errors.
 
-Each divergence test failed before check and sweep shared idapbc_cli.numeric,
-idapbc_cli.verdict and idapbc_cli.gains (sweep disagreed with check on the same
+Each divergence test failed before check and sweep shared idapbc_cli.analysis.numeric,
+idapbc_cli.analysis.verdict and idapbc_cli.model.gains (sweep disagreed with check on the same
 point, or accepted a gain <= 0).
 """
 
@@ -16,19 +16,19 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from idapbc_cli import lmi as lmi_mod
-from idapbc_cli import numeric as num
-from idapbc_cli import points as pts
-from idapbc_cli import writers as wr
-from idapbc_cli.check import CheckOptions, check_system
+from idapbc_cli.analysis import lmi as lmi_mod
+from idapbc_cli.analysis import numeric as num
+from idapbc_cli.analysis.check import CheckOptions, check_system
+from idapbc_cli.analysis.verdict import REASONS, Outcome, Reason, decide
 from idapbc_cli.cli import app
-from idapbc_cli.model import build_system
-from idapbc_cli.spec import load_spec
-from idapbc_cli.verdict import REASONS, Outcome, Reason, decide
+from idapbc_cli.model.spec import load_spec
+from idapbc_cli.model.system import build_system
+from idapbc_cli.sweeps import points as pts
+from idapbc_cli.sweeps import writers as wr
 
-sw = importlib.import_module("idapbc_cli.sweep")  # the module; idapbc_cli.sweep is ip.sweep
+sw = importlib.import_module("idapbc_cli.sweeps.run")  # the module; idapbc_cli.sweeps.run is ip.sweep
 
-check_mod = importlib.import_module("idapbc_cli.check")
+check_mod = importlib.import_module("idapbc_cli.analysis.check")
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
@@ -167,7 +167,7 @@ def test_an_undecided_model_check_never_passes() -> None:
 
 
 def test_check_with_an_undecided_model_check_is_inconclusive(monkeypatch: pytest.MonkeyPatch) -> None:
-    from idapbc_cli.checks import Check, CheckStatus
+    from idapbc_cli.analysis.model_checks import Check, CheckStatus
 
     real = check_mod.run_checks
 

@@ -1,4 +1,4 @@
-"""Tests of idapbc_cli.correction: the exactness correction u_C = u - C (q - q_d).
+"""Tests of idapbc_cli.analysis.correction: the exactness correction u_C = u - C (q - q_d).
 
 Expected figures are derived here, independently of the module: the Pendubot's
 by hand from the paper's numbers (M, M_d and Jg at q_d written out, the one
@@ -20,11 +20,11 @@ import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from idapbc_cli.check import CheckOptions, CheckResult, check_corrected, load_system
-from idapbc_cli.classify import Case, exact_bound, finsler
-from idapbc_cli.closed_loop import Stability, linearize
-from idapbc_cli.condition import ConditionMatrices, condition_matrices
-from idapbc_cli.correction import (
+from idapbc_cli.analysis.check import CheckOptions, CheckResult, check_corrected, load_system
+from idapbc_cli.analysis.classify import Case, exact_bound, finsler
+from idapbc_cli.analysis.closed_loop import Stability, linearize
+from idapbc_cli.analysis.condition import ConditionMatrices, condition_matrices
+from idapbc_cli.analysis.correction import (
     CorrectionSource,
     CorrectionStatus,
     batched_correction,
@@ -35,7 +35,7 @@ from idapbc_cli.correction import (
     target_inertia,
     validate_correction,
 )
-from idapbc_cli.errors import UsageError
+from idapbc_cli.base.errors import UsageError
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEMS = sorted(glob.glob(str(ROOT / "systems" / "*.yaml")))
@@ -185,7 +185,7 @@ def test_pendubot_corrected_linearization_is_hurwitz_uncorrected_unstable():
     # Measured: -0.0979 (the issue says about -0.0998; no variant of g or C reproduces that).
     assert lin.max_real_part == pytest.approx(-0.09794, abs=1e-4)
     # The uncorrected loop at the same gain: unstable, max Re about +4.04.
-    from idapbc_cli.closed_loop import assess
+    from idapbc_cli.analysis.closed_loop import assess
 
     A = linearize(f(cm.M), f(cm.Md), f(cm.G), f(cm.G_perp), f(cm.Jg), H, Kv)
     unc = assess(A, {"k": k}, Kv)
@@ -321,7 +321,7 @@ def test_inexact_inputs_take_the_float_route_and_agree():
 
 
 def test_4dof_fixture_is_a_valid_design():
-    from idapbc_cli.checks import CheckStatus, run_checks
+    from idapbc_cli.analysis.model_checks import CheckStatus, run_checks
 
     checks = run_checks(load_system(FIXTURE_4DOF))
     assert [c.id for c in checks if c.status is CheckStatus.FAIL] == []

@@ -1,4 +1,4 @@
-"""Tests of idapbc_cli.correction.analyse, its renderers, its JSON and its report section.
+"""Tests of idapbc_cli.analysis.correction.analyse, its renderers, its JSON and its report section.
 
 Expected figures are derived here without the package (docs/method.md, "The
 exactness correction"): the Pendubot of systems/pendubot.yaml (g = 10) at
@@ -22,12 +22,12 @@ import sympy as sp
 from conftest import VALIDATORS, validate_document
 from typer.testing import CliRunner
 
-from idapbc_cli.check import CheckOptions, check_system, load_system
-from idapbc_cli.classify import finsler
+from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
+from idapbc_cli.analysis.classify import finsler
+from idapbc_cli.analysis.condition import condition_matrices
+from idapbc_cli.analysis.correction import CorrectionAnalysis, analyse
 from idapbc_cli.cli import app
-from idapbc_cli.condition import condition_matrices
-from idapbc_cli.correction import CorrectionAnalysis, analyse
-from idapbc_cli.render_correction import correction_markdown_lines, correction_text_lines
+from idapbc_cli.output.render_correction import correction_markdown_lines, correction_text_lines
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEMS = sorted(glob.glob(str(ROOT / "systems" / "*.yaml")))

@@ -27,21 +27,21 @@ import sympy as sp
 from test_controller import _system, invoke
 
 import idapbc_cli as ip
-from idapbc_cli.check import CheckOptions, check_corrected, load_system
-from idapbc_cli.closed_loop import linearize
-from idapbc_cli.condition import condition_matrices
-from idapbc_cli.controller import controller, default_gains, file_correction
-from idapbc_cli.correction import (
+from idapbc_cli.analysis.check import CheckOptions, check_corrected, load_system
+from idapbc_cli.analysis.closed_loop import linearize
+from idapbc_cli.analysis.condition import condition_matrices
+from idapbc_cli.analysis.correction import (
     Correction,
     CorrectionAnalysis,
     CorrectionSource,
     corrected_linearization,
     correction_for,
 )
-from idapbc_cli.errors import SpecError
-from idapbc_cli.exact import to_numpy
-from idapbc_cli.model import System
-from idapbc_cli.simulate import ClosedLoopField, compile_field, simulate
+from idapbc_cli.analysis.simulate import ClosedLoopField, compile_field, simulate
+from idapbc_cli.base.errors import SpecError
+from idapbc_cli.base.exact import to_numpy
+from idapbc_cli.design.controller import controller, default_gains, file_correction
+from idapbc_cli.model.system import System
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"

@@ -28,7 +28,7 @@ from pathlib import Path
 import pytest
 
 import idapbc_cli as ip
-from idapbc_cli.render import check_dict, to_json
+from idapbc_cli.output.render import check_dict, to_json
 
 ROOT = Path(__file__).parent.parent
 SYSTEMS = sorted((ROOT / "systems").glob("*.yaml"))
@@ -152,7 +152,7 @@ def test_table_ends_as_exit_3_when_a_files_deadline_runs_out(tmp_path: Path) -> 
     # inconclusive; table exited 0 there, as if every design had been judged.
     f = ROOT / "systems" / "vtol.yaml"
     doc = tmp_path / "t.md"
-    from idapbc_cli.render import TABLE_BEGIN, TABLE_END
+    from idapbc_cli.output.render import TABLE_BEGIN, TABLE_END
 
     doc.write_text(f"x\n{TABLE_BEGIN}\n{TABLE_END}\n")
     for extra in ([], ["--update", str(doc)]):
@@ -218,7 +218,7 @@ def test_the_library_uses_no_signal() -> None:
 def test_invariants_are_derived_the_same_in_a_worker_thread(tmp_path: Path) -> None:
     # Issue 18: run_invariants on the Pendubot found the invariant in the main thread and
     # not in a worker thread (no timer could be enforced there, so nothing was run).
-    from idapbc_cli.invariants import invariants_dict, run_invariants
+    from idapbc_cli.design.invariants import invariants_dict, run_invariants
 
     text = (ROOT / "systems" / "pendubot.yaml").read_text()
     lines = [line for line in text.splitlines(keepends=True) if not line.startswith(("invariants:", "  - {expr"))]
@@ -236,7 +236,7 @@ def test_the_expansion_estimate_bounds_the_terms_of_expand() -> None:
     # what expand produces (docs/method.md, "Size bounds and the deadline").
     import sympy as sp
 
-    from idapbc_cli.exact import MAX_EXPAND_TERMS, expandable, expansion_terms
+    from idapbc_cli.base.exact import MAX_EXPAND_TERMS, expandable, expansion_terms
 
     x, y, z = sp.symbols("x y z")
     # (x + y + 1)**3: the monomials of degree <= 3 in two variables, C(3 + 2, 2) = 10.
@@ -256,7 +256,7 @@ def _sleeps() -> int:
 
 
 def _fails() -> int:
-    from idapbc_cli.errors import Position, Problem, SpecError
+    from idapbc_cli.base.errors import Position, Problem, SpecError
 
     raise SpecError([Problem("first", Position("f.yaml", 2, 3)), Problem("second", Position("f.yaml", 4, 1))])
 
@@ -264,8 +264,8 @@ def _fails() -> int:
 def test_one_worker_runs_the_jobs_and_a_killed_job_leaves_the_others() -> None:
     import os
 
-    from idapbc_cli.deadline import DeadlineExpired, run_each
-    from idapbc_cli.errors import SpecError
+    from idapbc_cli.base.deadline import DeadlineExpired, run_each
+    from idapbc_cli.base.errors import SpecError
 
     outcomes = list(run_each([os.getpid, os.getpid, _sleeps, _fails, os.getpid], 1.0))
     pids = [outcomes[0].get(), outcomes[1].get(), outcomes[4].get()]

@@ -1,4 +1,4 @@
-"""Tests of the safe expression parser (idapbc_cli.expr)."""
+"""Tests of the safe expression parser (idapbc_cli.model.expr)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import sympy
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import idapbc_cli.expr as expr_module
-from idapbc_cli.errors import ExpressionError, IdapbcError
-from idapbc_cli.expr import ALLOWED_FUNCTIONS, free_names, parse_expression
+import idapbc_cli.model.expr as expr_module
+from idapbc_cli.base.errors import ExpressionError, IdapbcError
+from idapbc_cli.model.expr import ALLOWED_FUNCTIONS, free_names, parse_expression
 
 q1, q2, k = sympy.symbols("q1 q2 k")
 NAMES: dict[str, sympy.Expr] = {"q1": q1, "q2": q2, "k": k}

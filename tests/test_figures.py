@@ -1,4 +1,4 @@
-"""Closed-loop figures from spectra (idapbc_cli.figures), against hand-derived values.
+"""Closed-loop figures from spectra (idapbc_cli.analysis.figures), against hand-derived values.
 
 A second-order mode s^2 + 2 zeta w s + w^2 has roots -zeta w +- i w sqrt(1 - zeta^2):
 their damping ratio is zeta and their modulus w, whatever zeta and w are.
@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from idapbc_cli.figures import spectral_figures
+from idapbc_cli.analysis.figures import spectral_figures
 
 
 def _pair(zeta: float, w: float) -> list[complex]:

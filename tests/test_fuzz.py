@@ -764,7 +764,7 @@ def merge_problems(
     if out is not None and out.startswith(b"{"):  # what merge writes passes the tool's own schema
         from jsonschema import Draft202012Validator
 
-        from idapbc_cli.schema import load_schema
+        from idapbc_cli.output.schema import load_schema
 
         errors = list(Draft202012Validator(load_schema("idapbc.sweep/1")).iter_errors(json.loads(out)))
         if errors:
@@ -776,8 +776,8 @@ def merge_case(tmp: Path, ref: dict[str, tuple[list[bytes], bytes]], rng: random
     """One seeded merge case; ``(description, problems)``."""
     from typer.testing import CliRunner
 
+    from idapbc_cli.base.errors import display_path
     from idapbc_cli.cli import app
-    from idapbc_cli.errors import display_path
 
     fmt = rng.choice(["csv", "json"])
     (a, b), expected = ref[fmt]

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 from typer.testing import CliRunner
 
+from idapbc_cli.analysis.numeric import finsler
 from idapbc_cli.cli import app
-from idapbc_cli.numeric import finsler
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()

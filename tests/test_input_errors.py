@@ -17,7 +17,7 @@ import pytest
 from typer.testing import CliRunner
 
 from idapbc_cli.cli import app
-from idapbc_cli.render import TABLE_BEGIN, TABLE_END
+from idapbc_cli.output.render import TABLE_BEGIN, TABLE_END
 
 ROOT = Path(__file__).resolve().parents[1]
 PENDUBOT = ROOT / "systems" / "pendubot.yaml"
@@ -217,8 +217,8 @@ def test_a_file_kv_beyond_the_gains_limit_is_a_located_error(tmp_path: Path, cmd
 
 def test_kv_at_the_limit_is_accepted_and_the_option_has_the_same_limit(tmp_path: Path) -> None:
     import idapbc_cli as ip
-    from idapbc_cli.check import load_system
-    from idapbc_cli.errors import IdapbcError
+    from idapbc_cli.analysis.check import load_system
+    from idapbc_cli.base.errors import IdapbcError
 
     f = tmp_path / "kv.yaml"
     f.write_text(KV_MATRIX.read_text().replace("  kv: 2", '  kv: "10**12"'))

@@ -1,4 +1,4 @@
-"""Tests of ``idapbc invariants`` (idapbc_cli.invariants): the invariants of (6), derived.
+"""Tests of ``idapbc invariants`` (idapbc_cli.design.invariants): the invariants of (6), derived.
 
 Every bundled design is stripped of its invariants, and the command must find
 invariants of the same function class.  They are compared as functions, not as
@@ -27,17 +27,17 @@ import pytest
 import sympy as sp
 from typer.testing import CliRunner, Result
 
-from idapbc_cli.check import CheckOptions, load_system, run_check
+from idapbc_cli.analysis.check import CheckOptions, load_system, run_check
+from idapbc_cli.base.errors import IdapbcError
 from idapbc_cli.cli import app
-from idapbc_cli.errors import IdapbcError
-from idapbc_cli.expr import parse_expression
-from idapbc_cli.invariants import (
+from idapbc_cli.design.invariants import (
     FunctionClass,
     _dependencies,
     bounded,
     fill_invariants,
     function_class,
 )
+from idapbc_cli.model.expr import parse_expression
 
 ROOT = Path(__file__).parent.parent
 SYSTEMS = sorted((ROOT / "systems").glob("*.yaml"))

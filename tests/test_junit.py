@@ -1,4 +1,4 @@
-"""Tests of ``--junit FILE`` (idapbc_cli.junit), read back with junitparser.
+"""Tests of ``--junit FILE`` (idapbc_cli.output.junit), read back with junitparser.
 
 Expected figures come from elsewhere than the renderer:
 
@@ -23,8 +23,8 @@ from junitparser import Error, Failure, JUnitXml, Skipped, TestCase
 from typer.testing import CliRunner
 
 from idapbc_cli.cli import app
-from idapbc_cli.junit import Case, Suite, render
-from idapbc_cli.writers import SHOWN_FAILURES
+from idapbc_cli.output.junit import Case, Suite, render
+from idapbc_cli.sweeps.writers import SHOWN_FAILURES
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"

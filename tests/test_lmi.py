@@ -1,4 +1,4 @@
-"""Tests of idapbc_cli.lmi against figures derived by hand or from the paper.
+"""Tests of idapbc_cli.analysis.lmi against figures derived by hand or from the paper.
 
 Every expected number here comes from a closed form (diagonal LMIs, the one-gain
 2x2 bound of docs/method.md, the 2x2 eigenvalue formula), never from the code under test.
@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-import idapbc_cli.lmi as lmi
-from idapbc_cli.lmi import LmiOutcome, LmiProblem, Objective, per_gain_infimum, solve_lmi
+import idapbc_cli.analysis.lmi as lmi
+from idapbc_cli.analysis.lmi import LmiOutcome, LmiProblem, Objective, per_gain_infimum, solve_lmi
 
 EPS_REL = lmi.DEFAULT_MARGIN_REL
 
@@ -402,6 +402,6 @@ def test_input_validation() -> None:
 
 
 def test_import_does_not_load_cvxpy() -> None:
-    code = "import sys, idapbc_cli.lmi; print('cvxpy' in sys.modules)"
+    code = "import sys, idapbc_cli.analysis.lmi; print('cvxpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

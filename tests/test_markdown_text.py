@@ -3,7 +3,7 @@
 A system name, description and source with newlines, code fences, ``</details>``,
 ``<script>``, ``<!--`` and links go into ``report``, ``report --github`` and ``sweep
 --format md``; none of them may start a block, open raw HTML or a link there.  The
-escaper (idapbc_cli.mdtext) is tested on hand-written expectations, and the outputs
+escaper (idapbc_cli.base.fmt) is tested on hand-written expectations, and the outputs
 are read line by line as a markdown renderer would see them: a heading, a fence and
 an HTML tag are recognised by how their line begins (CommonMark), so these checks do
 not depend on the escaper's own code.
@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from idapbc_cli.base.errors import display_path
+from idapbc_cli.base.fmt import md_cell, md_code, md_fence, md_inline, md_link, md_text
 from idapbc_cli.cli import app
-from idapbc_cli.errors import display_path
-from idapbc_cli.mdtext import md_cell, md_code, md_fence, md_inline, md_link, md_text
 
 ROOT = Path(__file__).resolve().parents[1]
 TOY = ROOT / "tests" / "data" / "toy.yaml"

@@ -23,7 +23,7 @@ import pytest
 from typer.testing import CliRunner
 
 from idapbc_cli.cli import app
-from idapbc_cli.writers import csv_text
+from idapbc_cli.sweeps.writers import csv_text
 
 ROOT = Path(__file__).resolve().parents[1]
 PENDUBOT = ROOT / "systems" / "pendubot.yaml"

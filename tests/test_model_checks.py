@@ -1,4 +1,4 @@
-"""Tests of the model checks of ``idapbc validate`` (idapbc_cli.checks.run_checks).
+"""Tests of the model checks of ``idapbc validate`` (idapbc_cli.analysis.model_checks.run_checks).
 
 Each check id has a passing fixture and a failing one under tests/data/ (the header
 of each file gives the hand derivation).  Expected eigenvalues come from numpy on the
@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from idapbc_cli.check import load_system
-from idapbc_cli.checks import Check, CheckStatus, run_checks
-from idapbc_cli.model import build_system, with_annihilator
-from idapbc_cli.spec import parse_spec
+from idapbc_cli.analysis.check import load_system
+from idapbc_cli.analysis.model_checks import Check, CheckStatus, run_checks
+from idapbc_cli.model.spec import parse_spec
+from idapbc_cli.model.system import build_system, with_annihilator
 
 DATA = Path(__file__).parent / "data"
 CHECKS = DATA / "checks"
@@ -609,7 +609,7 @@ def test_run_checks_never_raises_on_singular_models(old: str, new: str, cid: str
 
 
 def test_per_gain_infimum_with_float_noise_in_the_restricted_alpha() -> None:
-    from idapbc_cli.classify import per_gain_infimum
+    from idapbc_cli.analysis.classify import per_gain_infimum
 
     # Both gains act along v = [1, sqrt 2] (irrational: the float path).  On
     # null(alpha_j) = span([sqrt 2, -1]) the other alpha vanishes (up to float noise)

@@ -24,7 +24,7 @@ from oracle import Oracle, build, cases_2x2, largest_root_bound
 from test_systems import BETA, EXPECTED
 from typer.testing import CliRunner
 
-from idapbc_cli.check import CheckResult, run_check
+from idapbc_cli.analysis.check import CheckResult, run_check
 from idapbc_cli.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -173,8 +173,8 @@ def test_A_cl_matches_finite_differences_of_the_simulated_closed_loop(path: Path
     # docs/method.md claims A_cl holds for any J2 linear in p and any M_d(q): check it on every
     # benchmark (Pendubot, cart-pole and ball-beam have M_d(q) and J2) against central
     # differences of simulate's nonlinear closed-loop field, which is written separately.
-    from idapbc_cli.check import load_system
-    from idapbc_cli.simulate import compile_field
+    from idapbc_cli.analysis.check import load_system
+    from idapbc_cli.analysis.simulate import compile_field
 
     o = build(path)
     if not o.finsler:
@@ -263,7 +263,7 @@ VARIANTS = [
 def test_parameter_variants_match_the_oracle(stem: str, overrides: dict[str, str]) -> None:
     # Other numbers for the same designs (--set), so that agreement is not an accident of
     # the bundled values: beta, alpha, cases, bounds and the verdict.
-    from idapbc_cli.check import CheckOptions
+    from idapbc_cli.analysis.check import CheckOptions
 
     path = SYSTEMS / f"{stem}.yaml"
     o = build(path, overrides)
@@ -395,7 +395,7 @@ def test_ball_beam_off_origin_matches_the_oracle(r_star: str, tmp_path: Path) ->
 def test_classical_route_matches_the_oracle(overrides: dict[str, str]) -> None:
     # iwp_vdn.yaml gives Ortega et al.'s particular solution Vdn of (5): V_d = Vdn + V_dh,
     # with Hess(Vdn)(q_d) in place of beta (check's 'classical' block).
-    from idapbc_cli.check import CheckOptions
+    from idapbc_cli.analysis.check import CheckOptions
 
     path = DATA / "iwp_vdn.yaml"
     o = build(path, overrides)
@@ -422,7 +422,7 @@ _small = st.integers(min_value=-6, max_value=6)
 def test_cases_rho_and_bound_of_random_2x2_match_the_oracle(u1: int, u2: int, b1: int, b2: int, b3: int) -> None:
     # Small integers hit the boundaries of (14) often (b1 = 0, b1 b3 = 0, det beta = 0,
     # alpha_1 = 0): every case that holds must be reported, as docs/method.md says.
-    from idapbc_cli.classify import classify_2x2
+    from idapbc_cli.analysis.classify import classify_2x2
 
     if u1 == 0 and u2 == 0:
         return

@@ -40,16 +40,16 @@ import sympy as sp
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from idapbc_cli import lmi as lmi_mod
-from idapbc_cli import points as pts
-from idapbc_cli import writers as wr
-from idapbc_cli.check import CheckOptions, check_system
-from idapbc_cli.errors import UsageError
-from idapbc_cli.model import build_system
-from idapbc_cli.spec import parse_spec
-from idapbc_cli.sweep_model import spot_statuses
+from idapbc_cli.analysis import lmi as lmi_mod
+from idapbc_cli.analysis.check import CheckOptions, check_system
+from idapbc_cli.base.errors import UsageError
+from idapbc_cli.model.spec import parse_spec
+from idapbc_cli.model.system import build_system
+from idapbc_cli.sweeps import points as pts
+from idapbc_cli.sweeps import writers as wr
+from idapbc_cli.sweeps.prepare import spot_statuses
 
-sw = importlib.import_module("idapbc_cli.sweep")  # the module; idapbc_cli.sweep is ip.sweep
+sw = importlib.import_module("idapbc_cli.sweeps.run")  # the module; idapbc_cli.sweeps.run is ip.sweep
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -210,7 +210,7 @@ def _float_ambiguous(res: object) -> bool:
     """
     import numpy as np
 
-    from idapbc_cli.exact import to_numpy
+    from idapbc_cli.base.exact import to_numpy
 
     if res.given_gains is None or res.given_ok is not True:  # type: ignore[attr-defined]
         return False

@@ -24,9 +24,9 @@ import pytest
 from golden_noise import CABLE_OPTIMUM, hand_solver_patch, quiet, round_floats
 from typer.testing import CliRunner
 
-from idapbc_cli.check import run_check
+from idapbc_cli.analysis.check import run_check
 from idapbc_cli.cli import app
-from idapbc_cli.render import check_dict, check_text, to_json
+from idapbc_cli.output.render import check_dict, check_text, to_json
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 REGEN = os.environ.get("IDAPBC_REGEN_GOLDEN") == "1"
@@ -115,7 +115,7 @@ def test_classify_cli_bad_matrix_is_located() -> None:
 def test_corrected_check_text_and_json_golden() -> None:
     # The Pendubot judged with the exactness correction (its figures are derived by hand in
     # tests/test_check_correct.py); the golden pins how text and JSON show them.
-    from idapbc_cli.check import CheckOptions
+    from idapbc_cli.analysis.check import CheckOptions
 
     r = quiet(run_check(GOLDEN / "pendubot.yaml", CheckOptions(correct=True)))
     _golden("check_pendubot_corrected.txt", check_text(r, color=False, width=100).replace(str(GOLDEN), "GOLDEN"))

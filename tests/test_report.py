@@ -1,4 +1,4 @@
-"""Tests of ``idapbc report`` (idapbc_cli.report).
+"""Tests of ``idapbc report`` (idapbc_cli.output.report).
 
 Golden files pin the whole markdown text of :func:`render_report` for the
 fixture systems in tests/golden/ (snapshots of systems/pendubot.yaml and
@@ -25,9 +25,9 @@ import pytest
 from golden_noise import hand_solver_patch, quiet
 from typer.testing import CliRunner
 
-from idapbc_cli.check import CheckOptions, check_system, load_system
+from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
 from idapbc_cli.cli import app
-from idapbc_cli.report import (
+from idapbc_cli.output.report import (
     ReportEntry,
     ReportOptions,
     corrected_min_eig_curve,

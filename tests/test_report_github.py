@@ -15,7 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from idapbc_cli.cli import app
-from idapbc_cli.report import STEP_SUMMARY_LIMIT, append_step_summary, step_summary_path
+from idapbc_cli.output.report import STEP_SUMMARY_LIMIT, append_step_summary, step_summary_path
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = Path(__file__).parent / "golden"

@@ -24,9 +24,9 @@ import pytest
 import sympy as sp
 from typer.testing import CliRunner
 
-from idapbc_cli import checks
-from idapbc_cli.check import CheckOptions, Verdict, check_system, load_system
-from idapbc_cli.checks import Check, CheckStatus
+from idapbc_cli.analysis import model_checks as checks
+from idapbc_cli.analysis.check import CheckOptions, Verdict, check_system, load_system
+from idapbc_cli.analysis.model_checks import Check, CheckStatus
 from idapbc_cli.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -225,7 +225,7 @@ def test_check_never_passes_with_an_undecided_model_check(tmp_path: Path, monkey
     def with_open_check(system: object, **kw: object) -> list[Check]:
         return [*real(system, **kw), Check("pde", CheckStatus.UNDECIDED, "left open")]  # type: ignore[arg-type]
 
-    monkeypatch.setattr(importlib.import_module("idapbc_cli.check"), "run_checks", with_open_check)
+    monkeypatch.setattr(importlib.import_module("idapbc_cli.analysis.check"), "run_checks", with_open_check)
     res = check_system(load_system(write(tmp_path, BASE)), CheckOptions())
     assert res.verdict is Verdict.INCONCLUSIVE and res.exit_code == 3
     assert res.reason.startswith("model check 'pde' is undecided (left open)")
@@ -405,12 +405,12 @@ def test_a_check_that_runs_out_of_time_is_inconclusive(tmp_path: Path, monkeypat
 
     # The job runs in a forked worker, which inherits the patched function; the parent
     # kills it at the deadline and says which step it was in.
-    monkeypatch.setattr(importlib.import_module("idapbc_cli.check"), "check_system", slow)
+    monkeypatch.setattr(importlib.import_module("idapbc_cli.analysis.check"), "check_system", slow)
     f = write(tmp_path, BASE)
     r = runner.invoke(app, ["check", str(f), "--deadline", "0.5"])
     assert r.exit_code == 3, r.output
     assert "the deadline of 0.5 s ran out during" in " ".join(r.stdout.split())
     assert r.stderr.startswith(f"{f}: inconclusive: the deadline of 0.5 s ran out during "), r.stderr
-    monkeypatch.setattr("idapbc_cli.checks.run_checks", slow)
+    monkeypatch.setattr("idapbc_cli.analysis.model_checks.run_checks", slow)
     r = runner.invoke(app, ["validate", str(f), "--deadline", "0.5"])
     assert r.exit_code == 3 and "deadline" in r.stdout, r.output

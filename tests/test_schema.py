@@ -20,7 +20,7 @@ from conftest import VALIDATORS, validate_document
 from typer.testing import CliRunner
 
 from idapbc_cli.cli import app
-from idapbc_cli.schema import ALIASES, SCHEMAS
+from idapbc_cli.output.schema import ALIASES, SCHEMAS
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
@@ -52,7 +52,7 @@ def test_schema_command_prints_the_shipped_file(name: str) -> None:
     code, out, err = run("schema", name)
     assert code == 0 and err == ""
     sid = ALIASES.get(name, name)
-    shipped = resources.files("idapbc_cli.schemas").joinpath(SCHEMAS[sid]).read_text(encoding="utf-8")
+    shipped = resources.files("idapbc_cli.output.schemas").joinpath(SCHEMAS[sid]).read_text(encoding="utf-8")
     assert out == shipped if shipped.endswith("\n") else out == shipped + "\n"
     doc = json.loads(out)
     assert doc["title"] == sid
@@ -76,8 +76,8 @@ def test_schemas_are_valid_draft_2020_12() -> None:
 
 
 def test_schemas_are_package_data() -> None:
-    # pyproject ships idapbc_cli/schemas/*.json; every schema id maps to a file there.
-    names = {p.name for p in resources.files("idapbc_cli.schemas").iterdir()}
+    # pyproject ships idapbc_cli/output/schemas/*.json; every schema id maps to a file there.
+    names = {p.name for p in resources.files("idapbc_cli.output.schemas").iterdir()}
     assert set(SCHEMAS.values()) <= names
 
 

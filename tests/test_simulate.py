@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from idapbc_cli.check import CheckOptions, check_system, load_system
+from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
+from idapbc_cli.analysis.closed_loop import linearize
+from idapbc_cli.analysis.simulate import compile_field, simulate
+from idapbc_cli.base.exact import to_numpy as _np
 from idapbc_cli.cli import app
-from idapbc_cli.closed_loop import linearize
-from idapbc_cli.exact import to_numpy as _np
-from idapbc_cli.simulate import compile_field, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
@@ -132,7 +132,7 @@ def test_plot_written(tmp_path: Path) -> None:
 def test_the_field_takes_kv_from_the_one_accessor(monkeypatch: pytest.MonkeyPatch) -> None:
     """Kv as floats is decided once (System.kv_floats, issue 18): simulate's field uses it
     rather than converting the file's Kv itself."""
-    from idapbc_cli.model import System
+    from idapbc_cli.model.system import System
 
     s = load_system(DATA / "kv_matrix.yaml")
     # The file's Kv = [["kv", "1/2"], ["1/2", 1]] with kv = 2 (read off the file).

@@ -1,5 +1,5 @@
-"""Tests of the system-file layer: idapbc_cli.spec (YAML -> located values) and the
-interpretation of every key by idapbc_cli.model.build_system.
+"""Tests of the system-file layer: idapbc_cli.model.spec (YAML -> located values) and the
+interpretation of every key by idapbc_cli.model.system.build_system.
 
 Expected positions are counted by hand on the text written in each test (line and
 column are 1-based; a column inside a quoted expression is the opening quote's
@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
-from idapbc_cli.errors import IdapbcError, SpecError
-from idapbc_cli.model import System, build_system
-from idapbc_cli.spec import KEYS, SystemSpec, load_spec, parse_spec
+from idapbc_cli.base.errors import IdapbcError, SpecError
+from idapbc_cli.model.spec import KEYS, SystemSpec, load_spec, parse_spec
+from idapbc_cli.model.system import System, build_system
 
 DATA = Path(__file__).parent / "data"
 

@@ -1,4 +1,4 @@
-"""Tests of ``idapbc sweep`` / ``idapbc merge`` (idapbc_cli.sweep_model, sweep_eval, sweep).
+"""Tests of ``idapbc sweep`` / ``idapbc merge`` (idapbc_cli.sweeps.prepare, sweep_eval, sweep).
 
 Expected figures come from elsewhere than the code under test:
 
@@ -30,16 +30,16 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from idapbc_cli import numeric as num
-from idapbc_cli import points as pts
-from idapbc_cli import writers as wr
-from idapbc_cli.check import CheckOptions, check_system
+from idapbc_cli.analysis import numeric as num
+from idapbc_cli.analysis.check import CheckOptions, check_system
+from idapbc_cli.base.errors import IdapbcError, UsageError
 from idapbc_cli.cli import app
-from idapbc_cli.errors import IdapbcError, UsageError
-from idapbc_cli.model import build_system
-from idapbc_cli.spec import load_spec, parse_spec
+from idapbc_cli.model.spec import load_spec, parse_spec
+from idapbc_cli.model.system import build_system
+from idapbc_cli.sweeps import points as pts
+from idapbc_cli.sweeps import writers as wr
 
-sw = importlib.import_module("idapbc_cli.sweep")  # the module; idapbc_cli.sweep is ip.sweep
+sw = importlib.import_module("idapbc_cli.sweeps.run")  # the module; idapbc_cli.sweeps.run is ip.sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
@@ -535,7 +535,7 @@ def test_linearization_redecides_only_ambiguous_points(monkeypatch: pytest.Monke
     calls it marginal (never hurwitz, docs/method.md, "Linearized closed loop") and records
     the 50-digit max Re. Clear-cut points (a negative stiffness; a strong coupling to the
     damped coordinate) are decided in float64 without mpmath."""
-    import idapbc_cli.closed_loop as cl
+    import idapbc_cli.analysis.closed_loop as cl
 
     calls: list[float] = []
     real_assess = cl.assess
@@ -558,7 +558,7 @@ def test_linearization_redecides_only_ambiguous_points(monkeypatch: pytest.Monke
     class Stub:
         n, gains = 2, ("k",)
 
-    codes, mre = sw._linearize(Stub(), blk, [H], {"k": np.ones(N)}, np.arange(N))  # type: ignore[arg-type]
+    codes, mre = sw.linearize_points(Stub(), blk, [H], {"k": np.ones(N)}, np.arange(N))  # type: ignore[arg-type]
     want = [real_assess(cl.linearize(blk["M"][i], blk["Md"][i], G[i], Gp[i], blk["Jg"][i], H[i], [[1.0]]), {"k": 1.0}, [[1.0]]) for i in range(N)]
     assert [w.verdict.value for w in want] == ["hurwitz", "unstable", "hurwitz"]
     assert [sw.LIN_VERDICTS[c] for c in codes] == ["marginal", "unstable", "hurwitz"]

@@ -2,9 +2,9 @@
 
 The sweep computes the minimum-norm C by the batched least-norm solve (floats,
 N = chunk) and judges the corrected design through the shared numeric core.
-The exact route is ``check --correct``: :func:`idapbc_cli.correction.correct`
+The exact route is ``check --correct``: :func:`idapbc_cli.analysis.correction.correct`
 (rational least squares) and check's one pipeline on the corrected law
-(:func:`idapbc_cli.check.check_corrected`, docs/method.md, "The exactness
+(:func:`idapbc_cli.analysis.check.check_corrected`, docs/method.md, "The exactness
 correction").  At seeded random points of n - m = 1 designs (the parity test's
 generator) and of every systems/ file, the two agree on the verdict, the reason,
 C, the bounds and the largest real part (1e-9 relative).
@@ -30,17 +30,17 @@ from hypothesis import HealthCheck, assume, given, settings
 from test_parity import Design, _close, _exact, _in_the_float_band, designs
 from typer.testing import CliRunner
 
-from idapbc_cli import points as pts
-from idapbc_cli import writers as wr
-from idapbc_cli.check import CheckOptions, check_system
+from idapbc_cli.analysis.check import CheckOptions, check_system
+from idapbc_cli.analysis.condition import condition_matrices
+from idapbc_cli.analysis.correction import analyse
+from idapbc_cli.base.exact import to_numpy
 from idapbc_cli.cli import app
-from idapbc_cli.condition import condition_matrices
-from idapbc_cli.correction import analyse
-from idapbc_cli.exact import to_numpy
-from idapbc_cli.model import build_system
-from idapbc_cli.spec import load_spec, parse_spec
+from idapbc_cli.model.spec import load_spec, parse_spec
+from idapbc_cli.model.system import build_system
+from idapbc_cli.sweeps import points as pts
+from idapbc_cli.sweeps import writers as wr
 
-sw = importlib.import_module("idapbc_cli.sweep")  # the module; idapbc_cli.sweep is ip.sweep
+sw = importlib.import_module("idapbc_cli.sweeps.run")  # the module; idapbc_cli.sweeps.run is ip.sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEMS = ROOT / "systems"

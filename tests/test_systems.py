@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
-from idapbc_cli.check import CheckOptions, load_system, run_check
-from idapbc_cli.checks import CheckStatus, run_checks
-from idapbc_cli.render import TABLE_BEGIN, TABLE_END, systems_table
+from idapbc_cli.analysis.check import CheckOptions, load_system, run_check
+from idapbc_cli.analysis.model_checks import CheckStatus, run_checks
+from idapbc_cli.output.render import TABLE_BEGIN, TABLE_END, systems_table
 
 SYSTEMS = Path(__file__).resolve().parents[1] / "systems"
 FILES = sorted(SYSTEMS.glob("*.yaml"))

@@ -270,7 +270,7 @@ def test_the_independent_oracle_agrees_that_the_rounding_design_is_marginal() ->
 def test_exact_stability_decides_the_axis_exactly() -> None:
     import sympy as sp
 
-    from idapbc_cli.closed_loop import Stability, exact_stability
+    from idapbc_cli.analysis.closed_loop import Stability, exact_stability
 
     def companion(coeffs: list[int]) -> sp.Matrix:  # monic s^N + c1 s^(N-1) + ... + cN
         N = len(coeffs)

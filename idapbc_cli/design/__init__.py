@@ -1,0 +1,2 @@
+"""The design layer: the controller export, the invariants' derivation and the tuner.
+"""

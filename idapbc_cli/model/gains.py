@@ -1,0 +1,188 @@
+"""The gains k_i of V_dh (7): the one parser of ``NAME=VALUE`` pairs and gain values.
+
+This module owns how every command reads gains: ``NAME=VALUE`` pairs, gain
+values as expressions of the parameters (parsed safely, never evaluated), the
+names they may take, that every gain or none is given, and that each gain is
+positive (docs/method.md, "Setting": V_dh = sum_i k_i/2 (z_i - z_i*)^2 with
+k_i > 0).  ``check``, ``simulate``, ``report``, ``sweep`` (``--gain``, swept
+gains of ``--grid`` and ``--points``) and the Python API all go through it.
+
+Messages name the place the gains came from with ``label`` (for the CLI the
+option, e.g. ``--gain``; for the API the keyword); the core adds no option of
+its own.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+import sympy as sp
+
+from ..base.errors import ExpressionError, Position, UsageError
+from ..base.exact import sign_of
+from .system import System
+
+__all__ = ["check_positive", "damping_option", "parse_assignments", "resolve_gains"]
+
+#: Why a gain must be positive, in every message that refuses one.
+POSITIVE = "the gains k_i of V_dh (7) must be positive"
+
+
+def parse_assignments(items: Iterable[str], label: str = "--gain") -> dict[str, str]:
+    """Parse ``NAME=VALUE`` pairs (values stay expression text).
+
+    Raises
+    ------
+    UsageError
+        For an item without ``=`` or with an empty name or value.
+    """
+    out: dict[str, str] = {}
+    for item in items:
+        if "=" not in item:
+            raise UsageError(f"{label} {item!r}: expected NAME=VALUE")
+        k, v = item.split("=", 1)
+        k, v = k.strip(), v.strip()
+        if not k or not v:
+            raise UsageError(f"{label} {item!r}: expected NAME=VALUE")
+        out[k] = v
+    return out
+
+
+def resolve_gains(
+    system: System,
+    given: Mapping[str, str | sp.Expr | float],
+    *,
+    label: str = "--gain",
+    swept: Iterable[str] = (),
+    ground: bool = True,
+) -> dict[str, sp.Expr] | None:
+    """The gains of a check: the file's ``gains:`` overridden by ``given``.
+
+    Parameters
+    ----------
+    system
+        The built system (its gain names and parameters).
+    given
+        Gain name -> expression text (parsed with the parameters as names; exact
+        decimals), or a number / sympy number (API).
+    label
+        Where ``given`` came from, for messages (``--gain``, ``gains=``).
+    swept
+        Gains that take their values elsewhere (a sweep's grid): they count as
+        given, and a file value for them is dropped.
+    ground
+        Substitute the parameter values (a sweep keeps swept parameters symbolic).
+
+    Returns
+    -------
+    dict or None
+        Gain name -> value (numbers, or expressions of free parameters), without
+        the swept gains; None when no gain is given at all.
+
+    Raises
+    ------
+    UsageError
+        An unknown gain, some gains given but not all, or a numeric gain <= 0.
+    """
+    from . import expr as expr_mod
+
+    swept = tuple(swept)
+    gains: dict[str, sp.Expr] = dict(system.gains or {})
+    origin = {k: f"{system.spec.path}: gains" for k in gains}
+    names = {str(s): s for s in system.params}
+    for k, value in given.items():
+        if k not in system.gain_names:
+            raise UsageError(
+                f"{label} {k}: unknown gain '{k}' (gains of {system.name}: {', '.join(system.gain_names)})"
+            )
+        origin[k] = label
+        if isinstance(value, str):
+            try:
+                gains[k] = expr_mod.parse_expression(value, names, exact_decimals=True)
+            except ExpressionError as exc:  # located in the option, as --set is: <--gain k>:1:COL
+                lead = len(value) - len(value.lstrip())
+                pos = Position(f"<{label} {k}>", 1, 1 + lead + exc.col_offset)
+                raise ExpressionError(f"gain '{k}': {exc.message}", pos) from None
+        elif isinstance(value, sp.Expr):
+            from .fromsympy import admissible
+
+            admissible(value, f"{label} {k}")
+            gains[k] = value
+        elif isinstance(value, bool) or not isinstance(value, int | float):
+            raise UsageError(f"{label} {k}: expected a number or a sympy expression, got {type(value).__name__}")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise UsageError(f"{label} {k}: expected a finite number, got {value!r}")
+        else:
+            gains[k] = sp.Integer(value) if isinstance(value, int) else sp.Float(value)
+    for g in swept:
+        gains.pop(g, None)
+    if not gains and not swept:
+        return None
+    missing = [g for g in system.gain_names if g not in gains and g not in swept]
+    if missing:
+        have = sorted([*gains, *swept])
+        raise UsageError(
+            f"gains given for {', '.join(have)} but not for {', '.join(missing)};"
+            " give every gain or none"
+        )
+    out = {k: v.xreplace(system.param_values) for k, v in gains.items()} if ground else gains
+    from .system import MAX_GAIN
+
+    for k, val in out.items():
+        grounded = val if ground else val.xreplace(system.param_values)
+        if not grounded.free_symbols and sign_of(grounded) != 1:
+            raise UsageError(f"{origin[k]} {k}: gain {k} = {grounded}: {POSITIVE}")
+        if not grounded.free_symbols and not abs(grounded) <= MAX_GAIN:
+            raise UsageError(f"{origin[k]} {k}: gain {k} = {grounded} is out of range (the limit is {MAX_GAIN:.0e})")
+    return out
+
+
+def damping_option(kv: float | None, m: int, label: str = "--kv") -> np.ndarray | None:
+    """The damping ``Kv = KV * I`` (m x m) of a scalar option, or None when not given.
+
+    ``Kv`` is a gain of the law like the k_i: it must be positive (``Kv`` positive
+    definite) and within the range of the gains (``MAX_GAIN``), so that the law and
+    its linearization stay within doubles.
+
+    Raises
+    ------
+    UsageError
+        For a non-finite, non-positive or out-of-range value (naming ``label``).
+    """
+    from .system import MAX_GAIN
+
+    if kv is None:
+        return None
+    if not np.isfinite(kv):
+        raise UsageError(f"{label} {kv}: expected a finite number")
+    if not kv > 0:
+        raise UsageError(f"{label} {kv}: expected a positive number (Kv = KV * I must be positive definite)")
+    if kv > MAX_GAIN:
+        raise UsageError(f"{label} {kv}: out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
+    return kv * np.eye(m)
+
+
+def check_positive(name: str, values: np.ndarray, where: str) -> None:
+    """Refuse gain values that are not positive (or not numbers).
+
+    Parameters
+    ----------
+    name
+        The gain.
+    values
+        Its values at some points.
+    where
+        Where they came from, e.g. ``--grid k=-5:5:11`` (starts the message).
+
+    Raises
+    ------
+    UsageError
+        When some value is <= 0 or NaN.
+    """
+    v = np.asarray(values, dtype=float)
+    bad = ~(v > 0)
+    if bad.any():
+        first = float(v[np.flatnonzero(bad)[0]])
+        raise UsageError(f"{where}: gain {name} = {first:.6g} at some points: {POSITIVE}")
