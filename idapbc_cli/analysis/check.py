@@ -34,6 +34,7 @@ from ..base.exact import (
     to_numpy,
     within_size,
 )
+from ..base.reprs import short_repr
 from ..model.spec import Claim, load_spec
 from ..model.system import System, build_system
 from .classify import (
@@ -88,6 +89,10 @@ class Warning_:
 
     code: str
     message: str
+
+    def __repr__(self) -> str:
+        """``Warning_(code='eta-not-exact', message='...')``, at most 200 characters."""
+        return short_repr("Warning_", [("code", self.code), ("message", self.message)])
 
     def as_dict(self) -> dict[str, str]:
         """JSON form ``{code, message}``."""
@@ -257,6 +262,20 @@ class CheckResult:
         from ..output.report import check_markdown
 
         return check_markdown(self)
+
+    def __repr__(self) -> str:
+        """``CheckResult('pendubot', verdict=fail, reason='unstable', case=A1, bound='k > 2444.46', ...)``, at most 200 characters."""
+        # When the correction decided the verdict, its figures are shown (paper=: the uncorrected verdict).
+        judged = self.correction.result if self.paper is not None and self.correction is not None else None
+        shown = judged if judged is not None else self
+        lin = shown.linearization
+        bounds = "; ".join(b.describe(g) for g, b in shown.bounds.items()) or None
+        paper = None if self.paper is None else self.paper.verdict
+        return short_repr("CheckResult", [
+            ("verdict", self.verdict), ("reason", self.reason_code), ("paper", paper), ("case", shown.case),
+            ("bound", bounds), ("max_re", None if lin is None else lin.max_real_part),
+            ("gains", self.given_gains or None), ("path", self.path),
+        ], lead=self.system)
 
     @property
     def exit_code(self) -> int:

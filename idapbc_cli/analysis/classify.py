@@ -25,6 +25,7 @@ import sympy as sp
 
 from ..base.deadline import step
 from ..base.exact import REL_TOL, is_exact, positive_definite, sign_of, tidy, to_numpy
+from ..base.reprs import short_repr
 
 
 class Case(StrEnum):
@@ -56,6 +57,12 @@ class FinslerResult:
     null_dim: int
     restricted_eigenvalues: tuple[float, ...]
     detail: str
+
+    def __repr__(self) -> str:
+        """``FinslerResult(feasible=True, null_dim=1, detail='...')``, at most 200 characters."""
+        return short_repr("FinslerResult", [
+            ("feasible", self.feasible), ("null_dim", self.null_dim), ("detail", self.detail),
+        ])
 
 
 def finsler(alphas: list[sp.Matrix], beta: sp.Matrix) -> FinslerResult:
@@ -135,6 +142,12 @@ class TwoByTwo:
     def case(self) -> Case | None:
         """The first case that holds (None when undecided)."""
         return self.cases[0] if self.cases else None
+
+    def __repr__(self) -> str:
+        """``TwoByTwo(cases=(A1,), rho=560/81, bound15=..., decided=True)``, at most 200 characters."""
+        return short_repr("TwoByTwo", [
+            ("cases", self.cases), ("rho", self.rho), ("bound15", self.bound15), ("decided", self.decided),
+        ])
 
 
 def classify_2x2(alpha: sp.Matrix, beta: sp.Matrix) -> TwoByTwo:

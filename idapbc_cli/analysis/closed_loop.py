@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from idapbc_cli.base.errors import IdapbcError, InternalError, UsageError
 
 from ..base.deadline import step
+from ..base.reprs import short_repr
 
 __all__ = [
     "ClosedLoopError",
@@ -115,6 +116,13 @@ class Linearization:
     verdict: Stability
     exact: bool = False
     zero_tol: float = 0.0
+
+    def __repr__(self) -> str:
+        """``Linearization(verdict=unstable, max_re=0.0846, eigenvalues=4, gains={k: 3000}, ...)``, at most 200 characters."""
+        return short_repr("Linearization", [
+            ("verdict", self.verdict), ("max_re", self.max_real_part), ("eigenvalues", len(self.eigenvalues)),
+            ("exact", self.exact), ("gains", self.gains),
+        ])
 
     def shown(self, x: float) -> float:
         """``x`` for display: 0 when ``|x| <= zero_tol`` (it counts as zero; JSON keeps ``x``)."""

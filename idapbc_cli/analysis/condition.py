@@ -24,6 +24,7 @@ import sympy as sp
 
 from ..base.deadline import step
 from ..base.exact import MAX_CANCEL_NODES, tree_size
+from ..base.reprs import short_repr
 from ..model.system import System, with_annihilator
 
 if TYPE_CHECKING:
@@ -59,6 +60,13 @@ class ConditionMatrices:
     #: the paper's law).  With it, beta, J and skew are those of ``J_C = M M_d^-1 (D + G C)``
     #: (see :func:`corrected`; docs/method.md, "The exactness correction").
     C: sp.Matrix | None = None
+
+    def __repr__(self) -> str:
+        """``ConditionMatrices(gains=('k',), n=2, m=1, beta=[[...]], ...)``, at most 200 characters."""
+        n, m = self.G.shape
+        return short_repr("ConditionMatrices", [
+            ("gains", self.gains), ("n", n), ("m", m), ("corrected", self.C is not None), ("beta", self.beta.tolist()),
+        ])
 
     @property
     def exact(self) -> bool:

@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..base.errors import UsageError
 from ..base.exact import is_exact, to_numpy
+from ..base.reprs import short_repr
 from .condition import ConditionMatrices
 
 if TYPE_CHECKING:
@@ -197,6 +198,13 @@ class Correction:
     def exists(self) -> bool:
         """True when ``J_C`` is symmetric, i.e. (8) with ``beta_C`` is sufficient."""
         return self.status is CorrectionStatus.EXACT
+
+    def __repr__(self) -> str:
+        """``Correction(status=exact, source=min-norm, C=[[1300/53, -2340/53]], ...)``, at most 200 characters."""
+        return short_repr("Correction", [
+            ("status", self.status), ("source", self.source), ("C", self.C.tolist()),
+            ("skew_residual", self.skew_residual), ("asymmetry", self.asymmetry), ("reason", self.reason),
+        ])
 
     def C_float(self) -> FloatArray:
         """C as an (m, n) float array."""
@@ -868,6 +876,17 @@ class CorrectionAnalysis:
     def exists(self) -> bool:
         """True when ``J_C`` is symmetric, so that (8) with ``beta_C`` is sufficient."""
         return self.correction.exists
+
+    def __repr__(self) -> str:
+        """``CorrectionAnalysis(verdict='pass', reason='hurwitz', C=..., bound=..., max_re=...)``, at most 200 characters."""
+        r = self.result
+        lin = None if r is None else r.linearization
+        bounds = None if r is None else "; ".join(b.describe(g) for g, b in r.bounds.items()) or None
+        return short_repr("CorrectionAnalysis", [
+            ("verdict", self.verdict), ("reason", self.reason_code), ("exists", self.exists),
+            ("C", self.correction.C.tolist()), ("case", None if r is None else r.case), ("bound", bounds),
+            ("max_re", None if lin is None else lin.max_real_part),
+        ])
 
     @property
     def verdict(self) -> str | None:

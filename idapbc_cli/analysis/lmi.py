@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..base.deadline import step
+from ..base.reprs import short_repr
 
 __all__ = [
     "DEFAULT_MARGIN_REL",
@@ -146,6 +147,13 @@ class LmiResult:
     min_eig_verified: float | None
     per_gain_infimum: tuple[InfimumEntry, ...] | None
     reason: str
+
+    def __repr__(self) -> str:
+        """``LmiResult(outcome=feasible, objective=min-gain, gains=(...), margin=..., ...)``, at most 200 characters."""
+        return short_repr("LmiResult", [
+            ("outcome", self.outcome), ("objective", self.objective), ("gains", self.gains), ("margin", self.margin),
+            ("min_eig_verified", self.min_eig_verified), ("solver", self.solver), ("status", self.status),
+        ])
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready form.

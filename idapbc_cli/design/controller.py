@@ -66,6 +66,7 @@ from ..analysis.correction import (
 from ..analysis.law import Block, law_terms
 from ..base.deadline import step
 from ..base.errors import Problem, SpecError, UsageError
+from ..base.reprs import short_repr
 from ..model.spec import name_problem
 from ..model.system import MAX_GAIN, System
 
@@ -121,6 +122,15 @@ class LawVerdict:
     check_verdict: Verdict
     corrected: CorrectedLinearization | None = None
     corrected_reason: str | None = None
+
+    def __repr__(self) -> str:
+        """``LawVerdict(verdict=fail, check_verdict=fail, corrected=..., max_re=...)``, at most 200 characters."""
+        c = self.corrected
+        return short_repr("LawVerdict", [
+            ("verdict", self.verdict), ("check_verdict", self.check_verdict),
+            ("corrected", None if c is None else c.stability), ("max_re", None if c is None else c.max_real_part),
+            ("summary", self.summary),
+        ])
 
     @property
     def summary(self) -> str:
@@ -192,6 +202,13 @@ class ControllerCode:
     def corrected(self) -> bool:
         """Whether the law carries a correction C."""
         return self.correction is not None
+
+    def __repr__(self) -> str:
+        """``ControllerCode('pendubot', lang=python, verdict=fail, gains={k: 3000}, ...)``, at most 200 characters."""
+        return short_repr("ControllerCode", [
+            ("lang", self.lang), ("verdict", self.verdict.verdict), ("gains", self.gains), ("corrected", self.corrected),
+            ("source", f"{len(self.source)} characters"),
+        ], lead=self.system)
 
     @property
     def exportable(self) -> bool:
