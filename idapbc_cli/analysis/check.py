@@ -139,6 +139,13 @@ class Classical:
     bounds: dict[str, GainBound]
     detail: str
 
+    def __repr__(self) -> str:
+        """``Classical(feasible=True, bound='k > 0', detail='...')``, at most 200 characters."""
+        bounds = "; ".join(b.describe(g) for g, b in self.bounds.items()) or None
+        return short_repr("Classical", [
+            ("feasible", self.feasible), ("gradient_zero", self.gradient_zero), ("bound", bounds), ("detail", self.detail),
+        ])
+
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
         return {

@@ -171,6 +171,13 @@ class Interval:
     midpoint: float
     midpoint_verdict: Stability
 
+    def __repr__(self) -> str:
+        """``Interval(lo=..., hi=..., midpoint_verdict=hurwitz, ...)``, at most 200 characters."""
+        return short_repr("Interval", [
+            ("lo", self.lo), ("hi", self.hi), ("midpoint_verdict", self.midpoint_verdict),
+            ("lo_at_bound", self.lo_at_bound), ("hi_at_bound", self.hi_at_bound),
+        ])
+
     @property
     def confirmed(self) -> bool:
         """True when the 50-digit verdict at the midpoint is HURWITZ."""
@@ -218,6 +225,10 @@ class ScanResult:
     points: int
     gain: str = "k"
     unconfirmed: tuple[Interval, ...] = ()
+
+    def __repr__(self) -> str:
+        """``ScanResult(gain='k', result='hurwitz for k in (...)', points=...)``, at most 200 characters."""
+        return short_repr("ScanResult", [("gain", self.gain), ("result", self.describe()), ("points", self.points)])
 
     def describe(self) -> str:
         """One line of English, e.g. ``hurwitz for k in (12.3, 456.7)``."""

@@ -137,6 +137,13 @@ class TargetInertia:
     status: str
     reason: str
 
+    def __repr__(self) -> str:
+        """``TargetInertia(found=True, distance=..., margin=..., reason='...')``, at most 200 characters."""
+        return short_repr("TargetInertia", [
+            ("found", self.found), ("distance", self.distance), ("margin", self.margin),
+            ("Md_eigenvalues", self.Md_eigenvalues), ("reason", self.reason),
+        ])
+
     def as_dict(self) -> dict[str, Any]:
         """JSON form (plain lists and floats)."""
         return {

@@ -34,6 +34,7 @@ from ..base.exact import (
     sign_of,
     tree_size,
 )
+from ..base.reprs import short_repr
 from ..model.system import (
     System,
     inverse,
@@ -65,6 +66,10 @@ class Check:
     id: str
     status: CheckStatus
     detail: str
+
+    def __repr__(self) -> str:
+        """``Check(id='M_pd', status=pass, detail='...')``, at most 200 characters."""
+        return short_repr("Check", [("id", self.id), ("status", self.status), ("detail", self.detail)])
 
     @property
     def ok(self) -> bool | None:

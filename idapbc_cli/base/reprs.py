@@ -35,7 +35,8 @@ def _value(value: object) -> str:
         return "(" + ", ".join(_value(v) for v in value) + ("," if len(value) == 1 else "") + ")"
     if isinstance(value, dict):
         return "{" + ", ".join(f"{k}: {_value(v)}" for k, v in value.items()) + "}"
-    return str(value)
+    text = str(value)  # a sympy number or expression: cut as text is
+    return text if len(text) <= MAX_TEXT else text[: MAX_TEXT - 3] + "..."
 
 
 def short_repr(name: str, fields: Iterable[tuple[str, object]], lead: object = None) -> str:

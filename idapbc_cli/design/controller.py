@@ -323,10 +323,14 @@ def _gain_vector(system: System, gains: Mapping[str, float]) -> dict[str, float]
 
 
 def _float_matrix(a: Any, rows: int, cols: int, what: str) -> FloatArray:
-    if isinstance(a, sp.MatrixBase):
-        arr = np.array(a.evalf(30).tolist(), dtype=float)
-    else:
-        arr = np.array(a, dtype=float)
+    try:
+        if isinstance(a, sp.MatrixBase):
+            arr = np.array(a.evalf(30).tolist(), dtype=float)
+        else:
+            arr = np.array(a, dtype=float)
+    except (TypeError, ValueError):
+        shown = repr(a) if len(repr(a)) <= 60 else repr(a)[:57] + "..."
+        raise UsageError(f"{what}: expected a {rows} x {cols} matrix of numbers, got {shown}") from None
     if arr.size != rows * cols:
         raise UsageError(f"{what}: expected a {rows} x {cols} matrix, got shape {arr.shape}")
     arr = arr.reshape(rows, cols)
@@ -1222,6 +1226,21 @@ def controller(
     from ..base.deadline import check_deadline, run
 
     seconds = check_deadline(deadline, "deadline=")
+    if not isinstance(system, System):
+        raise UsageError(f"system: expected a System (ip.load, System.from_sympy), got {type(system).__name__}")
+    if lang not in {x.value for x in Lang}:
+        raise UsageError(f"lang: expected 'python', 'c' or 'latex', got {lang!r}")
+    if gains is not None and not isinstance(gains, Mapping):
+        raise UsageError(f"gains: expected a mapping of name to value (a dict), got {type(gains).__name__}")
+    for g, v in (gains or {}).items():
+        if g not in system.gain_names:
+            raise UsageError(f"gains: expected the gains of {system.name} ({', '.join(system.gain_names)}), got {g!r}")
+        if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+            raise UsageError(f"gains[{g!r}]: expected a number, got {v!r}")
+    if name is not None and not isinstance(name, str):
+        raise UsageError(f"name: expected an identifier such as pendubot (text), got {name!r}")
+    if not isinstance(correct, bool):
+        raise UsageError(f"correct: expected True or False, got {correct!r}")
 
     def work() -> ControllerCode:
         corr = file_correction(system, force=correct)

@@ -25,6 +25,7 @@ import sympy as sp
 from ..base.deadline import step
 from ..base.errors import ExpressionError, Position, Problem, SpecError
 from ..base.exact import defect, fmt_num, sign_of
+from ..base.reprs import short_repr
 from . import expr as expr_mod
 from .spec import Matrix as SpecMatrix
 from .spec import Scalar, SystemSpec, override_scalar
@@ -71,6 +72,14 @@ class System:
     #: ``correction:`` of the file: None, ``"min-norm"`` or the explicit C (constants only);
     #: the entries' positions stay in ``spec.correction`` (docs/method.md, "The exactness correction").
     correction_spec: str | sp.Matrix | None = None
+
+    def __repr__(self) -> str:
+        """``System('pendubot', n=2, m=1, gains=('k',), path='systems/pendubot.yaml')``, at most 200 characters."""
+        free = tuple(str(s) for s in self.free) or None
+        return short_repr("System", [
+            ("n", self.n), ("m", self.m), ("gains", self.gain_names), ("free", free),
+            ("overrides", dict(self.overrides) or None), ("path", self.spec.path or None),
+        ], lead=self.name)
 
     @property
     def name(self) -> str:

@@ -181,7 +181,8 @@ class SweepResult:
             if i == SHOWN_ROWS:
                 break
             rows.append(row)
-        more = f"{len(self)} points; the first {len(rows)} shown." if len(self) > len(rows) else f"{len(self)} points."
+        total = f"{len(self)} point{'' if len(self) == 1 else 's'}"
+        more = f"{total}; the first {len(rows)} shown." if len(self) > len(rows) else f"{total}."
         return rows, more
 
     def _repr_markdown_(self) -> str:
