@@ -25,6 +25,7 @@ demo: $(STAMP)
 lint: $(TSTAMP)
 	$(BIN)/ruff check idapbc_cli tests bench
 	$(BIN)/mypy idapbc_cli
+	$(BIN)/lint-imports --no-cache --config pyproject.toml
 
 test: $(TSTAMP) lint
 	$(BIN)/python -m pytest

@@ -37,6 +37,7 @@ from .analysis.check import (
 from .base.deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
 from .base.errors import UsageError
 from .model.system import System
+from .output import render as _render  # noqa: F401 - str() and Jupyter markdown of results
 
 __all__ = ["check", "load", "sweep"]
 

@@ -1,4 +1,4 @@
-"""Tests of idapbc_cli.analysis.correction.analyse, its renderers, its JSON and its report section.
+"""Tests of idapbc_cli.analysis.check.analyse, its renderers, its JSON and its report section.
 
 Expected figures are derived here without the package (docs/method.md, "The
 exactness correction"): the Pendubot of systems/pendubot.yaml (g = 10) at
@@ -22,10 +22,10 @@ import sympy as sp
 from conftest import VALIDATORS, validate_document
 from typer.testing import CliRunner
 
-from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
+from idapbc_cli.analysis.check import CheckOptions, analyse, check_system, load_system
 from idapbc_cli.analysis.classify import finsler
 from idapbc_cli.analysis.condition import condition_matrices
-from idapbc_cli.analysis.correction import CorrectionAnalysis, analyse
+from idapbc_cli.analysis.correction import CorrectionAnalysis
 from idapbc_cli.cli import app
 from idapbc_cli.output.render_correction import correction_markdown_lines, correction_text_lines
 

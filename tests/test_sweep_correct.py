@@ -30,9 +30,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from test_parity import Design, _close, _exact, _in_the_float_band, designs
 from typer.testing import CliRunner
 
-from idapbc_cli.analysis.check import CheckOptions, check_system
+from idapbc_cli.analysis.check import CheckOptions, analyse, check_system
 from idapbc_cli.analysis.condition import condition_matrices
-from idapbc_cli.analysis.correction import analyse
 from idapbc_cli.base.exact import to_numpy
 from idapbc_cli.cli import app
 from idapbc_cli.model.spec import load_spec, parse_spec

@@ -4,7 +4,8 @@ This module owns the orchestration of one check and its result type: model
 checks, condition (8) matrices, feasibility (Finsler), the case and bound
 (formula (15), the exact one-gain bound, or the LMI), the given gains, the
 linearized closed loop and the overall verdict.  It renders nothing: see
-:mod:`idapbc_cli.output.render`.
+:mod:`idapbc_cli.output.render` (``str(result)`` goes through
+:mod:`idapbc_cli.base.present`).
 
 The verdict is never "pass" on condition (8) alone (unless ``theorem_only``):
 when the skew part of J is not zero, eta is not a function and Theorem 1's
@@ -23,17 +24,18 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import sympy as sp
 
+from ..base import present
 from ..base.errors import IdapbcError, InternalError, Position, UsageError
 from ..base.exact import (
     MAX_SYMBOLIC_NODES,
     REL_TOL,
-    fmt_num,
     is_exact,
     positive_definite,
     sign_of,
     to_numpy,
     within_size,
 )
+from ..base.fmt import fmt_num
 from ..model.spec import Claim, load_spec
 from ..model.system import System, build_system
 from .classify import (
@@ -249,14 +251,10 @@ class CheckResult:
         return not any(w.code == "eta-not-exact" for w in self.warnings)
 
     def __str__(self) -> str:
-        from ..output.render import check_text
-
-        return check_text(self)
+        return present.text(self)  # check's text report (idapbc_cli.output.render)
 
     def _repr_markdown_(self) -> str:
-        from ..output.report import check_markdown
-
-        return check_markdown(self)
+        return present.markdown(self)  # the report's markdown (idapbc_cli.output.report)
 
     @property
     def exit_code(self) -> int:
@@ -401,7 +399,7 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
             reason_code=res_c.reason_code, paper=res,
         )
     if res.verdict is Verdict.FAIL and not res.eta_exact:
-        from ..output.render_correction import hint_text
+        from .reasons import hint_text
 
         try:
             corr = correction_for(system, cm, force=True, with_target=False)
@@ -874,6 +872,7 @@ def _cross_check(tbt: TwoByTwo, ex: ExactBound, fin: FinslerResult) -> None:
 __all__ = [
     "SCHEMA",
     "Case",
+    "analyse",
     "CheckOptions",
     "CheckResult",
     "GainBound",
@@ -996,3 +995,49 @@ def identity_of(path: str | Path) -> tuple[str, str, int, int, tuple[str, ...]]:
         return spec.path, spec.name or Path(path).stem, n, m, tuple(g for g, _, _ in spec.gains or ())
     except Exception:  # noqa: BLE001 - the file is reported as out of time either way
         return str(path), Path(path).stem, 1, 1, ()
+
+
+def analyse(
+    system: System,
+    cm: ConditionMatrices,
+    *,
+    gains: Mapping[str, float | sp.Expr] | None = None,
+    options: Any = None,
+    force: bool = False,
+    with_target: bool = True,
+) -> CorrectionAnalysis | None:
+    """The corrected design of ``system``, judged by check's pipeline (:func:`idapbc_cli.analysis.check.check_corrected`).
+
+    Parameters
+    ----------
+    system
+        A built system without free parameters.
+    cm
+        Its condition matrices at q_d.
+    gains
+        Gain name -> value to judge at (overrides the file's ``gains:``, as ``--gain`` does).
+    options
+        A :class:`idapbc_cli.analysis.check.CheckOptions` (default: the defaults); ``gains`` is applied on top.
+    force
+        Analyse the minimum-norm C even when the file has no ``correction:`` key.
+    with_target
+        Solve the target-M_d(q_d) LMI when no C exists.
+
+    Returns
+    -------
+    CorrectionAnalysis or None
+        None when the file has no ``correction:`` key and ``force`` is False.
+    """
+    from dataclasses import replace
+
+    from .correction import CorrectionAnalysis, correction_for
+
+    corr = correction_for(system, cm, force=force, with_target=with_target)
+    if corr is None:
+        return None
+    if not corr.exists:
+        return CorrectionAnalysis(corr, None, corr.target)
+    opts = options if options is not None else CheckOptions()
+    if gains is not None:
+        opts = replace(opts, gains={**dict(opts.gains), **{g: v for g, v in gains.items()}})
+    return CorrectionAnalysis(corr, check_corrected(system, cm, corr, opts), None)

@@ -248,7 +248,7 @@ class ScanResult:
 
 def _fmt(x: float) -> str:
     """Six significant digits, with compact exponents (``1e6`` rather than ``1e+06``)."""
-    from ..base.exact import fmt_compact
+    from ..base.fmt import fmt_compact
 
     return fmt_compact(x)
 

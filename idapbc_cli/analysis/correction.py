@@ -24,7 +24,7 @@ correction", and nothing that renders or orchestrates it:
   (:func:`idapbc_cli.analysis.check.check_corrected` on the condition matrices of
   :func:`idapbc_cli.analysis.condition.corrected`: beta_C, the skew part of J_C, G C in
   A_cl), as ``sweep --correct`` does; :class:`CorrectionAnalysis` carries the
-  correction and that result, :func:`analyse` builds it, and
+  correction and that result, :func:`idapbc_cli.analysis.check.analyse` builds it, and
   :func:`corrected_linearization` is the corrected A_cl at given gains.
 """
 
@@ -57,7 +57,6 @@ __all__ = [
     "CorrectionStatus",
     "CorrectionAnalysis",
     "TargetInertia",
-    "analyse",
     "batched_correction",
     "correct",
     "corrected_linearization",
@@ -847,7 +846,7 @@ class CorrectionAnalysis:
     :func:`idapbc_cli.analysis.check.check_corrected` (condition (8) with ``beta_C``, the
     skew part of ``J_C``, A_cl with ``G C``, :func:`idapbc_cli.analysis.verdict.decide`),
     the same pipeline as the paper's design and as ``sweep --correct``.  The
-    sentences are the renderers' (:mod:`idapbc_cli.output.render_correction`).
+    sentences are those of :mod:`idapbc_cli.analysis.reasons`.
 
     Attributes
     ----------
@@ -882,7 +881,7 @@ class CorrectionAnalysis:
     @property
     def reason(self) -> str:
         """One sentence: the corrected verdict's reason, or why no C exists (and the target)."""
-        from ..output.render_correction import corrected_reason
+        from .reasons import corrected_reason
 
         return corrected_reason(self)
 
@@ -927,7 +926,7 @@ class CorrectionAnalysis:
 
     def bounds_text(self, digits: int = 5) -> str:
         """``k > 695.38``-style text of the corrected bounds (empty when no C exists)."""
-        from ..base.exact import fmt_num
+        from ..base.fmt import fmt_num
 
         parts = []
         for g, b in self.bounds_as_dict().items():
@@ -936,7 +935,7 @@ class CorrectionAnalysis:
 
     def hint(self) -> str | None:
         """The one extra line of a check that fails because eta is not exact (None when no C exists)."""
-        from ..output.render_correction import hint_text
+        from .reasons import hint_text
 
         return None if self.result is None else hint_text(self.result)
 
@@ -972,49 +971,3 @@ class CorrectionAnalysis:
             "verdict": self.verdict,
             "reason": self.reason,
         }
-
-
-def analyse(
-    system: System,
-    cm: ConditionMatrices,
-    *,
-    gains: Mapping[str, float | sp.Expr] | None = None,
-    options: Any = None,
-    force: bool = False,
-    with_target: bool = True,
-) -> CorrectionAnalysis | None:
-    """The corrected design of ``system``, judged by check's pipeline (:func:`idapbc_cli.analysis.check.check_corrected`).
-
-    Parameters
-    ----------
-    system
-        A built system without free parameters.
-    cm
-        Its condition matrices at q_d.
-    gains
-        Gain name -> value to judge at (overrides the file's ``gains:``, as ``--gain`` does).
-    options
-        A :class:`idapbc_cli.analysis.check.CheckOptions` (default: the defaults); ``gains`` is applied on top.
-    force
-        Analyse the minimum-norm C even when the file has no ``correction:`` key.
-    with_target
-        Solve the target-M_d(q_d) LMI when no C exists.
-
-    Returns
-    -------
-    CorrectionAnalysis or None
-        None when the file has no ``correction:`` key and ``force`` is False.
-    """
-    from dataclasses import replace
-
-    from .check import CheckOptions, check_corrected
-
-    corr = correction_for(system, cm, force=force, with_target=with_target)
-    if corr is None:
-        return None
-    if not corr.exists:
-        return CorrectionAnalysis(corr, None, corr.target)
-    opts = options if options is not None else CheckOptions()
-    if gains is not None:
-        opts = replace(opts, gains={**dict(opts.gains), **{g: v for g, v in gains.items()}})
-    return CorrectionAnalysis(corr, check_corrected(system, cm, corr, opts), None)

@@ -28,12 +28,12 @@ from ..base.exact import (
     defect,
     eigenvalues_at,
     expandable,
-    fmt_num,
     is_exact,
     positive_definite,
     sign_of,
     tree_size,
 )
+from ..base.fmt import fmt_num
 from ..model.system import (
     System,
     inverse,

@@ -1,4 +1,4 @@
-"""Renderer of reason codes: the sentence that explains a check's verdict.
+"""Reason codes in words: the sentence that explains a check's verdict.
 
 :func:`idapbc_cli.analysis.verdict.decide` gives a reason code; this module turns the
 code and the figures of a :class:`~idapbc_cli.analysis.check.CheckResult` into the one
@@ -12,13 +12,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
-from ..base.exact import fmt_num
+from ..base.fmt import fmt_num
 from .verdict import Reason
 
 if TYPE_CHECKING:
     from .check import CheckResult
+    from .correction import CorrectionAnalysis
 
-__all__ = ["gains_text", "reason_text"]
+__all__ = ["corrected_reason", "gains_text", "hint_text", "reason_text"]
 
 
 def gains_text(gains: Mapping[str, float] | None) -> str:
@@ -112,3 +113,96 @@ def reason_text(r: CheckResult) -> str:
         f"condition (8) holds for {cond}, but the closed loop is unstable {where}"
         f" (max Re = {mre}){tail}"
     )
+
+
+# ---------------------------------------------------------------- the corrected law's sentences
+
+
+def _corrected_bounds(r: CheckResult) -> str:
+    """``k > 695.377`` per gain of the corrected (8) (``no k works`` without an admissible value)."""
+    return ", ".join(
+        f"no {g} works" if b.lower is None else f"{g} > {b.lower:.6g}" for g, b in r.bounds.items()
+    )
+
+
+def _sentence(r: CheckResult, law: str) -> str:
+    """The corrected verdict's sentence from its reason code (docs/method.md, "Verdict")."""
+
+    code = Reason(r.reason_code)
+    bounds = _corrected_bounds(r)
+    lin = r.linearization
+    if r.given_gains is not None or lin is None:
+        at = "the given gains"
+    else:
+        at = "the probe " + ", ".join(f"{g} = {fmt_num(v)}" for g, v in lin.gains.items())
+    lead = f"{law}, condition (8) with beta_C holds" + (f" for {bounds}" if bounds else "")
+    if code is Reason.INFEASIBLE:
+        detail = f" ({r.finsler.detail})" if r.finsler is not None else ""
+        return f"{law}, condition (8) with beta_C holds for no gains{detail}"
+    if code is Reason.LMI_INCONCLUSIVE:
+        why = f": {r.lmi.reason}" if r.lmi is not None else ""
+        return f"{law}, the LMI gave no verified answer for condition (8) with beta_C{why}"
+    if code is Reason.GAINS_VIOLATE:
+        where = f" (it holds for {bounds})" if bounds else ""
+        return f"{law}, condition (8) with beta_C fails at the given gains{where}"
+    if code is Reason.THEOREM_ONLY:
+        return f"{lead} (judged by condition (8) alone, as the paper does)"
+    if code is Reason.THEOREM_1:
+        return f"{lead}, and it is sufficient (J_C symmetric: Theorem 1); the linearization was not run"
+    if code is Reason.NOT_SUFFICIENT:
+        return f"{lead}, but J_C is not symmetric and the linearization was not run, so nothing decides stability"
+    if code is Reason.MODEL_UNDECIDED:
+        return f"{law}: {reason_text(r)}"
+    if lin is None:  # pragma: no cover - every other code comes with a linearization
+        return f"{law}: {reason_text(r)}"
+    mre = fmt_num(lin.max_real_part, 3)
+    if code is Reason.HURWITZ:
+        return f"{lead}; the corrected linearization is hurwitz at {at} (max Re = {mre})"
+    if code is Reason.MARGINAL_EXACT:
+        return (
+            f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact"
+            " (J_C symmetric): stable, not asymptotically"
+        )
+    if code is Reason.MARGINAL_KINETIC:
+        return (
+            f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact (J_C"
+            " symmetric) but the kinetic PDE (4) is not shown to hold, so Theorem 1 does not decide"
+        )
+    if code is Reason.MARGINAL:
+        return f"{lead}; the corrected linearization is marginal and J_C is not symmetric"
+    if code is Reason.UNSTABLE:
+        return f"{lead}, but the corrected closed loop is unstable at {at} (max Re = {mre})"
+    return f"{law}: {reason_text(r)}"  # pragma: no cover
+
+
+def corrected_reason(a: CorrectionAnalysis) -> str:
+    """One sentence: the corrected law's verdict and why, or why no C exists (and the target)."""
+    c = a.correction
+    if a.result is None:
+        why = str(c.reason)
+        if a.target is not None:
+            why += f"; target M_d(q_d): {a.target.reason}"
+        return why
+    law = "with u_C = u - C (q - q_d)"
+    if not c.exists:
+        law += f" (J_C not symmetric: |skew J_C| = {c.skew_residual:.4g})"
+    return _sentence(a.result, law)
+
+
+def hint_text(r: CheckResult) -> str:
+    """The line a check failing on eta-not-exact adds: what the corrected law ``r`` achieves.
+
+    ``"with u_C = u - C (q - q_d), (8) is sufficient: k > 695.38, linearization hurwitz"``.
+    It names no CLI flag (the caller appends ``" (run with --correct)"``).
+    """
+
+    law = "with u_C = u - C (q - q_d), (8) is sufficient"
+    if r.feasible is False:
+        return f"{law}, but it holds for no gains"
+    bounds = ", ".join(
+        f"no {g} works" if b.lower is None else f"{g} > {fmt_num(float(b.lower), 5)}" for g, b in r.bounds.items()
+    )
+    line = f"{law}: {bounds}"
+    if r.linearization is not None:
+        line += f", linearization {r.linearization.verdict.value}"
+    return line

@@ -102,38 +102,6 @@ def sign_of(x: sp.Expr, scale: float = 1.0) -> int | None:
     return 1 if v.real > 0 else -1
 
 
-def fmt_num(x: sp.Expr | float, digits: int = 6) -> str:
-    """Short text for a number: exact rationals as ``p/q``, others to ``digits`` s.f.
-
-    Values that are not finite print as sympy writes them (``zoo``, ``nan``),
-    complex ones as ``a+bi``.
-    """
-    if isinstance(x, sp.Basic):
-        if x.is_Integer:
-            return str(x)
-        if x.is_Rational and len(str(x)) <= 12:
-            return str(x)
-        if x.free_symbols or x.has(*_NOT_FINITE):
-            return str(x)
-        try:
-            v = complex(sp.N(x, 20))
-        except (TypeError, ValueError):
-            return str(x)
-        if v.imag != 0:
-            return f"{v.real:.{digits}g}{v.imag:+.{digits}g}i"
-        x = v.real
-    return f"{float(x):.{digits}g}"
-
-
-def fmt_compact(x: float, digits: int = 6) -> str:
-    """``digits`` significant figures with a compact exponent (``1e6``, not ``1e+06``)."""
-    s = f"{x:.{digits}g}"
-    if "e" in s:
-        mant, exp = s.split("e")
-        s = f"{mant}e{int(exp)}"
-    return s
-
-
 def eigenvalues_at(Mx: sp.Matrix) -> list[float]:
     """Eigenvalues (ascending) of a grounded symmetric matrix, as floats.
 

@@ -1,6 +1,10 @@
-"""Text of a system file inside markdown: the one escaper of the markdown outputs.
+"""Text formatting: numbers for people, and the one escaper of the markdown outputs.
 
-This module owns how a file's own text (its ``name``, ``description`` and
+Numbers: :func:`fmt_num` (exact rationals as ``p/q``, others to significant
+figures), :func:`num` (integers as such) and :func:`fmt_compact` (short
+exponents) serve the text, markdown and JSON renderers and the golden files.
+
+Markdown: this module owns how a file's own text (its ``name``, ``description`` and
 ``source``, a file name, an error message) is put into ``report``, ``report
 --github``, ``sweep --format md`` and the Jupyter markdown of a result.  That text
 is untrusted (it arrives in pull requests), so it must stay text: no new
@@ -11,11 +15,14 @@ structure is returned unchanged, so reports of ordinary files keep their bytes.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from urllib.parse import quote
 
-__all__ = ["md_cell", "md_code", "md_fence", "md_inline", "md_link", "md_text"]
+import sympy as sp
+
+__all__ = ["cell", "exact_and_float", "fmt_compact", "fmt_num", "matrix_text", "md_cell", "md_code", "md_fence", "md_inline", "md_link", "md_text", "num"]
 
 _LINE_BREAKS = re.compile(r"\r\n|[\r\n\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029]")
 #: A line that begins like a block: heading, list item, fence, rule, table row, quote, link definition.
@@ -94,3 +101,74 @@ def md_link(target: str) -> str:
     parentheses, bytes that are not UTF-8), so the link reaches the file and cannot
     end early.  ``report-1-pendubot-min-eig.png`` stays as it is."""
     return quote(os.fsencode(target), safe="/")
+
+
+# ---------------------------------------------------------------------------- numbers
+
+_NOT_FINITE = (sp.zoo, sp.oo, sp.S.NegativeInfinity, sp.nan)
+
+
+def fmt_num(x: sp.Expr | float, digits: int = 6) -> str:
+    """Short text for a number: exact rationals as ``p/q``, others to ``digits`` s.f.
+
+    Values that are not finite print as sympy writes them (``zoo``, ``nan``),
+    complex ones as ``a+bi``.
+    """
+    if isinstance(x, sp.Basic):
+        if x.is_Integer:
+            return str(x)
+        if x.is_Rational and len(str(x)) <= 12:
+            return str(x)
+        if x.free_symbols or x.has(*_NOT_FINITE):
+            return str(x)
+        try:
+            v = complex(sp.N(x, 20))
+        except (TypeError, ValueError):
+            return str(x)
+        if v.imag != 0:
+            return f"{v.real:.{digits}g}{v.imag:+.{digits}g}i"
+        x = v.real
+    return f"{float(x):.{digits}g}"
+
+
+def fmt_compact(x: float, digits: int = 6) -> str:
+    """``digits`` significant figures with a compact exponent (``1e6``, not ``1e+06``)."""
+    s = f"{x:.{digits}g}"
+    if "e" in s:
+        mant, exp = s.split("e")
+        s = f"{mant}e{int(exp)}"
+    return s
+
+
+def num(x: sp.Expr | float, digits: int = 6) -> str:
+    """A number for people: integers as such, floats to ``digits`` significant figures."""
+    if isinstance(x, sp.Basic):
+        if x.free_symbols:
+            return sp.sstr(x)
+        if x.is_Integer:
+            return str(x)
+        x = float(sp.N(x, 30))
+    if math.isfinite(x) and x == int(x) and abs(x) < 1e15:
+        return str(int(x))
+    return f"{x:.{digits}g}"
+
+
+def exact_and_float(x: sp.Expr, digits: int = 6) -> str:
+    """``560/81 ≈ 6.9136``-style text for exact non-integers, else :func:`num`."""
+    if isinstance(x, sp.Basic) and not x.free_symbols and not x.is_Integer and x.is_Rational:
+        return f"{x} ≈ {num(x, digits)}"
+    return num(x, digits)
+
+
+def cell(x: sp.Expr, digits: int = 6) -> str:
+    """A matrix entry: short exact rationals as ``p/q``, else :func:`num`."""
+    if isinstance(x, sp.Basic) and x.is_Rational and len(str(x)) <= 9:
+        return str(x)
+    return num(x, digits)
+
+
+def matrix_text(Mx: sp.Matrix, digits: int = 6) -> list[str]:
+    """Rows of a matrix aligned in columns."""
+    cells = [[cell(e, digits) for e in Mx.row(i)] for i in range(Mx.shape[0])]
+    widths = [max(len(r[j]) for r in cells) for j in range(Mx.shape[1])]
+    return ["[" + "  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) + "]" for r in cells]

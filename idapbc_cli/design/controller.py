@@ -113,7 +113,7 @@ class LawVerdict:
     corrected : CorrectedLinearization or None
         The corrected linearization, when a correction is given.
     corrected_reason : str or None
-        The sentence of the corrected verdict (:func:`idapbc_cli.output.render_correction.corrected_reason`).
+        The sentence of the corrected verdict (:func:`idapbc_cli.analysis.reasons.corrected_reason`).
     """
 
     verdict: Verdict

@@ -49,14 +49,8 @@ from sympy.printing.str import StrPrinter
 from ..analysis.model_checks import Check, CheckStatus, run_checks, sampled_residual
 from ..base.deadline import step
 from ..base.errors import ExpressionError, IdapbcError, Position, Problem, SpecError, UsageError
-from ..base.exact import (
-    MAX_CANCEL_NODES,
-    MAX_SIMPLIFY_NODES,
-    defect,
-    fmt_num,
-    total_size,
-    tree_size,
-)
+from ..base.exact import MAX_CANCEL_NODES, MAX_SIMPLIFY_NODES, defect, total_size, tree_size
+from ..base.fmt import fmt_num
 from ..model import expr as expr_mod
 from ..model.spec import load_spec
 from ..model.system import Invariant, System, build_system, inverse, with_annihilator

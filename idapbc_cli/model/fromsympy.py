@@ -1,6 +1,6 @@
 """A :class:`~idapbc_cli.model.system.System` from sympy objects, without a system file.
 
-This module owns :meth:`System.from_sympy <idapbc_cli.model.system.System.from_sympy>`:
+This module owns the conversion behind :meth:`System.from_sympy <idapbc_cli.model.system.System.from_sympy>`:
 a user of ``sympy.physics.mechanics`` passes the mass matrix and potential of a
 ``LagrangesMethod`` or ``KanesMethod`` model (coordinates may be dynamic
 symbols ``q(t)``), the input matrix, the desired inertia and the invariants.
@@ -21,12 +21,12 @@ import sympy as sp
 from sympy.core.function import AppliedUndef
 
 from ..base.errors import IdapbcError, Position
-from ..base.exact import fmt_num
+from ..base.fmt import fmt_num
 from .expr import ALLOWED_FUNCTIONS, MAX_EXPONENT, MAX_NUMBER_BITS, MAX_TREE_NODES, tree_size
+from .parts import MAX_GAIN, Invariant, kv_beyond_range
 from .spec import Scalar, SystemSpec, name_problem
-from .system import MAX_GAIN, Invariant, System, kv_beyond_range, with_annihilator
 
-__all__ = ["FromSympyError", "admissible", "from_sympy"]
+__all__ = ["FromSympyError", "admissible", "system_fields"]
 
 
 class FromSympyError(IdapbcError):
@@ -90,7 +90,7 @@ def _coordinate(c: Any, k: int) -> tuple[sp.Basic, sp.Symbol]:
     raise FromSympyError(f"q[{k + 1}]: expected a sympy Symbol or a dynamic symbol q(t), got {c!r}")
 
 
-def from_sympy(
+def system_fields(
     q: Sequence[Any],
     M: Any,
     V: Any,
@@ -108,8 +108,11 @@ def from_sympy(
     p: Sequence[Any] | None = None,
     gains: Mapping[str, Any] | None = None,
     name: str = "system",
-) -> System:
-    """Build a :class:`~idapbc_cli.model.system.System` from sympy objects.
+) -> dict[str, Any]:
+    """The fields of a :class:`~idapbc_cli.model.system.System` from sympy objects.
+
+    :meth:`System.from_sympy <idapbc_cli.model.system.System.from_sympy>` builds
+    the System from them (this module sits below it and does not build one).
 
     Parameters
     ----------
@@ -137,8 +140,8 @@ def from_sympy(
 
     Returns
     -------
-    System
-        Ready for :func:`idapbc_cli.api.check` (with ``G_perp`` filled in).
+    dict
+        Keyword arguments of ``System`` (``G_perp`` may still be None).
 
     Raises
     ------
@@ -235,7 +238,7 @@ def from_sympy(
         M=(), V=_scalar(Vx, "V"), G=(), G_perp=None, Md=None, Md_inv=None,
         invariants=(), equilibrium=(), gains=None, Kv=None, J2=None, Vdn=None,
     )
-    system = System(
+    return dict(
         spec=spec,
         q=qs,
         p=mom,
@@ -256,7 +259,6 @@ def from_sympy(
         J2=matrix(J2, "J2", momenta=True),
         Vdn=None if Vdn is None else expr(Vdn, "Vdn"),
     )
-    return with_annihilator(system)
 
 
 def _clean(e: sp.Expr, subs: Mapping[sp.Basic, sp.Basic], what: str, allowed: set[sp.Symbol]) -> sp.Expr:

@@ -94,11 +94,6 @@ class Scalar:
     is_number: bool = False
     single_line: bool = True
 
-    @property
-    def is_null(self) -> bool:
-        """True when the YAML value was null (``null``, ``~`` or empty)."""
-        return self.value is None
-
 
 Matrix = tuple[tuple[Scalar, ...], ...]
 

@@ -24,24 +24,16 @@ import sympy as sp
 
 from ..base.deadline import step
 from ..base.errors import ExpressionError, Position, Problem, SpecError
-from ..base.exact import defect, fmt_num, sign_of
+from ..base.exact import defect, sign_of
+from ..base.fmt import fmt_num
 from . import expr as expr_mod
+from .parts import MAX_GAIN, MAX_MAGNITUDE, Invariant, kv_beyond_range
 from .spec import Matrix as SpecMatrix
 from .spec import Scalar, SystemSpec, override_scalar
 
 # ---------------------------------------------------------------------------
 # The system
 # ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Invariant:
-    """One invariant z_i(q) of PDE (6) and the gain of its term in (7)."""
-
-    expr: sp.Expr
-    gain: str
-    text: str
-    pos: Position
 
 
 @dataclass(frozen=True)
@@ -96,11 +88,6 @@ class System:
                 out.append(inv.gain)
         return tuple(out)
 
-    @property
-    def gain_symbols(self) -> dict[str, sp.Symbol]:
-        """A positive symbol per gain name."""
-        return {g: sp.Symbol(g, positive=True) for g in self.gain_names}
-
     def qd_subs(self) -> dict[sp.Symbol, sp.Expr]:
         """Substitution ``q -> q_d`` (with parameters still symbolic)."""
         return dict(zip(self.q, self.qd, strict=True))
@@ -116,11 +103,71 @@ class System:
         return e.xreplace(self.param_values)
 
     @classmethod
-    def from_sympy(cls, *args: Any, **kwargs: Any) -> System:
-        """A System from sympy objects (no file); see :func:`idapbc_cli.model.fromsympy.from_sympy`."""
-        from .fromsympy import from_sympy
+    def from_sympy(
+        cls,
+        q: Sequence[Any],
+        M: Any,
+        V: Any,
+        G: Any,
+        *,
+        Md: Any = None,
+        Md_inv: Any = None,
+        invariants: Sequence[tuple[Any, str]] = (),
+        qd: Mapping[Any, Any] | None = None,
+        Kv: Any = None,
+        J2: Any = None,
+        G_perp: Any = None,
+        Vdn: Any = None,
+        params: Mapping[Any, Any] | None = None,
+        p: Sequence[Any] | None = None,
+        gains: Mapping[str, Any] | None = None,
+        name: str = "system",
+    ) -> System:
+        """Build a System from sympy objects, without a system file.
 
-        return from_sympy(*args, **kwargs)
+        Parameters
+        ----------
+        q
+            The coordinates: sympy Symbols or dynamic symbols ``q(t)``.
+        M, V, G
+            Inertia (n x n), potential energy and input matrix (n x m) in ``q``.
+        Md, Md_inv
+            The desired inertia or its inverse (exactly one).
+        invariants
+            ``(z_i(q), gain name)`` pairs: the invariants of (6) and their gains in (7).
+        qd
+            The equilibrium, coordinate -> value (default 0 for each coordinate).
+        Kv, J2, G_perp, Vdn
+            Damping gain (m x m), the J2 of (3) (in the momenta ``p``), the left
+            annihilator of G (computed when not given) and a particular solution of (5).
+        params
+            Parameter symbols and their values (None leaves one free: symbolic mode).
+        p
+            The momenta symbols ``J2`` is written in (default ``p1 .. pn``).
+        gains
+            Gain values (numbers or sympy numbers), as the ``gains:`` of a file.
+        name
+            Shown in reports.
+
+        Returns
+        -------
+        System
+            Ready for :func:`idapbc_cli.api.check` (with ``G_perp`` filled in).
+
+        Raises
+        ------
+        idapbc_cli.model.fromsympy.FromSympyError
+            An argument is not a sympy expression or matrix, uses a symbol that is not
+            a coordinate or a parameter, or contains an undefined function
+            (:func:`idapbc_cli.model.fromsympy.system_fields` converts them).
+        """
+        from .fromsympy import system_fields
+
+        fields = system_fields(
+            q, M, V, G, Md=Md, Md_inv=Md_inv, invariants=invariants, qd=qd, Kv=Kv, J2=J2,
+            G_perp=G_perp, Vdn=Vdn, params=params, p=p, gains=gains, name=name,
+        )
+        return with_annihilator(cls(**fields))
 
     def inertia_desired(self) -> sp.Matrix:
         """M_d(q) with parameters symbolic (inverting ``Md_inv`` when that was given)."""
@@ -452,34 +499,6 @@ def _parse_within(s: Scalar, names: Mapping[str, sp.Expr]) -> sp.Expr:
         return expr_mod.parse_expression(s.value, names, exact_decimals=True)
     except RecursionError:
         raise ExpressionError("the expression is nested too deeply to evaluate") from None
-
-
-#: Largest gain a file may give (the closed loop is decided in double precision).
-MAX_GAIN = 1e12
-#: Largest magnitude of a value at q_d (entries of the matrices, V, z, gains).
-MAX_MAGNITUDE = 1e100
-
-
-def kv_beyond_range(Kv: sp.MatrixBase, values: Mapping[sp.Symbol, sp.Expr]) -> list[tuple[int, int, sp.Expr]]:
-    """Entries of the damping gain Kv beyond ``MAX_GAIN``, with their values.
-
-    Kv is a gain of the law like the k_i, so a file's or the API's Kv has the
-    limit of the gains and of ``--kv`` (:func:`idapbc_cli.model.gains.damping_option`).
-    Entries that still hold free parameters are judged once those have values.
-    """
-    out = []
-    for i in range(Kv.rows):
-        for j in range(Kv.cols):
-            v = Kv[i, j].xreplace(dict(values))
-            if v.free_symbols:
-                continue
-            try:
-                size = abs(complex(sp.N(v, 30)))
-            except (TypeError, ValueError):
-                continue  # not a number: the checks of finite real values report it
-            if math.isfinite(size) and size > MAX_GAIN:  # zoo, nan: the model check Kv_pd says so
-                out.append((i, j, v))
-    return out
 
 
 _MAY_LEAVE_REALS = (sp.log, sp.asin, sp.acos, sp.acosh, sp.atanh)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,8 @@ from rich.text import Text
 from ..analysis.check import SCHEMA, CheckResult, GainBound
 from ..analysis.classify import RawClassification
 from ..analysis.model_checks import Check, CheckStatus
-from ..base.fmt import md_inline
+from ..base import present
+from ..base.fmt import exact_and_float, matrix_text, md_inline, num
 
 VALIDATE_SCHEMA = "idapbc.validate/1"
 
@@ -32,40 +32,6 @@ VALIDATE_SCHEMA = "idapbc.validate/1"
 # ---------------------------------------------------------------------------
 # Numbers and matrices
 # ---------------------------------------------------------------------------
-
-
-def num(x: sp.Expr | float, digits: int = 6) -> str:
-    """A number for people: integers as such, floats to ``digits`` significant figures."""
-    if isinstance(x, sp.Basic):
-        if x.free_symbols:
-            return sp.sstr(x)
-        if x.is_Integer:
-            return str(x)
-        x = float(sp.N(x, 30))
-    if math.isfinite(x) and x == int(x) and abs(x) < 1e15:
-        return str(int(x))
-    return f"{x:.{digits}g}"
-
-
-def exact_and_float(x: sp.Expr, digits: int = 6) -> str:
-    """``560/81 ≈ 6.9136``-style text for exact non-integers, else :func:`num`."""
-    if isinstance(x, sp.Basic) and not x.free_symbols and not x.is_Integer and x.is_Rational:
-        return f"{x} ≈ {num(x, digits)}"
-    return num(x, digits)
-
-
-def cell(x: sp.Expr, digits: int = 6) -> str:
-    """A matrix entry: short exact rationals as ``p/q``, else :func:`num`."""
-    if isinstance(x, sp.Basic) and x.is_Rational and len(str(x)) <= 9:
-        return str(x)
-    return num(x, digits)
-
-
-def matrix_text(Mx: sp.Matrix, digits: int = 6) -> list[str]:
-    """Rows of a matrix aligned in columns."""
-    cells = [[cell(e, digits) for e in Mx.row(i)] for i in range(Mx.shape[0])]
-    widths = [max(len(r[j]) for r in cells) for j in range(Mx.shape[1])]
-    return ["[" + "  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) + "]" for r in cells]
 
 
 def matrix_json(Mx: sp.Matrix) -> list[list[Any]]:
@@ -507,3 +473,6 @@ def systems_table(results: Sequence[CheckResult]) -> str:
         ]
         lines.append("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |")
     return "\n".join(lines) + "\n"
+
+
+present.text.register(CheckResult)(check_text)  # str(result) / Jupyter (idapbc_cli.base.present)

@@ -4,8 +4,8 @@ docs/method.md, "The exactness correction": what the corrected law
 ``u_C = u - C (q - q_d)`` is and why condition (8) with ``beta_C`` is then
 sufficient.  Nothing here computes: every figure comes from
 :class:`idapbc_cli.analysis.correction.CorrectionAnalysis` (built by
-:func:`idapbc_cli.analysis.correction.analyse`).  Numbers go through the formatters of
-:mod:`idapbc_cli.output.render` (``num``, ``exact_and_float``, ``matrix_text``), so
+:func:`idapbc_cli.analysis.check.analyse`).  Numbers go through the formatters of
+:mod:`idapbc_cli.base.fmt` (``num``, ``exact_and_float``, ``matrix_text``), so
 exact rationals stand beside floats as in the rest of check's output.
 
 * :func:`correction_text_lines`: plain lines in the style of ``idapbc check``'s
@@ -13,9 +13,9 @@ exact rationals stand beside floats as in the rest of check's output.
   They contain square brackets: print them with rich's ``markup=False``.
 * :func:`correction_markdown_lines`: the same content as markdown (LaTeX in
   ``$$`` blocks), for the report and job summaries.
-* :func:`corrected_reason`: the sentence of the corrected law's verdict, made
-  from the reason code of check's one pipeline (:func:`idapbc_cli.analysis.check.check_corrected`);
-  :func:`hint_text`: the one line a failing check adds about the correction.
+The sentences of the corrected verdict and the hint of a failing check are
+data of the result (:func:`idapbc_cli.analysis.reasons.corrected_reason`,
+:func:`idapbc_cli.analysis.reasons.hint_text`).
 """
 
 from __future__ import annotations
@@ -24,15 +24,14 @@ from typing import TYPE_CHECKING
 
 import sympy as sp
 
-from . import render as _render
+from ..base.fmt import exact_and_float, matrix_text, num
 
 if TYPE_CHECKING:
-    from ..analysis.check import CheckResult
     from ..analysis.closed_loop import Linearization
     from ..analysis.correction import CorrectionAnalysis
 
 __all__ = [
-    "corrected_reason", "correction_markdown_lines", "correction_text_lines", "gains_text", "hint_text",
+    "correction_markdown_lines", "correction_text_lines", "gains_text",
     "linearization_text",
 ]
 
@@ -41,108 +40,14 @@ _LAW = "u_C = u - C (q - q_d)"
 
 def gains_text(gains: dict[str, float]) -> str:
     """``k = 1390.75`` / ``k1 = 2, k2 = 4`` (6 significant figures)."""
-    return ", ".join(f"{g} = {_render.num(v)}" for g, v in gains.items())
+    return ", ".join(f"{g} = {num(v)}" for g, v in gains.items())
 
 
 def _eig(z: complex) -> str:
     if z.imag == 0:
-        return _render.num(z.real, 4)
+        return num(z.real, 4)
     sign = "+" if z.imag > 0 else "-"
-    return f"{_render.num(z.real, 4)} {sign} {_render.num(abs(z.imag), 4)}i"
-
-
-def _bounds(r: CheckResult) -> str:
-    """``k > 695.377`` per gain of the corrected (8) (``no k works`` without an admissible value)."""
-    return ", ".join(
-        f"no {g} works" if b.lower is None else f"{g} > {b.lower:.6g}" for g, b in r.bounds.items()
-    )
-
-
-def _sentence(r: CheckResult, law: str) -> str:
-    """The corrected verdict's sentence from its reason code (docs/method.md, "Verdict")."""
-    from ..analysis.reasons import reason_text
-    from ..analysis.verdict import Reason
-    from ..base.exact import fmt_num
-
-    code = Reason(r.reason_code)
-    bounds = _bounds(r)
-    lin = r.linearization
-    if r.given_gains is not None or lin is None:
-        at = "the given gains"
-    else:
-        at = "the probe " + ", ".join(f"{g} = {fmt_num(v)}" for g, v in lin.gains.items())
-    lead = f"{law}, condition (8) with beta_C holds" + (f" for {bounds}" if bounds else "")
-    if code is Reason.INFEASIBLE:
-        detail = f" ({r.finsler.detail})" if r.finsler is not None else ""
-        return f"{law}, condition (8) with beta_C holds for no gains{detail}"
-    if code is Reason.LMI_INCONCLUSIVE:
-        why = f": {r.lmi.reason}" if r.lmi is not None else ""
-        return f"{law}, the LMI gave no verified answer for condition (8) with beta_C{why}"
-    if code is Reason.GAINS_VIOLATE:
-        where = f" (it holds for {bounds})" if bounds else ""
-        return f"{law}, condition (8) with beta_C fails at the given gains{where}"
-    if code is Reason.THEOREM_ONLY:
-        return f"{lead} (judged by condition (8) alone, as the paper does)"
-    if code is Reason.THEOREM_1:
-        return f"{lead}, and it is sufficient (J_C symmetric: Theorem 1); the linearization was not run"
-    if code is Reason.NOT_SUFFICIENT:
-        return f"{lead}, but J_C is not symmetric and the linearization was not run, so nothing decides stability"
-    if code is Reason.MODEL_UNDECIDED:
-        return f"{law}: {reason_text(r)}"
-    if lin is None:  # pragma: no cover - every other code comes with a linearization
-        return f"{law}: {reason_text(r)}"
-    mre = fmt_num(lin.max_real_part, 3)
-    if code is Reason.HURWITZ:
-        return f"{lead}; the corrected linearization is hurwitz at {at} (max Re = {mre})"
-    if code is Reason.MARGINAL_EXACT:
-        return (
-            f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact"
-            " (J_C symmetric): stable, not asymptotically"
-        )
-    if code is Reason.MARGINAL_KINETIC:
-        return (
-            f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact (J_C"
-            " symmetric) but the kinetic PDE (4) is not shown to hold, so Theorem 1 does not decide"
-        )
-    if code is Reason.MARGINAL:
-        return f"{lead}; the corrected linearization is marginal and J_C is not symmetric"
-    if code is Reason.UNSTABLE:
-        return f"{lead}, but the corrected closed loop is unstable at {at} (max Re = {mre})"
-    return f"{law}: {reason_text(r)}"  # pragma: no cover
-
-
-def corrected_reason(a: CorrectionAnalysis) -> str:
-    """One sentence: the corrected law's verdict and why, or why no C exists (and the target)."""
-    c = a.correction
-    if a.result is None:
-        why = str(c.reason)
-        if a.target is not None:
-            why += f"; target M_d(q_d): {a.target.reason}"
-        return why
-    law = "with u_C = u - C (q - q_d)"
-    if not c.exists:
-        law += f" (J_C not symmetric: |skew J_C| = {c.skew_residual:.4g})"
-    return _sentence(a.result, law)
-
-
-def hint_text(r: CheckResult) -> str:
-    """The line a check failing on eta-not-exact adds: what the corrected law ``r`` achieves.
-
-    ``"with u_C = u - C (q - q_d), (8) is sufficient: k > 695.38, linearization hurwitz"``.
-    It names no CLI flag (the caller appends ``" (run with --correct)"``).
-    """
-    from ..base.exact import fmt_num
-
-    law = "with u_C = u - C (q - q_d), (8) is sufficient"
-    if r.feasible is False:
-        return f"{law}, but it holds for no gains"
-    bounds = ", ".join(
-        f"no {g} works" if b.lower is None else f"{g} > {fmt_num(float(b.lower), 5)}" for g, b in r.bounds.items()
-    )
-    line = f"{law}: {bounds}"
-    if r.linearization is not None:
-        line += f", linearization {r.linearization.verdict.value}"
-    return line
+    return f"{num(z.real, 4)} {sign} {num(abs(z.imag), 4)}i"
 
 
 def linearization_text(lin: Linearization, given: bool) -> str:
@@ -150,7 +55,7 @@ def linearization_text(lin: Linearization, given: bool) -> str:
     where = "given" if given else "probe"
     return (
         f"at {gains_text(lin.gains)} ({where}), Kv = {lin.Kv}: {lin.verdict.value}"
-        f" (max Re = {_render.num(lin.max_real_part, 4)})"
+        f" (max Re = {num(lin.max_real_part, 4)})"
     )
 
 
@@ -162,11 +67,11 @@ def _bound_lines(a: CorrectionAnalysis) -> list[tuple[str, str]]:
             out.append((g, f"no admissible {g}"))
             continue
         if isinstance(lo, sp.Basic):
-            text = f"{g} > {_render.num(lo)}"
+            text = f"{g} > {num(lo)}"
             if lo.is_Rational and not lo.is_Integer:
                 text += f"  (= {lo})"
         else:
-            text = f"{g} > {_render.num(float(lo))}"
+            text = f"{g} > {num(float(lo))}"
         out.append((g, text))
     return out
 
@@ -187,7 +92,7 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
     Parameters
     ----------
     a
-        From :func:`idapbc_cli.analysis.correction.analyse`.
+        From :func:`idapbc_cli.analysis.check.analyse`.
 
     Returns
     -------
@@ -201,10 +106,10 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
     if not a.exists:
         out = ["Exactness correction: no C makes J_C symmetric for this M_d"]
         out.append(f"  reason: {c.reason}")
-        out.append(f"  |X - X^T|/2 = {_render.num(c.asymmetry, 4)}   (X = Jg M^-1 M_d G_perp^T at q_d)")
+        out.append(f"  |X - X^T|/2 = {num(c.asymmetry, 4)}   (X = Jg M^-1 M_d G_perp^T at q_d)")
         t = a.target
         if t is not None and t.found and t.Md is not None:
-            rows = _render.matrix_text(_target_matrix(t.Md, 4), 4)
+            rows = matrix_text(_target_matrix(t.Md, 4), 4)
             pad = " " * len("  target M_d(q_d) = ")
             out += [("  target M_d(q_d) = " if i == 0 else pad) + row for i, row in enumerate(rows)]
             out.append(f"  {t.reason}")
@@ -213,10 +118,10 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
         return out
     out = [f"Exactness correction: {_LAW}  ({_source(a)})"]
     for label, Mx in (("C", c.C), ("beta_C", c.beta)):
-        rows = _render.matrix_text(Mx)
+        rows = matrix_text(Mx)
         pad = " " * (len(label) + 5)
         out += [("  " + label + " = " if i == 0 else pad) + row for i, row in enumerate(rows)]
-    out.append(f"  |skew J_C| = {_render.num(c.skew_residual, 4)}   (J_C = M M_d^-1 (D + G C) at q_d)")
+    out.append(f"  |skew J_C| = {num(c.skew_residual, 4)}   (J_C = M M_d^-1 (D + G C) at q_d)")
     cond = a.result
     if cond is not None:
         if cond.finsler is not None:
@@ -224,7 +129,7 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
         tbt = cond.two_by_two
         if tbt is not None:
             cases = ", ".join(x.value for x in tbt.cases) if tbt.cases else "undecided"
-            out.append(f"  case {cases}   rho = {_render.exact_and_float(tbt.rho, 5)}")
+            out.append(f"  case {cases}   rho = {exact_and_float(tbt.rho, 5)}")
         bounds = _bound_lines(a)
         if bounds:
             out.append("  bound: " + "; ".join(t for _, t in bounds))
@@ -244,7 +149,7 @@ def correction_markdown_lines(a: CorrectionAnalysis, heading: str | None = "### 
     Parameters
     ----------
     a
-        From :func:`idapbc_cli.analysis.correction.analyse`.
+        From :func:`idapbc_cli.analysis.check.analyse`.
     heading
         The section heading; None for none (a caller with its own).
 
@@ -269,7 +174,7 @@ def correction_markdown_lines(a: CorrectionAnalysis, heading: str | None = "### 
         "",
         f"$$C = {sp.latex(c.C)}, \\qquad \\beta_C = {sp.latex(c.beta)}$$",
         "",
-        f"- $|\\mathrm{{skew}}\\,J_C|_F$ = {_render.num(c.skew_residual, 4)}",
+        f"- $|\\mathrm{{skew}}\\,J_C|_F$ = {num(c.skew_residual, 4)}",
     ]
     cond = a.result
     if cond is not None:
@@ -278,7 +183,7 @@ def correction_markdown_lines(a: CorrectionAnalysis, heading: str | None = "### 
         tbt = cond.two_by_two
         if tbt is not None:
             cases = ", ".join(x.value for x in tbt.cases) if tbt.cases else "undecided"
-            out.append(f"- case (14): **{cases}**; rho = {_render.exact_and_float(tbt.rho)}")
+            out.append(f"- case (14): **{cases}**; rho = {exact_and_float(tbt.rho)}")
         for _, text in _bound_lines(a):
             out.append(f"- bound: {text}")
     lin = a.linearization

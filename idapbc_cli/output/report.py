@@ -7,7 +7,7 @@ against the gain, with the bound marked, and a short simulation) when
 matplotlib is installed; :func:`make_report` ties them together for the CLI.
 
 Each system also gets the exactness correction of docs/method.md ("The
-exactness correction"), computed with :func:`idapbc_cli.analysis.correction.analyse`
+exactness correction"), computed with :func:`idapbc_cli.analysis.check.analyse`
 (``force=True``: the report does not need ``check --correct``): a table of the
 paper's design beside the corrected one, the details from
 :mod:`idapbc_cli.output.render_correction`, and two plots (min eig of (8) with beta
@@ -39,13 +39,14 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from ..analysis.check import CheckOptions, CheckResult, check_system, load_system
+from ..analysis.check import CheckOptions, CheckResult, analyse, check_system, load_system
 from ..analysis.closed_loop import Linearization
-from ..analysis.correction import CorrectionAnalysis, analyse
+from ..analysis.correction import CorrectionAnalysis
 from ..analysis.model_checks import CheckStatus
+from ..base import present
 from ..base.errors import IdapbcError, display_path
-from ..base.exact import fmt_compact, to_numpy
-from ..base.fmt import md_cell, md_code, md_fence, md_inline, md_link, md_text
+from ..base.exact import to_numpy
+from ..base.fmt import fmt_compact, md_cell, md_code, md_fence, md_inline, md_link, md_text
 from ..model.system import System, with_annihilator
 
 __all__ = [
@@ -73,7 +74,7 @@ SIM_SAMPLES = 1001
 class ReportEntry:
     """One file of the report: its system and check result, or why it could not be read.
 
-    ``correction`` is :func:`idapbc_cli.analysis.correction.analyse` of the system
+    ``correction`` is :func:`idapbc_cli.analysis.check.analyse` of the system
     (forced), or None when it could not be computed (symbolic matrices, a
     failed model check).
     """
@@ -265,7 +266,7 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
 
 def _mat_cell(Mx: sp.Matrix) -> str:
     """A small matrix in one table cell: ``[-550, -420; -420, -290]`` (exact entries as ``p/q``)."""
-    from .render import cell
+    from ..base.fmt import cell
 
     return "[" + "; ".join(", ".join(cell(x) for x in Mx.row(i)) for i in range(Mx.shape[0])) + "]"
 
@@ -729,7 +730,7 @@ def _plot_simulation(s: System, gains: Mapping[str, float], t_sim: float, path: 
 
 
 def report_correction(system: System, result: CheckResult) -> CorrectionAnalysis | None:
-    """:func:`idapbc_cli.analysis.correction.analyse` of a checked system, forced; None when it does not apply.
+    """:func:`idapbc_cli.analysis.check.analyse` of a checked system, forced; None when it does not apply.
 
     It does not apply without numeric condition matrices (a failed model
     check, free parameters) or when the correction cannot be formed (an
@@ -817,3 +818,6 @@ def append_step_summary(path: Path, text: str) -> str | None:
     if size > STEP_SUMMARY_LIMIT:
         return f"--github: the report is {size} bytes; GitHub shows at most {STEP_SUMMARY_LIMIT} per step"
     return None
+
+
+present.markdown.register(CheckResult)(check_markdown)  # str(result) / Jupyter (idapbc_cli.base.present)

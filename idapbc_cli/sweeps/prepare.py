@@ -49,10 +49,6 @@ FloatArray = np.ndarray
 # Preparation: symbolic once, compiled to numpy
 # ---------------------------------------------------------------------------
 
-#: Model checks with a vectorized per-point form.
-VECTOR_CHECKS = (
-    "M_pd", "Md_pd", "Kv_pd", "G_rank", "G_perp", "equilibrium", "invariant_gradient", "correction",
-)
 #: Checks whose outcome never depends on the numbers (decided once for the sweep).
 STRUCTURAL_CHECKS = ("dimensions", "symmetry")
 
