@@ -198,7 +198,7 @@ def test_sweep_result_markdown_and_html_show_a_few_rows(pendubot: ip.System) -> 
 
 def test_from_sympy_has_an_explicit_signature() -> None:
     sig = inspect.signature(ip.System.from_sympy)
-    ref = inspect.signature(fromsympy.from_sympy)
+    ref = inspect.signature(fromsympy.system_fields)
     kinds = {p.kind for p in sig.parameters.values()}
     assert inspect.Parameter.VAR_POSITIONAL not in kinds and inspect.Parameter.VAR_KEYWORD not in kinds
     assert list(sig.parameters) == list(ref.parameters) == [

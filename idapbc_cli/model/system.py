@@ -24,25 +24,17 @@ import sympy as sp
 
 from ..base.deadline import step
 from ..base.errors import ExpressionError, Position, Problem, SpecError
-from ..base.exact import defect, fmt_num, sign_of
+from ..base.exact import defect, sign_of
+from ..base.fmt import fmt_num
 from ..base.reprs import short_repr
 from . import expr as expr_mod
+from .parts import MAX_GAIN, MAX_MAGNITUDE, Invariant, kv_beyond_range
 from .spec import Matrix as SpecMatrix
 from .spec import Scalar, SystemSpec, override_scalar
 
 # ---------------------------------------------------------------------------
 # The system
 # ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Invariant:
-    """One invariant z_i(q) of PDE (6) and the gain of its term in (7)."""
-
-    expr: sp.Expr
-    gain: str
-    text: str
-    pos: Position
 
 
 @dataclass(frozen=True)
@@ -105,11 +97,6 @@ class System:
                 out.append(inv.gain)
         return tuple(out)
 
-    @property
-    def gain_symbols(self) -> dict[str, sp.Symbol]:
-        """A positive symbol per gain name."""
-        return {g: sp.Symbol(g, positive=True) for g in self.gain_names}
-
     def qd_subs(self) -> dict[sp.Symbol, sp.Expr]:
         """Substitution ``q -> q_d`` (with parameters still symbolic)."""
         return dict(zip(self.q, self.qd, strict=True))
@@ -147,16 +134,12 @@ class System:
     ) -> System:
         """Build a System from sympy objects, without a system file.
 
-        Nothing is parsed: every entry must be a sympy expression (or a Python number)
-        in the coordinates and the declared parameters (:mod:`idapbc_cli.model.fromsympy`).
-
         Parameters
         ----------
         q
             The coordinates: sympy Symbols or dynamic symbols ``q(t)``.
         M, V, G
-            Inertia (n x n), potential energy and input matrix (n x m) in ``q``
-            (sympy Matrix or nested lists).
+            Inertia (n x n), potential energy and input matrix (n x m) in ``q``.
         Md, Md_inv
             The desired inertia or its inverse (exactly one).
         invariants
@@ -178,21 +161,22 @@ class System:
         Returns
         -------
         System
-            Ready for ``ip.check`` and ``ip.sweep`` (gains only).
+            Ready for :func:`idapbc_cli.api.check` (with ``G_perp`` filled in).
 
         Raises
         ------
-        FromSympyError
-            An :class:`~idapbc_cli.errors.IdapbcError` naming the argument: not a sympy
-            expression or matrix, a symbol that is neither a coordinate nor a parameter,
-            an undefined function, or a value outside what a system file may say.
+        idapbc_cli.model.fromsympy.FromSympyError
+            An argument is not a sympy expression or matrix, uses a symbol that is not
+            a coordinate or a parameter, or contains an undefined function
+            (:func:`idapbc_cli.model.fromsympy.system_fields` converts them).
         """
-        from .fromsympy import from_sympy
+        from .fromsympy import system_fields
 
-        return from_sympy(
-            q, M, V, G, Md=Md, Md_inv=Md_inv, invariants=invariants, qd=qd, Kv=Kv, J2=J2, G_perp=G_perp,
-            Vdn=Vdn, params=params, p=p, gains=gains, name=name,
+        fields = system_fields(
+            q, M, V, G, Md=Md, Md_inv=Md_inv, invariants=invariants, qd=qd, Kv=Kv, J2=J2,
+            G_perp=G_perp, Vdn=Vdn, params=params, p=p, gains=gains, name=name,
         )
+        return with_annihilator(cls(**fields))
 
     def inertia_desired(self) -> sp.Matrix:
         """M_d(q) with parameters symbolic (inverting ``Md_inv`` when that was given)."""
@@ -524,34 +508,6 @@ def _parse_within(s: Scalar, names: Mapping[str, sp.Expr]) -> sp.Expr:
         return expr_mod.parse_expression(s.value, names, exact_decimals=True)
     except RecursionError:
         raise ExpressionError("the expression is nested too deeply to evaluate") from None
-
-
-#: Largest gain a file may give (the closed loop is decided in double precision).
-MAX_GAIN = 1e12
-#: Largest magnitude of a value at q_d (entries of the matrices, V, z, gains).
-MAX_MAGNITUDE = 1e100
-
-
-def kv_beyond_range(Kv: sp.MatrixBase, values: Mapping[sp.Symbol, sp.Expr]) -> list[tuple[int, int, sp.Expr]]:
-    """Entries of the damping gain Kv beyond ``MAX_GAIN``, with their values.
-
-    Kv is a gain of the law like the k_i, so a file's or the API's Kv has the
-    limit of the gains and of ``--kv`` (:func:`idapbc_cli.model.gains.damping_option`).
-    Entries that still hold free parameters are judged once those have values.
-    """
-    out = []
-    for i in range(Kv.rows):
-        for j in range(Kv.cols):
-            v = Kv[i, j].xreplace(dict(values))
-            if v.free_symbols:
-                continue
-            try:
-                size = abs(complex(sp.N(v, 30)))
-            except (TypeError, ValueError):
-                continue  # not a number: the checks of finite real values report it
-            if math.isfinite(size) and size > MAX_GAIN:  # zoo, nan: the model check Kv_pd says so
-                out.append((i, j, v))
-    return out
 
 
 _MAY_LEAVE_REALS = (sp.log, sp.asin, sp.acos, sp.acosh, sp.atanh)
