@@ -44,6 +44,67 @@ app = typer.Typer(
 #: Severity order used when several files give several exit codes.
 _SEVERITY = {0: 0, 3: 1, 1: 2, 2: 3}
 
+#: The exit codes (README and docs/cli.md, "Exit codes"); :func:`exit_code` decides which applies.
+PASS, FAIL, INVALID_INPUT, INCONCLUSIVE, INTERNAL = 0, 1, 2, 3, 4
+
+
+def _instance(obj: object, module: str, name: str) -> bool:
+    """``isinstance(obj, module.name)`` without importing ``module`` (not loaded: obj is none of its)."""
+    loaded = sys.modules.get(f"{__package__}.{module}")
+    return loaded is not None and isinstance(obj, getattr(loaded, name))
+
+
+def exit_code(outcome: object) -> int:
+    """The exit code of what a command found: the one mapping from results to exit codes.
+
+    0 pass, 1 fail, 2 invalid input, 3 inconclusive, 4 internal error.  Library
+    results carry no exit code; the commands ask this function.
+
+    Parameters
+    ----------
+    outcome
+        A check ``Verdict`` or ``CheckResult`` (pass 0, fail 1, inconclusive 3); the
+        model checks of ``validate`` (a list of ``Check``: 1 when one fails, else 3 when
+        one is undecided, else 0); a ``RawClassification`` (feasible 0, infeasible 1,
+        undecided 3); an ``InvariantsResult`` (found 0, not integrable 1, otherwise 3,
+        and 3 when found but ``-o`` could not be written); a ``SweepOutcome`` or
+        ``MergeOutcome`` (1 when points fall short of ``--require``, else 0); an
+        ``IdapbcError`` (2), ``DeadlineExpired`` (3) or ``InternalError`` (4).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    InternalError
+        For any other object (a command asked about something it cannot answer).
+    """
+    if isinstance(outcome, InternalError):
+        return INTERNAL
+    if isinstance(outcome, IdapbcError):
+        return INVALID_INPUT
+    if _instance(outcome, "base.deadline", "DeadlineExpired"):
+        return INCONCLUSIVE
+    if _instance(outcome, "analysis.check", "CheckResult"):
+        outcome = outcome.verdict  # type: ignore[attr-defined]
+    if _instance(outcome, "analysis.check", "Verdict"):
+        return {"pass": PASS, "fail": FAIL, "inconclusive": INCONCLUSIVE}[outcome.value]  # type: ignore[attr-defined]
+    if isinstance(outcome, list | tuple) and all(_instance(c, "analysis.model_checks", "Check") for c in outcome):
+        statuses = {c.status.value for c in outcome}
+        return FAIL if "fail" in statuses else INCONCLUSIVE if "undecided" in statuses else PASS
+    if _instance(outcome, "analysis.classify", "RawClassification"):
+        feasible = outcome.feasible  # type: ignore[attr-defined]
+        return PASS if feasible else INCONCLUSIVE if feasible is None else FAIL
+    if _instance(outcome, "design.invariants", "InvariantsResult"):
+        status, write_error = outcome.status.value, outcome.write_error  # type: ignore[attr-defined]
+        if status == "found":
+            return INCONCLUSIVE if write_error is not None else PASS
+        return FAIL if status == "not-integrable" else INCONCLUSIVE
+    if _instance(outcome, "sweeps.run", "SweepOutcome") or _instance(outcome, "sweeps.merge", "MergeOutcome"):
+        return FAIL if outcome.failure_count else PASS  # type: ignore[attr-defined]
+    raise InternalError(f"no exit code for a {type(outcome).__name__}")
+
 
 def worst(codes: list[int]) -> int:
     """The most severe exit code: invalid (2) > fail (1) > inconclusive (3) > pass (0)."""
@@ -92,7 +153,7 @@ def _guard() -> Iterator[None]:
         yield
     except IdapbcError as exc:
         report_error(exc)
-        raise typer.Exit(2) from None
+        raise typer.Exit(exit_code(exc)) from None
     except InternalError as exc:
         _internal(exc)
     except KeyboardInterrupt:
@@ -106,7 +167,7 @@ def _internal(exc: InternalError) -> None:
     if os.environ.get("IDAPBC_DEBUG"):
         raise exc
     _err(internal_error_text(exc))
-    raise typer.Exit(4) from None
+    raise typer.Exit(exit_code(exc)) from None
 
 
 def _attempt(fn: Callable[[], T]) -> T | IdapbcError:
@@ -202,7 +263,7 @@ def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
         return run(job, deadline)
     except DeadlineExpired as exc:
         _err(f"{label}: inconclusive: {exc.message}")
-        raise typer.Exit(3) from None
+        raise typer.Exit(exit_code(exc)) from None
 
 
 def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> Generator[Callable[[], Any], None, None]:
@@ -292,12 +353,11 @@ def validate(
             report_error(res)
             found.append(invalid(str(f), res))
             docs.append({"schema": "idapbc.validate/1", "file": str(f), "errors": [p.as_dict() for p in res.problems]})
-            codes.append(2)
+            codes.append(exit_code(res))
             continue
         name, checks = res
         found.append(Validated(name, str(f), tuple(checks)))
-        code = 1 if any(c.status is CheckStatus.FAIL for c in checks) else (3 if any(c.status is CheckStatus.UNDECIDED for c in checks) else 0)
-        codes.append(code)
+        codes.append(exit_code(checks))
         if json_out:
             docs.append(validate_dict(name, str(f), checks))
         else:
@@ -379,15 +439,15 @@ def check(
         res = _attempt(get)
         if isinstance(res, IdapbcError):
             report_error(res)
-            codes.append(2)
-            results.append((str(f), 2, res.message))
+            codes.append(exit_code(res))
+            results.append((str(f), codes[-1], res.message))
             from .output.junit import (
                 invalid,  # only on invalid input: xml.etree is not free at start-up
             )
 
             found.append(invalid(str(f), res))
             continue
-        codes.append(res.exit_code)  # type: ignore[attr-defined]
+        codes.append(exit_code(res))
         results.append(res)
         found.append(res)  # type: ignore[arg-type]
         if not json_out:
@@ -396,16 +456,16 @@ def check(
                 _out(_latex(res))
     if json_out:
         docs = [
-            check_dict(r) if not isinstance(r, tuple) else {"schema": "idapbc.check/1", "file": r[0], "errors": r[2]}  # type: ignore[arg-type]
-            for r in results
+            check_dict(r, exit_code=code) if not isinstance(r, tuple) else {"schema": "idapbc.check/1", "file": r[0], "errors": r[2]}  # type: ignore[arg-type]
+            for r, code in zip(results, codes, strict=True)
         ]
         _out(to_json(docs[0] if len(files) == 1 else docs))
     elif len(files) > 1:
-        _out(summary_table(results, color=_color()))  # type: ignore[arg-type]
+        _out(summary_table(results, codes=codes, color=_color()))  # type: ignore[arg-type]
     def check_xml() -> str:
         from .output.junit import check_junit
 
-        return check_junit(found)
+        return check_junit(found, codes=codes)
 
     _write_junit(junit, check_xml)
     raise typer.Exit(worst(codes))
@@ -435,7 +495,7 @@ def classify(
     with _guard():
         res = _job(lambda: classify_raw(alpha, beta), seconds, "classify")
     _out(to_json(classify_dict(res)) if json_out else classify_text(res, color=_color()))
-    raise typer.Exit(0 if res.feasible else (3 if res.feasible is None else 1))
+    raise typer.Exit(exit_code(res))
 
 
 @app.command()
@@ -482,8 +542,8 @@ def invariants(
     with _guard():
         overrides = parse_gain_args(set_ or [], "--set")
         res = _job(lambda: run_invariants(file, overrides=overrides, output=output), seconds, file)
-    _out(to_json(invariants_dict(res)) if json_out else invariants_text(res))
-    raise typer.Exit(res.exit_code)
+    _out(to_json(invariants_dict(res, exit_code=exit_code(res))) if json_out else invariants_text(res))
+    raise typer.Exit(exit_code(res))
 
 
 def main() -> None:
@@ -496,7 +556,7 @@ def main() -> None:
         if os.environ.get("IDAPBC_DEBUG"):
             raise
         _err(internal_error_text(exc))
-        sys.exit(4)
+        sys.exit(INTERNAL)
 
 
 @app.command()
@@ -521,7 +581,7 @@ def table(
             results = [get() for get in checked]
         text = systems_table(results)
         # A file whose deadline ran out is an honest inconclusive (exit 3), as in check.
-        code = 3 if any(r.reason_code == Reason.OUT_OF_TIME.value for r in results) else 0
+        code = INCONCLUSIVE if any(r.reason_code == Reason.OUT_OF_TIME.value for r in results) else PASS
         if update is None:
             _out(text)
             raise typer.Exit(code)
@@ -809,7 +869,7 @@ def sweep(
         for f in outcome.failures:
             _err("  " + f.describe())
     _write_junit(junit, lambda: sweep_junit(str(file), outcome, require))
-    raise typer.Exit(outcome.exit_code)
+    raise typer.Exit(exit_code(outcome))
 
 
 @app.command()
@@ -845,7 +905,7 @@ def merge(
         _err(f"--require {require}: {outcome.failure_count} point(s) fall short; the first {len(outcome.failures)}:")
         for line in outcome.failures:
             _err("  " + line)
-    raise typer.Exit(outcome.exit_code)
+    raise typer.Exit(exit_code(outcome))
 
 
 @app.command()
@@ -897,7 +957,7 @@ def report(
         )
         seconds = _seconds(deadline)
         built = _job(
-            lambda: make_report(files, output, opts), None if seconds is None else seconds * len(files),
+            lambda: make_report(files, output, opts, exit_code=exit_code), None if seconds is None else seconds * len(files),
             files[0] if len(files) == 1 else "report",
         )
         summary = step_summary_path() if github else None
@@ -918,7 +978,7 @@ def report(
         _err(f"wrote {display_path(output)}" + (f" and {len(built.images)} image(s)" if built.images else ""))
     if summary is not None:
         _err(f"appended the report to the job summary ({display_path(summary)})")
-    raise typer.Exit(worst(built.exit_codes))
+    raise typer.Exit(worst([e.exit_code for e in built.entries if e.exit_code is not None]))
 
 
 @app.command()

@@ -330,3 +330,75 @@ def test_repr_of_a_system_is_short() -> None:
     text = repr(s)  # the dataclass's own spelled out the spec, every matrix and the potential
     assert len(text) <= MAX_REPR
     assert text.startswith("System('pendubot', n=2, m=1, gains=('k',), overrides={X0: '27'}, path="), text
+
+
+# ---------------------------------------------------------------------------- exit codes belong to the CLI
+
+
+def test_library_results_carry_no_exit_code(pendubot: ip.System) -> None:
+    """The verdict -> exit code mapping is the CLI's (cli.exit_code); no library object has one."""
+    from idapbc_cli.analysis.check import Verdict
+    from idapbc_cli.base.deadline import DeadlineExpired
+    from idapbc_cli.base.errors import InternalError
+    from idapbc_cli.design.invariants import InvariantsResult, InvStatus
+    from idapbc_cli.sweeps.merge import MergeOutcome
+    from idapbc_cli.sweeps.run import SweepOutcome
+
+    r = ip.check(pendubot)
+    for obj in (r, Verdict.PASS, InvStatus.FOUND):
+        assert not hasattr(obj, "exit_code"), type(obj).__name__
+    for cls in (InvariantsResult, SweepOutcome, MergeOutcome, IdapbcError, InternalError, DeadlineExpired):
+        assert not hasattr(cls, "exit_code"), cls.__name__
+    # the notebook's markdown shows the verdict without a command's exit code
+    assert "**FAIL**: " in r._repr_markdown_() and "exit code" not in r._repr_markdown_()
+
+
+def test_the_cli_maps_every_outcome_to_its_documented_exit_code(pendubot: ip.System) -> None:
+    """README "Exit codes": 0 pass, 1 fail, 2 invalid input, 3 inconclusive, 4 internal error."""
+    from idapbc_cli.analysis.check import Verdict
+    from idapbc_cli.analysis.classify import classify_raw
+    from idapbc_cli.analysis.model_checks import Check, CheckStatus
+    from idapbc_cli.base.deadline import DeadlineExpired
+    from idapbc_cli.base.errors import InternalError, Position, Problem, SpecError
+    from idapbc_cli.cli import exit_code
+
+    assert [exit_code(v) for v in (Verdict.PASS, Verdict.FAIL, Verdict.INCONCLUSIVE)] == [0, 1, 3]
+    assert exit_code(ip.check(pendubot)) == 1  # unstable at the probe (tests/test_check.py)
+    assert exit_code(ip.check(pendubot, correct=True)) == 0  # the corrected loop is hurwitz
+    assert exit_code(UsageError("x")) == 2
+    assert exit_code(SpecError([Problem("bad", Position("f.yaml", 1, 1))])) == 2
+    assert exit_code(DeadlineExpired(1.0, "start")) == 3
+    assert exit_code(InternalError("x")) == 4
+    ok, bad, open_ = (Check("a", s, "") for s in (CheckStatus.PASS, CheckStatus.FAIL, CheckStatus.UNDECIDED))
+    assert [exit_code([ok]), exit_code([ok, open_]), exit_code([open_, bad]), exit_code([])] == [0, 3, 1, 0]
+    # classify: alpha = [[1, 0], [0, 0]], beta = [[-1, 0], [0, 1]]: k > 1 (feasible); beta = -I: infeasible
+    assert exit_code(classify_raw("[[1, 0], [0, 0]]", "[[-1, 0], [0, 1]]")) == 0
+    assert exit_code(classify_raw("[[1, 0], [0, 0]]", "[[-1, 0], [0, -1]]")) == 1
+    with pytest.raises(InternalError, match="no exit code for a str"):
+        exit_code("pass")
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        # each was a bare TypeError or AttributeError ("'int' object is not iterable", "'list' object has no attribute 'items'")
+        ({"q": 5}, r"^q: expected a list, got int$"),
+        ({"invariants": 5}, r"^invariants: expected a list, got int$"),
+        ({"p": 5}, r"^p: expected a list, got int$"),
+        ({"qd": [0, 0]}, r"^qd: expected a mapping \(a dict\), got list$"),
+        ({"gains": [1]}, r"^gains: expected a mapping \(a dict\), got list$"),
+        ({"params": [1]}, r"^params: expected a mapping \(a dict\), got list$"),
+    ],
+)
+def test_from_sympy_refuses_containers_of_the_wrong_kind(kw: dict[str, Any], message: str) -> None:
+    q1, q2, g = sp.symbols("q1 q2 g")
+    args: dict[str, Any] = {
+        "q": [q1, q2], "Md": sp.Matrix([[2, 1], [1, 3]]), "invariants": [(3 * q1 - q2, "k")], "params": {g: 1},
+    }
+    args.update(kw)
+    with pytest.raises(IdapbcError, match=message):
+        ip.System.from_sympy(args.pop("q"), sp.eye(2), g * sp.cos(q2), sp.Matrix([[1], [0]]), **args)
+    # a sympy Matrix of coordinates is a list of them
+    s = ip.System.from_sympy(sp.Matrix([q1, q2]), sp.eye(2), g * sp.cos(q2), sp.Matrix([[1], [0]]),
+                             Md=sp.Matrix([[2, 1], [1, 3]]), invariants=[(3 * q1 - q2, "k")], params={g: 1})
+    assert s.n == 2

@@ -17,7 +17,7 @@ import pytest
 import sympy as sp
 from typer.testing import CliRunner
 
-from idapbc_cli.cli import app
+from idapbc_cli.cli import app, exit_code
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
@@ -201,7 +201,7 @@ def test_an_undecided_model_check_demotes_the_corrected_verdict(monkeypatch: pyt
     monkeypatch.setattr(check_mod, "run_checks", with_undecided)
     res = check_system(load_system(SYSTEMS / "pendubot.yaml"), CheckOptions(correct=True))
     # The corrected loop is hurwitz (k > 36855/53), but an undecided model check never passes.
-    assert (res.verdict.value, res.reason_code, res.exit_code) == ("inconclusive", "model-undecided", 3)
+    assert (res.verdict.value, res.reason_code, exit_code(res)) == ("inconclusive", "model-undecided", 3)
     assert res.correction is not None and res.correction.linearization is not None
     assert res.correction.linearization.verdict.value == "hurwitz"
     assert "'pde' is undecided" in res.reason

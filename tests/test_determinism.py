@@ -28,6 +28,7 @@ from pathlib import Path
 import pytest
 
 import idapbc_cli as ip
+from idapbc_cli.cli import exit_code
 from idapbc_cli.output.render import check_dict, to_json
 
 ROOT = Path(__file__).parent.parent
@@ -59,7 +60,8 @@ def _api_runs() -> list[str]:
 
     def one(path: Path, free: str | None) -> dict[str, object]:
         system = ip.load(path, set={free: None} if free else None)
-        return check_dict(ip.check(system))
+        result = ip.check(system)
+        return check_dict(result, exit_code=exit_code(result))
 
     jobs = [(f, None) for f in SYSTEMS] + [(f, n) for f, n in SYMBOLIC]
     with ThreadPoolExecutor(max_workers=2) as pool:
@@ -170,13 +172,13 @@ def test_the_api_deadline_gives_an_inconclusive_result() -> None:
     assert res.checks[0].id == "deadline" and res.checks[0].detail.startswith("the deadline of 0.05 s ran out during ")
     with pytest.raises(ip.DeadlineExpired) as info:
         ip.controller(system, deadline=0.05)
-    assert info.value.exit_code == 3 and info.value.seconds == 0.05
+    assert exit_code(info.value) == 3 and info.value.seconds == 0.05
     with pytest.raises(ip.IdapbcError, match=r"deadline= -1: expected a number of seconds > 0"):
         ip.check(system, deadline=-1)
     # Loading is a call of the API too (it resolves every value exactly): the same deadline.
     with pytest.raises(ip.DeadlineExpired) as info:
         ip.load(ROOT / "systems" / "vtol.yaml", deadline=0.001)
-    assert info.value.exit_code == 3 and info.value.seconds == 0.001
+    assert exit_code(info.value) == 3 and info.value.seconds == 0.001
     with pytest.raises(ip.IdapbcError, match=r"deadline= -1: expected a number of seconds > 0"):
         ip.load(ROOT / "systems" / "vtol.yaml", deadline=-1)
     assert ip.load(ROOT / "systems" / "vtol.yaml", deadline=None).name == system.name
@@ -227,8 +229,8 @@ def test_invariants_are_derived_the_same_in_a_worker_thread(tmp_path: Path) -> N
     main = run_invariants(f)
     with ThreadPoolExecutor(max_workers=1) as pool:
         threaded = pool.submit(run_invariants, f).result()
-    assert main.status.value == "found" and main.exit_code == 0
-    assert to_json(invariants_dict(threaded)) == to_json(invariants_dict(main))
+    assert main.status.value == "found" and exit_code(main) == 0
+    assert to_json(invariants_dict(threaded, exit_code=exit_code(threaded))) == to_json(invariants_dict(main, exit_code=0))
 
 
 def test_the_expansion_estimate_bounds_the_terms_of_expand() -> None:
@@ -276,4 +278,4 @@ def test_one_worker_runs_the_jobs_and_a_killed_job_leaves_the_others() -> None:
     with pytest.raises(SpecError) as info:
         outcomes[3].get()
     assert [p.format() for p in info.value.problems] == ["f.yaml:2:3: first", "f.yaml:4:1: second"]
-    assert info.value.exit_code == 2
+    assert exit_code(info.value) == 2

@@ -25,7 +25,7 @@ from golden_noise import CABLE_OPTIMUM, hand_solver_patch, quiet, round_floats
 from typer.testing import CliRunner
 
 from idapbc_cli.analysis.check import run_check
-from idapbc_cli.cli import app
+from idapbc_cli.cli import app, exit_code
 from idapbc_cli.output.render import check_dict, check_text, to_json
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
@@ -56,7 +56,7 @@ def test_check_text_golden(stem: str, hand_solver: None) -> None:
 @pytest.mark.parametrize("stem", ["pendubot", "cable_robot"])
 def test_check_json_golden(stem: str, hand_solver: None) -> None:
     r = quiet(run_check(GOLDEN / f"{stem}.yaml"))
-    doc = round_floats(check_dict(r))
+    doc = round_floats(check_dict(r, exit_code=exit_code(r)))
     doc["file"] = Path(doc["file"]).name
     _golden(f"check_{stem}.json", to_json(doc) + "\n")
 
@@ -119,7 +119,7 @@ def test_corrected_check_text_and_json_golden() -> None:
 
     r = quiet(run_check(GOLDEN / "pendubot.yaml", CheckOptions(correct=True)))
     _golden("check_pendubot_corrected.txt", check_text(r, color=False, width=100).replace(str(GOLDEN), "GOLDEN"))
-    doc = round_floats(check_dict(r))
+    doc = round_floats(check_dict(r, exit_code=exit_code(r)))
     doc["file"] = Path(doc["file"]).name
     _golden("check_pendubot_corrected.json", to_json(doc) + "\n")
 

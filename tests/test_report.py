@@ -26,7 +26,7 @@ from golden_noise import hand_solver_patch, quiet
 from typer.testing import CliRunner
 
 from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
-from idapbc_cli.cli import app
+from idapbc_cli.cli import app, exit_code
 from idapbc_cli.output.report import (
     ReportEntry,
     ReportOptions,
@@ -62,7 +62,9 @@ def entries() -> Iterator[dict[str, ReportEntry]]:
             for name in ("pendubot.yaml", "cable_robot.yaml"):
                 system = load_system(name)
                 result = quiet(check_system(system, CheckOptions()))
-                out[name] = ReportEntry(name, system, result, correction=report_correction(system, result))
+                out[name] = ReportEntry(
+                    name, system, result, correction=report_correction(system, result), exit_code=exit_code(result)
+                )
         yield out
     finally:
         os.chdir(old)
@@ -152,7 +154,7 @@ def test_corrected_min_eig_curves_cross_zero_at_both_bounds(entries: dict[str, R
 @pytest.mark.skipif(not plots_available(), reason="matplotlib (the plot extra) is not installed")
 def test_make_report_saves_linked_pngs(tmp_path: Path) -> None:
     out = tmp_path / "review.md"
-    built = make_report([GOLDEN / "pendubot.yaml"], out, ReportOptions(t_sim=1.0))
+    built = make_report([GOLDEN / "pendubot.yaml"], out, ReportOptions(t_sim=1.0), exit_code=exit_code)
     names = sorted(p.name for p in built.images)
     assert names == [
         "review-1-pendubot-correction-min-eig.png",
@@ -163,7 +165,7 @@ def test_make_report_saves_linked_pngs(tmp_path: Path) -> None:
     for p in built.images:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"]({p.name})" in built.text
-    assert built.exit_codes == [1]
+    assert [e.exit_code for e in built.entries] == [1]
 
 
 def test_cli_report(tmp_path: Path) -> None:

@@ -27,7 +27,7 @@ from typer.testing import CliRunner
 from idapbc_cli.analysis import model_checks as checks
 from idapbc_cli.analysis.check import CheckOptions, Verdict, check_system, load_system
 from idapbc_cli.analysis.model_checks import Check, CheckStatus
-from idapbc_cli.cli import app
+from idapbc_cli.cli import app, exit_code
 
 ROOT = Path(__file__).resolve().parents[1]
 PENDUBOT = ROOT / "systems" / "pendubot.yaml"
@@ -227,7 +227,7 @@ def test_check_never_passes_with_an_undecided_model_check(tmp_path: Path, monkey
 
     monkeypatch.setattr(importlib.import_module("idapbc_cli.analysis.check"), "run_checks", with_open_check)
     res = check_system(load_system(write(tmp_path, BASE)), CheckOptions())
-    assert res.verdict is Verdict.INCONCLUSIVE and res.exit_code == 3
+    assert res.verdict is Verdict.INCONCLUSIVE and exit_code(res) == 3
     assert res.reason.startswith("model check 'pde' is undecided (left open)")
 
 

@@ -15,6 +15,7 @@ import pytest
 import sympy as sp
 
 from idapbc_cli.base.errors import IdapbcError, SpecError
+from idapbc_cli.cli import exit_code
 from idapbc_cli.model.spec import KEYS, SystemSpec, load_spec, parse_spec
 from idapbc_cli.model.system import System, build_system
 
@@ -98,7 +99,7 @@ def test_spec_error_is_a_user_error_with_exit_code_2() -> None:
     with pytest.raises(SpecError) as info:
         parse_spec("name: t\n", "f.yaml")
     assert isinstance(info.value, IdapbcError)
-    assert info.value.exit_code == 2
+    assert exit_code(info.value) == 2  # the CLI's mapping
 
 
 def test_every_key_of_the_full_fixture_is_interpreted() -> None:

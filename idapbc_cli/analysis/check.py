@@ -64,16 +64,11 @@ SCHEMA = "idapbc.check/1"
 
 
 class Verdict(StrEnum):
-    """Overall verdict of a check; maps to the exit code."""
+    """Overall verdict of a check (the command line maps it to its exit code: :func:`idapbc_cli.cli.exit_code`)."""
 
     PASS = "pass"
     FAIL = "fail"
     INCONCLUSIVE = "inconclusive"
-
-    @property
-    def exit_code(self) -> int:
-        """0 pass, 1 fail, 3 inconclusive."""
-        return {"pass": 0, "fail": 1, "inconclusive": 3}[self.value]
 
 
 class Method(StrEnum):
@@ -281,11 +276,6 @@ class CheckResult:
             ("bound", bounds), ("max_re", None if lin is None else lin.max_real_part),
             ("gains", self.given_gains or None), ("path", self.path),
         ], lead=self.system)
-
-    @property
-    def exit_code(self) -> int:
-        """0 pass, 1 fail, 3 inconclusive."""
-        return self.verdict.exit_code
 
     @property
     def claim(self) -> Claim | None:

@@ -48,7 +48,7 @@ _NOTES: dict[str, Any] = {}
 
 
 class DeadlineExpired(Exception):  # noqa: N818 - it is an outcome, like StopIteration
-    """The deadline of a job ran out: the answer is inconclusive (exit code 3).
+    """The deadline of a job ran out: the answer is inconclusive (the command line's exit code 3).
 
     Not an :class:`~idapbc_cli.base.errors.IdapbcError`: the input is not wrong, the
     job was too long for the time it was given.
@@ -62,8 +62,6 @@ class DeadlineExpired(Exception):  # noqa: N818 - it is an outcome, like StopIte
     notes
         What the job told with :func:`note` before.
     """
-
-    exit_code = 3
 
     def __init__(self, seconds: float, step: str, notes: dict[str, Any] | None = None) -> None:
         self.seconds = seconds

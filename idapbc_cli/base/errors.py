@@ -91,9 +91,7 @@ class Problem:
 
 
 class IdapbcError(Exception):
-    """Base class of every error idapbc reports to a user (exit code 2)."""
-
-    exit_code = 2
+    """Base class of every error idapbc reports to a user (the command line's exit code 2)."""
 
     def __init__(self, message: str, position: Position | None = None) -> None:
         super().__init__(message)
@@ -151,8 +149,6 @@ class InternalError(Exception):
     (exit code 2) swallows it; the CLI prints ``internal error: ... please report``
     and exits with code 4.
     """
-
-    exit_code = 4
 
     def __init__(self, message: str) -> None:
         super().__init__(message)

@@ -92,18 +92,13 @@ class InvMethod(StrEnum):
 
 
 class InvStatus(StrEnum):
-    """Outcome of a derivation; maps to the exit code."""
+    """Outcome of a derivation (the command's exit code is :func:`idapbc_cli.cli.exit_code`'s)."""
 
     FOUND = "found"  # m verified, independent invariants
     UNVERIFIED = "unverified"  # found, but a check is undecided (free parameters)
     DEPENDENT = "dependent"  # verified, but the gradients at q_d have rank < m
     NOT_FOUND = "not-found"  # no closed form found (method 4)
     NOT_INTEGRABLE = "not-integrable"  # Frobenius fails: fewer than m invariants exist
-
-    @property
-    def exit_code(self) -> int:
-        """0 found, 1 not integrable, 3 otherwise (inconclusive)."""
-        return {"found": 0, "not-integrable": 1}.get(self.value, 3)
 
 
 class FunctionClass(StrEnum):
@@ -203,13 +198,6 @@ class InvariantsResult:
     reason: str
     written: str | None = None
     write_error: str | None = None
-
-    @property
-    def exit_code(self) -> int:
-        """0 found (and written when asked), 1 not integrable, 3 inconclusive."""
-        if self.status is InvStatus.FOUND and self.write_error is not None:
-            return 3
-        return self.status.exit_code
 
 
 # ---------------------------------------------------------------------------
@@ -1245,8 +1233,8 @@ def fill_invariants(text: str, entries: Sequence[tuple[str, str]], path: str = "
 # ---------------------------------------------------------------------------
 
 
-def invariants_dict(res: InvariantsResult) -> dict[str, Any]:
-    """The JSON document ``idapbc.invariants/1`` of a result."""
+def invariants_dict(res: InvariantsResult, *, exit_code: int) -> dict[str, Any]:
+    """The JSON document ``idapbc.invariants/1`` of a result; ``exit_code`` is the command's (:func:`idapbc_cli.cli.exit_code`)."""
     return {
         "schema": SCHEMA,
         "file": res.path,
@@ -1254,7 +1242,7 @@ def invariants_dict(res: InvariantsResult) -> dict[str, Any]:
         "n": res.n,
         "m": res.m,
         "status": res.status.value,
-        "exit_code": res.exit_code,
+        "exit_code": exit_code,
         "method": res.method.value,
         "reason": res.reason,
         "gamma": [list(r) for r in res.gamma],

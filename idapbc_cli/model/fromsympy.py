@@ -14,7 +14,7 @@ name of the argument.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import sympy as sp
@@ -153,6 +153,12 @@ def system_fields(
         raise FromSympyError("give exactly one of Md and Md_inv")
     if not isinstance(name, str):
         raise FromSympyError(f"name: expected text, got {type(name).__name__}")
+    for what, value, kinds in (("q", q, Iterable | sp.MatrixBase), ("invariants", invariants, Iterable), ("p", p, Sequence | sp.MatrixBase)):
+        if value is not None and (isinstance(value, str) or not isinstance(value, kinds)):
+            raise FromSympyError(f"{what}: expected a list, got {type(value).__name__}")
+    for what, value in (("qd", qd), ("params", params), ("gains", gains)):
+        if value is not None and not isinstance(value, Mapping):
+            raise FromSympyError(f"{what}: expected a mapping (a dict), got {type(value).__name__}")
     pairs = [_coordinate(c, k) for k, c in enumerate(q)]
     if not pairs:
         raise FromSympyError("q: expected at least one coordinate")

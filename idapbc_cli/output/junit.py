@@ -146,19 +146,21 @@ def _error_case(classname: str, item: Invalid) -> Case:
     return Case(classname, item.path, "error", first, "invalid-input", "\n".join(item.problems))
 
 
-def check_junit(items: Sequence[CheckResult | Invalid]) -> str:
+def check_junit(items: Sequence[CheckResult | Invalid], *, codes: Sequence[int]) -> str:
     """JUnit XML of ``idapbc check``: one test case per file.
 
     pass: a passing case; fail: ``<failure type="fail">`` with the reason;
     inconclusive: ``<skipped>`` with the reason; invalid input: ``<error>``.
-    The case body names the system, the verdict, the bounds and the warnings.
+    The case body names the system, the verdict (with its exit code, from
+    ``codes``: the files' exit codes in order, :func:`idapbc_cli.cli.exit_code`),
+    the bounds and the warnings.
     """
     cases: list[Case] = []
-    for it in items:
+    for it, code in zip(items, codes, strict=True):
         if isinstance(it, Invalid):
             cases.append(_error_case("idapbc.check", it))
             continue
-        lines = [f"system {it.system}: verdict {it.verdict.value} (exit code {it.exit_code})", it.reason]
+        lines = [f"system {it.system}: verdict {it.verdict.value} (exit code {code})", it.reason]
         if it.bounds:
             lines.append("admissible: " + "; ".join(b.describe(g) for g, b in it.bounds.items()))
         lines += [f"warning {w.code}: {w.message}" for w in it.warnings]

@@ -56,8 +56,8 @@ def _exact_json(Mx: sp.Matrix) -> list[list[str]] | None:
 # ---------------------------------------------------------------------------
 
 
-def check_dict(r: CheckResult) -> dict[str, Any]:
-    """The ``idapbc.check/1`` JSON object of one result."""
+def check_dict(r: CheckResult, *, exit_code: int) -> dict[str, Any]:
+    """The ``idapbc.check/1`` JSON object of one result; ``exit_code`` is the command's (:func:`idapbc_cli.cli.exit_code`)."""
     cm = r.matrices
     tbt = r.two_by_two
     out: dict[str, Any] = {
@@ -106,7 +106,7 @@ def check_dict(r: CheckResult) -> dict[str, Any]:
         "warnings": [w.as_dict() for w in r.warnings],
         "verdict": r.verdict.value,
         "reason": r.reason,
-        "exit_code": r.exit_code,
+        "exit_code": exit_code,
     }
     if r.correction is not None:
         out["correction"] = r.correction.as_dict()
@@ -320,15 +320,20 @@ def _print_matrix(con: Console, label: str, Mx: sp.Matrix) -> None:
         con.print(("  " + label + " = " if i == 0 else pad) + row, markup=False)
 
 
-def summary_table(results: Sequence[CheckResult | tuple[str, int, str]], *, color: bool = False, width: int = 120) -> str:
-    """One row per file for ``check a.yaml b.yaml``; invalid files as (path, 2, message)."""
+def summary_table(
+    results: Sequence[CheckResult | tuple[str, int, str]], *, codes: Sequence[int], color: bool = False, width: int = 120
+) -> str:
+    """One row per file for ``check a.yaml b.yaml``; invalid files as (path, 2, message).
+
+    ``codes`` are the files' exit codes, in order (the CLI's, :func:`idapbc_cli.cli.exit_code`).
+    """
     con = _console(color, width)
     t = Table(title="summary", show_lines=False)
     for col in ("file", "system", "case", "rho", "bounds", "linearization", "verdict", "exit"):
         t.add_column(col, overflow="fold")
-    for r in results:
+    for r, code in zip(results, codes, strict=True):
         if isinstance(r, tuple):
-            path, code, msg = r
+            path, _, msg = r
             t.add_row(path, "-", "-", "-", "-", "-", Text("invalid", style="bold red"), str(code))
             continue
         bounds = "; ".join(b.describe(g) for g, b in r.bounds.items()) or "-"
@@ -339,7 +344,7 @@ def summary_table(results: Sequence[CheckResult | tuple[str, int, str]], *, colo
             lin = f"{a.linearization.verdict.value} (corrected)" if a.linearization is not None else "-"
         t.add_row(
             r.path, r.system, ", ".join(r.cases) or "-", num(r.rho, 5) if r.rho is not None else "-",
-            bounds, lin, Text(r.verdict.value, style=_VERDICT_STYLE[r.verdict.value]), str(r.exit_code),
+            bounds, lin, Text(r.verdict.value, style=_VERDICT_STYLE[r.verdict.value]), str(code),
         )
     con.print(t)
     return _finish(con)

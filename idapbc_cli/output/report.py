@@ -31,7 +31,7 @@ import importlib.util
 import math
 import os
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -84,6 +84,8 @@ class ReportEntry:
     result: CheckResult | None
     error: str | None = None
     correction: CorrectionAnalysis | None = None
+    #: The command's exit code for this file (:func:`idapbc_cli.cli.exit_code`), shown with the verdict.
+    exit_code: int | None = None
 
 
 @dataclass(frozen=True)
@@ -98,12 +100,11 @@ class ReportOptions:
 
 @dataclass(frozen=True)
 class BuiltReport:
-    """The report text, its entries, the images written and the exit codes of the checks."""
+    """The report text, its entries (each with its exit code) and the images written."""
 
     text: str
     entries: tuple[ReportEntry, ...]
     images: tuple[Path, ...]
-    exit_codes: list[int]
 
 
 # ---------------------------------------------------------------------------
@@ -248,7 +249,7 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
     out += _condition_section(r)
     out += _lmi_section(r)
     out += _linearization_section(r)
-    out += _verdict_section(r)
+    out += _verdict_section(r, e.exit_code)
     if e.correction is not None:
         out += _correction_section(r, e.correction)
     if imgs:
@@ -324,18 +325,22 @@ def _correction_section(r: CheckResult, a: CorrectionAnalysis) -> list[str]:
     return out
 
 
-def _verdict_section(r: CheckResult) -> list[str]:
-    """The warnings, then the verdict with its reason."""
+def _verdict_section(r: CheckResult, code: int | None) -> list[str]:
+    """The warnings, then the verdict with its reason (and the command's exit code, when given)."""
     out: list[str] = []
     if r.warnings:
         out += ["### Warnings", ""]
         out += [f"- `{w.code}`: {w.message}" for w in r.warnings]
         out.append("")
-    return out + ["### Verdict", "", f"**{r.verdict.value.upper()}** (exit code {r.exit_code}): {r.reason}", ""]
+    shown = "" if code is None else f" (exit code {code})"
+    return out + ["### Verdict", "", f"**{r.verdict.value.upper()}**{shown}: {r.reason}", ""]
 
 
 def check_markdown(r: CheckResult) -> str:
-    """One check result as markdown (Jupyter's ``_repr_markdown_``): no system section, no plots."""
+    """One check result as markdown (Jupyter's ``_repr_markdown_``): no system section, no plots.
+
+    A library result has no exit code (the command line's concept): the verdict is shown without one.
+    """
     out = [f"## {md_inline(r.system)}", "", f"File: {md_code(r.path)}; n = {r.n}, m = {r.m}.", ""]
     out += _checks_section(r)
     if r.matrices is not None:
@@ -346,7 +351,7 @@ def check_markdown(r: CheckResult) -> str:
         from .render_correction import correction_markdown_lines
 
         out += correction_markdown_lines(r.correction)
-    out += _verdict_section(r)
+    out += _verdict_section(r, None)
     return "\n".join(out).rstrip("\n") + "\n"
 
 
@@ -749,24 +754,27 @@ def report_correction(system: System, result: CheckResult) -> CorrectionAnalysis
         return None
 
 
-def make_report(paths: Sequence[Path], output: Path | None, opts: ReportOptions) -> BuiltReport:
+def make_report(
+    paths: Sequence[Path], output: Path | None, opts: ReportOptions, *, exit_code: Callable[[object], int]
+) -> BuiltReport:
     """Check each file, make the plots beside ``output`` and render the report.
 
-    A file that cannot be read becomes an entry with its error (exit code 2);
-    the others are checked as ``idapbc check`` does.
+    A file that cannot be read becomes an entry with its error; the others are
+    checked as ``idapbc check`` does.  ``exit_code`` maps a result or an error to
+    the command's exit code (:func:`idapbc_cli.cli.exit_code`), kept in each entry.
     """
     entries: list[ReportEntry] = []
-    codes: list[int] = []
     for p in paths:
         try:
             system = load_system(p, opts.set)
             result = check_system(system, CheckOptions(set=opts.set, gains=opts.gains))
         except IdapbcError as exc:
-            entries.append(ReportEntry(display_path(p), None, None, "\n".join(pr.format() for pr in exc.problems)))
-            codes.append(2)
+            text = "\n".join(pr.format() for pr in exc.problems)
+            entries.append(ReportEntry(display_path(p), None, None, text, exit_code=exit_code(exc)))
             continue
-        entries.append(ReportEntry(display_path(p), system, result, correction=report_correction(system, result)))
-        codes.append(result.exit_code)
+        entries.append(ReportEntry(
+            display_path(p), system, result, correction=report_correction(system, result), exit_code=exit_code(result),
+        ))
     images: dict[str, dict[str, str]] = {}
     written: list[Path] = []
     if opts.plots and output is not None and plots_available():
@@ -776,7 +784,7 @@ def make_report(paths: Sequence[Path], output: Path | None, opts: ReportOptions)
             if links:
                 images[e.path] = links
                 written += [directory / v for v in links.values()]
-    return BuiltReport(render_report(entries, images=images), tuple(entries), tuple(written), codes)
+    return BuiltReport(render_report(entries, images=images), tuple(entries), tuple(written))
 
 
 # ---------------------------------------------------------------------------

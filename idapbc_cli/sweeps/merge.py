@@ -63,11 +63,6 @@ class MergeOutcome:
     failures: tuple[str, ...]
     failure_count: int
 
-    @property
-    def exit_code(self) -> int:
-        """1 when ``--require`` is not met, else 0."""
-        return 1 if self.failure_count else 0
-
 
 def _detect(path: Path) -> Format:
     try:

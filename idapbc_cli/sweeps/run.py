@@ -97,11 +97,6 @@ class SweepOutcome:
     output: Path | None
     spot_points: tuple[int, ...]
 
-    @property
-    def exit_code(self) -> int:
-        """1 when ``--require`` is not met, else 0."""
-        return 1 if self.failure_count else 0
-
 
 def _source(req: SweepRequest) -> PointSource:
     if req.grids and req.points is not None:
