@@ -18,7 +18,7 @@ import yaml
 from typer.testing import CliRunner
 
 from idapbc_cli.analysis.check import CheckOptions, check_system, load_system, run_check
-from idapbc_cli.cli import app
+from idapbc_cli.cli import app, exit_code
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
@@ -173,7 +173,7 @@ def test_acrobot_beta_matches_paper_formulas_symbolically() -> None:
     free = ["c1", "c2", "c3", "c4", "c5", "g", "a1", "a3"]
     sysm = load_system(SYSTEMS / "acrobot.yaml", {n: "null" for n in free})
     r = check_system(sysm, CheckOptions())
-    assert r.symbolic and r.verdict.value == "inconclusive" and r.exit_code == 3
+    assert r.symbolic and r.verdict.value == "inconclusive" and exit_code(r) == 3
     c1, c2, c3, c4, c5, g, a1, a3 = (sp.Symbol(n, real=True) for n in free)
     mu = -1 / (1 + sp.sqrt(c1 / c2))
     a2 = mu * a1 / (1 + 2 * mu)
@@ -218,7 +218,7 @@ def test_naturally_stable_design_is_hurwitz_and_passes() -> None:
     assert lin is not None and lin.verdict.value == "hurwitz"
     assert lin.max_real_part == pytest.approx(max(z.real for z in roots), rel=1e-9)
     assert np.allclose(sorted(lin.eigenvalues, key=lambda z: (-z.real, -z.imag)), roots, rtol=1e-9)
-    assert r.verdict.value == "pass" and r.exit_code == 0
+    assert r.verdict.value == "pass" and exit_code(r) == 0
 
 
 def test_theorem_only_judges_by_condition_8() -> None:

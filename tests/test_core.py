@@ -20,7 +20,7 @@ from idapbc_cli.analysis import lmi as lmi_mod
 from idapbc_cli.analysis import numeric as num
 from idapbc_cli.analysis.check import CheckOptions, check_system
 from idapbc_cli.analysis.verdict import REASONS, Outcome, Reason, decide
-from idapbc_cli.cli import app
+from idapbc_cli.cli import app, exit_code
 from idapbc_cli.model.spec import load_spec
 from idapbc_cli.model.system import build_system
 from idapbc_cli.sweeps import points as pts
@@ -177,7 +177,7 @@ def test_check_with_an_undecided_model_check_is_inconclusive(monkeypatch: pytest
 
     monkeypatch.setattr(check_mod, "run_checks", with_undecided)
     res = check_system(build_system(load_spec(SYSTEMS / "cable_robot.yaml")), CheckOptions())
-    assert res.verdict.value == "inconclusive" and res.exit_code == 3
+    assert res.verdict.value == "inconclusive" and exit_code(res) == 3
     assert res.reason_code == "model-undecided" and "'pde' is undecided" in res.reason
 
 
@@ -233,7 +233,7 @@ def test_unexpected_exception_exits_4_not_2(monkeypatch: pytest.MonkeyPatch, cap
 def test_internal_error_in_a_subprocess_exits_4() -> None:
     """The console script itself (not the test runner's app) maps the bug to exit code 4."""
     code = (
-        "import sys, numpy; from idapbc_cli import numeric as n; "
+        "import sys, numpy; from idapbc_cli.analysis import numeric as n; "
         "n.finsler = lambda a, b: numpy.array([False]); "
         f"sys.argv = ['idapbc', 'check', {str(SYSTEMS / 'cable_robot.yaml')!r}]; "
         "from idapbc_cli.cli import main; main()"
