@@ -21,7 +21,7 @@ files are ignored by Python, so delete them for that).
 
 Run: ``python bench/bench_cold.py [REPEAT] [--no-compile]`` (``make bench`` runs it with the
 others; ``IDAPBC_COLD_PYTHONPATH`` points the commands at another checkout,
-e.g. to measure a "before").  The figures are in README.md, "Benchmarks".
+e.g. to measure a "before").  The figures are in docs/benchmarks.md.
 """
 
 from __future__ import annotations
