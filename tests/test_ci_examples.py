@@ -10,9 +10,9 @@ and ``${{ strategy.job-total }}`` filled in, steps after a failure skipped unles
 is ``pip install``: the idapbc under test is already on PATH.
 
 Expected figures: the cable robot passes at every k1, k2 > 0 (the paper's IV.A,
-eta exact, the marginal linearization then passes: README); the VTOL fails at
+eta exact, the marginal linearization then passes: docs/cli.md); the VTOL fails at
 the gains of the grid (systems/README.md: unstable linearization); the merged
-output must equal one unsharded run byte for byte (README, sweep).
+output must equal one unsharded run byte for byte (docs/ci.md, sweep shards and merge).
 """
 
 from __future__ import annotations
@@ -236,17 +236,17 @@ def test_hooks_manifest_is_valid_for_pre_commit() -> None:
     assert set(hooks()) == {"idapbc-validate", "idapbc-check"}
 
 
-def readme_precommit_snippet() -> str:
-    text = (ROOT / "README.md").read_text()
+def ci_doc_precommit_snippet() -> str:
+    text = (ROOT / "docs" / "ci.md").read_text()
     blocks = re.findall(r"```yaml\n(.*?)```", text, flags=re.S)
     found = [b for b in blocks if "idapbc-validate" in b]
-    assert len(found) == 1, "the README's CI section shows one .pre-commit-config.yaml snippet"
+    assert len(found) == 1, "docs/ci.md shows one .pre-commit-config.yaml snippet"
     return found[0]
 
 
-def test_readme_snippet_is_a_valid_pre_commit_config(tmp_path: Path) -> None:
+def test_ci_doc_snippet_is_a_valid_pre_commit_config(tmp_path: Path) -> None:
     config = tmp_path / ".pre-commit-config.yaml"
-    config.write_text(readme_precommit_snippet())
+    config.write_text(ci_doc_precommit_snippet())
     r = subprocess.run([tool("pre-commit"), "validate-config", str(config)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     ids = [h["id"] for repo in yaml.safe_load(config.read_text())["repos"] for h in repo["hooks"]]

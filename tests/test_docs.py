@@ -21,6 +21,8 @@ CHECKED = sorted(
     [
         *(ROOT / "idapbc_cli").rglob("*.py"),
         ROOT / "README.md",
+        ROOT / "CHANGELOG.md",
+        *(ROOT / "docs").glob("*.md"),
         *(p for p in (ROOT / "systems").rglob("*") if p.is_file()),
         *(p for p in (ROOT / "tests").glob("*.py") if p.name != "test_docs.py"),  # this file names them
         *(ROOT / "bench").glob("*.py"),
@@ -30,8 +32,9 @@ CHECKED = sorted(
 #: What a reference to a file outside the repository looks like.
 FORBIDDEN = ("MATH.md", "../shared", "/work/shared")
 
-#: ``docs/method.md`` followed by one or more quoted titles.
-CITATION = re.compile(r'docs/method\.md,?\s+((?:"[^"]+"(?:\s*,\s*|\s+and\s+)?)+)')
+#: ``docs/method.md`` (or a markdown link to it, as docs/*.md write it) followed by one or more
+#: quoted titles.
+CITATION = re.compile(r'(?:docs/method\.md|\]\((?:docs/)?method\.md\)),?\s+((?:"[^"]+"(?:\s*,\s*|\s+and\s+)?)+)')
 
 #: Section titles the package cites today, and the sections issue 10 asks for.
 REQUIRED = (
@@ -104,11 +107,13 @@ def test_every_cited_section_exists() -> None:
 def test_citation_pattern() -> None:
     text = 'see docs/method.md, "A" and "B\n  c", docs/method.md "D", "E" and docs/method.md (no title)'
     assert _citations(text) == ["A", "B c", "D", "E"]
+    linked = '([method.md](method.md), "F"), [docs/method.md](docs/method.md) "G" and [method.md](method.md)'
+    assert _citations(linked) == ["F", "G"]
 
 
 def _readme_commands() -> set[str]:
-    """The subcommands the README shows: its Commands table and its code blocks."""
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    """The subcommands README.md and docs/*.md show: their command tables and code blocks."""
+    text = "\n".join(p.read_text(encoding="utf-8") for p in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))])
     names = set(re.findall(r"^\| `idapbc ([a-z]+)", text, re.M))
     for block in re.findall(r"^```[a-z]*\n(.*?)^```", text, re.M | re.S):
         code = "\n".join(line.split("#")[0] for line in block.splitlines())  # not the comments
@@ -127,5 +132,5 @@ def test_every_command_the_readme_shows_is_registered() -> None:
     assert {"check", "controller", "invariants", "schema", "sweep", "merge", "report"} <= names
     for name in sorted(names):
         res = CliRunner().invoke(app, [name, "--help"])
-        assert res.exit_code == 0, f"README shows `idapbc {name}`, but: {res.output}"
+        assert res.exit_code == 0, f"the docs show `idapbc {name}`, but: {res.output}"
         assert f"Usage: idapbc {name}" in " ".join(res.output.split())
