@@ -155,7 +155,7 @@ DeadlineOpt = Annotated[
 ]
 JunitOpt = Annotated[
     Path | None,
-    typer.Option("--junit", help="Also write JUnit XML here (one test case per file; see the README's CI section)."),
+    typer.Option("--junit", help="Also write JUnit XML here (one test case per file; see docs/ci.md)."),
 ]
 
 

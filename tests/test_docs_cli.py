@@ -168,6 +168,12 @@ def test_readme_is_a_front_door() -> None:
     assert n <= README_MAX_LINES, f"README.md has {n} lines (at most {README_MAX_LINES}): move detail to docs/"
 
 
+def test_readme_command_table_has_every_command_once() -> None:
+    text = README.read_text(encoding="utf-8")
+    rows = re.findall(r"^\| `idapbc ([a-z][a-z-]*)", text, re.M)
+    assert sorted(rows) == sorted(_commands()), "README's command table: one row per command of the app"
+
+
 def test_readme_quickstart_has_the_two_commands_and_make_has_them() -> None:
     text = README.read_text(encoding="utf-8")
     quick = text.split("## Quickstart", 1)[1].split("\n## ", 1)[0]

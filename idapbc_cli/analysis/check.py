@@ -415,7 +415,7 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
 def _refuse_given_correction(system: System, checks: tuple[Check, ...]) -> None:
     """An explicit ``correction:`` C that leaves J_C non-symmetric is an input error.
 
-    docs/method.md, "The exactness correction"; README: the error is located at
+    docs/method.md, "The exactness correction"; docs/system-file.md: the error is located at
     the ``correction:`` value (exit 2), in check as in simulate and controller.
     The model check ``correction`` (what validate reports) found it; here the
     same :func:`idapbc_cli.analysis.correction.correction_for` raises it.
