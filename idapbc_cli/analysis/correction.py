@@ -926,12 +926,9 @@ class CorrectionAnalysis:
 
     def bounds_text(self, digits: int = 5) -> str:
         """``k > 695.38``-style text of the corrected bounds (empty when no C exists)."""
-        from ..base.fmt import fmt_num
+        from .reasons import bounds_phrase
 
-        parts = []
-        for g, b in self.bounds_as_dict().items():
-            parts.append(f"no {g} works" if b["lower"] is None else f"{g} > {fmt_num(float(b['lower']), digits)}")
-        return ", ".join(parts)
+        return "" if self.result is None else bounds_phrase(self.result.bounds, digits)
 
     def hint(self) -> str | None:
         """The one extra line of a check that fails because eta is not exact (None when no C exists)."""

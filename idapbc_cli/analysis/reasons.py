@@ -10,7 +10,7 @@ name no command-line option: the CLI adds those where it needs to.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ..base.fmt import fmt_num
 from .verdict import Reason
@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from .check import CheckResult
     from .correction import CorrectionAnalysis
 
-__all__ = ["corrected_reason", "gains_text", "hint_text", "reason_text"]
+__all__ = ["bounds_phrase", "corrected_reason", "gains_text", "hint_text", "reason_text"]
 
 
 def gains_text(gains: Mapping[str, float] | None) -> str:
@@ -118,10 +118,14 @@ def reason_text(r: CheckResult) -> str:
 # ---------------------------------------------------------------- the corrected law's sentences
 
 
-def _corrected_bounds(r: CheckResult) -> str:
-    """``k > 695.377`` per gain of the corrected (8) (``no k works`` without an admissible value)."""
+def bounds_phrase(bounds: Mapping[str, Any], digits: int = 6) -> str:
+    """``k > 695.377`` per gain (``no k works`` where no value is admissible).
+
+    ``bounds`` maps gain names to :class:`~idapbc_cli.analysis.check.GainBound`
+    (anything with a ``lower`` that is a number or None); ``digits`` significant figures.
+    """
     return ", ".join(
-        f"no {g} works" if b.lower is None else f"{g} > {b.lower:.6g}" for g, b in r.bounds.items()
+        f"no {g} works" if b.lower is None else f"{g} > {fmt_num(float(b.lower), digits)}" for g, b in bounds.items()
     )
 
 
@@ -129,7 +133,7 @@ def _sentence(r: CheckResult, law: str) -> str:
     """The corrected verdict's sentence from its reason code (docs/method.md, "Verdict")."""
 
     code = Reason(r.reason_code)
-    bounds = _corrected_bounds(r)
+    bounds = bounds_phrase(r.bounds)
     lin = r.linearization
     if r.given_gains is not None or lin is None:
         at = "the given gains"
@@ -199,10 +203,7 @@ def hint_text(r: CheckResult) -> str:
     law = "with u_C = u - C (q - q_d), (8) is sufficient"
     if r.feasible is False:
         return f"{law}, but it holds for no gains"
-    bounds = ", ".join(
-        f"no {g} works" if b.lower is None else f"{g} > {fmt_num(float(b.lower), 5)}" for g, b in r.bounds.items()
-    )
-    line = f"{law}: {bounds}"
+    line = f"{law}: {bounds_phrase(r.bounds, 5)}"
     if r.linearization is not None:
         line += f", linearization {r.linearization.verdict.value}"
     return line
