@@ -153,12 +153,16 @@ def system_fields(
         raise FromSympyError("give exactly one of Md and Md_inv")
     if not isinstance(name, str):
         raise FromSympyError(f"name: expected text, got {type(name).__name__}")
-    for what, value, kinds in (("q", q, Iterable | sp.MatrixBase), ("invariants", invariants, Iterable), ("p", p, Sequence | sp.MatrixBase)):
+    lists: tuple[tuple[str, object, Any], ...] = (
+        ("q", q, Iterable | sp.MatrixBase), ("invariants", invariants, Iterable), ("p", p, Sequence | sp.MatrixBase),
+    )
+    for what, value, kinds in lists:
         if value is not None and (isinstance(value, str) or not isinstance(value, kinds)):
             raise FromSympyError(f"{what}: expected a list, got {type(value).__name__}")
-    for what, value in (("qd", qd), ("params", params), ("gains", gains)):
-        if value is not None and not isinstance(value, Mapping):
-            raise FromSympyError(f"{what}: expected a mapping (a dict), got {type(value).__name__}")
+    mappings: tuple[tuple[str, object], ...] = (("qd", qd), ("params", params), ("gains", gains))
+    for what, mapping in mappings:
+        if mapping is not None and not isinstance(mapping, Mapping):
+            raise FromSympyError(f"{what}: expected a mapping (a dict), got {type(mapping).__name__}")
     pairs = [_coordinate(c, k) for k, c in enumerate(q)]
     if not pairs:
         raise FromSympyError("q: expected at least one coordinate")
