@@ -230,14 +230,17 @@ def _scan_range(value: Any) -> tuple[float, float] | None:
 
 def _axes(grid: Any) -> list[tuple[str, np.ndarray]]:
     """The swept names and their values: a mapping name -> values, or grid texts."""
+    import sympy as sp
+
     from .sweeps.points import parse_grid
 
     expected = "a mapping of name to values (a dict) or grid texts 'NAME=START:STOP:NUM[:log]'"
     if isinstance(grid, Mapping):
         axes = []
-        for k, v in grid.items():
+        for key, v in grid.items():
+            k = key.name if isinstance(key, sp.Symbol) else key  # a gain or parameter symbol names itself
             if not isinstance(k, str):
-                raise UsageError(f"grid: expected names (text) as keys, got {_found(k)}")
+                raise UsageError(f"grid: expected names (text or sympy Symbols) as keys, got {_found(key)}")
             try:
                 values = np.atleast_1d(np.asarray(v, dtype=float))
             except (TypeError, ValueError):

@@ -244,6 +244,7 @@ BAD_SWEEP = [
     ({"grid": {"k": [[1.0, 2.0]]}}, r"^grid\['k'\]: expected a non-empty list of numbers, got \[\[1\.0, 2\.0\]\]"),
     ({"grid": {"k": [1.0, float("inf")]}}, r"^grid\['k'\]: expected finite numbers, got inf$"),
     ({"grid": {}}, r"^grid: expected at least one name, got \{\} \(dict\)$"),
+    ({"grid": {1: [1.0]}}, r"^grid: expected names \(text or sympy Symbols\) as keys, got 1$"),
     ({"grid": {"zz": [1.0]}}, r"^grid: expected the name of a parameter \(c1, .*\) or a gain \(k\) of pendubot, got 'zz'$"),
     ({"system": 5}, r"^system: expected a System \(ip\.load, System\.from_sympy\) or a file name, got 5$"),
     ({"gains": [1]}, r"^gains: expected a mapping of name to value \(a dict\), got \[1\] \(list\)$"),
@@ -402,3 +403,9 @@ def test_from_sympy_refuses_containers_of_the_wrong_kind(kw: dict[str, Any], mes
     s = ip.System.from_sympy(sp.Matrix([q1, q2]), sp.eye(2), g * sp.cos(q2), sp.Matrix([[1], [0]]),
                              Md=sp.Matrix([[2, 1], [1, 3]]), invariants=[(3 * q1 - q2, "k")], params={g: 1})
     assert s.n == 2
+
+
+def test_sweep_grid_names_may_be_sympy_symbols(pendubot: ip.System) -> None:
+    """A gain's Symbol names its column, as before (the keys were passed through str())."""
+    res = ip.sweep(pendubot, {sp.Symbol("k"): [3000.0]})
+    assert res.columns[:2] == ("index", "k") and res["k"].tolist() == [3000.0]
