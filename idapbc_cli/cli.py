@@ -704,7 +704,14 @@ def sweep(
     linearize: Annotated[
         bool, typer.Option("--linearize", help="Also decide the linearized closed loop at each point.")
     ] = False,
-    fmt: Annotated[str, typer.Option("--format", help="Output format: csv, json or md.")] = "csv",
+    fmt: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            help="Output format: csv (with -o, the sweep's identity goes to the sidecar FILE.meta.json), json, md"
+            " or parquet (needs -o and pyarrow: pip install 'idapbc[parquet]').",
+        ),
+    ] = "csv",
     output: Annotated[
         Path | None,
         typer.Option("-o", "--output", help="Write here (via a temporary file renamed at the end); default stdout."),
@@ -752,7 +759,7 @@ def sweep(
     on_error = _junit_on_error(junit, str(file), lambda inv: sweep_junit(str(file), None, require, error=inv))
     with _guard(), on_error:
         if fmt not in {f.value for f in Format}:
-            raise UsageError(f"--format {fmt!r}: expected csv, json or md")
+            raise UsageError(f"--format {fmt!r}: expected csv, json, md or parquet")
         if require is not None and require not in {r.value for r in Require}:
             raise UsageError(f"--require {require!r}: expected feasible or pass")
         if spot < 0:
@@ -812,11 +819,24 @@ def sweep(
 
 @app.command()
 def merge(
-    files: Annotated[list[Path], typer.Argument(help="Shard outputs of one sweep (csv or json).", show_default=False)],
-    output: Annotated[Path | None, typer.Option("-o", "--output", help="Write here; default stdout.")] = None,
+    files: Annotated[
+        list[Path], typer.Argument(help="Shard outputs of one sweep (csv, json or parquet).", show_default=False)
+    ],
+    output: Annotated[
+        Path | None,
+        typer.Option("-o", "--output", help="Write here (a CSV also gets its sidecar FILE.meta.json); default stdout."),
+    ] = None,
     require: Annotated[
         str | None, typer.Option("--require", help="feasible or pass: exit 1 when any merged point falls short.")
     ] = None,
+    allow_missing_meta: Annotated[
+        bool,
+        typer.Option(
+            "--allow-missing-meta",
+            help="Join CSV files that lack their sidecar FILE.meta.json (e.g. written to stdout): their identity,"
+            " row counts and digests are then not checked, and the output gets no sidecar.",
+        ),
+    ] = False,
     deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Join the outputs of `sweep --shard I/N` into the output of one run (rows in index order)."""
@@ -833,11 +853,18 @@ def merge(
 
         def work() -> tuple[Any, str]:
             buffer = _stdout_for_worker()
-            done = merge_files(files, output, require=need, stdout=buffer)  # type: ignore[arg-type]
+            done = merge_files(
+                files, output, require=need, stdout=buffer, allow_missing_meta=allow_missing_meta  # type: ignore[arg-type]
+            )
             return done, buffer.getvalue() if isinstance(buffer, io.StringIO) else ""
 
         outcome, text = _job(work, _seconds(deadline), files[0] if len(files) == 1 else "merge")
         sys.stdout.write(text)
+    if outcome.unchecked:
+        _err(
+            f"merge: not checked: {', '.join(outcome.unchecked)} had no sidecar (--allow-missing-meta): the shards'"
+            " identity, row counts and digests were not checked" + (", and the output has no sidecar" if output else "")
+        )
     _err(f"merged {outcome.rows} rows from {outcome.files} file(s)" + (f" into {output}" if output else ""))
     if outcome.failure_count:
         _err(f"--require {require}: {outcome.failure_count} point(s) fall short; the first {len(outcome.failures)}:")

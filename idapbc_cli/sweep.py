@@ -43,8 +43,12 @@ from .writers import (
     _Failures,
     _shortfalls,
     atomic_output,
+    remove_stale,
+    sidecar_doc,
+    sidecar_target,
     summary_line,
     sweep_identity,
+    write_sidecar,
 )
 
 __all__ = [
@@ -171,6 +175,12 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
 
     if req.chunk < 1:
         raise UsageError(f"--chunk {req.chunk}: expected a positive number of points")
+    if req.fmt is Format.PARQUET:
+        from .parquet import arrow
+
+        arrow("--format parquet")
+        if req.output is None:
+            raise UsageError("--format parquet writes a binary file: give -o FILE")
     source = _source(req)
     spec = load_spec(req.path)
     first = next(_values_at(source, [0]))[1]
@@ -191,9 +201,17 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
     failures = _Failures()
     columns = column_names(model)
     done = 0
-    with atomic_output(req.output, stdout) as out:
-        writer = _WRITERS[req.fmt](out, columns)
-        writer.begin(_meta(req, model, source))
+    meta = _meta(req, model, source)
+    side = sidecar_target(req.output) if req.fmt is Format.CSV else None
+    writer: Any
+    with _open_output(req, stdout, side) as out:
+        if req.fmt is Format.PARQUET:
+            from .parquet import ParquetWriter
+
+            writer = ParquetWriter(out, columns)
+        else:
+            writer = _WRITERS[req.fmt](out, columns)
+        writer.begin(meta)
         for idx, vals in source.chunks(req.shard, req.chunk):
             local = {ix: st for ix, st in spot_status.items() if idx[0] <= ix <= idx[-1]}
             cols = evaluate(model, idx, vals, local)
@@ -204,7 +222,12 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
             done += len(idx)
             if progress is not None:
                 progress(done, mine)
+        if req.fmt is Format.PARQUET and done == 0:  # a shard without points: the columns' types still
+            idx, vals = next(source.chunks((0, 1), 1))
+            writer.rows([_empty(c) for c in evaluate(model, idx, vals, {})])
         writer.end(summary.as_dict())
+    if side is not None:
+        write_sidecar(side, sidecar_doc(meta["sweep"], writer.digest, writer.size, columns, meta["source"]))
     return SweepOutcome(
         system=model.system.name,
         total=total,
@@ -215,6 +238,18 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
         output=req.output,
         spot_points=tuple(spots),
     )
+
+
+def _open_output(req: SweepRequest, stdout: IO[str] | None, side: Path | None) -> Any:
+    """The output stream: text, or binary for Parquet (which needs ``-o FILE``); a CSV's old
+    sidecar ``side`` is removed just before the new CSV replaces the old one."""
+    if req.fmt is Format.PARQUET:
+        return atomic_output(req.output, binary=True)
+    return atomic_output(req.output, stdout, before_replace=lambda: remove_stale(side))
+
+
+def _empty(col: Column) -> Column:
+    return Column(col.name, col.kind, col.values[:0], col.cats)
 
 
 def _check_swept_gains(model: SweepModel, source: PointSource, req: SweepRequest) -> None:

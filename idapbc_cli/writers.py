@@ -16,7 +16,7 @@ import os
 import re
 import stat
 import tempfile
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from enum import StrEnum
@@ -45,6 +45,7 @@ class Format(StrEnum):
     CSV = "csv"
     JSON = "json"
     MD = "md"
+    PARQUET = "parquet"
 
 
 class Require(StrEnum):
@@ -170,12 +171,13 @@ def _slice(col: Column, s: int) -> Column:
 # The identity of a sweep (what merge checks)
 # ---------------------------------------------------------------------------
 
-#: Fields of the identity line, in order: ``# idapbc.sweep/1 system=... source=... shard=I/N
-#: total=T rows=R``.
+#: Fields of a sweep's identity (the ``sweep`` object of a JSON output, of a CSV output's
+#: sidecar and of a Parquet file's metadata), in order.
 IDENTITY_FIELDS = ("system", "source", "shard", "total", "rows")
-#: The last line of a CSV output: ``# idapbc.sweep/1 digest=sha256:HEX``, the sha256 of
-#: every byte before it (identity line, header, rows).
-DIGEST_PREFIX = f"# {SCHEMA} digest="
+#: The ``schema`` of a CSV output's sidecar ``OUT.meta.json``.
+META_SCHEMA = "idapbc.sweep-meta/1"
+#: The key of a Parquet output's key-value metadata that holds its sweep metadata (JSON).
+PARQUET_KEY = SCHEMA
 _DIGEST = re.compile(r"sha256:[0-9a-f]{64}")
 
 
@@ -190,15 +192,19 @@ def is_digest(text: object) -> bool:
 
 
 class Digesting:
-    """A text stream that hashes what it passes on (UTF-8 bytes): a CSV output's digest."""
+    """A text stream that hashes and counts what it passes on (UTF-8 bytes): a CSV
+    output's sha256 and size, which its sidecar records."""
 
     def __init__(self, out: IO[str], first: str = "") -> None:
         self.out = out
         self.hash = hashlib.sha256(first.encode("utf-8"))
+        self.size = len(first.encode("utf-8"))
 
     def write(self, text: str) -> int:
         """Hash ``text`` and write it."""
-        self.hash.update(text.encode("utf-8"))
+        data = text.encode("utf-8")
+        self.hash.update(data)
+        self.size += len(data)
         return self.out.write(text)
 
 
@@ -265,20 +271,67 @@ def _file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
-def identity_line(identity: Mapping[str, str]) -> str:
-    """The CSV comment line ``# idapbc.sweep/1 system=... rows=R`` (no newline)."""
-    return f"# {SCHEMA} " + " ".join(f"{k}={identity[k]}" for k in IDENTITY_FIELDS)
+# ---------------------------------------------------------------------------
+# The sidecar of a CSV output
+# ---------------------------------------------------------------------------
 
 
-def parse_identity_line(line: str) -> dict[str, str] | None:
-    """The identity of :func:`identity_line`, or None when ``line`` is not one."""
-    parts = line.rstrip("\r\n").split(" ")
-    if parts[:2] != ["#", SCHEMA]:
+def sidecar_path(path: Path) -> Path:
+    """The sidecar of the CSV output ``path``: ``path`` with ``.meta.json`` appended
+    (``s0.csv`` -> ``s0.csv.meta.json``), in the same folder."""
+    return path.with_name(path.name + ".meta.json")
+
+
+def sidecar_target(path: Path | None) -> Path | None:
+    """Where the sidecar of a CSV written to ``path`` goes, or None when it gets none.
+
+    Only a regular file (or a new one) gets a sidecar: stdout, ``/dev/null`` and a FIFO
+    do not, since nothing could find it beside them.
+    """
+    if path is None:
         return None
-    fields = dict(p.partition("=")[::2] for p in parts[2:])
-    if set(fields) != set(IDENTITY_FIELDS):
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return sidecar_path(path)
+    except OSError:
         return None
-    return fields
+    return sidecar_path(path) if stat.S_ISREG(st.st_mode) else None
+
+
+def sidecar_doc(
+    identity: Mapping[str, str], digest: str, size: int, columns: Sequence[str], source: Mapping[str, Any] | None
+) -> dict[str, Any]:
+    """The sidecar's JSON object (keys in this order).
+
+    ``digest`` is the sha256 of the CSV file's bytes (``sha256:HEX``) and ``bytes`` its
+    size, so a CSV edited, truncated or appended to after the sweep wrote it no longer
+    matches; ``sweep`` is the identity (:func:`sweep_identity`), ``source`` the grids or
+    point file it came from and ``columns`` the CSV's header.
+    """
+    doc: dict[str, Any] = {"schema": META_SCHEMA, "digest": digest, "bytes": size, "sweep": dict(identity)}
+    if source is not None:
+        doc["source"] = dict(source)
+    doc["columns"] = list(columns)
+    return doc
+
+
+def write_sidecar(path: Path, doc: Mapping[str, Any], *, option: str = "-o") -> None:
+    """Write a sidecar atomically (after its CSV: a crash between leaves no sidecar)."""
+    with atomic_output(path, option=option) as fh:
+        fh.write(json.dumps(doc, indent=2) + "\n")
+
+
+def remove_stale(path: Path | None, *, option: str = "-o") -> None:
+    """Remove the sidecar of a CSV about to be replaced (an old sidecar would not match)."""
+    if path is None:
+        return
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot remove the old sidecar: {exc.strerror}") from None
 
 
 class _Writer:
@@ -287,6 +340,8 @@ class _Writer:
     def __init__(self, out: IO[str], columns: Sequence[str]) -> None:
         self.out = out
         self.columns = list(columns)
+        self.digest = ""
+        self.size = 0
 
     def begin(self, meta: Mapping[str, Any]) -> None:
         """Write what precedes the rows."""
@@ -299,15 +354,14 @@ class _Writer:
 
 
 class CsvWriter(_Writer):
-    """The identity line (a ``#`` comment), a header line, one line per point (``\\n``
-    line ends), then the digest line of :data:`DIGEST_PREFIX`.  Text cells pass
-    :func:`csv_text`."""
+    """Plain RFC 4180 text: a header line, then one line per point (``\\n`` line ends),
+    nothing else, so that every CSV reader takes it with its default options.  Text
+    cells pass :func:`csv_text`.  The sha256 and size of what was written are
+    :attr:`digest` and :attr:`size` after :meth:`end` (the sidecar records them)."""
 
     def begin(self, meta: Mapping[str, Any]) -> None:
         self._digest = Digesting(self.out)
         self.out = self._digest  # type: ignore[assignment]  # a write()-only stream is all csv needs
-        if "sweep" in meta:
-            self.out.write(identity_line(meta["sweep"]) + "\n")
         self._w = csv.writer(self.out, lineterminator="\n")
         self._w.writerow(self.columns)
         self._plain = True  # no cell can need quoting: join rows directly (as csv.writer would)
@@ -323,7 +377,8 @@ class CsvWriter(_Writer):
         self._w.writerow([csv_text(c) for c in row])
 
     def end(self, summary: Mapping[str, Any]) -> None:
-        self._digest.out.write(DIGEST_PREFIX + digest_text(self._digest.hash) + "\n")
+        self.digest = digest_text(self._digest.hash)
+        self.size = self._digest.size
 
     def _rows(self, cols: Sequence[Column]) -> None:
         N = len(cols[0].values)
@@ -539,7 +594,10 @@ def line_ending(text: str) -> str:
 
 
 @contextmanager
-def atomic_output(path: Path | None, stdout: IO[str] | None = None, *, option: str = "-o") -> Iterator[IO[str]]:
+def atomic_output(
+    path: Path | None, stdout: IO[str] | None = None, *, option: str = "-o",
+    before_replace: Callable[[], None] | None = None, binary: bool = False,
+) -> Iterator[IO[Any]]:
     """A text stream that becomes ``path`` only when the body completes.
 
     The text goes to a temporary file in the target's directory, renamed over
@@ -560,6 +618,11 @@ def atomic_output(path: Path | None, stdout: IO[str] | None = None, *, option: s
         The stream used when ``path`` is None (default :data:`sys.stdout`).
     option
         The option that named ``path``, for the error messages.
+    before_replace
+        Called once the text is complete, just before the rename (a CSV output removes
+        its old sidecar there, so that a failed run leaves both as they were).
+    binary
+        Yield a binary stream (Parquet) instead of UTF-8 text.
 
     Yields
     ------
@@ -584,11 +647,13 @@ def atomic_output(path: Path | None, stdout: IO[str] | None = None, *, option: s
         raise UsageError(f"{option} {path}: {exc.strerror}") from None
     if st is not None and not stat.S_ISREG(st.st_mode):
         try:
-            direct = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed below
+            direct = open(path, "wb") if binary else open(path, "w", encoding="utf-8")  # noqa: SIM115
         except OSError as exc:
             raise UsageError(f"{option} {path}: cannot write: {exc.strerror}") from None
         with direct:
             yield direct
+        if before_replace is not None:
+            before_replace()
         return
     target = Path(os.path.realpath(path))
     directory = target.parent
@@ -598,7 +663,7 @@ def atomic_output(path: Path | None, stdout: IO[str] | None = None, *, option: s
         raise UsageError(f"{option} {path}: cannot write in {directory}: {exc.strerror}") from None
     ok = False
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
@@ -608,6 +673,8 @@ def atomic_output(path: Path | None, stdout: IO[str] | None = None, *, option: s
             umask = os.umask(0)
             os.umask(umask)
             os.chmod(tmp, 0o666 & ~umask)
+        if before_replace is not None:
+            before_replace()
         try:
             os.replace(tmp, target)
         except OSError as exc:
