@@ -85,17 +85,46 @@ def _fmt_float(v: float) -> str:
     return repr(v) if v == v else ""
 
 
+#: Values of a float column sampled (evenly spaced) to guess whether it has few distinct values.
+_PROBE = 512
+
+
 def _float_texts(vals: np.ndarray) -> list[str]:
-    """``repr`` of each float ('' for NaN), formatting each distinct value once when few."""
+    """``repr`` of each float ('' for NaN), formatting each distinct value once when few
+    (guessed first on a sample, as :func:`_few_values` does)."""
     n = len(vals)
     if n > 64:
-        uniq, inv = np.unique(vals, return_inverse=True)
-        if len(uniq) * 4 < n:
-            table = np.array([_fmt_float(v) for v in uniq.tolist()], dtype=object)
-            return list(table[inv].tolist())
-    if not np.isnan(vals).any():
-        return list(map(float.__repr__, vals.tolist()))
-    return [_fmt_float(v) for v in vals.tolist()]
+        probe = vals[:: max(1, n // _PROBE)]
+        if len(np.unique(probe)) * 4 < len(probe):
+            uniq, inv = np.unique(vals, return_inverse=True)
+            if len(uniq) * 4 < n:
+                table = np.array([_fmt_float(v) for v in uniq.tolist()], dtype=object)
+                return list(table[inv].tolist())
+    texts = list(map(float.__repr__, vals.tolist()))
+    for i in np.flatnonzero(np.isnan(vals)).tolist():
+        texts[i] = ""
+    return texts
+
+
+def _few_values(col: Column) -> Column:
+    """A float column of few distinct values (a grid's, a figure that depends on one
+    parameter) as codes into their texts, so that each distinct value is formatted once
+    per chunk; any other column as it is.  The texts are those of :func:`_float_texts`.
+
+    Whether the column has few distinct values is first guessed on an evenly spaced
+    sample, so that a column of distinct values is not sorted for nothing.
+    """
+    vals = col.values
+    n = len(vals)
+    if col.kind != "float" or n <= 64:
+        return col
+    probe = vals[:: max(1, n // _PROBE)]
+    if len(np.unique(probe)) * 4 >= len(probe):
+        return col
+    uniq, inv = np.unique(vals, return_inverse=True)
+    if len(uniq) * 4 >= n:
+        return col
+    return Column(col.name, "cat", inv.reshape(-1), tuple(_fmt_float(v) for v in uniq.tolist()))
 
 
 def _csv_cells(col: Column) -> list[str]:
@@ -382,10 +411,11 @@ class CsvWriter(_Writer):
 
     def _rows(self, cols: Sequence[Column]) -> None:
         N = len(cols[0].values)
+        cols = [_few_values(c) for c in cols]
         for s in range(0, N, _WRITE_SLICE):
             part = [_csv_cells(_slice(c, s)) for c in cols]
             if self._plain:
-                self.out.write("".join(f"{line}\n" for line in map(",".join, zip(*part, strict=True))))
+                self.out.write("\n".join(map(",".join, zip(*part, strict=True))) + "\n")
             else:
                 self._w.writerows(zip(*part, strict=True))
 
