@@ -1,8 +1,9 @@
 """``idapbc merge`` takes only shards as the sweep wrote them (issue 23, "merge takes edited shards").
 
-Each shard carries a digest of its content (README, "sweep, merge and report"): in CSV
-the last line, ``# idapbc.sweep/1 digest=sha256:HEX``, the sha256 of every byte before
-it; in JSON the key ``digest``, the sha256 of the lines ``json.dumps(key): json.dumps(value)``
+Each shard carries a digest of its content (docs/ci.md, "The identity of a sweep"): a CSV
+shard in its sidecar ``OUT.meta.json``, ``digest`` (the sha256 of the CSV file's bytes)
+and ``bytes`` (its size), the CSV itself being plain RFC 4180 (issue 22 item 4); a JSON
+shard in the key ``digest``, the sha256 of the lines ``json.dumps(key): json.dumps(value)``
 of its metadata and ``json.dumps(row)`` of its rows.  The digests are recomputed here from
 that definition (hashlib on the bytes), not with the package's code, so a test can forge
 a shard whose digest matches and reach the checks that come after the digest: each
@@ -46,10 +47,19 @@ def _merge(*paths: Path) -> Any:
     return runner.invoke(app, ["merge", *map(str, paths)])
 
 
-def _resign_csv(path: Path, lines: list[str]) -> None:
-    """Write ``lines`` (without a digest line) and the digest line they need."""
+def _side(path: Path) -> Path:
+    return path.with_name(path.name + ".meta.json")
+
+
+def _resign_csv(path: Path, lines: list[str], **identity: str) -> None:
+    """Write ``lines`` and the digest and size they need into the sidecar (with ``identity``'s changes)."""
     body = "".join(lines).encode()
-    path.write_bytes(body + f"# idapbc.sweep/1 digest=sha256:{hashlib.sha256(body).hexdigest()}\n".encode())
+    path.write_bytes(body)
+    side = json.loads(_side(path).read_text())
+    side["digest"] = f"sha256:{hashlib.sha256(body).hexdigest()}"
+    side["bytes"] = len(body)
+    side["sweep"].update(identity)
+    _side(path).write_text(json.dumps(side))
 
 
 def _resign_json(path: Path, doc: dict[str, Any]) -> None:
@@ -63,11 +73,13 @@ def _resign_json(path: Path, doc: dict[str, Any]) -> None:
     path.write_text(json.dumps(doc))
 
 
-def test_the_digest_is_the_sha256_of_the_bytes_before_it(tmp_path: Path) -> None:
+def test_the_digest_is_the_sha256_of_the_csv_file(tmp_path: Path) -> None:
     for p in _shards(tmp_path, "csv"):
         data = p.read_bytes()
-        body, last = data[: data.rindex(b"#")], data[data.rindex(b"#") :]
-        assert last == f"# idapbc.sweep/1 digest=sha256:{hashlib.sha256(body).hexdigest()}\n".encode()
+        assert data.startswith(b"index,k,verdict,") and b"#" not in data  # plain CSV: no comment line
+        side = json.loads(_side(p).read_text())
+        assert side["digest"] == f"sha256:{hashlib.sha256(data).hexdigest()}"
+        assert side["bytes"] == len(data)
     for p in _shards(tmp_path, "json"):
         doc = json.loads(p.read_text())
         given = doc["digest"]
@@ -100,47 +112,58 @@ def test_an_edited_row_is_refused_before_anything_is_written(tmp_path: Path, fmt
     assert _merge(s0, s1).exit_code == 0  # the untouched shards merge
 
 
-def test_csv_text_after_the_digest_line_and_a_missing_digest_are_refused(tmp_path: Path) -> None:
+def test_csv_text_appended_or_cut_and_a_malformed_digest_are_refused(tmp_path: Path) -> None:
     s0, s1 = _shards(tmp_path, "csv")
     text = s1.read_text()
+    size = len(text.encode())
     s1.write_text(text + "5,1.0,pass\n")
     r = _merge(s0, s1)
     assert r.exit_code == 2
-    assert r.stderr == f"merge: {s1}: text after its digest line (the last line of a shard)\n"
-    s1.write_text(text.replace("digest=sha256:", "digest=sha256:0"))
+    assert r.stderr == (
+        f"merge: {s1} was edited after the sweep wrote it: {size + 11} bytes, its sidecar says {size} (appended to or changed)\n"
+    )
+    s1.write_text(text[:-40])  # the last row cut short: a truncated shard
     r = _merge(s0, s1)
-    assert r.stderr.startswith(f"merge: {s1} is truncated or malformed: its digest 'sha256:0"), r.stderr
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"merge: {s1} was edited after the sweep wrote it: {size - 40} bytes, its sidecar says {size} (truncated or changed)\n"
+    )
+    s1.write_text(text)
+    side = _side(s1).read_text()
+    _side(s1).write_text(side.replace('"sha256:', '"sha256:0'))
+    r = _merge(s0, s1)
+    assert r.exit_code == 2
+    assert r.stderr.startswith(f"merge: {_side(s1)} is truncated or malformed: its digest 'sha256:0"), r.stderr
+    _side(s1).write_text(side)
+    assert _merge(s0, s1).exit_code == 0
 
 
 def test_csv_rows_moved_to_another_shard_are_refused(tmp_path: Path) -> None:
     # Point 2 (index % 2 == 0) moved from shard 0/2 into shard 1/2, both digests and row
     # counts made to match: the indices no longer are those of each shard's I/N.
     s0, s1 = _shards(tmp_path, "csv")
-    l0, l1 = s0.read_text().splitlines(True)[:-1], s1.read_text().splitlines(True)[:-1]
+    l0, l1 = s0.read_text().splitlines(True), s1.read_text().splitlines(True)
     moved = next(ln for ln in l0 if ln.startswith("2,"))
     l0.remove(moved)
-    l1.insert(3, moved)  # identity, header, point 1, point 2, point 3
-    l0[0] = l0[0].replace("rows=3", "rows=2")
-    l1[0] = l1[0].replace("rows=2", "rows=3")
-    _resign_csv(s0, l0)
-    _resign_csv(s1, l1)
+    l1.insert(2, moved)  # header, point 1, point 2, point 3
+    _resign_csv(s0, l0, rows="2")
+    _resign_csv(s1, l1, rows="3")
     r = _merge(s0, s1)
     assert r.exit_code == 2
-    assert r.stderr == f"merge: {s1}:4: point 2 is not in shard 1/2 (its index % 2 is 0)\n"
+    assert r.stderr == f"merge: {s1}:3: point 2 is not in shard 1/2 (its index % 2 is 0)\n"
 
 
 def test_a_formula_cell_is_neutralised_in_the_merged_csv(tmp_path: Path) -> None:
     s0, s1 = _shards(tmp_path, "csv")
-    lines = s0.read_text().splitlines(True)[:-1]
     formula = '=HYPERLINK("http://example.com/x","click")'
-    rows = list(csv.reader(io.StringIO("".join(lines[1:]))))
+    rows = list(csv.reader(io.StringIO(s0.read_text())))
     rows[1][rows[0].index("reason")] = formula
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerows(rows)
-    _resign_csv(s0, [lines[0], buf.getvalue()])
+    _resign_csv(s0, [buf.getvalue()])
     r = _merge(s0, s1)
     assert r.exit_code == 0, r.stderr
-    got = list(csv.reader(ln for ln in io.StringIO(r.stdout) if not ln.startswith("#")))
+    got = list(csv.reader(io.StringIO(r.stdout)))
     header = got[0]
     assert got[1][header.index("reason")] == "'" + formula
     # numbers that start with '-' stay numbers: the min_eig of point 0 is -731.2999526467022
@@ -196,10 +219,14 @@ def test_json_shards_that_are_not_sweep_objects(tmp_path: Path, doc: str) -> Non
 
 
 def test_shards_that_are_a_bare_number(tmp_path: Path) -> None:
-    # "5" is not JSON an object begins: read as CSV, and it has no identity line
+    # "5" is not JSON an object begins: read as CSV, and it has no sidecar
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     a.write_text("5")
     b.write_text("6")
     r = _merge(a, b)
     assert r.exit_code == 2
-    assert r.stderr == f"merge: {a} does not begin with the '# idapbc.sweep/1 ...' identity line of a sweep shard\n"
+    assert r.stderr.startswith(f"merge: {a} has no sidecar {a}.meta.json (the identity of its sweep"), r.stderr
+    # given the option, it is read as a CSV, and it is not a sweep's
+    r = runner.invoke(app, ["merge", "--allow-missing-meta", str(a), str(b)])
+    assert r.exit_code == 2
+    assert r.stderr == f"merge: {a} is not a sweep csv (its first column is not 'index')\n"

@@ -305,8 +305,8 @@ def _check_file(path: Path, side: Mapping[str, Any]) -> None:
         raise UsageError(f"merge: cannot read {display_path(path)}: {exc.strerror}") from None
     if got != size:
         raise UsageError(
-            f"merge: {display_path(path)} was {'truncated' if got < size else 'appended to'} after the sweep wrote it:"
-            f" {got} bytes, its sidecar says {size}"
+            f"merge: {display_path(path)} was edited after the sweep wrote it: {got} bytes, its sidecar says {size}"
+            f" ({'truncated or changed' if got < size else 'appended to or changed'})"
         )
     _check_digest(path, given, digest_text(h))
 
