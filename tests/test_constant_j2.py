@@ -105,7 +105,7 @@ def test_sweep_require_pass_fails_where_the_true_loop_is_unstable() -> None:
 
 def test_sweep_max_re_matches_the_finite_difference_loop(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["sweep", str(FILE), "--grid", "k=0.125:0.125:1", "--linearize"])
-    header, row = (line.split(",") for line in result.stdout.splitlines()[1:3])
+    header, row = (line.split(",") for line in result.stdout.splitlines()[0:2])
     max_re = float(row[header.index("max_re")])
     A_fd = _fd_jacobian(_law(0.125, tmp_path))
     assert abs(max_re - float(np.max(np.linalg.eigvals(A_fd).real))) <= 1e-6

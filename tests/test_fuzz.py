@@ -572,9 +572,9 @@ def test_the_controller_mutator_is_seeded_and_reaches_names_expressions_and_opti
 #
 # Self-contained: shards of one small sweep of tests/data/toy.yaml are made once, then
 # each case edits one or two of them (a verdict flipped, a digit changed, lines cut,
-# moved or duplicated, identity fields and JSON indices of other types, sometimes with
-# the digest recomputed as README documents it, so the checks after the digest are
-# reached too), renames them (newlines, bytes that are not UTF-8, a leading '-') and
+# moved or duplicated, identity fields and JSON indices of other types, a CSV's sidecar
+# edited or removed, sometimes with the digest recomputed as docs/ci.md documents it, so
+# the checks after the digest are reached too), renames them (newlines, bytes that are not UTF-8, a leading '-') and
 # varies the options.  merge must never exit 4; an exit 2 names a file it was given
 # (or is about the whole set of shards); an exit 0 or 1 writes exactly the merge of the
 # untouched shards.  report gets hostile names, descriptions, sources and file names:
@@ -597,9 +597,9 @@ _HOSTILE_TEXT = [
 ]  # fmt: skip
 
 
-def _resign_csv(data: bytes) -> bytes:
-    body = data[: data.rindex(b"# idapbc.sweep/1 digest=")] if b"# idapbc.sweep/1 digest=" in data else data
-    return body + b"# idapbc.sweep/1 digest=sha256:" + hashlib.sha256(body).hexdigest().encode() + b"\n"
+def _resign_csv(data: bytes, side: dict[str, Any]) -> dict[str, Any]:
+    """The sidecar ``side`` with the sha256 and size of ``data``."""
+    return {**side, "digest": "sha256:" + hashlib.sha256(data).hexdigest(), "bytes": len(data)}
 
 
 def _resign_json(doc: Any) -> Any:
@@ -614,7 +614,11 @@ def _resign_json(doc: Any) -> Any:
     return doc
 
 
-def _edit_csv(data: bytes, other: bytes, rng: random.Random) -> tuple[bytes, bytes, bool]:
+def _edit_csv(
+    data: bytes, other: bytes, side: dict[str, Any], oside: dict[str, Any], rng: random.Random
+) -> tuple[bytes, bytes, dict[str, Any] | None, dict[str, Any], bool]:
+    """One edit of a CSV shard ``data`` (and its sidecar ``side``; None: removed)."""
+    side = json.loads(json.dumps(side))
     lines = data.split(b"\n")
     rows = [i for i, ln in enumerate(lines) if ln[:1].isdigit()]
     kind = rng.randrange(13)
@@ -647,15 +651,15 @@ def _edit_csv(data: bytes, other: bytes, rng: random.Random) -> tuple[bytes, byt
         moved = lines.pop(i)
         o = other.split(b"\n")
         o.insert(2, moved)
-        data, other = _resign_csv(b"\n".join(lines)), _resign_csv(b"\n".join(o))
-    elif kind == 7:  # an identity field
-        field = rng.choice([b"shard=", b"total=", b"rows=", b"system="])
-        k = data.index(field) + len(field)
-        data = data[:k] + rng.choice([b"1", b"0/0", b"-1", b"x", b"99", b"1/2/3", b""]) + data[k:]
+        data, other = b"\n".join(lines), b"\n".join(o)
+        oside = _resign_csv(other, oside)
+    elif kind == 7:  # an identity field of the sidecar
+        field = rng.choice(["shard", "total", "rows", "system"])
+        side["sweep"][field] = rng.choice(["1", "0/0", "-1", "x", "99", "1/2/3", "", 1, None])
     elif kind == 8:
         data = data + rng.choice([b"junk\n", b"5,1,pass\n", b"\n", b"# idapbc.sweep/1 digest=sha256:00\n"])
     elif kind == 9:
-        data = data.replace(b"digest=sha256:", rng.choice([b"digest=sha256:0", b"digest=md5:", b"digest="]))
+        side[rng.choice(["digest", "bytes", "schema", "sweep"])] = rng.choice(["sha256:0", "md5:", "", -1, None, [], 1.5])
     elif kind == 10:
         k = rng.randrange(len(data))
         data = data[:k] + rng.choice([b"\xff", b"\x00", b"\r", b"\"", b"\r\n"]) + data[k:]
@@ -669,9 +673,11 @@ def _edit_csv(data: bytes, other: bytes, rng: random.Random) -> tuple[bytes, byt
             lines[i] = b",".join(cells)
             data = b"\n".join(lines)
     resigned = kind == 6 or rng.random() < 0.4
-    if resigned:
-        data = _resign_csv(data)
-    return data, other, resigned
+    if resigned and kind != 9:
+        side = _resign_csv(data, side)
+    if rng.random() < 0.05:
+        return data, other, None, oside, resigned
+    return data, other, side, oside, resigned
 
 
 def _edit_json(doc: Any, rng: random.Random) -> tuple[Any, bool]:
@@ -713,14 +719,19 @@ def _json_bytes(doc: Any, rng: random.Random) -> bytes:
     return text.encode()
 
 
+_SIDES: list[dict[str, Any]] = []  #: the sidecars of the CSV shards of _shard_set
+
+
 def _shard_set(tmp: Path) -> dict[str, tuple[list[bytes], bytes]]:
-    """``fmt -> ([shard 0 bytes, shard 1 bytes], the merged bytes)`` of the toy sweep."""
+    """``fmt -> ([shard 0 bytes, shard 1 bytes], the merged bytes)`` of the toy sweep; the
+    CSV shards' sidecars are ``_SIDES``."""
     from typer.testing import CliRunner
 
     from idapbc_cli.cli import app
 
     runner = CliRunner()
     out: dict[str, tuple[list[bytes], bytes]] = {}
+    _SIDES.clear()
     for fmt in ("csv", "json"):
         parts = []
         for i in range(2):
@@ -729,6 +740,8 @@ def _shard_set(tmp: Path) -> dict[str, tuple[list[bytes], bytes]]:
                                     "--shard", f"{i}/2", "-o", str(p)])
             assert r.exit_code == 0, r.output
             parts.append(p.read_bytes())
+            if fmt == "csv":
+                _SIDES.append(json.loads((tmp / f"ref{i}.csv.meta.json").read_text()))
         r = runner.invoke(app, ["merge", str(tmp / f"ref0.{fmt}"), str(tmp / f"ref1.{fmt}")])
         assert r.exit_code == 0, r.output
         out[fmt] = (parts, r.stdout_bytes)
@@ -759,7 +772,7 @@ def merge_problems(
         ]  # fmt: skip
     if expected is not None and out != expected:
         return ["an edited shard was merged: the output differs from the merge of the untouched shards"]
-    if out is not None and not out.startswith((b"# idapbc.sweep/1 ", b"{")):
+    if out is not None and not out.startswith((b"index,", b"{")):
         return ["exit 0 or 1 without a sweep output"]
     if out is not None and out.startswith(b"{"):  # what merge writes passes the tool's own schema
         from jsonschema import Draft202012Validator
@@ -783,12 +796,15 @@ def merge_case(tmp: Path, ref: dict[str, tuple[list[bytes], bytes]], rng: random
     (a, b), expected = ref[fmt]
     what = [fmt]
     resigned = False
+    sides: list[dict[str, Any] | None] = list(_SIDES)
     if rng.random() < 0.8:
         if fmt == "csv":
             if rng.random() < 0.5:
-                a, b, resigned = _edit_csv(a, b, rng)
+                a, b, sides[0], side1, resigned = _edit_csv(a, b, _SIDES[0], _SIDES[1], rng)
+                sides[1] = side1
             else:
-                b, a, resigned = _edit_csv(b, a, rng)
+                b, a, sides[1], side0, resigned = _edit_csv(b, a, _SIDES[1], _SIDES[0], rng)
+                sides[0] = side0
         else:
             which = rng.randrange(2)
             doc, resigned = _edit_json(json.loads((a, b)[which]), rng)
@@ -807,6 +823,12 @@ def merge_case(tmp: Path, ref: dict[str, tuple[list[bytes], bytes]], rng: random
     paths = [case / n for n in names]
     for p, data in zip(paths, (a, b), strict=True):
         p.write_bytes(data)
+    if fmt == "csv":
+        for p, side in zip(paths, sides, strict=True):
+            if side is not None:
+                p.with_name(p.name + ".meta.json").write_text(json.dumps(side))
+        if None in sides:
+            what.append("a sidecar removed")
     args = [str(p) for p in paths]
     rng.shuffle(args)
     if rng.random() < 0.1:
@@ -816,6 +838,10 @@ def merge_case(tmp: Path, ref: dict[str, tuple[list[bytes], bytes]], rng: random
     out_path = None
     if rng.random() < 0.3:
         opts += ["--require", rng.choice(["pass", "feasible", "always"])]
+    unchecked = False
+    if fmt == "csv" and rng.random() < 0.2:
+        opts.append("--allow-missing-meta")
+        unchecked = None in sides  # then nothing vouches for the rows: no output to compare
     if rng.random() < 0.3:
         out_path = case / rng.choice(["out", *_HOSTILE_NAMES[:4]])
         opts += ["-o", str(out_path) if rng.random() < 0.9 else str(case / "no" / "dir" / "out")]
@@ -827,7 +853,7 @@ def merge_case(tmp: Path, ref: dict[str, tuple[list[bytes], bytes]], rng: random
     written = out_path.read_bytes() if out_path is not None and out_path.is_file() else None
     out = r.stdout_bytes if out_path is None else written
     shown = [display_path(p) for p in args] + list(args)
-    return " ".join(what), merge_problems(code, r.stderr, out, None if resigned else expected, shown)
+    return " ".join(what), merge_problems(code, r.stderr, out, None if resigned or unchecked else expected, shown)
 
 
 def report_problems(code: int, stderr: str, md: str) -> list[str]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import importlib
 import io
+import json
 import os
 import re
 import subprocess
@@ -337,22 +338,21 @@ def test_output_onto_a_fifo_through_a_symlink_writes_into_it(tmp_path: Path) -> 
     _sweep(tmp_path, "link")
     reader.join(timeout=60)
     assert fifo.is_fifo() and link.is_symlink()  # neither was replaced by a regular file
-    assert got and got[0].splitlines()[1].startswith("index,k,")
+    assert got and got[0].splitlines()[0].startswith("index,k,")
+    assert not (tmp_path / "link.meta.json").exists() and not (tmp_path / "fifo.meta.json").exists()  # no sidecar
 
 
-def test_csv_identity_line_and_readability(tmp_path: Path) -> None:
+def test_csv_identity_sidecar_and_readability(tmp_path: Path) -> None:
     out = _sweep(tmp_path, "s.csv", "--shard", "1/2")
-    first = out.read_text().splitlines()[0].split(" ")
-    assert first[:2] == ["#", "idapbc.sweep/1"]
-    fields = dict(f.split("=") for f in first[2:])
+    fields = json.loads((tmp_path / "s.csv.meta.json").read_text())["sweep"]
     import hashlib
 
     assert fields["system"] == hashlib.sha256(PENDUBOT.read_bytes()).hexdigest()
     assert (fields["shard"], fields["total"], fields["rows"]) == ("1/2", "5", "2")  # indices 1, 3
-    rows = list(csv.DictReader(ln for ln in io.StringIO(out.read_text()) if not ln.startswith("#")))
+    rows = list(csv.DictReader(io.StringIO(out.read_text())))
     assert [r["index"] for r in rows] == ["1", "3"]
     pd = pytest.importorskip("pandas")
-    assert list(pd.read_csv(out, comment="#")["index"]) == [1, 3]
+    assert list(pd.read_csv(out)["index"]) == [1, 3]  # no options
 
 
 @pytest.mark.parametrize("fmt", ["csv", "json"])
@@ -376,24 +376,31 @@ def test_merge_refuses_other_sweeps_missing_and_truncated_shards(tmp_path: Path,
     # a truncated shard
     text = s1.read_text()
     if fmt == "csv":
-        cut = text.rsplit("\n", 3)[0] + "\n"  # the last row and the digest line are gone
+        cut = text.rsplit("\n", 2)[0] + "\n"  # the last row is gone
     else:
-        import json
-
         doc = json.loads(text)
         doc["rows"] = doc["rows"][:-1]
         cut = json.dumps(doc)
     t1 = write(tmp_path, cut, f"t1{ext}")
+    if fmt == "json":
+        r = runner.invoke(app, ["merge", str(s0), str(t1)])
+        assert r.exit_code == 2 and "is truncated: 1 of its 2 rows" in r.stderr, r.stderr
+        return
+    # a csv file cut anywhere no longer has the size and sha256 its sidecar records
+    side = json.loads((tmp_path / "s1.csv.meta.json").read_text())
+    for k, piece in enumerate((cut, text[:-20])):  # without its last row; cut inside it
+        half = write(tmp_path, piece, f"h{k}.csv")
+        write(tmp_path, json.dumps(side), f"h{k}.csv.meta.json")
+        r = runner.invoke(app, ["merge", str(s0), str(half)])
+        assert r.exit_code == 2, r.stderr
+        assert f"was edited after the sweep wrote it: {len(piece.encode())} bytes, its sidecar says {len(text.encode())}" in r.stderr
+    # with the sidecar's sha256 and size forged to match, the row count still shows it
+    import hashlib
+
+    forged = {**side, "digest": "sha256:" + hashlib.sha256(cut.encode()).hexdigest(), "bytes": len(cut.encode())}
+    write(tmp_path, json.dumps(forged), "t1.csv.meta.json")
     r = runner.invoke(app, ["merge", str(s0), str(t1)])
-    # (a csv file cut anywhere loses its digest line, its last line)
-    truncated = "is truncated: 1 of its 2 rows" if fmt == "json" else "is truncated: it ends before its digest line"
-    assert r.exit_code == 2 and truncated in r.stderr, r.stderr
-    if fmt == "csv":
-        body = text.rsplit("\n", 2)[0]  # without the digest line
-        for cut in (body[:-20], text[:-20]):  # cut inside the last row; inside the digest line
-            half = write(tmp_path, cut, f"h1{ext}")
-            r = runner.invoke(app, ["merge", str(s0), str(half)])
-            assert r.exit_code == 2 and "truncated" in r.stderr, r.stderr
+    assert r.exit_code == 2 and "is truncated: 1 of its 2 rows (shard 1/2)" in r.stderr, r.stderr
 
 
 def test_a_check_that_runs_out_of_time_is_inconclusive(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -429,11 +429,10 @@ def test_chunking_and_points_file_do_not_change_rows(tmp_path: Path) -> None:
     pts.write_text("k,X0\n" + "".join(f"{r['k']},{r['X0']}\n" for r in rows))
     r = run("sweep", str(PENDUBOT), "--points", str(pts), "--spot-checks", "1", "-o", str(tmp_path / "p.csv"))
     assert r.exit_code == 0, r.stderr
-    # the same rows; only the identity line differs (another point source), and so the
-    # digest line, which covers every byte before it
-    p_head, *p_rows, p_digest = (tmp_path / "p.csv").read_text().splitlines()
-    w_head, *w_rows, w_digest = whole.read_text().splitlines()
-    assert p_rows == w_rows and p_head != w_head and p_digest != w_digest
+    # the same bytes; only the identity in the sidecars differs (another point source)
+    assert (tmp_path / "p.csv").read_bytes() == whole.read_bytes()
+    p_side, w_side = (json.loads((tmp_path / f"{n}.meta.json").read_text()) for n in ("p.csv", "whole.csv"))
+    assert p_side["digest"] == w_side["digest"] and p_side["sweep"]["source"] != w_side["sweep"]["source"]
 
 
 def test_markdown_output(tmp_path: Path) -> None:
@@ -456,7 +455,7 @@ def test_require_exit_codes_and_failing_points_on_stderr() -> None:
     assert len(shown) == 20
     assert "--require pass: 25 point(s) fall short; the first 20:" in r.stderr
     assert shown[0] == "  point 0 (k = 100): fail (gains-violate; feasible)"
-    assert r.stdout.splitlines()[1].startswith("index,k,verdict")  # the rows still go to stdout
+    assert r.stdout.splitlines()[0].startswith("index,k,verdict")  # the rows still go to stdout
     # the same points are all feasible (a gain exists): --require feasible passes
     r = run("sweep", str(PENDUBOT), "--grid", "k=100:2000:25", "--require", "feasible")
     assert r.exit_code == 0 and "fall short" not in r.stderr
