@@ -18,6 +18,7 @@ output must equal one unsharded run byte for byte (README, sweep).
 from __future__ import annotations
 
 import fnmatch
+import json
 import os
 import re
 import shutil
@@ -131,11 +132,11 @@ def run_job(name: str, work: Path, artifacts: Path, env: dict[str, str], shard: 
         elif uses.startswith("actions/setup-python@"):
             pass
         elif uses.startswith("actions/upload-artifact@"):
-            src = work / args["path"]
-            if src.exists():
+            found = [work / line.strip() for line in args["path"].splitlines() if (work / line.strip()).is_file()]
+            for src in found:  # path: one file per line (a CSV and its sidecar)
                 (artifacts / args["name"]).mkdir(parents=True, exist_ok=True)
                 shutil.copy(src, artifacts / args["name"] / src.name)
-            elif args.get("if-no-files-found", "warn") == "error":
+            if not found and args.get("if-no-files-found", "warn") == "error":
                 rc = 1
         elif uses.startswith("actions/download-artifact@"):
             for art in sorted(artifacts.iterdir()):
@@ -199,13 +200,17 @@ def test_workflow_runs_locally_and_passes(tmp_path: Path) -> None:
     r = CliRunner().invoke(app, ["sweep", str(ROOT / "systems" / "cable_robot.yaml"), *_sweep_args(), "-o", str(one)])
     assert r.exit_code == 0, r.output
     assert (work / "sweep.csv").read_bytes() == one.read_bytes()
-    lines = [ln for ln in (work / "sweep.csv").read_text().splitlines() if not ln.startswith("#")]
-    assert len(lines) == 1 + 9 * 9  # k1 and k2: 9 points each
+    lines = (work / "sweep.csv").read_text().splitlines()
+    assert len(lines) == 1 + 9 * 9  # k1 and k2: 9 points each; the identity is in the sidecar
+    assert json.loads((work / "sweep.csv.meta.json").read_text())["sweep"]["total"] == "81"
     assert all(",pass," in line for line in lines[1:])
     assert "merged 81 rows from 3 file(s)" in merged.log
     text = summary.read_text()
     assert text.startswith("# idapbc report\n") and "| cable_robot |" in text and "**pass**" in text
     assert (tmp_path / "artifacts" / "sweep" / "sweep.csv").exists()
+    assert (tmp_path / "artifacts" / "sweep" / "sweep.csv.meta.json").exists()
+    for k in range(3):  # each shard's sidecar travelled with it, or merge would have refused it
+        assert (tmp_path / "artifacts" / f"shard-{k}" / "shard.csv.meta.json").exists()
 
 
 def test_workflow_fails_when_the_design_stops_passing(tmp_path: Path) -> None:

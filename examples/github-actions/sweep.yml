@@ -41,10 +41,13 @@ jobs:
           idapbc sweep "$SYSTEM"
           --grid k1=0.1:1000:9:log --grid k2=0.1:1000:9:log --linearize
           --shard ${{ matrix.shard }}/${{ strategy.job-total }} -o shard.csv
+      # the CSV and its sidecar (the shard's identity and sha256, which merge checks)
       - uses: actions/upload-artifact@v6
         with:
           name: shard-${{ matrix.shard }}
-          path: shard.csv
+          path: |
+            shard.csv
+            shard.csv.meta.json
           if-no-files-found: error
 
   merge:
@@ -71,5 +74,7 @@ jobs:
         if: always()
         with:
           name: sweep
-          path: sweep.csv
+          path: |
+            sweep.csv
+            sweep.csv.meta.json
           if-no-files-found: ignore
