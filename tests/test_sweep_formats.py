@@ -334,3 +334,14 @@ def test_csv_writer_bytes_on_synthetic_columns_quotes_nans_and_repeats() -> None
     ]
     assert _written(cols) == _reference_csv(cols)
     assert _written(cols[:5]) == _reference_csv(cols[:5])  # no cell needs quoting: the joined path
+
+
+def test_an_empty_parquet_shard_keeps_the_columns_and_merges(tmp_path: Path) -> None:
+    pq = pytest.importorskip("pyarrow.parquet")
+    parts, one = _parquet_shards(tmp_path, "k=100:20000:2:log", 3)  # shard 2/3 of 2 points: no rows
+    empty = pq.read_table(parts[2])
+    assert empty.num_rows == 0 and empty.schema.remove_metadata() == pq.read_table(one).schema.remove_metadata()
+    out = tmp_path / "all.parquet"
+    r = runner.invoke(app, ["merge", *map(str, parts), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert out.read_bytes() == one.read_bytes()
