@@ -95,8 +95,10 @@ def _detect(path: Path) -> Format:
         return Format.PARQUET
     try:
         head = raw.decode("utf-8", "strict").lstrip()
-    except UnicodeDecodeError:
-        raise UsageError(f"merge: {display_path(path)} is not a text file") from None
+    except UnicodeDecodeError as exc:
+        if exc.start < len(raw) - 3:  # not a character cut at the 64th byte
+            raise UsageError(f"merge: {display_path(path)} is not a text file") from None
+        head = raw[: exc.start].decode("utf-8").lstrip()
     if head.startswith("{"):
         if path.name.endswith(".meta.json") and _is_sidecar(path):
             raise UsageError(
@@ -329,7 +331,10 @@ def _merge_csv(
             fh = p.open(newline="", encoding="utf-8")
             handles.append(fh)
             rd = csv.reader(fh)
-            h = next(rd, None)
+            try:
+                h = next(rd, None)
+            except UnicodeDecodeError:
+                raise UsageError(f"merge: {display_path(p)} is not UTF-8 text") from None
             if h is None or not h or h[0] != "index":
                 raise UsageError(f"merge: {display_path(p)} is not a sweep csv (its first column is not 'index')")
             _check_columns(p, h)
@@ -368,8 +373,6 @@ def _merge_csv(
         return MergeOutcome(len(paths), rows, Format.CSV, None, tuple(fails), count, unchecked)
     except csv.Error as exc:
         raise UsageError(f"merge: not a CSV file ({exc})") from None
-    except UnicodeDecodeError:
-        raise UsageError("merge: a CSV shard is not UTF-8 text") from None
     except OSError as exc:
         raise UsageError(f"merge: cannot read {display_path(exc.filename)}: {exc.strerror}") from None
     finally:
@@ -381,7 +384,14 @@ def _keyed(rd: Any, path: Path, identity: Mapping[str, str] | None) -> Iterator[
     prev = -1
     width: int | None = None
     rows = 0
-    for row in rd:
+    it = iter(rd)
+    while True:
+        try:
+            row = next(it)
+        except StopIteration:
+            break
+        except UnicodeDecodeError:
+            raise UsageError(f"merge: {display_path(path)}:{rd.line_num + 1}: not UTF-8 text") from None
         line = rd.line_num  # the line in the file: the header is line 1
         if width is None:
             width = len(row)
