@@ -345,3 +345,17 @@ def test_an_empty_parquet_shard_keeps_the_columns_and_merges(tmp_path: Path) -> 
     r = runner.invoke(app, ["merge", *map(str, parts), "-o", str(out)])
     assert r.exit_code == 0, r.output
     assert out.read_bytes() == one.read_bytes()
+
+
+def test_a_csv_that_is_not_utf8_past_its_first_bytes_is_located(tmp_path: Path) -> None:
+    text = _sweep(None).stdout.splitlines(True)
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes("".join(text[:2]).encode() + b"1,\xff\xfe" + "".join(text[2:]).encode())  # inside line 3
+    r = runner.invoke(app, ["merge", "--allow-missing-meta", str(bad)])
+    assert r.exit_code == 2
+    assert r.stderr == f"merge: {bad} is not UTF-8 text\n"
+    big = tmp_path / "big.csv"  # past the first block the reader decodes, too
+    rows = "".join(f"{i},1.0,pass,x,true\n" for i in range(3000))
+    big.write_bytes(f"index,k,verdict,reason,feasible\n{rows}".encode() + b"3000,\xff,pass,x,true\n")
+    r = runner.invoke(app, ["merge", "--allow-missing-meta", str(big)])
+    assert r.exit_code == 2 and r.stderr == f"merge: {big} is not UTF-8 text\n", r.stderr

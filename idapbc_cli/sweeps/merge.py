@@ -391,7 +391,7 @@ def _keyed(rd: Any, path: Path, identity: Mapping[str, str] | None) -> Iterator[
         except StopIteration:
             break
         except UnicodeDecodeError:
-            raise UsageError(f"merge: {display_path(path)}:{rd.line_num + 1}: not UTF-8 text") from None
+            raise UsageError(f"merge: {display_path(path)} is not UTF-8 text") from None  # decoded ahead: no line
         line = rd.line_num  # the line in the file: the header is line 1
         if width is None:
             width = len(row)
