@@ -1,86 +1,129 @@
-"""Cold start: wall time of one `idapbc check` against the imports it cannot avoid.
+"""Cold start: wall time of one `idapbc check FILE` against the imports it cannot avoid.
 
-Ratios, each the median over REPEAT rounds of fresh processes:
+Ratios (issue 22, item 6; target: at most 1.5 each):
 
-* one-gain check (systems/pendubot.yaml) / ``python -c "import sympy, numpy"``
-  (target: at most 1.5);
-* LMI checks (systems/vtol.yaml, systems/cable_robot.yaml, two gains) /
-  ``python -c "import cvxpy"`` (target: at most 1.5).
+* every one-gain file of systems/ (acrobot, ball_beam, cart_pole, inertia_wheel,
+  pendubot) / ``python -c "import sympy, numpy"``;
+* the LMI files of systems/ (vtol, cable_robot: two gains, the LMI route) /
+  ``python -c "import cvxpy"``.
 
-The machine is shared, so the baselines and the commands are interleaved:
-every round runs each of them once, in turn, and a ratio is taken per round
-(command / its baseline in the same round); the figure is the median of those
-per-round ratios.  The load average before and after is printed with it.
+The machine is shared and noisy, so each command runs right after its reference, in
+pairs: a round runs, for every command, its reference and then the command (and, with
+``--before DIR``, the reference again and the command on the package in DIR), each a
+fresh process.  A ratio is taken per pair, and the figure is the median over the
+rounds (at least 7).  The medians of the wall times, and the ratio of the CPU times
+(user + system of the child, less sensitive to the load than the wall time) are printed
+with it, and the load average before and after.
 
-Byte code: the package is byte-compiled first (``compileall``), as ``pip install``
-does for a regular install and as the first run does for an editable one, unless
-``PYTHONDONTWRITEBYTECODE`` is set (it is on the development machine, where every
-run would otherwise compile the package's ~14,000 lines afresh: about 0.1 s of the
-one-gain check).  ``--no-compile`` measures without it (stale ``__pycache__``
-files are ignored by Python, so delete them for that).
+Every command must exit as it does in a normal run (0 pass or 1 fail: never 2, 3 or 4),
+and with ``--before`` the two packages must print the same bytes; the bench stops
+otherwise, since a command that fails fast would look like a gain.
 
-Run: ``python bench/bench_cold.py [REPEAT] [--no-compile]`` (``make bench`` runs it with the
-others; ``IDAPBC_COLD_PYTHONPATH`` points the commands at another checkout,
-e.g. to measure a "before").  The figures are in README.md, "Benchmarks".
+Byte code: both packages are byte-compiled first (``compileall``), as ``pip install``
+does for a regular install and as the first run does for an editable one, since
+``PYTHONDONTWRITEBYTECODE`` is set on the development machine.
+
+Run: ``python bench/bench_cold.py [ROUNDS] [--before DIR] [--only NAME,...]``, e.g.
+``git archive HEAD~3 idapbc_cli | tar -x -C /tmp/before`` and then
+``python bench/bench_cold.py 9 --before /tmp/before`` for a before/after in one run.
+``make bench`` runs it with the others.  The figures are in docs/benchmarks.md.
 """
 
 from __future__ import annotations
 
+import argparse
+import hashlib
 import os
 import statistics
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ARGS = [a for a in sys.argv[1:] if not a.startswith("--")]
-REPEAT = int(ARGS[0]) if ARGS else 15
-COMPILE = "--no-compile" not in sys.argv
-CLI = [sys.executable, "-c", "import sys; from idapbc_cli.cli import main; sys.argv[0] = 'idapbc'; main()"]
-ENV = dict(os.environ)
-if os.environ.get("IDAPBC_COLD_PYTHONPATH"):
-    ENV["PYTHONPATH"] = os.environ["IDAPBC_COLD_PYTHONPATH"]
-
-#: name -> (command, baseline name or None for a baseline)
-RUNS: dict[str, tuple[list[str], str | None]] = {
-    "import sympy, numpy": ([sys.executable, "-c", "import sympy, numpy"], None),
-    "check pendubot (1 gain)": ([*CLI, "check", "systems/pendubot.yaml"], "import sympy, numpy"),
-    "import cvxpy": ([sys.executable, "-c", "import cvxpy"], None),
-    "check vtol (LMI)": ([*CLI, "check", "systems/vtol.yaml"], "import cvxpy"),
-    "check cable_robot (LMI)": ([*CLI, "check", "systems/cable_robot.yaml"], "import cvxpy"),
-}
+CLI = ["-c", "import sys; from idapbc_cli.cli import main; sys.argv[0] = 'idapbc'; main()"]
+ONE_GAIN = ("acrobot", "ball_beam", "cart_pole", "inertia_wheel", "pendubot")
+LMI = ("vtol", "cable_robot")
+REFERENCES = {"sympy": "import sympy, numpy", "cvxpy": "import cvxpy"}
 
 
-def once(cmd: list[str]) -> float:
-    t0 = time.perf_counter()
-    subprocess.run(cmd, cwd=ROOT, capture_output=True, env=ENV)
-    return time.perf_counter() - t0
+@dataclass
+class Series:
+    """The timings of one command (or reference) over the rounds."""
+
+    wall: list[float] = field(default_factory=list)
+    cpu: list[float] = field(default_factory=list)
+    ratio: list[float] = field(default_factory=list)  # wall / the reference run just before
+    cpu_ratio: list[float] = field(default_factory=list)
+
+
+def run(cmd: list[str], env: dict[str, str]) -> tuple[float, float, int, bytes]:
+    """Wall and CPU seconds of one fresh process, its exit code and its stdout."""
+    t0, w0 = os.times(), time.perf_counter()
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, env=env, check=False)
+    wall, t1 = time.perf_counter() - w0, os.times()
+    cpu = t1.children_user + t1.children_system - t0.children_user - t0.children_system
+    return wall, cpu, done.returncode, done.stdout
 
 
 def main() -> None:
-    pkg = Path(ENV.get("IDAPBC_COLD_PYTHONPATH") or ROOT) / "idapbc_cli"
-    if COMPILE:
-        subprocess.run([sys.executable, "-m", "compileall", "-q", str(pkg)], check=True)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("rounds", nargs="?", type=int, default=7)
+    ap.add_argument("--before", type=Path, help="a checkout (the folder holding idapbc_cli/) to measure too")
+    ap.add_argument("--only", help="comma-separated system names (default: all seven)")
+    args = ap.parse_args()
+    names = [n for n in (*ONE_GAIN, *LMI) if not args.only or n in args.only.split(",")]
+    variants = {"after": ROOT}
+    if args.before is not None:
+        variants["before"] = args.before.resolve()
+    envs = {}
+    for label, where in variants.items():
+        subprocess.run([sys.executable, "-m", "compileall", "-q", str(where / "idapbc_cli")], check=True)
+        envs[label] = {**os.environ, "PYTHONPATH": str(where)}
+    ref_env = dict(os.environ)
     load0 = os.getloadavg()
-    for cmd, _ in RUNS.values():  # warm-up for the disk cache
-        once(cmd)
-    times: dict[str, list[float]] = {name: [] for name in RUNS}
-    for _ in range(REPEAT):
-        for name, (cmd, _) in RUNS.items():
-            times[name].append(once(cmd))
+    series: dict[tuple[str, str], Series] = {}
+    refs: dict[str, Series] = {k: Series() for k in REFERENCES}
+    for name in names:  # warm-up for the disk cache
+        for label in variants:
+            run([sys.executable, *CLI, "check", f"systems/{name}.yaml"], envs[label])
+    for _ in range(args.rounds):
+        for name in names:
+            ref = "cvxpy" if name in LMI else "sympy"
+            outputs = {}
+            for label in variants:
+                r_wall, r_cpu, _, _ = run([sys.executable, "-c", REFERENCES[ref]], ref_env)
+                refs[ref].wall.append(r_wall)
+                refs[ref].cpu.append(r_cpu)
+                wall, cpu, code, out = run([sys.executable, *CLI, "check", f"systems/{name}.yaml"], envs[label])
+                if code not in (0, 1):
+                    sys.exit(f"check systems/{name}.yaml ({label}) exited {code}")
+                outputs[label] = hashlib.sha256(out).hexdigest()
+                s = series.setdefault((name, label), Series())
+                s.wall.append(wall)
+                s.cpu.append(cpu)
+                s.ratio.append(wall / r_wall)
+                s.cpu_ratio.append(cpu / r_cpu)
+            if len(set(outputs.values())) > 1:
+                sys.exit(f"check systems/{name}.yaml prints different bytes before and after")
     load1 = os.getloadavg()
-    print(f"{REPEAT} interleaved rounds, package {'byte-compiled' if COMPILE else 'not byte-compiled'}; load average (1, 5, 15 min) "
-          f"before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}"
-          f" on {os.cpu_count()} cores")
-    for name, (_, base) in RUNS.items():
-        med = statistics.median(times[name])
-        line = f"{name:26s} median {med:6.3f} s  (min {min(times[name]):6.3f} s)"
-        if base is not None:
-            ratios = [t / b for t, b in zip(times[name], times[base], strict=True)]
-            line += (f"   ratio {statistics.median(ratios):.2f} median per round,"
-                     f" {min(times[name]) / min(times[base]):.2f} of minima (target <= 1.5)")
-        print(line)
+    print(
+        f"{args.rounds} rounds of pairs (reference, command), package byte-compiled; load average (1, 5, 15 min)"
+        f" before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}"
+        f" on {os.cpu_count()} cores"
+    )
+    med = statistics.median
+    for key, s in refs.items():
+        if s.wall:
+            print(f"  {REFERENCES[key]:28s} wall median {med(s.wall):6.3f} s (min {min(s.wall):.3f}), cpu {med(s.cpu):.3f} s")
+    print(f"  {'command':28s} {'variant':7s} {'wall':>7s} {'ratio':>6s} {'cpu ratio':>9s}   (ratios: median over pairs; target <= 1.5)")
+    for (name, label), s in series.items():
+        ref = REFERENCES["cvxpy" if name in LMI else "sympy"]
+        print(
+            f"  check {name:22s} {label:7s} {med(s.wall):6.3f}s {med(s.ratio):6.2f} {med(s.cpu_ratio):9.2f}"
+            f"   / {ref}"
+        )
 
 
 if __name__ == "__main__":
