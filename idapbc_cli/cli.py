@@ -216,6 +216,11 @@ def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> G
     from .base.deadline import DeadlineExpired, note, run_each
 
     assert isinstance(opts, CheckOptions)
+    if not opts.theorem_only:
+        # The result holds a Linearization: its module is imported here, before the worker
+        # forks, so that the worker inherits it and this process does not import it a
+        # second time to unpickle the result (issue 22, cold start).
+        from .analysis import closed_loop  # noqa: F401
 
     def job(path: Path) -> object:
         system = load_system(path, opts.set)

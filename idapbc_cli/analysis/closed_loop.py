@@ -26,15 +26,19 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mpmath
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from idapbc_cli.base.errors import IdapbcError, InternalError, UsageError
 
 from ..base.deadline import step
+
+if TYPE_CHECKING:  # numpy.typing is not needed at run time (annotations are strings)
+    from numpy.typing import ArrayLike, NDArray
+
+    FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ClosedLoopError",
@@ -50,8 +54,6 @@ __all__ = [
     "linearize",
     "scan_hurwitz",
 ]
-
-FloatArray = NDArray[np.float64]
 
 #: Working precision (decimal digits) of the eigenvalue sign decision.
 MP_DIGITS = 50

@@ -39,13 +39,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import sympy as sp
-from numpy.typing import ArrayLike, NDArray
 
 from ..base.errors import UsageError
 from ..base.exact import is_exact, to_numpy
 from .condition import ConditionMatrices
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # numpy.typing is not needed at run time (annotations are strings)
+    from numpy.typing import ArrayLike, NDArray
+
     from ..model.system import System
     from .check import CheckResult
     from .closed_loop import Linearization
@@ -68,7 +69,8 @@ __all__ = [
     "validate_correction",
 ]
 
-FloatArray = NDArray[np.float64]
+if TYPE_CHECKING:
+    FloatArray = NDArray[np.float64]
 
 #: A float skew residual or asymmetry within ``RESIDUAL_RTOL`` of its scale counts as zero.
 RESIDUAL_RTOL = 1e-9

@@ -16,6 +16,7 @@ from __future__ import annotations
 import ast
 import builtins
 import difflib
+import functools
 import keyword
 import math
 import re
@@ -400,6 +401,14 @@ def _bits(r: sympy.Rational) -> int:
     return max(int(r.p).bit_length(), int(r.q).bit_length())
 
 
+@functools.lru_cache(maxsize=256)
+def _source(text: str) -> _Source:
+    """:class:`_Source` of ``text``, once per text: a file's expressions are parsed with
+    symbols, with the parameter values and at q_d, and the checks of the text itself do
+    not depend on the names (an error is raised again each time: it is not cached)."""
+    return _Source(text)
+
+
 def parse_expression(
     text: str, names: Mapping[str, sympy.Expr], *, exact_decimals: bool = False
 ) -> sympy.Expr:
@@ -427,7 +436,7 @@ def parse_expression(
         For malformed, oversized, undefined or disallowed input; ``col_offset`` is the
         0-based offset of the offending construct in ``text``.
     """
-    src = _Source(text)
+    src = _source(text)
     return _Builder(src, names, exact_decimals).build(src.root)
 
 
@@ -453,7 +462,7 @@ def free_names(text: str) -> set[str]:
     ExpressionError
         As for :func:`parse_expression`.
     """
-    src = _Source(text)
+    src = _source(text)
     dummies = {n: sympy.Symbol(n) for n in src.names if n not in _CONSTANTS}
     _Builder(src, dummies, exact=False).build(src.root)
-    return src.names
+    return set(src.names)  # a copy: the parsed text is shared (:func:`_source`)
