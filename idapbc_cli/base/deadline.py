@@ -22,17 +22,15 @@ or with no deadline (``None`` or ``0``), the job runs in the calling process.
 
 from __future__ import annotations
 
+import os
 import pickle
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 from .errors import InternalError
-
-if TYPE_CHECKING:
-    from multiprocessing.connection import Connection
 
 T = TypeVar("T")
 
@@ -40,7 +38,7 @@ T = TypeVar("T")
 DEFAULT_DEADLINE = 60.0
 
 #: In a worker: the pipe to the parent; None in the main process.
-_CHANNEL: list[Connection | None] = [None]
+_CHANNEL: list[_Pipe | None] = [None]
 #: The step the current process is in (the last name given to :func:`step`).
 _STEP: list[str] = ["start"]
 #: The facts given to :func:`note` in this process.
@@ -170,7 +168,123 @@ def _dumps(obj: Any) -> bytes:
     return buf.getvalue()
 
 
-def _send(conn: Connection, msg: tuple[Any, ...]) -> None:
+class _Pipe:
+    """One end of an ``os.pipe``, carrying whole messages (a 4-byte length, then the bytes).
+
+    What the worker needs of ``multiprocessing.connection.Connection``, without importing
+    multiprocessing and its sockets at the start of every command (issue 22, cold start).
+    """
+
+    def __init__(self, fd: int) -> None:
+        self.fd: int | None = fd
+
+    def _fileno(self) -> int:
+        if self.fd is None:
+            raise ValueError("the pipe is closed")
+        return self.fd
+
+    def send_bytes(self, data: bytes) -> None:
+        """Write one message (all of it: a pipe may take fewer bytes per write)."""
+        fd = self._fileno()
+        view = memoryview(len(data).to_bytes(4, "big") + data)
+        while view:
+            view = view[os.write(fd, view) :]
+
+    def _read(self, size: int) -> bytes:
+        fd = self._fileno()
+        parts: list[bytes] = []
+        while size:
+            chunk = os.read(fd, min(size, 1 << 20))
+            if not chunk:
+                raise EOFError
+            parts.append(chunk)
+            size -= len(chunk)
+        return b"".join(parts)
+
+    def recv_bytes(self) -> bytes:
+        """Read one message; EOFError when the other end is closed."""
+        return self._read(int.from_bytes(self._read(4), "big"))
+
+    def poll(self, timeout: float) -> bool:
+        """Whether something (a message, or the end of the pipe) can be read within ``timeout`` s."""
+        import select
+
+        return bool(select.select([self._fileno()], [], [], max(timeout, 0.0))[0])
+
+    def close(self) -> None:
+        """Close this end (again: nothing)."""
+        if self.fd is not None:
+            fd, self.fd = self.fd, None
+            os.close(fd)
+
+
+class _Worker:
+    """A forked child running ``target(*args)``, then ``os._exit`` (0, or 1 after an exception).
+
+    What the job runner needs of ``multiprocessing.Process`` with the ``fork`` start method.
+    As there, the child reads nothing from the terminal (stdin is ``/dev/null``), flushes
+    its output before it ends, and runs no ``atexit`` handler of the parent.
+    """
+
+    def __init__(self, target: Callable[..., None], args: tuple[Any, ...]) -> None:
+        self.target, self.args = target, args
+        self.pid: int | None = None
+        self.exitcode: int | None = None
+
+    def start(self) -> None:
+        """Fork; the child runs the target and never returns from here."""
+        import sys
+
+        pid = os.fork()
+        if pid:
+            self.pid = pid
+            return
+        code = 1
+        try:
+            if sys.stdin is not None:
+                try:
+                    sys.stdin.close()
+                    sys.stdin = open(os.devnull)  # noqa: SIM115 - the child's stdin for its lifetime
+                except (OSError, ValueError):
+                    pass
+            self.target(*self.args)
+            code = 0
+        except BaseException:  # noqa: BLE001 - the child must end here, whatever happened
+            traceback.print_exc()
+        finally:
+            for stream in (sys.stdout, sys.stderr):
+                try:
+                    stream.flush()
+                except (OSError, ValueError):
+                    pass
+            os._exit(code)
+
+    def _reap(self, flags: int) -> None:
+        if self.pid is None or self.exitcode is not None:
+            return
+        pid, status = os.waitpid(self.pid, flags)
+        if pid:
+            self.exitcode = os.waitstatus_to_exitcode(status)
+
+    def is_alive(self) -> bool:
+        """Whether the child is still running."""
+        self._reap(os.WNOHANG)
+        return self.pid is not None and self.exitcode is None
+
+    def kill(self) -> None:
+        """SIGKILL, by the child's pid."""
+        import signal
+
+        if self.is_alive():
+            assert self.pid is not None
+            os.kill(self.pid, signal.SIGKILL)
+
+    def join(self) -> None:
+        """Wait for the child to end."""
+        self._reap(0)
+
+
+def _send(conn: _Pipe, msg: tuple[Any, ...]) -> None:
     conn.send_bytes(_dumps(msg))
 
 
@@ -201,7 +315,7 @@ def _portable(exc: BaseException) -> tuple[Any, ...]:
     return payload
 
 
-def _work(jobs: Sequence[Callable[[], Any]], start: int, conn: Connection) -> None:
+def _work(jobs: Sequence[Callable[[], Any]], start: int, conn: _Pipe) -> None:
     """The body of the worker: run the jobs from ``start`` on, send each result or exception."""
     _CHANNEL[0] = conn
     for i in range(start, len(jobs)):
@@ -221,9 +335,7 @@ def _work(jobs: Sequence[Callable[[], Any]], start: int, conn: Connection) -> No
 
 
 def _fork_available() -> bool:
-    import multiprocessing
-
-    return "fork" in multiprocessing.get_all_start_methods()
+    return hasattr(os, "fork")
 
 
 @dataclass(frozen=True)
@@ -295,7 +407,6 @@ def run_each(jobs: Sequence[Callable[[], T]], deadline: float | None = DEFAULT_D
 def _one_worker(jobs: Sequence[Callable[[], T]], start: int, deadline: float) -> Iterator[tuple[int, Outcome[T]]]:
     """The outcomes of one worker running ``jobs[start:]``, until one runs out of time."""
     import gc
-    import multiprocessing
     import sys
 
     for stream in (sys.stdout, sys.stderr):  # nothing buffered may be written twice
@@ -303,9 +414,9 @@ def _one_worker(jobs: Sequence[Callable[[], T]], start: int, deadline: float) ->
             stream.flush()
         except (OSError, ValueError):
             pass
-    ctx = multiprocessing.get_context("fork")
-    receive, send = ctx.Pipe(duplex=False)
-    worker = ctx.Process(target=_work, args=(jobs, start, send), name="idapbc-job", daemon=False)
+    r, w = os.pipe()
+    receive, send = _Pipe(r), _Pipe(w)
+    worker = _Worker(_work, (jobs, start, send))
     # The objects of this process go to the permanent generation for the fork, so that
     # the worker's collector does not visit (and so copy) every page it inherited.
     gc.freeze()

@@ -1,0 +1,54 @@
+"""A one-gain ``idapbc check`` imports only what it needs (issue 22, cold start).
+
+The figures of the cold start are in bench/bench_cold.py and docs/benchmarks.md (no
+timed test here).  What is asserted is the set of heavy modules a command loads: the
+LMI stack (cvxpy, scipy) only on the LMI route, no plotting or round-trip YAML, and
+no multiprocessing for the deadline's worker (a fork and a pipe are all it needs).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HEAVY = ("cvxpy", "scipy", "matplotlib", "ruamel", "multiprocessing")
+
+_RUN = """
+import sys
+from idapbc_cli.cli import main
+sys.argv = ["idapbc", "check", *sys.argv[1:]]
+try:
+    main()
+except SystemExit as exc:
+    code = exc.code
+heavy = sorted({m.split(".")[0] for m in sys.modules} & set(HEAVY))
+print("EXIT", code, "HEAVY", ",".join(heavy) or "-", file=sys.stderr)
+"""
+
+
+def _loaded(*args: str) -> tuple[str, str]:
+    done = subprocess.run(
+        [sys.executable, "-c", f"HEAVY = {HEAVY!r}\n{_RUN}", *args], cwd=ROOT, capture_output=True, text=True, check=False
+    )
+    last = done.stderr.strip().splitlines()[-1].split()
+    assert last[0] == "EXIT" and last[2] == "HEAVY", done.stderr
+    return last[1], last[3]
+
+
+@pytest.mark.parametrize("deadline", ["60", "0"])  # in the worker, and in this process
+def test_one_gain_check_loads_no_lmi_stack_and_no_multiprocessing(deadline: str) -> None:
+    # Pendubot: case A1, k > 68445/28 by (15), unstable at the probe: exit 1 (systems/README.md).
+    code, heavy = _loaded("systems/pendubot.yaml", "--deadline", deadline)
+    assert code == "1"
+    assert heavy == "-"
+
+
+def test_lmi_check_loads_cvxpy_but_not_the_rest() -> None:
+    # VTOL: two gains, the LMI route (systems/README.md: feasible (CLARABEL)), fail: exit 1.
+    code, heavy = _loaded("systems/vtol.yaml", "--deadline", "0")
+    assert code == "1"
+    assert heavy == "cvxpy,scipy"
