@@ -183,11 +183,37 @@ def _stdout_for_worker() -> object:
 
 
 def _seconds(deadline: float) -> float | None:
-    """The ``--deadline`` value checked (None: no deadline)."""
+    """The ``--deadline`` value checked (None: no deadline).
+
+    Every command that does work calls it after its imports, so it also ends the
+    start-up (:func:`_imports_done`).
+    """
     from .base.deadline import check_deadline
 
+    _imports_done()
     with _guard():
         return check_deadline(deadline, "--deadline")
+
+
+#: Whether :func:`main` turned the cyclic garbage collector off for the imports.
+_STARTUP_GC: list[bool] = [False]
+
+
+def _imports_done() -> None:
+    """Turn the garbage collector back on, the imported modules out of its reach.
+
+    :func:`main` turns it off for the start-up: importing sympy, numpy and the CLI
+    stack builds some 10^5 objects and no garbage, and every collection walked them
+    again (about a tenth of a cold one-gain check's time; issue 22, cold start).  They
+    live as long as the process, so :func:`gc.freeze` moves them out of the collector's
+    generations; what the command then allocates is collected as usual.
+    """
+    import gc
+
+    if _STARTUP_GC[0]:
+        _STARTUP_GC[0] = False
+        gc.freeze()
+        gc.enable()
 
 
 def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
@@ -493,8 +519,12 @@ def invariants(
 
 def main() -> None:
     """Console-script entry point; an unexpected exception is reported in one line."""
+    import gc
     import os
 
+    if gc.isenabled():  # until the command's imports are done (_imports_done)
+        gc.disable()
+        _STARTUP_GC[0] = True
     try:
         app()
     except Exception as exc:  # noqa: BLE001 - the last line of defence against tracebacks
@@ -502,6 +532,10 @@ def main() -> None:
             raise
         _err(internal_error_text(exc))
         sys.exit(4)
+    finally:
+        if _STARTUP_GC[0]:  # a command that did no work (--help, a usage error)
+            _STARTUP_GC[0] = False
+            gc.enable()
 
 
 @app.command()

@@ -52,3 +52,19 @@ def test_lmi_check_loads_cvxpy_but_not_the_rest() -> None:
     code, heavy = _loaded("systems/vtol.yaml", "--deadline", "0")
     assert code == "1"
     assert heavy == "cvxpy,scipy"
+
+
+@pytest.mark.parametrize("args", [["--help"], ["check", "--objective", "nope", "systems/pendubot.yaml"]])
+def test_main_turns_the_collector_back_on(args: list[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    # main() turns the cyclic collector off for the imports (cli._imports_done turns it back
+    # on); a command that ends before doing any work must not leave it off in this process.
+    import gc
+
+    from idapbc_cli import cli
+
+    monkeypatch.setattr(sys, "argv", ["idapbc", *args])
+    assert gc.isenabled()
+    with pytest.raises(SystemExit) as exc:
+        cli.main()
+    assert exc.value.code == (0 if args == ["--help"] else 2)
+    assert gc.isenabled()
