@@ -244,11 +244,37 @@ def _stdout_for_worker() -> object:
 
 
 def _seconds(deadline: float) -> float | None:
-    """The ``--deadline`` value checked (None: no deadline)."""
+    """The ``--deadline`` value checked (None: no deadline).
+
+    Every command that does work calls it after its imports, so it also ends the
+    start-up (:func:`_imports_done`).
+    """
     from .base.deadline import check_deadline
 
+    _imports_done()
     with _guard():
         return check_deadline(deadline, "--deadline")
+
+
+#: Whether :func:`main` turned the cyclic garbage collector off for the imports.
+_STARTUP_GC: list[bool] = [False]
+
+
+def _imports_done() -> None:
+    """Turn the garbage collector back on, the imported modules out of its reach.
+
+    :func:`main` turns it off for the start-up: importing sympy, numpy and the CLI
+    stack builds some 10^5 objects and no garbage, and every collection walked them
+    again (about a tenth of a cold one-gain check's time; issue 22, cold start).  They
+    live as long as the process, so :func:`gc.freeze` moves them out of the collector's
+    generations; what the command then allocates is collected as usual.
+    """
+    import gc
+
+    if _STARTUP_GC[0]:
+        _STARTUP_GC[0] = False
+        gc.freeze()
+        gc.enable()
 
 
 def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
@@ -277,6 +303,11 @@ def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> G
     from .base.deadline import DeadlineExpired, note, run_each
 
     assert isinstance(opts, CheckOptions)
+    if not opts.theorem_only:
+        # The result holds a Linearization: its module is imported here, before the worker
+        # forks, so that the worker inherits it and this process does not import it a
+        # second time to unpickle the result (issue 22, cold start).
+        from .analysis import closed_loop  # noqa: F401
 
     def job(path: Path) -> object:
         system = load_system(path, opts.set)
@@ -548,8 +579,12 @@ def invariants(
 
 def main() -> None:
     """Console-script entry point; an unexpected exception is reported in one line."""
+    import gc
     import os
 
+    if gc.isenabled():  # until the command's imports are done (_imports_done)
+        gc.disable()
+        _STARTUP_GC[0] = True
     try:
         app()
     except Exception as exc:  # noqa: BLE001 - the last line of defence against tracebacks
@@ -557,6 +592,10 @@ def main() -> None:
             raise
         _err(internal_error_text(exc))
         sys.exit(INTERNAL)
+    finally:
+        if _STARTUP_GC[0]:  # a command that did no work (--help, a usage error)
+            _STARTUP_GC[0] = False
+            gc.enable()
 
 
 @app.command()
@@ -766,7 +805,14 @@ def sweep(
     linearize: Annotated[
         bool, typer.Option("--linearize", help="Also decide the linearized closed loop at each point.")
     ] = False,
-    fmt: Annotated[str, typer.Option("--format", help="Output format: csv, json or md.")] = "csv",
+    fmt: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            help="Output format: csv (with -o, the sweep's identity goes to the sidecar FILE.meta.json), json, md"
+            " or parquet (needs -o and pyarrow: pip install 'idapbc[parquet]').",
+        ),
+    ] = "csv",
     output: Annotated[
         Path | None,
         typer.Option("-o", "--output", help="Write here (via a temporary file renamed at the end); default stdout."),
@@ -814,7 +860,7 @@ def sweep(
     on_error = _junit_on_error(junit, str(file), lambda inv: sweep_junit(str(file), None, require, error=inv))
     with _guard(), on_error:
         if fmt not in {f.value for f in Format}:
-            raise UsageError(f"--format {fmt!r}: expected csv, json or md")
+            raise UsageError(f"--format {fmt!r}: expected csv, json, md or parquet")
         if require is not None and require not in {r.value for r in Require}:
             raise UsageError(f"--require {require!r}: expected feasible or pass")
         if spot < 0:
@@ -874,11 +920,24 @@ def sweep(
 
 @app.command()
 def merge(
-    files: Annotated[list[Path], typer.Argument(help="Shard outputs of one sweep (csv or json).", show_default=False)],
-    output: Annotated[Path | None, typer.Option("-o", "--output", help="Write here; default stdout.")] = None,
+    files: Annotated[
+        list[Path], typer.Argument(help="Shard outputs of one sweep (csv, json or parquet).", show_default=False)
+    ],
+    output: Annotated[
+        Path | None,
+        typer.Option("-o", "--output", help="Write here (a CSV also gets its sidecar FILE.meta.json); default stdout."),
+    ] = None,
     require: Annotated[
         str | None, typer.Option("--require", help="feasible or pass: exit 1 when any merged point falls short.")
     ] = None,
+    allow_missing_meta: Annotated[
+        bool,
+        typer.Option(
+            "--allow-missing-meta",
+            help="Join CSV files that lack their sidecar FILE.meta.json (e.g. written to stdout): their identity,"
+            " row counts and digests are then not checked, and the output gets no sidecar.",
+        ),
+    ] = False,
     deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Join the outputs of `sweep --shard I/N` into the output of one run (rows in index order)."""
@@ -895,11 +954,18 @@ def merge(
 
         def work() -> tuple[Any, str]:
             buffer = _stdout_for_worker()
-            done = merge_files(files, output, require=need, stdout=buffer)  # type: ignore[arg-type]
+            done = merge_files(
+                files, output, require=need, stdout=buffer, allow_missing_meta=allow_missing_meta  # type: ignore[arg-type]
+            )
             return done, buffer.getvalue() if isinstance(buffer, io.StringIO) else ""
 
         outcome, text = _job(work, _seconds(deadline), files[0] if len(files) == 1 else "merge")
         sys.stdout.write(text)
+    if outcome.unchecked:
+        _err(
+            f"merge: not checked: {', '.join(outcome.unchecked)} had no sidecar (--allow-missing-meta): the shards'"
+            " identity, row counts and digests were not checked" + (", and the output has no sidecar" if output else "")
+        )
     _err(f"merged {outcome.rows} rows from {outcome.files} file(s)" + (f" into {output}" if output else ""))
     if outcome.failure_count:
         _err(f"--require {require}: {outcome.failure_count} point(s) fall short; the first {len(outcome.failures)}:")
