@@ -23,6 +23,7 @@ from . import __version__
 from .base.errors import IdapbcError, InternalError, display_path
 
 if TYPE_CHECKING:
+    from .analysis.robust import Box
     from .output.junit import Invalid
 
 T = TypeVar("T")
@@ -335,6 +336,11 @@ def check(
             " (or the file's correction: C); its verdict is the exit code.",
         ),
     ] = False,
+    perturb: PerturbOpt = None,
+    actuator_gain: ActuatorOpt = None,
+    samples: SamplesOpt = 1024,
+    fragile_threshold: FragileOpt = "10%",
+    require_robust: RequireRobustOpt = False,
     junit: JunitOpt = None,
     deadline: DeadlineOpt = 60.0,
 ) -> None:
@@ -371,6 +377,8 @@ def check(
             scan=scan,
             scan_range=rng,
             correct=correct,
+            box=_box(perturb, actuator_gain, samples),
+            fragile_threshold=_threshold(fragile_threshold),
         )
     results: list[object] = []
     codes: list[int] = []
@@ -387,11 +395,16 @@ def check(
 
             found.append(invalid(str(f), res))
             continue
-        codes.append(res.exit_code)  # type: ignore[attr-defined]
+        code = res.exit_code  # type: ignore[attr-defined]
+        if require_robust and code == 0 and res.robust_passed is False:  # type: ignore[attr-defined]
+            code = 1
+        codes.append(code)
         results.append(res)
         found.append(res)  # type: ignore[arg-type]
         if not json_out:
             _out(check_text(res, color=_color(), hint_suffix=" (run with --correct)"))  # type: ignore[arg-type]
+            if code != res.exit_code:  # type: ignore[attr-defined]
+                _out("exit 1: --require-robust and the robust verdict is fail")
             if latex and res.matrices is not None:  # type: ignore[attr-defined]
                 _out(_latex(res))
     if json_out:
@@ -409,6 +422,49 @@ def check(
 
     _write_junit(junit, check_xml)
     raise typer.Exit(worst(codes))
+
+
+PerturbOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--perturb",
+        help="Perturb a plant parameter of M, V or G: NAME=-10%:+10% (relative), NAME=LO:HI (absolute) or"
+        " NAME=+10% (one value); repeatable. The law stays nominal; derived parameters follow.",
+    ),
+]
+ActuatorOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--actuator-gain",
+        help="Actuator gain range LO:HI for all inputs (e.g. 0.8:1.2), or I=LO:HI for input I; repeatable.",
+    ),
+]
+SamplesOpt = Annotated[
+    int, typer.Option("--samples", help="Interior points of the box (scrambled Sobol, fixed seed), besides its vertices.")
+]
+FragileOpt = Annotated[
+    str, typer.Option("--fragile-threshold", help="The fragile warning when a margin is below this (10% or 0.1).")
+]
+RequireRobustOpt = Annotated[
+    bool, typer.Option("--require-robust", help="Exit 1 when the nominal verdict passes but the robust verdict fails.")
+]
+
+
+def _box(perturb: list[str] | None, actuator: list[str] | None, samples: int) -> Box | None:
+    """The uncertainty box of --perturb, --actuator-gain and --samples (None when empty)."""
+    from .analysis.robust import Box, parse_actuator, parse_perturb
+    from .base.errors import UsageError
+
+    if not 0 <= samples <= 1_000_000:
+        raise UsageError(f"--samples {samples}: expected 0 to 1000000")
+    box = Box(tuple(parse_perturb(t) for t in perturb or ()), tuple(parse_actuator(t) for t in actuator or ()), samples)
+    return None if box.empty else box
+
+
+def _threshold(text: str) -> float:
+    from .analysis.robust import parse_threshold
+
+    return parse_threshold(text, "--fragile-threshold")
 
 
 def _latex(res: object) -> str:

@@ -598,3 +598,117 @@ def law(
         return np.linalg.solve(Gq.T @ Gq, Gq.T @ inner) - Kv_f @ Gq.T @ Mdi @ pp - C_f @ (np.asarray(qq) - qd_f)
 
     return u
+
+
+@dataclass
+class SymbolicLaw:
+    """The law (3) minus C (q - q_d) as a sympy column u(q, p), with the nominal M(q) it uses."""
+
+    q: tuple[sp.Symbol, ...]
+    p: tuple[sp.Symbol, ...]
+    u: sp.Matrix
+    M: sp.Matrix
+    qd: dict[sp.Symbol, sp.Expr]
+
+
+def law_symbolic(
+    path: str | Path,
+    gains: dict[str, Any],
+    C: sp.Matrix | None = None,
+    Kv: sp.Matrix | None = None,
+) -> SymbolicLaw:
+    """The control law of :func:`law` as sympy expressions, built from the file's nominal values.
+
+    u = (G^T G)^-1 G^T (grad_q H - M_d M^-1 grad_q H_d + J2 M_d^-1 p) - Kv G^T M_d^-1 p - C (q - q_d).
+    """
+    doc, ns, q, values = _load(path, None)
+    n = len(q)
+    p = sp.Matrix(sp.symbols(f"p1:{n + 1}"))
+    ns = dict(ns)
+    ns.update({str(s): s for s in p})
+
+    def sub(e: Any) -> Any:
+        return e.xreplace(values)
+
+    M = sub(_matrix(doc["M"], ns))
+    V = sub(_value(doc["V"], ns))
+    G = sub(_matrix(doc["G"], ns))
+    Md_inv = sub(_matrix(doc["Md_inv"], ns)) if "Md_inv" in doc else sub(_matrix(doc["Md"], ns)).inv()
+    J2 = sub(_matrix(doc["J2"], ns)) if "J2" in doc else sp.zeros(n, n)
+    m = G.shape[1]
+    Kv = (sub(_matrix(doc["Kv"], ns)) if "Kv" in doc else sp.eye(m)) if Kv is None else Kv
+    C = sp.zeros(m, n) if C is None else C
+    qd = {x: _num(sub(_value(doc["equilibrium"][str(x)], ns))) for x in q}
+    invs = doc["invariants"]
+    Vdh = sp.Integer(0)
+    for i, inv in enumerate(invs):
+        z = sub(_value(inv["expr"], ns))
+        g = str(inv.get("gain") or ("k" if len(invs) == 1 else f"k{i + 1}"))
+        Vdh += sp.nsimplify(gains[g]) / 2 * (z - z.xreplace(qd)) ** 2
+    Minv = M.inv()
+    H = (p.T * Minv * p)[0, 0] / 2 + V
+    Hd = (p.T * Md_inv * p)[0, 0] / 2 + Vdh
+    dH = sp.Matrix([sp.diff(H, x) for x in q])
+    dHd = sp.Matrix([sp.diff(Hd, x) for x in q])
+    dq = sp.Matrix([x - qd[x] for x in q])
+    u = (G.T * G).inv() * G.T * (dH - Md_inv.inv() * Minv * dHd + J2 * Md_inv * p) - Kv * G.T * Md_inv * p - C * dq
+    return SymbolicLaw(q, tuple(p), u, M, qd)
+
+
+@dataclass
+class PerturbedLoop:
+    """The perturbed plant under the nominal law, linearized at its equilibrium (q*, p_true = 0)."""
+
+    q_star: list[sp.Expr]
+    A: sp.Matrix  # in x = (q, p_true), 50 digits
+    roots: list[complex]
+    max_re: float
+
+
+def perturbed_loop(
+    path: str | Path,
+    gains: dict[str, Any],
+    C: sp.Matrix | None = None,
+    plant_overrides: dict[str, Any] | None = None,
+    actuator: list[Any] | None = None,
+) -> PerturbedLoop:
+    """The file's plant with ``plant_overrides`` (derived parameters re-derived) under the nominal law.
+
+    Plant (1) in its own momentum p_t = M_t(q) qdot: q' = M_t^-1 p_t,
+    p_t' = -d/dq (1/2 p_t^T M_t^-1 p_t + V_t) + G_t diag(actuator) u(q, p), and the law
+    is fed the momentum it would compute from the measured q, qdot: p = M_nom(q) M_t(q)^-1 p_t.
+    The equilibrium solves grad V_t(q) = G_t(q) diag(actuator) u(q, 0) (nsolve from q_d when
+    q_d does not); the Jacobian of the whole field (sympy) is evaluated there at 50 digits.
+    """
+    lw = law_symbolic(path, gains, C)
+    pl = plant(path, plant_overrides)
+    q = lw.q
+    n = len(q)
+    m = pl.G.shape[1]
+    pt = sp.Matrix(sp.symbols(f"pt1:{n + 1}"))
+    lam = sp.diag(*[sp.nsimplify(a) for a in actuator]) if actuator is not None else sp.eye(m)
+    Mt_inv = pl.M.inv()
+    p_law = lw.M * Mt_inv * pt
+    u = lw.u.xreplace(dict(zip(lw.p, p_law, strict=True)))
+    Ht = (pt.T * Mt_inv * pt)[0, 0] / 2 + pl.V
+    f = sp.Matrix.vstack(Mt_inv * pt, -sp.Matrix([sp.diff(Ht, x) for x in q]) + pl.G * lam * u)
+    x = list(q) + list(pt)
+    rest = {s: 0 for s in pt}
+    static = f[n:, 0].xreplace(rest)
+    start = [lw.qd[x_] for x_ in q]
+    at_qd = static.xreplace(dict(zip(q, start, strict=True)))
+    if all(abs(sp.N(e, 50)) < sp.Rational(1, 10**40) for e in at_qd):
+        q_star = start
+    else:
+        sol = sp.nsolve(list(static), list(q), [float(v) for v in start], prec=50)
+        q_star = list(sol)
+    J = f.jacobian(x)
+    point = {**dict(zip(q, q_star, strict=True)), **rest}
+    A = J.xreplace(point).evalf(50)
+    import mpmath
+
+    with mpmath.workdps(50):
+        ev = mpmath.eig(mpmath.matrix([[mpmath.mpf(str(e)) for e in A.row(i)] for i in range(A.shape[0])]), left=False, right=False)
+        roots = [complex(r) for r in ev]
+        mre = float(max(mpmath.re(r) for r in ev))
+    return PerturbedLoop(q_star, A, roots, mre)

@@ -51,6 +51,7 @@ from .classify import (
 )
 from .condition import ConditionMatrices, condition_matrices
 from .model_checks import Check, CheckStatus, run_checks
+from .robust import FRAGILE_THRESHOLD, Box, Robustness
 from .verdict import LIN_CODES, REASONS, Reason
 from .verdict import decide as decide_verdict
 
@@ -197,6 +198,12 @@ class CheckOptions:
     #: the minimum-norm C, or the file's ``correction:`` C.  A file with that key is
     #: corrected whatever this says.
     correct: bool = False
+    #: The uncertainty box of ``--perturb`` / ``--actuator-gain`` (docs/method.md, "Robustness").
+    box: Box | None = None
+    #: Margins (actuator gain, each physical parameter) of a hurwitz linearization.
+    margins: bool = True
+    #: A margin below this relative error raises the ``fragile`` warning.
+    fragile_threshold: float = FRAGILE_THRESHOLD
 
 
 @dataclass(frozen=True)
@@ -237,6 +244,16 @@ class CheckResult:
     correction_hint: str | None = None
     #: When the correction decided the verdict: the paper's (uncorrected) design, judged alone.
     paper: CheckResult | None = None
+    #: Margins and the sampled robust verdict of the judged design (docs/method.md, "Robustness");
+    #: None without a linearization.
+    robustness: Robustness | None = None
+
+    @property
+    def robust_passed(self) -> bool | None:
+        """Every sampled point of the box is hurwitz (None without a box); sampling is not a proof."""
+        if self.robustness is None or self.robustness.box is None:
+            return None
+        return self.robustness.box.passed
 
     @property
     def reason(self) -> str:
@@ -369,6 +386,9 @@ def run_check(path: str | Path, options: CheckOptions | None = None) -> CheckRes
 def check_system(system: System, opts: CheckOptions) -> CheckResult:
     """Check a built system; see :func:`run_check`.
 
+    The judged design (the corrected one when the correction decided the verdict)
+    then gets its robustness figures (:func:`with_robustness`).
+
     The paper's design is judged first.  When ``opts.correct`` is set or the
     file has a ``correction:`` key, the corrected law u - C (q - q_d) is judged
     by the same pipeline (:func:`check_corrected`: condition (8) with beta_C,
@@ -377,6 +397,49 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     stands.  Otherwise a fail caused by eta-not-exact carries the sentence of
     what the correction would give.
     """
+    return with_robustness(system, _check_system(system, opts), opts)
+
+
+def with_robustness(system: System, res: CheckResult, opts: CheckOptions) -> CheckResult:
+    """``res`` with the margins and the box verdict of its judged design (docs/method.md, "Robustness").
+
+    The judged design is the corrected one when the correction decided the verdict,
+    else the paper's; its gains are those of its linearization (given or the probe).
+    Nothing is added without a numeric linearization.  A margin below
+    ``opts.fragile_threshold`` adds the ``fragile`` warning.
+    """
+    from ..base.deadline import step
+    from .robust import robustness
+
+    judged = res.correction.result if res.correction is not None and res.correction.result is not None else res
+    lin = judged.linearization
+    box = opts.box if opts.box is not None and not opts.box.empty else None
+    if lin is None or judged.symbolic or judged.matrices is None or (not opts.margins and box is None):
+        if box is not None:
+            raise UsageError(
+                "--perturb/--actuator-gain need the linearized closed loop (gains, a numeric system,"
+                " linearize on, not --theorem-only)"
+            )
+        return res
+    step("robustness")
+    C = None if judged.matrices.C is None else to_numpy(judged.matrices.C)
+    rob = robustness(
+        system, lin.gains, _kv(system), C, box, threshold=opts.fragile_threshold,
+        with_margins=opts.margins, nominal_hurwitz=lin.verdict.value == "hurwitz",
+        nominal_max_re=lin.max_real_part,
+    )  # fmt: skip
+    warnings = res.warnings
+    if rob.margins is not None and rob.margins.fragile:
+        who = "the corrected design" if judged is not res else "the design"
+        warnings = (*warnings, Warning_(
+            "fragile",
+            f"{who} is fragile: {', '.join(rob.margins.fragile)} destabilize its linearization"
+            f" (a margin below {opts.fragile_threshold:.0%}; the plant is never the nominal model)",
+        ))  # fmt: skip
+    return replace(res, robustness=rob, warnings=warnings)
+
+
+def _check_system(system: System, opts: CheckOptions) -> CheckResult:
     from .correction import CorrectionAnalysis, correction_for
 
     res = _check_paper_design(system, opts)

@@ -110,6 +110,7 @@ def check_dict(r: CheckResult) -> dict[str, Any]:
     }
     if r.correction is not None:
         out["correction"] = r.correction.as_dict()
+    out["robustness"] = r.robustness.as_dict() if r.robustness is not None else None
     return out
 
 
@@ -295,8 +296,21 @@ def check_text(
             con.print(line, markup=False, highlight=False, soft_wrap=True)
     if r.correction_hint is not None:
         con.print(_labelled(Text("correction:", style="bold"), r.correction_hint + hint_suffix))
+    if r.robustness is not None:
+        from .render_robust import robustness_lines
+
+        title, *lines = robustness_lines(r.robustness)
+        con.print(Text(title, style="bold underline"))
+        for line in lines:
+            con.print(line, markup=False, highlight=False, soft_wrap=True)
     verdict = Text.assemble(("verdict: ", "bold"), (r.verdict.value.upper(), _VERDICT_STYLE[r.verdict.value]))
     con.print(_labelled(verdict, r.reason))
+    if r.robustness is not None:
+        from .render_robust import robust_verdict_line
+
+        rline = robust_verdict_line(r.robustness)
+        if rline is not None:
+            con.print(rline, markup=False, highlight=False, soft_wrap=True)
     return _finish(con)
 
 

@@ -48,6 +48,7 @@ from ..base.errors import IdapbcError, display_path
 from ..base.exact import to_numpy
 from ..base.fmt import fmt_compact, md_cell, md_code, md_fence, md_inline, md_link, md_text
 from ..model.system import System, with_annihilator
+from .render_robust import robustness_markdown
 
 __all__ = [
     "STEP_SUMMARY_LIMIT",
@@ -248,6 +249,7 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
     out += _condition_section(r)
     out += _lmi_section(r)
     out += _linearization_section(r)
+    out += robustness_markdown(r.robustness)
     out += _verdict_section(r)
     if e.correction is not None:
         out += _correction_section(r, e.correction)
@@ -346,6 +348,7 @@ def check_markdown(r: CheckResult) -> str:
         from .render_correction import correction_markdown_lines
 
         out += correction_markdown_lines(r.correction)
+    out += robustness_markdown(r.robustness)
     out += _verdict_section(r)
     return "\n".join(out).rstrip("\n") + "\n"
 
