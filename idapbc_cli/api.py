@@ -108,6 +108,11 @@ def check(
     scan_range: tuple[float, float] | None = None,
     linearize: bool = True,
     correct: bool = False,
+    perturb: Mapping[str, Any] | Sequence[str] | None = None,
+    actuator_gain: Any = None,
+    samples: int = 1024,
+    fragile_threshold: float | str = 0.1,
+    margins: bool = True,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> CheckResult:
     """Check a system: model checks, condition (8), bounds, linearization and verdict.
@@ -126,6 +131,21 @@ def check(
         Judge the corrected law u - C (q - q_d) (docs/method.md, "The exactness
         correction"); its verdict becomes the result's, and ``result.correction``
         holds C, beta_C, the bounds and the corrected linearization.
+    perturb
+        The plant's parameter errors (docs/method.md, "Robustness"): texts as
+        ``--perturb`` (``["M_c=-10%:+10%"]``) or a mapping name -> ``"-10%:+10%"``
+        or ``(lo, hi)`` (absolute values).  The law stays nominal.
+    actuator_gain
+        ``"0.8:1.2"`` or ``(0.8, 1.2)`` for every input, or a mapping input
+        number (from 1) -> range.
+    samples
+        Interior points of the box (scrambled Sobol, fixed seed) besides its vertices.
+    fragile_threshold
+        The ``fragile`` warning below this relative margin (0.1 or ``"10%"``).
+    margins
+        Measure the margins of a hurwitz linearization (actuator gain, each
+        physical parameter); ``result.robustness`` holds them and the box verdict
+        (``result.robust_passed``).
     deadline
         Seconds the whole call may take (loading a path included); None or 0:
         no deadline.  When it runs out the result is inconclusive (reason
@@ -149,16 +169,57 @@ def check(
     if objective == "max-margin" and k_max is None:
         raise UsageError("objective='max-margin' needs k_max (the bound on every gain)")
     given = {k: (v if not isinstance(v, int | float) else _text(v)) for k, v in (gains or {}).items()}
+    box, threshold = _box(perturb, actuator_gain, samples), _threshold(fragile_threshold)
     opts = CheckOptions(
         set=dict(system.overrides), gains=given, force_lmi=lmi, objective=objective, k_max=k_max,
         theorem_only=theorem_only, scan=scan, scan_range=scan_range, linearize=linearize, correct=correct,
-        gain_label="gains=",
+        gain_label="gains=", box=box, fragile_threshold=threshold, margins=margins,
     )
     built = system
     try:
         return run(lambda: check_system(built, opts), seconds)
     except DeadlineExpired as exc:
         return out_of_time(built.spec.path, built.name, built.n, built.m, built.gain_names, exc.message)
+
+
+def _range_text(v: Any, what: str) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, Sequence) and len(v) == 2:
+        return f"{_text(v[0])}:{_text(v[1])}"
+    raise UsageError(f"{what}: expected 'LO:HI' or (lo, hi), got {v!r}")
+
+
+def _box(perturb: Any, actuator: Any, samples: int) -> Any:
+    """The uncertainty box of ``perturb=`` and ``actuator_gain=`` (None when empty)."""
+    from .analysis.robust import Box, parse_actuator, parse_perturb
+
+    if not isinstance(samples, int) or isinstance(samples, bool) or not 0 <= samples <= 1_000_000:
+        raise UsageError(f"samples={samples!r}: expected an integer from 0 to 1000000")
+    items: list[str] = []
+    if isinstance(perturb, Mapping):
+        items = [f"{k}={_range_text(v, f'perturb[{k}]')}" for k, v in perturb.items()]
+    elif perturb is not None:
+        if isinstance(perturb, str):
+            raise UsageError("perturb=: expected a list of 'NAME=LO:HI' texts or a mapping, not one string")
+        items = [str(t) for t in perturb]
+    acts: list[str] = []
+    if isinstance(actuator, Mapping):
+        acts = [f"{k}={_range_text(v, f'actuator_gain[{k}]')}" for k, v in actuator.items()]
+    elif actuator is not None:
+        acts = [_range_text(actuator, "actuator_gain=")]
+    box = Box(
+        tuple(parse_perturb(t, "perturb=") for t in items),
+        tuple(parse_actuator(t, None, "actuator_gain=") for t in acts),
+        samples,
+    )
+    return None if box.empty else box
+
+
+def _threshold(value: float | str) -> float:
+    from .analysis.robust import parse_threshold
+
+    return parse_threshold(value, "fragile_threshold=")
 
 
 def _axes(grid: Mapping[str, Any] | Sequence[str]) -> list[tuple[str, np.ndarray]]:

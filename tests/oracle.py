@@ -665,6 +665,67 @@ class PerturbedLoop:
     max_re: float
 
 
+def perturbed_family(
+    path: str | Path,
+    gains: dict[str, Any],
+    C: sp.Matrix | None = None,
+    names: tuple[str, ...] = (),
+) -> Any:
+    """The file's plant, parameters ``names`` left free, under the nominal law; a function of their values.
+
+    Plant (1) in its own momentum p_t = M_t(q) qdot: q' = M_t^-1 p_t,
+    p_t' = -d/dq (1/2 p_t^T M_t^-1 p_t + V_t) + G_t diag(lam) u(q, p), and the law is
+    fed the momentum it would compute from the measured q, qdot: p = M_nom(q) M_t(q)^-1 p_t.
+    The plant's derived parameters are re-derived from the free ones (they are left as
+    symbols in the file's parameter list).  The Jacobian of the whole field is taken once
+    in sympy; the returned function ``(values, lam) -> PerturbedLoop`` finds the equilibrium
+    (grad V_t(q) = G_t(q) diag(lam) u(q, 0); nsolve from q_d when q_d does not solve it) and
+    evaluates the Jacobian there at 50 digits.
+    """
+    lw = law_symbolic(path, gains, C)
+    free = {nm: sp.Symbol(f"PERT_{nm}") for nm in names}
+    pl = plant(path, {nm: f"PERT_{nm}" for nm in names})
+    q = lw.q
+    n = len(q)
+    m = pl.G.shape[1]
+    pt = sp.Matrix(sp.symbols(f"pt1:{n + 1}"))
+    lam_s = sp.symbols(f"LAM1:{m + 1}")
+    Mt_inv = pl.M.inv()
+    p_law = lw.M * Mt_inv * pt
+    u = lw.u.xreplace(dict(zip(lw.p, p_law, strict=True)))
+    Ht = (pt.T * Mt_inv * pt)[0, 0] / 2 + pl.V
+    f = sp.Matrix.vstack(Mt_inv * pt, -sp.Matrix([sp.diff(Ht, x) for x in q]) + pl.G * sp.diag(*lam_s) * u)
+    x = list(q) + list(pt)
+    rest = {s: 0 for s in pt}
+    static = f[n:, 0].xreplace(rest)
+    J = f.jacobian(x).xreplace(rest)
+    start = [lw.qd[x_] for x_ in q]
+
+    def at(values: dict[str, Any] | None = None, actuator: list[Any] | None = None) -> PerturbedLoop:
+        import mpmath
+
+        vals = {free[k]: sp.nsimplify(v) for k, v in (values or {}).items()}
+        for nm in names:
+            vals.setdefault(free[nm], sp.nsimplify(_load(path, None)[3][sp.Symbol(nm)]))
+        lam = list(actuator) if actuator is not None else [1] * m
+        vals.update({s: sp.nsimplify(a) for s, a in zip(lam_s, lam, strict=True)})
+        st = static.xreplace(vals)
+        at_qd = st.xreplace(dict(zip(q, start, strict=True)))
+        if all(abs(sp.N(e, 50)) < sp.Rational(1, 10**40) for e in at_qd):
+            q_star = start
+        else:
+            q_star = list(sp.nsolve(list(st), list(q), [float(v) for v in start], prec=50))
+        A = J.xreplace(vals).xreplace(dict(zip(q, q_star, strict=True))).evalf(50)
+        with mpmath.workdps(50):
+            rows = [[mpmath.mpf(str(e)) for e in A.row(i)] for i in range(A.shape[0])]
+            ev = mpmath.eig(mpmath.matrix(rows), left=False, right=False)
+            roots = [complex(r) for r in ev]
+            mre = float(max(mpmath.re(r) for r in ev))
+        return PerturbedLoop(q_star, A, roots, mre)
+
+    return at
+
+
 def perturbed_loop(
     path: str | Path,
     gains: dict[str, Any],
@@ -672,43 +733,6 @@ def perturbed_loop(
     plant_overrides: dict[str, Any] | None = None,
     actuator: list[Any] | None = None,
 ) -> PerturbedLoop:
-    """The file's plant with ``plant_overrides`` (derived parameters re-derived) under the nominal law.
-
-    Plant (1) in its own momentum p_t = M_t(q) qdot: q' = M_t^-1 p_t,
-    p_t' = -d/dq (1/2 p_t^T M_t^-1 p_t + V_t) + G_t diag(actuator) u(q, p), and the law
-    is fed the momentum it would compute from the measured q, qdot: p = M_nom(q) M_t(q)^-1 p_t.
-    The equilibrium solves grad V_t(q) = G_t(q) diag(actuator) u(q, 0) (nsolve from q_d when
-    q_d does not); the Jacobian of the whole field (sympy) is evaluated there at 50 digits.
-    """
-    lw = law_symbolic(path, gains, C)
-    pl = plant(path, plant_overrides)
-    q = lw.q
-    n = len(q)
-    m = pl.G.shape[1]
-    pt = sp.Matrix(sp.symbols(f"pt1:{n + 1}"))
-    lam = sp.diag(*[sp.nsimplify(a) for a in actuator]) if actuator is not None else sp.eye(m)
-    Mt_inv = pl.M.inv()
-    p_law = lw.M * Mt_inv * pt
-    u = lw.u.xreplace(dict(zip(lw.p, p_law, strict=True)))
-    Ht = (pt.T * Mt_inv * pt)[0, 0] / 2 + pl.V
-    f = sp.Matrix.vstack(Mt_inv * pt, -sp.Matrix([sp.diff(Ht, x) for x in q]) + pl.G * lam * u)
-    x = list(q) + list(pt)
-    rest = {s: 0 for s in pt}
-    static = f[n:, 0].xreplace(rest)
-    start = [lw.qd[x_] for x_ in q]
-    at_qd = static.xreplace(dict(zip(q, start, strict=True)))
-    if all(abs(sp.N(e, 50)) < sp.Rational(1, 10**40) for e in at_qd):
-        q_star = start
-    else:
-        sol = sp.nsolve(list(static), list(q), [float(v) for v in start], prec=50)
-        q_star = list(sol)
-    J = f.jacobian(x)
-    point = {**dict(zip(q, q_star, strict=True)), **rest}
-    A = J.xreplace(point).evalf(50)
-    import mpmath
-
-    with mpmath.workdps(50):
-        ev = mpmath.eig(mpmath.matrix([[mpmath.mpf(str(e)) for e in A.row(i)] for i in range(A.shape[0])]), left=False, right=False)
-        roots = [complex(r) for r in ev]
-        mre = float(max(mpmath.re(r) for r in ev))
-    return PerturbedLoop(q_star, A, roots, mre)
+    """One point of :func:`perturbed_family`: the plant with ``plant_overrides``, the actuator ``actuator``."""
+    ov = plant_overrides or {}
+    return perturbed_family(path, gains, C, tuple(ov))(ov, actuator)
