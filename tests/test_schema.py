@@ -213,6 +213,7 @@ def test_sweep_identity_metadata_is_accepted() -> None:
         (lambda d: d["checks"][0].update(status="ok"), "checks/0/status"),
         (lambda d: d["bounds"]["k"].update(lower="2444"), "bounds/k/lower"),
         (lambda d: d["linearization"]["eigenvalues"].append([1.0]), "linearization/eigenvalues"),
+        (lambda d: d.update(robustness={"margins": None}), "robustness"),
     ],
 )
 def test_check_schema_rejects(mutate, where: str) -> None:  # type: ignore[no-untyped-def]
@@ -222,6 +223,20 @@ def test_check_schema_rejects(mutate, where: str) -> None:  # type: ignore[no-un
     with pytest.raises(AssertionError, match="violates idapbc.check/1") as info:
         validate_document(doc)
     assert f"  at {where}" in str(info.value)
+
+
+def test_check_json_robustness_is_valid(validated: Counter[str]) -> None:
+    """Margins and a box (the corrected cart-pole over M_c +-10% and an actuator range) validate."""
+    _, doc = checked(
+        ["check", "--correct", SYSTEMS / "cart_pole.yaml", "--perturb", "M_c=-10%:+10%", "--actuator-gain", "0.9:1.1",
+         "--samples", "16", "--json"], "idapbc.check/1", validated,
+    )  # fmt: skip
+    rob = doc["robustness"]  # type: ignore[index]
+    assert rob["margins"]["fragile"] is True and rob["box"]["verdict"] == "fail" and rob["box"]["points"] == 20
+    bad = copy.deepcopy(doc)
+    bad["robustness"]["box"]["verdict"] = "maybe"  # type: ignore[index]
+    with pytest.raises(AssertionError, match="violates idapbc.check/1"):
+        validate_document(bad)
 
 
 def test_error_documents_must_carry_their_problems() -> None:

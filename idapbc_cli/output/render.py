@@ -296,7 +296,9 @@ def check_text(
             con.print(line, markup=False, highlight=False, soft_wrap=True)
     if r.correction_hint is not None:
         con.print(_labelled(Text("correction:", style="bold"), r.correction_hint + hint_suffix))
-    if r.robustness is not None:
+    from .render_robust import shown
+
+    if r.robustness is not None and shown(r.robustness):
         from .render_robust import robustness_lines
 
         title, *lines = robustness_lines(r.robustness)

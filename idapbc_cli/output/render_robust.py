@@ -14,7 +14,7 @@ from ..analysis.robust import (
 )
 from ..base.fmt import fmt_num, md_cell, md_text
 
-__all__ = ["robust_verdict_line", "robustness_lines", "robustness_markdown"]
+__all__ = ["robust_verdict_line", "robustness_lines", "robustness_markdown", "shown"]
 
 TITLE = "Robustness: the nominal law on a perturbed plant (docs/method.md, \"Robustness\")"
 NOT_A_PROOF = "sampled at the vertices and a scrambled Sobol interior: sampling is not a proof"
@@ -42,6 +42,11 @@ def _box_line(b: BoxResult) -> str:
         f"  box {'; '.join(b.box)}: {b.points} points ({b.vertices} vertices + {b.points - b.vertices}"
         f" Sobol, seed {SOBOL_SEED}), {b.hurwitz_points} hurwitz; {worst} at {_where(b.worst_at)}"
     )
+
+
+def shown(r: Robustness | None) -> bool:
+    """Whether the text and markdown show a section: margins or a box (JSON always has the object)."""
+    return r is not None and (r.margins is not None or r.box is not None)
 
 
 def robustness_lines(r: Robustness) -> list[str]:
@@ -80,7 +85,7 @@ def robust_verdict_line(r: Robustness | None) -> str | None:
 
 def robustness_markdown(r: Robustness | None) -> list[str]:
     """The report's section (markdown lines; empty when there is nothing to show)."""
-    if r is None:
+    if r is None or not shown(r):
         return []
     out = ["### Robustness", ""]
     m = r.margins
