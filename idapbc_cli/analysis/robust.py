@@ -80,7 +80,7 @@ SOBOL_SEED = 20
 #: Most box dimensions (its 2^d vertices are all evaluated).
 MAX_BOX_DIMS = 14
 _GRID = 41  # grid points per search side before bisection
-_BISECT = 48  # bisection steps (relative width 2^-48 of the grid cell)
+_BISECT = 34  # bisection steps (2^-34 of a grid cell: 1e-12 of the search range)
 _NEWTON_STEPS = 60
 
 _NUMBER = re.compile(r"^\s*([+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?(?:/\d+)?)\s*(%?)\s*$")
@@ -548,6 +548,8 @@ def closed_loops(model: LoopModel, design: Design, theta: np.ndarray, lam: np.nd
     q = qd.copy()
     active = np.ones(R, dtype=bool)
     found = np.zeros(R, dtype=bool)
+    first: tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray] | None = None
+    moved = False
     with np.errstate(all="ignore"):
         for _ in range(_NEWTON_STEPS):
             idx = np.flatnonzero(active)
@@ -558,6 +560,8 @@ def closed_loops(model: LoopModel, design: Design, theta: np.ndarray, lam: np.nd
             lw = model.law(qi)
             u0, Du0 = _u0(lw, k[idx], C[idx], qi - qd[idx])
             F, K = _stiffness(pl, la[idx], u0, Du0)
+            if first is None:
+                first = (pl, lw, K)
             scale = 1.0 + np.max(np.abs(pl["gradV"]), axis=1) + np.max(np.abs(np.einsum("rij,rj->ri", pl["G"], la[idx] * u0)), axis=1)
             small = np.max(np.abs(F), axis=1) <= 1e-13 * scale
             ok = np.isfinite(F).all(axis=1) & np.isfinite(K).all(axis=(1, 2))
@@ -566,6 +570,7 @@ def closed_loops(model: LoopModel, design: Design, theta: np.ndarray, lam: np.nd
             go = ~small & ok
             if not go.any():
                 continue
+            moved = True
             gi = idx[go]
             try:
                 step = np.linalg.solve(K[go], F[go][..., None])[..., 0]
@@ -574,10 +579,13 @@ def closed_loops(model: LoopModel, design: Design, theta: np.ndarray, lam: np.nd
             q[gi] = q[gi] - step
             far = ~np.isfinite(q[gi]).all(axis=1) | (np.max(np.abs(q[gi] - qd[gi]), axis=1) > 1e3)
             active[gi[far]] = False
-        pl = model.plant(q, th)
-        lw = model.law(q)
-        u0, Du0 = _u0(lw, k, C, q - qd)
-        _, K = _stiffness(pl, la, u0, Du0)
+        if moved or first is None:
+            pl = model.plant(q, th)
+            lw = model.law(q)
+            u0, Du0 = _u0(lw, k, C, q - qd)
+            _, K = _stiffness(pl, la, u0, Du0)
+        else:  # no row left q_d: the first evaluation is the one at the equilibrium
+            pl, lw, K = first
         Minv = _inv_rows(np.where(found[:, None, None], pl["M"], np.eye(n)))
         up = lw["e"] - Kv @ lw["f"]
         B = (pl["G"] * la[:, None, :]) @ up @ lw["Mn"]
@@ -887,7 +895,7 @@ def _first_unstable(
     """For each row r, the first t in (0, ends[r]] (from 0) where the loop is not hurwitz, or None.
 
     ``make(t)`` with t of shape (rows, P) gives the points (theta, lam) of shape
-    (rows * P, .).  A grid of 41 points, then 48 bisection steps between the last
+    (rows * P, .).  A grid of 41 points, then 34 bisection steps between the last
     hurwitz and the first other grid point (deterministic).
     """
     fr = np.linspace(0.0, 1.0, _GRID)[1:]
