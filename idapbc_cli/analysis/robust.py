@@ -769,6 +769,11 @@ class BoxResult:
         }
 
 
+def _sig(x: float | None) -> float | None:
+    """A margin to 9 significant digits (the bisection's crossing is good to about 1e-11)."""
+    return None if x is None else float(f"{x:.9g}")
+
+
 def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
@@ -825,7 +830,7 @@ class ParamMargin:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
-        return {"name": self.name, "nominal": self.nominal, "down": self.down, "up": self.up}
+        return {"name": self.name, "nominal": self.nominal, "down": _sig(self.down), "up": _sig(self.up)}
 
 
 @dataclass(frozen=True)
@@ -878,11 +883,11 @@ class Margins:
         """JSON form."""
         sp_ = self.smallest_param
         return {
-            "actuator_gain": {"lo": self.gain_lo, "hi": self.gain_hi, "search_hi": GAIN_SEARCH_HI},
-            "actuator_margin": _finite(self.gain_margin),
+            "actuator_gain": {"lo": _sig(self.gain_lo), "hi": _sig(self.gain_hi), "search_hi": GAIN_SEARCH_HI},
+            "actuator_margin": _sig(_finite(self.gain_margin)),
             "params": [p.as_dict() for p in self.params],
             "param_search": PARAM_SEARCH,
-            "smallest_param": None if sp_ is None else {"name": sp_.name, "margin": sp_.smallest},
+            "smallest_param": None if sp_ is None else {"name": sp_.name, "margin": _sig(sp_.smallest)},
             "threshold": self.threshold,
             "fragile": bool(self.fragile),
         }
