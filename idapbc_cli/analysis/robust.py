@@ -1,6 +1,6 @@
 """Robustness against model error: the perturbed plant under the nominal law.
 
-docs/method.md, "Robustness: the plant versus the law".  The law (3) (minus
+docs/method.md, "Robustness".  The law (3) (minus
 ``C (q - q_d)`` when corrected) is built once from the file's nominal parameters,
 derived ones included.  The plant it acts on has its own ``M_t``, ``V_t``, ``G_t``
 (perturbed physical parameters, derived parameters re-derived from them) and an
