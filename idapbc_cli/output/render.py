@@ -444,12 +444,16 @@ def systems_table(results: Sequence[CheckResult]) -> str:
 
     ``results`` come from ``check`` with the correction (``correct=True``): the
     paper's columns show :attr:`CheckResult.paper` (the design as the file gives
-    it), the last two the corrected law's bound and verdict.
+    it), then the corrected law's bound and verdict, and its robustness margins (the
+    actuator-gain interval, the parameter of M, V, G with the smallest margin).
     """
     head = [
         "system", "n", "m", "gains", "case", "rho", "bound", "LMI", "linearization at the probe", "verdict",
-        "corrected bound", "corrected verdict", "source's claim",
+        "corrected bound", "corrected verdict", "actuator gain (corrected)", "smallest parameter margin (corrected)",
+        "source's claim",
     ]
+    from .render_robust import gain_cell, param_cell
+
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for res in results:
         r = res.paper if res.paper is not None else res
@@ -485,7 +489,8 @@ def systems_table(results: Sequence[CheckResult]) -> str:
         row = [
             f"[{md_inline(r.system)}]({quote(Path(r.path).name)})", str(r.n), str(r.m), ", ".join(r.gains),
             ", ".join(r.cases) or "-", exact_and_float(r.two_by_two.rho, 5) if r.two_by_two else "-",
-            bounds, lmi, lin, f"**{r.verdict.value}**", c_bound, c_verdict, said,
+            bounds, lmi, lin, f"**{r.verdict.value}**", c_bound, c_verdict,
+            gain_cell(res.robustness), param_cell(res.robustness), said,
         ]
         lines.append("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |")
     return "\n".join(lines) + "\n"

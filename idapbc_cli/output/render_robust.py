@@ -14,7 +14,7 @@ from ..analysis.robust import (
 )
 from ..base.fmt import fmt_num, md_cell, md_text
 
-__all__ = ["robust_verdict_line", "robustness_lines", "robustness_markdown", "shown"]
+__all__ = ["gain_cell", "param_cell", "robust_verdict_line", "robustness_lines", "robustness_markdown", "shown"]
 
 TITLE = "Robustness: the nominal law on a perturbed plant (docs/method.md, \"Robustness\")"
 NOT_A_PROOF = "sampled at the vertices and a scrambled Sobol interior: sampling is not a proof"
@@ -70,6 +70,26 @@ def robustness_lines(r: Robustness) -> list[str]:
         if b.max_offset > 0:
             out.append(f"  the equilibrium moves off q_d: |q* - q_d| up to {fmt_num(b.max_offset, 4)} (at {_where(b.offset_at)}); linearized there")
     return out
+
+
+def gain_cell(r: Robustness | None) -> str:
+    """systems/README.md's cell: the actuator-gain interval and its margin (``-`` without margins)."""
+    if r is None or r.margins is None:
+        return "- (not hurwitz)" if r is not None and r.note is not None else "-"
+    m = r.margins
+    hi = f" < {fmt_num(m.gain_hi, 4)}" if m.gain_hi is not None else ""
+    return f"{fmt_num(m.gain_lo, 4)} < gain{hi} ({m.gain_margin * 100:.3g}%)"
+
+
+def param_cell(r: Robustness | None) -> str:
+    """systems/README.md's cell: the parameter with the smallest margin, signed (``-`` without margins)."""
+    if r is None or r.margins is None:
+        return "-"
+    p = r.margins.smallest_param
+    if p is None:
+        return f"none within ±{PARAM_SEARCH:.0%}"
+    side = p.down if p.down is not None and abs(p.down) == p.smallest else p.up
+    return f"{p.name} {_pct(side)}"
 
 
 def robust_verdict_line(r: Robustness | None) -> str | None:
