@@ -238,6 +238,9 @@ def sweep(
     linearize: bool = False,
     chunk: int = 65536,
     correct: bool = False,
+    perturb: Mapping[str, Any] | Sequence[str] | None = None,
+    actuator_gain: Any = None,
+    samples: int = 1024,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> dict[str, np.ndarray]:
     """Evaluate a design space, as ``idapbc sweep`` does; the columns as numpy arrays.
@@ -260,6 +263,11 @@ def sweep(
         Judge the corrected law u - C (q - q_d) at every point (minimum-norm C,
         or the file's ``correction:`` C); the columns ``corrected``,
         ``skew_residual`` and ``C_i_j`` are added.
+    perturb, actuator_gain, samples
+        As for :func:`check`: each point's design (at its probe or given gains)
+        on the sampled box, the columns ``robust_worst_max_re`` and ``robust``
+        (True: every sampled point hurwitz; sampling is not a proof).  Only
+        gains may be swept then; ``linearize`` is implied.
     deadline
         Seconds the whole sweep may take; None or 0: no deadline.
 
@@ -276,7 +284,11 @@ def sweep(
         When the deadline ran out (naming the step).
     """
     seconds = check_deadline(deadline, "deadline=")
-    return run(lambda: _sweep(system, grid, gains=gains, linearize=linearize, chunk=chunk, correct=correct), seconds)
+    box = _box(perturb, actuator_gain, samples)
+    return run(
+        lambda: _sweep(system, grid, gains=gains, linearize=linearize or box is not None, chunk=chunk, correct=correct, box=box),
+        seconds,
+    )
 
 
 def _sweep(
@@ -287,12 +299,13 @@ def _sweep(
     linearize: bool,
     chunk: int,
     correct: bool,
+    box: Any = None,
 ) -> dict[str, np.ndarray]:
     """:func:`sweep` without its deadline."""
     from .model.gains import check_positive
     from .sweeps.evaluate import evaluate
     from .sweeps.prepare import prepare, spot_statuses
-    from .sweeps.run import spot_indices
+    from .sweeps.run import RobustColumns, spot_indices
 
     if not isinstance(system, System):
         system = load(system)
@@ -315,6 +328,7 @@ def _sweep(
     )
     for g in model.swept_gains:
         check_positive(g, values[g], f"grid {g}")
+    robust = RobustColumns(model, box) if box is not None else None
     spots = spot_indices(total, 3) if model.spot_ids else ()
     spot_status = {}
     for ix in spots:
@@ -325,7 +339,8 @@ def _sweep(
     for start in range(0, total, chunk):
         idx = np.arange(start, min(total, start + chunk), dtype=np.int64)
         local = {ix: st for ix, st in spot_status.items() if idx[0] <= ix <= idx[-1]}
-        parts.append(evaluate(model, idx, {nm: v[idx] for nm, v in values.items()}, local))
+        cols = evaluate(model, idx, {nm: v[idx] for nm, v in values.items()}, local)
+        parts.append(cols if robust is None else [*cols, *robust.columns(cols)])
     out: dict[str, np.ndarray] = {}
     for j, col in enumerate(parts[0]):
         if col.kind == "cat":

@@ -786,6 +786,9 @@ def sweep(
         int,
         typer.Option("--spot-checks", help="Points (first, ..., last) where checks with no vectorized form run with sympy."),
     ] = 3,
+    perturb: PerturbOpt = None,
+    actuator_gain: ActuatorOpt = None,
+    samples: SamplesOpt = 1024,
     junit: Annotated[
         Path | None,
         typer.Option(
@@ -815,13 +818,14 @@ def sweep(
             raise UsageError(f"--require {require!r}: expected feasible or pass")
         if spot < 0:
             raise UsageError(f"--spot-checks {spot}: expected a number >= 0")
+        box = _box(perturb, actuator_gain, samples)
         req = SweepRequest(
             path=file,
             grids=tuple(parse_grid(g) for g in grid or []),
             points=points,
             set_=parse_gain_args(set_ or [], "--set"),
             gains=parse_gain_args(gain or [], "--gain"),
-            linearize=linearize,
+            linearize=linearize or box is not None,
             fmt=Format(fmt),
             output=output,
             shard=parse_shard(shard) if shard is not None else (0, 1),
@@ -829,6 +833,7 @@ def sweep(
             chunk=chunk,
             spot=spot,
             correct=correct,
+            box=box,
         )
         import io
 

@@ -277,3 +277,20 @@ def test_parsers() -> None:
     a = rb.parse_actuator("2=-20%:+20%")
     assert (a.index, a.lo, a.hi) == (1, 0.8, 1.2)
     assert rb.parse_threshold("5%") == 0.05 and rb.parse_threshold(0.2) == 0.2
+
+
+# --------------------------------------------------------------------------- sweep
+
+
+def test_sweep_perturb_agrees_with_check_at_each_gain() -> None:
+    """sweep --perturb judges each point's design on the same sampled box as check does."""
+    cols = ip.sweep(path("cart_pole"), {"k": [400.0, 800.0]}, correct=True, perturb=["M_c=-5%:+5%"], samples=32)
+    assert list(cols["robust"]) == [True, True]
+    for k, worst in zip(cols["k"], cols["robust_worst_max_re"], strict=True):
+        r = ip.check(path("cart_pole"), {"k": float(k)}, correct=True, perturb=["M_c=-5%:+5%"], samples=32, margins=False)
+        assert math.isclose(worst, r.robustness.box.worst_max_re, rel_tol=1e-9)
+
+
+def test_sweep_perturb_refuses_swept_parameters() -> None:
+    code, _, err = run("sweep", path("pendubot"), "--grid", "X0=26:28:3", "--perturb", "c1=+1%")
+    assert code == 2 and "only gains may be swept" in err

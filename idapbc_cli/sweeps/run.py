@@ -53,6 +53,8 @@ __all__ = [
     "SweepOutcome",
     "SweepRequest",
     "linearize_points",
+    "RobustColumns",
+    "ROBUST_COLUMNS",
     "evaluate",
     "prepare",
     "render_outcome",
@@ -82,6 +84,9 @@ class SweepRequest:
     chunk: int = DEFAULT_CHUNK
     spot: int = 3
     correct: bool = False
+    #: ``--perturb`` / ``--actuator-gain``: every point's design judged on the sampled box
+    #: (docs/method.md, "Robustness"); only gains may be swept then.
+    box: Any = None
 
 
 @dataclass(frozen=True)
@@ -135,7 +140,7 @@ def _meta(req: SweepRequest, model: SweepModel, source: PointSource) -> dict[str
         "correction": None if model.correction is None else model.correction.value,
         "tolerance": REL_TOL,
         "checks": [p.as_dict() for p in model.plans],
-        "columns": column_names(model),
+        "columns": column_names(model) + (list(ROBUST_COLUMNS) if req.box is not None else []),
         "sweep": sweep_identity(
             req.path, source.source_dict(), req.points, {"set": dict(req.set_), "gains": dict(req.gains),
             "linearize": req.linearize, "spot": req.spot, "correct": req.correct}, req.shard, source.total,
@@ -176,6 +181,7 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
     model = prepare(spec, source.names, set_=req.set_, gains=req.gains, linearize=req.linearize, first_point=first,
                     correct=req.correct)
     _check_swept_gains(model, source, req)
+    robust = RobustColumns(model, req.box) if req.box is not None else None
     total = source.total
     mine = shard_count(total, req.shard)
     spots = spot_indices(total, req.spot) if model.spot_ids else ()
@@ -188,7 +194,7 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
                 spot_status[ix] = st
     summary = Summary()
     failures = Failures()
-    columns = column_names(model)
+    columns = column_names(model) + (list(ROBUST_COLUMNS) if robust is not None else [])
     done = 0
     with atomic_output(req.output, stdout) as out:
         writer = WRITERS[req.fmt](out, columns)
@@ -196,6 +202,8 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
         for idx, vals in source.chunks(req.shard, req.chunk):
             local = {ix: st for ix, st in spot_status.items() if idx[0] <= ix <= idx[-1]}
             cols = evaluate(model, idx, vals, local)
+            if robust is not None:
+                cols = [*cols, *robust.columns(cols)]
             writer.rows(cols)
             summary.add_columns(cols)
             if req.require is not None:
@@ -214,6 +222,63 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
         output=req.output,
         spot_points=tuple(spots),
     )
+
+
+#: The columns ``sweep --perturb`` adds: the worst max Re over the box and the sampled verdict.
+ROBUST_COLUMNS = ("robust_worst_max_re", "robust")
+
+#: Linearizations evaluated at a time (designs x box points).
+_ROBUST_BATCH = 200_000
+
+
+class RobustColumns:
+    """Each point's design (its probe or given gains, its C) on the box, in batches of designs.
+
+    The law is compiled once from the file's parameters, so only gains may be swept.
+    """
+
+    def __init__(self, model: SweepModel, box: Any) -> None:
+        from ..analysis import robust as rb
+
+        not_gains = [nm for nm in model.names if nm not in model.swept_gains]
+        if not_gains:
+            raise UsageError(
+                f"sweep --perturb/--actuator-gain: only gains may be swept ({', '.join(not_gains)} is a parameter;"
+                " the law is compiled once from the file's values)"
+            )
+        if not model.linearize:
+            raise UsageError("sweep --perturb/--actuator-gain need --linearize (the design is judged at its probe)")
+        self.rb = rb
+        self.model = model
+        self.loop = rb.compile_loop(model.system, perturb=[r.name for r in box.params])
+        for a in box.actuator:
+            if a.index is not None and a.index >= self.loop.m:
+                raise UsageError(f"--actuator-gain: input {a.index + 1} does not exist (the system has {self.loop.m})")
+        self.theta, self.lam, _ = rb.box_points(self.loop, box)
+        self.Kv = np.asarray(model.system.kv_floats(), dtype=float).reshape(1, self.loop.m, self.loop.m)
+
+    def columns(self, cols: Sequence[Column]) -> list[Column]:
+        by = {c.name: c.values for c in cols}
+        N = len(by["index"])
+        gains = np.stack([np.asarray(by[f"probe_{g}"], dtype=float) for g in self.loop.gains], axis=1)
+        m, n = self.loop.m, self.loop.n
+        if self.model.corrected:
+            C = np.stack([np.asarray(by[f"C_{i + 1}_{j + 1}"], dtype=float) for i in range(m) for j in range(n)], axis=1)
+        else:
+            C = np.zeros((N, m * n))
+        ok = np.isfinite(gains).all(axis=1) & np.isfinite(C).all(axis=1)
+        worst = np.full(N, np.nan)
+        passed = np.full(N, -1, dtype=np.int8)
+        rows = np.flatnonzero(ok)
+        step = max(1, _ROBUST_BATCH // max(1, self.theta.shape[0]))
+        for a in range(0, rows.size, step):
+            r = rows[a : a + step]
+            design = self.rb.Design(gains[r], np.repeat(self.Kv, r.size, axis=0), C[r].reshape(r.size, m, n))
+            st = self.rb.closed_loops(self.loop, design, self.theta, self.lam)
+            worst[r] = np.max(st.max_re, axis=1)
+            passed[r] = st.hurwitz.all(axis=1).astype(np.int8)
+        worst = np.where(np.isinf(worst), np.nan, worst)
+        return [Column("robust_worst_max_re", "float", worst), Column("robust", "tri", passed)]
 
 
 def _check_swept_gains(model: SweepModel, source: PointSource, req: SweepRequest) -> None:
