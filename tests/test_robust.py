@@ -294,3 +294,25 @@ def test_sweep_perturb_agrees_with_check_at_each_gain() -> None:
 def test_sweep_perturb_refuses_swept_parameters() -> None:
     code, _, err = run("sweep", path("pendubot"), "--grid", "X0=26:28:3", "--perturb", "c1=+1%")
     assert code == 2 and "only gains may be swept" in err
+
+
+def test_population_of_designs_for_tune() -> None:
+    """A population of gains x the box: worst decay rate (figures' rule) = -worst max Re, row by row."""
+    system = ip.load(path("cart_pole"))
+    r = ip.check(system, correct=True, margins=False)
+    model = rb.compile_loop(system, perturb=["M_c"])
+    box = rb.Box((rb.parse_perturb("M_c=-5%:+5%"),), (), 16)
+    theta, lam, _ = rb.box_points(model, box)
+    C = np.array(r.correction.correction.C.evalf(30).tolist(), dtype=float)
+    ks = np.array([[400.0], [82404 / 125], [1200.0]])  # the middle one is the probe, the oracle's gain
+    design = rb.Design(ks, np.ones((3, 1, 1)), np.repeat(C[None], 3, axis=0))
+    worst, at = rb.worst_max_re(model, design, theta, lam)
+    sigma, at2, found = rb.worst_decay_rate(model, design, theta, lam)
+    assert found.all() and np.array_equal(at, at2) and np.allclose(sigma, -worst, rtol=0, atol=0)
+    for i, k in enumerate(ks[:, 0]):
+        one = rb.evaluate_box(model, rb.Design.one(model, {"k": k}, [[1.0]], C), box)
+        assert one.worst_max_re == worst[i]
+    at_oracle, _ = family("cart_pole")
+    j = int(at[1])
+    mc = sp.Rational(theta[j, model.params.index("M_c")])  # the exact double of the worst sample
+    assert math.isclose(at_oracle({"M_c": mc}).max_re, worst[1], rel_tol=1e-7)

@@ -415,12 +415,14 @@ def with_robustness(system: System, res: CheckResult, opts: CheckOptions) -> Che
     lin = judged.linearization
     box = opts.box if opts.box is not None and not opts.box.empty else None
     if lin is None or judged.symbolic or judged.matrices is None or (not opts.margins and box is None):
-        if box is not None:
-            raise UsageError(
-                "--perturb/--actuator-gain need the linearized closed loop (gains, a numeric system,"
-                " linearize on, not --theorem-only)"
-            )
-        return res
+        if box is None:
+            return res
+        if opts.theorem_only or not opts.linearize:
+            raise UsageError("--perturb/--actuator-gain judge the linearized closed loop: not with --theorem-only")
+        from .robust import box_texts
+
+        why = "no linearized closed loop to perturb (no admissible gain, or free parameters)"
+        return replace(res, robustness=Robustness(None, None, float("nan"), why, box_texts(box)))
     step("robustness")
     C = None if judged.matrices.C is None else to_numpy(judged.matrices.C)
     rob = robustness(

@@ -56,6 +56,7 @@ __all__ = [
     "ParamRange",
     "Robustness",
     "box_points",
+    "box_texts",
     "closed_loops",
     "compile_loop",
     "evaluate_box",
@@ -64,6 +65,7 @@ __all__ = [
     "parse_perturb",
     "parse_threshold",
     "robustness",
+    "worst_decay_rate",
     "worst_max_re",
 ]
 
@@ -355,10 +357,8 @@ def compile_loop(system: System, *, perturb: Sequence[str] = (), C: sp.Matrix | 
     ]
     pf, pshapes = _compile([*q, *theta], plant_blocks)
     lf, lshapes, gains, which, md_inverse, z_star = _law_functions(system)
-    physical = tuple(str(s) for s in theta if str(s) in leaves and str(s) not in perturb) + tuple(
-        nm for nm in perturb if nm in leaves
-    )
-    physical = tuple(str(s) for s in theta if str(s) in set(physical))
+    # A relative error of a parameter that is 0 is no error: such a parameter has no margin.
+    physical = tuple(str(s) for s, v in zip(theta, nominal, strict=True) if str(s) in leaves and v != 0)
     return LoopModel(
         n, m, np.array(system.qd_floats()), tuple(str(s) for s in theta), physical, nominal, gains,
         pf, lf, pshapes, lshapes, z_star, which, md_inverse,
@@ -493,6 +493,8 @@ class LoopStack:
         Largest real part (``+inf`` where no equilibrium was found).
     hurwitz : numpy.ndarray of bool, shape (D, S)
         ``max_re`` below minus the float band ``sqrt(eps) max(1, |A|_F)`` (never hurwitz inside it).
+    eigenvalues : numpy.ndarray of complex, shape (D, S, 2n)
+        NaN where no equilibrium was found.
     """
 
     A: np.ndarray
@@ -500,6 +502,7 @@ class LoopStack:
     found: np.ndarray
     max_re: np.ndarray
     hurwitz: np.ndarray
+    eigenvalues: np.ndarray
 
 
 def _u0(law: dict[str, np.ndarray], k: np.ndarray, C: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -596,14 +599,16 @@ def closed_loops(model: LoopModel, design: Design, theta: np.ndarray, lam: np.nd
         good = found & np.isfinite(A).all(axis=(1, 2))
         A[~good] = np.nan
         mre = np.full(R, np.inf)
+        eig = np.full((R, 2 * n), np.nan + 0j)
         if good.any():
             ev = np.linalg.eigvals(A[good])
+            eig[good] = ev
             mre[good] = np.max(ev.real, axis=1)
         band = AMBIGUOUS_RTOL * np.maximum(1.0, np.linalg.norm(np.nan_to_num(A).reshape(R, -1), axis=1))
         hurwitz = good & (mre < -band)
     return LoopStack(
         A.reshape(D, S, 2 * n, 2 * n), q.reshape(D, S, n), good.reshape(D, S), mre.reshape(D, S),
-        hurwitz.reshape(D, S),
+        hurwitz.reshape(D, S), eig.reshape(D, S, 2 * n),
     )  # fmt: skip
 
 
@@ -641,6 +646,36 @@ def worst_max_re(model: LoopModel, design: Design, theta: np.ndarray, lam: np.nd
     return st.max_re[np.arange(design.size), idx], idx
 
 
+def worst_decay_rate(
+    model: LoopModel, design: Design, theta: np.ndarray, lam: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The worst decay rate over the samples per design, by the one rule of :mod:`idapbc_cli.analysis.figures`.
+
+    ``sigma = -max Re`` of each sample's spectrum
+    (:func:`idapbc_cli.analysis.figures.spectral_figures`), ``-inf`` where a sample has
+    no equilibrium; the worst is the smallest over the samples.
+
+    Returns
+    -------
+    worst_sigma : numpy.ndarray, shape (D,)
+    at : numpy.ndarray of int, shape (D,)
+        The sample index of the worst.
+    nominal_free : numpy.ndarray of bool, shape (D,)
+        Every sample of the design had an equilibrium.
+    """
+    from .figures import spectral_figures
+
+    st = closed_loops(model, design, theta, lam)
+    D, S, k = st.eigenvalues.shape
+    sigma = np.full(D * S, -np.inf)
+    good = st.found.reshape(-1)
+    if good.any():
+        sigma[good] = spectral_figures(st.eigenvalues.reshape(-1, k)[good]).sigma
+    sigma = sigma.reshape(D, S)
+    at = np.argmin(sigma, axis=1)
+    return sigma[np.arange(D), at], at, np.asarray(st.found.all(axis=1))
+
+
 # ---------------------------------------------------------------------------
 # The box: vertices and a scrambled Sobol interior
 # ---------------------------------------------------------------------------
@@ -655,6 +690,8 @@ def _dims(model: LoopModel, box: Box) -> list[tuple[str, int, float, float]]:
             raise UsageError(f"--perturb {r.name}: given twice")
         seen.add(r.name)
         j = model.params.index(r.name)
+        if r.relative and model.nominal[j] == 0:
+            raise UsageError(f"--perturb {r.name}: the parameter is 0, so a relative error does not move it; give LO:HI")
         lo, hi = r.absolute(float(model.nominal[j]))
         dims.append(("p", j, min(lo, hi), max(lo, hi)))
     inputs: set[int] = set()
@@ -801,7 +838,7 @@ def evaluate_box(model: LoopModel, design: Design, box: Box) -> BoxResult:
         worst_max_re=float(mre[w]), worst_at=_where(model, box, theta[w], lam[w]),
         no_equilibrium=int((~found).sum()), max_offset=float(max(off[o], 0.0)),
         offset_at=_where(model, box, theta[o], lam[o]),
-        box=tuple(r.text for r in box.params) + tuple(a.text for a in box.actuator),
+        box=box_texts(box),
     )  # fmt: skip
 
 
@@ -997,6 +1034,8 @@ class Robustness:
     box: BoxResult | None
     nominal_max_re: float
     note: str | None = None
+    #: The box as given, when one was asked for (also when it could not be evaluated).
+    requested: tuple[str, ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
@@ -1005,6 +1044,7 @@ class Robustness:
             "margins": None if self.margins is None else self.margins.as_dict(),
             "box": None if self.box is None else self.box.as_dict(),
             "note": self.note,
+            "requested": list(self.requested),
         }
 
 
@@ -1045,6 +1085,7 @@ def robustness(
     bx = box if box is not None and not box.empty else None
     if bx is None and nominal_hurwitz is False:
         return Robustness(None, None, float("nan") if nominal_max_re is None else nominal_max_re, _NOT_HURWITZ)
+    requested = box_texts(bx) if bx is not None else ()
     model = compile_loop(system, perturb=[r.name for r in bx.params] if bx else ())
     step("robustness")
     if bx is not None:
@@ -1067,7 +1108,12 @@ def robustness(
     if mg is None and with_margins and note is None:
         note = _NOT_HURWITZ
     res = evaluate_box(model, design, bx) if bx is not None else None
-    return Robustness(mg, res, mre if nominal_max_re is None else nominal_max_re, note)
+    return Robustness(mg, res, mre if nominal_max_re is None else nominal_max_re, note, requested)
+
+
+def box_texts(box: Box) -> tuple[str, ...]:
+    """The ranges of a box as the user gave them."""
+    return tuple(r.text for r in box.params) + tuple(a.text for a in box.actuator)
 
 
 _NOT_HURWITZ = "the nominal linearization is not hurwitz: no margin to measure"

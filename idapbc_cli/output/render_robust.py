@@ -46,7 +46,7 @@ def _box_line(b: BoxResult) -> str:
 
 def shown(r: Robustness | None) -> bool:
     """Whether the text and markdown show a section: margins or a box (JSON always has the object)."""
-    return r is not None and (r.margins is not None or r.box is not None)
+    return r is not None and (r.margins is not None or r.box is not None or bool(r.requested))
 
 
 def robustness_lines(r: Robustness) -> list[str]:
@@ -63,6 +63,8 @@ def robustness_lines(r: Robustness) -> list[str]:
     elif r.note:
         out.append(f"  margins: {r.note}")
     b = r.box
+    if b is None and r.requested and r.margins is None:
+        out.append(f"  box {'; '.join(r.requested)}: not evaluated")
     if b is not None:
         out.append(_box_line(b))
         if b.no_equilibrium:
