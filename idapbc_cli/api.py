@@ -37,7 +37,8 @@ from .analysis.check import (
 from .base.deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
 from .base.errors import UsageError
 from .model.system import System
-from .output import render as _render  # noqa: F401 - str() and Jupyter markdown of results
+from .output import render as _render  # noqa: F401 - str() of results
+from .output import report as _report  # noqa: F401 - Jupyter markdown of results (registered there)
 
 __all__ = ["check", "load", "sweep"]
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -316,3 +317,37 @@ def test_population_of_designs_for_tune() -> None:
     j = int(at[1])
     mc = sp.Rational(theta[j, model.params.index("M_c")])  # the exact double of the worst sample
     assert math.isclose(at_oracle({"M_c": mc}).max_re, worst[1], rel_tol=1e-7)
+
+
+def test_markdown_report_and_jupyter_show_the_margins() -> None:
+    r = ip.check(path("cart_pole"), correct=True, perturb=["M_c=+10%"])
+    md = r._repr_markdown_()
+    assert md.startswith("## cart_pole")
+    assert "### Robustness" in md and "| M_c | 3 |" in md and "**fragile**" in md and "robust: fail" in md
+    text = str(r)
+    assert "robust: fail" in text and "first unstable below" in text
+
+
+def test_jupyter_markdown_in_a_fresh_process() -> None:
+    """ip.check's result renders its markdown with only ``import idapbc_cli`` (the report registers it)."""
+    import subprocess
+    import sys
+
+    code = f"import idapbc_cli as ip; r = ip.check({path('pendubot')!r}, margins=False); print(r._repr_markdown_()[:14])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    assert out.startswith("## pendubot")
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "words"),
+    [
+        ({"perturb": "M_c=+10%"}, "not one string"),
+        ({"perturb": {"M_c": (1, 2, 3)}}, "expected 'LO:HI' or (lo, hi)"),
+        ({"actuator_gain": {"3": "0.8:1.2"}}, "input 3 does not exist"),
+        ({"samples": -1}, "samples=-1"),
+        ({"fragile_threshold": 2.0}, "from 0 to 100%"),
+    ],
+)
+def test_api_refuses_bad_robustness_arguments(kwargs: dict[str, Any], words: str) -> None:
+    with pytest.raises(ip.IdapbcError, match=re.escape(words)):
+        ip.check(path("cart_pole"), correct=True, **kwargs)

@@ -309,7 +309,7 @@ def _plant_values(system: System, extra: Sequence[str]) -> tuple[dict[sp.Symbol,
     return vals, leaves
 
 
-def compile_loop(system: System, *, perturb: Sequence[str] = (), C: sp.Matrix | None = None) -> LoopModel:
+def compile_loop(system: System, *, perturb: Sequence[str] = ()) -> LoopModel:
     """Compile the plant (its parameters free) and the nominal law of ``system`` for stacks.
 
     Parameters
@@ -318,16 +318,14 @@ def compile_loop(system: System, *, perturb: Sequence[str] = (), C: sp.Matrix | 
         A numeric system (no free parameters).
     perturb
         Names given to ``--perturb``; a derived parameter named here is perturbed
-        directly (its own inputs no longer enter it).
-    C
-        Only its presence matters to the law's form (C enters as a design value).
+        directly (its own inputs no longer enter it).  The designs (gains, Kv, C)
+        are not compiled in: they are the rows of :class:`Design`.
 
     Raises
     ------
     UsageError
         For an unknown parameter, or one that does not enter M, V or G.
     """
-    del C
     names = {str(s) for s in system.params}
     for nm in perturb:
         if nm not in names:
