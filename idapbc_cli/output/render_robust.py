@@ -38,6 +38,9 @@ def _where(at: dict[str, float]) -> str:
 
 def _box_line(b: BoxResult) -> str:
     worst = "no equilibrium near q_d" if not math.isfinite(b.worst_max_re) else f"worst max Re {fmt_num(b.worst_max_re, 4)}"
+    if b.points == 1:
+        state = "hurwitz" if b.hurwitz_points else "not hurwitz"
+        return f"  box {'; '.join(b.box)}: one point (every range one value), {state}; {worst} at {_where(b.worst_at)}"
     return (
         f"  box {'; '.join(b.box)}: {b.points} points ({b.vertices} vertices + {b.points - b.vertices}"
         f" Sobol, seed {SOBOL_SEED}), {b.hurwitz_points} hurwitz; {worst} at {_where(b.worst_at)}"
@@ -99,6 +102,11 @@ def robust_verdict_line(r: Robustness | None) -> str | None:
     if r is None or r.box is None:
         return None
     b = r.box
+    if b.passed and b.points == 1:
+        return f"robust: pass  (the one perturbed plant is hurwitz, max Re {fmt_num(b.worst_max_re, 4)})"
+    if b.points == 1:
+        worst1 = "no equilibrium near q_d" if not math.isfinite(b.worst_max_re) else f"max Re {fmt_num(b.worst_max_re, 4)}"
+        return f"robust: fail  (the one perturbed plant is not hurwitz: {worst1} at {_where(b.worst_at)})"
     if b.passed:
         return f"robust: pass  (all {b.points} points hurwitz, worst max Re {fmt_num(b.worst_max_re, 4)}; {NOT_A_PROOF})"
     worst = "no equilibrium" if not math.isfinite(b.worst_max_re) else f"max Re {fmt_num(b.worst_max_re, 4)}"
