@@ -29,16 +29,18 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 __all__ = [
-    "CheckResult", "DeadlineExpired", "IdapbcError", "InternalError", "System", "check", "controller", "load", "sweep",
+    "CheckResult", "DeadlineExpired", "IdapbcError", "InternalError", "SweepResult", "System", "UsageError", "check",
+    "controller", "load", "sweep",
 ]
 
 if TYPE_CHECKING:
     from .analysis.check import CheckResult
     from .api import check, load, sweep
     from .base.deadline import DeadlineExpired
-    from .base.errors import IdapbcError, InternalError
+    from .base.errors import IdapbcError, InternalError, UsageError
     from .design.controller import controller
     from .model.system import System
+    from .sweeps.result import SweepResult
 
 _LAZY = {
     "load": ("api", "load"),
@@ -50,6 +52,8 @@ _LAZY = {
     "DeadlineExpired": ("base.deadline", "DeadlineExpired"),
     "IdapbcError": ("base.errors", "IdapbcError"),
     "InternalError": ("base.errors", "InternalError"),
+    "UsageError": ("base.errors", "UsageError"),
+    "SweepResult": ("sweeps.result", "SweepResult"),
 }
 
 

@@ -45,6 +45,67 @@ app = typer.Typer(
 #: Severity order used when several files give several exit codes.
 _SEVERITY = {0: 0, 3: 1, 1: 2, 2: 3}
 
+#: The exit codes (README and docs/cli.md, "Exit codes"); :func:`exit_code` decides which applies.
+PASS, FAIL, INVALID_INPUT, INCONCLUSIVE, INTERNAL = 0, 1, 2, 3, 4
+
+
+def _instance(obj: object, module: str, name: str) -> bool:
+    """``isinstance(obj, module.name)`` without importing ``module`` (not loaded: obj is none of its)."""
+    loaded = sys.modules.get(f"{__package__}.{module}")
+    return loaded is not None and isinstance(obj, getattr(loaded, name))
+
+
+def exit_code(outcome: object) -> int:
+    """The exit code of what a command found: the one mapping from results to exit codes.
+
+    0 pass, 1 fail, 2 invalid input, 3 inconclusive, 4 internal error.  Library
+    results carry no exit code; the commands ask this function.
+
+    Parameters
+    ----------
+    outcome
+        A check ``Verdict`` or ``CheckResult`` (pass 0, fail 1, inconclusive 3); the
+        model checks of ``validate`` (a list of ``Check``: 1 when one fails, else 3 when
+        one is undecided, else 0); a ``RawClassification`` (feasible 0, infeasible 1,
+        undecided 3); an ``InvariantsResult`` (found 0, not integrable 1, otherwise 3,
+        and 3 when found but ``-o`` could not be written); a ``SweepOutcome`` or
+        ``MergeOutcome`` (1 when points fall short of ``--require``, else 0); an
+        ``IdapbcError`` (2), ``DeadlineExpired`` (3) or ``InternalError`` (4).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    InternalError
+        For any other object (a command asked about something it cannot answer).
+    """
+    if isinstance(outcome, InternalError):
+        return INTERNAL
+    if isinstance(outcome, IdapbcError):
+        return INVALID_INPUT
+    if _instance(outcome, "base.deadline", "DeadlineExpired"):
+        return INCONCLUSIVE
+    if _instance(outcome, "analysis.check", "CheckResult"):
+        outcome = outcome.verdict  # type: ignore[attr-defined]
+    if _instance(outcome, "analysis.check", "Verdict"):
+        return {"pass": PASS, "fail": FAIL, "inconclusive": INCONCLUSIVE}[outcome.value]  # type: ignore[attr-defined]
+    if isinstance(outcome, list | tuple) and all(_instance(c, "analysis.model_checks", "Check") for c in outcome):
+        statuses = {c.status.value for c in outcome}
+        return FAIL if "fail" in statuses else INCONCLUSIVE if "undecided" in statuses else PASS
+    if _instance(outcome, "analysis.classify", "RawClassification"):
+        feasible = outcome.feasible  # type: ignore[attr-defined]
+        return PASS if feasible else INCONCLUSIVE if feasible is None else FAIL
+    if _instance(outcome, "design.invariants", "InvariantsResult"):
+        status, write_error = outcome.status.value, outcome.write_error  # type: ignore[attr-defined]
+        if status == "found":
+            return INCONCLUSIVE if write_error is not None else PASS
+        return FAIL if status == "not-integrable" else INCONCLUSIVE
+    if _instance(outcome, "sweeps.run", "SweepOutcome") or _instance(outcome, "sweeps.merge", "MergeOutcome"):
+        return FAIL if outcome.failure_count else PASS  # type: ignore[attr-defined]
+    raise InternalError(f"no exit code for a {type(outcome).__name__}")
+
 
 def worst(codes: list[int]) -> int:
     """The most severe exit code: invalid (2) > fail (1) > inconclusive (3) > pass (0)."""
@@ -93,7 +154,7 @@ def _guard() -> Iterator[None]:
         yield
     except IdapbcError as exc:
         report_error(exc)
-        raise typer.Exit(2) from None
+        raise typer.Exit(exit_code(exc)) from None
     except InternalError as exc:
         _internal(exc)
     except KeyboardInterrupt:
@@ -107,7 +168,7 @@ def _internal(exc: InternalError) -> None:
     if os.environ.get("IDAPBC_DEBUG"):
         raise exc
     _err(internal_error_text(exc))
-    raise typer.Exit(4) from None
+    raise typer.Exit(exit_code(exc)) from None
 
 
 def _attempt(fn: Callable[[], T]) -> T | IdapbcError:
@@ -184,11 +245,37 @@ def _stdout_for_worker() -> object:
 
 
 def _seconds(deadline: float) -> float | None:
-    """The ``--deadline`` value checked (None: no deadline)."""
+    """The ``--deadline`` value checked (None: no deadline).
+
+    Every command that does work calls it after its imports, so it also ends the
+    start-up (:func:`_imports_done`).
+    """
     from .base.deadline import check_deadline
 
+    _imports_done()
     with _guard():
         return check_deadline(deadline, "--deadline")
+
+
+#: Whether :func:`main` turned the cyclic garbage collector off for the imports.
+_STARTUP_GC: list[bool] = [False]
+
+
+def _imports_done() -> None:
+    """Turn the garbage collector back on, the imported modules out of its reach.
+
+    :func:`main` turns it off for the start-up: importing sympy, numpy and the CLI
+    stack builds some 10^5 objects and no garbage, and every collection walked them
+    again (about a tenth of a cold one-gain check's time; issue 22, cold start).  They
+    live as long as the process, so :func:`gc.freeze` moves them out of the collector's
+    generations; what the command then allocates is collected as usual.
+    """
+    import gc
+
+    if _STARTUP_GC[0]:
+        _STARTUP_GC[0] = False
+        gc.freeze()
+        gc.enable()
 
 
 def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
@@ -203,7 +290,7 @@ def _job(job: Callable[[], T], deadline: float | None, label: object) -> T:
         return run(job, deadline)
     except DeadlineExpired as exc:
         _err(f"{label}: inconclusive: {exc.message}")
-        raise typer.Exit(3) from None
+        raise typer.Exit(exit_code(exc)) from None
 
 
 def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> Generator[Callable[[], Any], None, None]:
@@ -217,6 +304,11 @@ def _checked_files(paths: list[Path], opts: object, deadline: float | None) -> G
     from .base.deadline import DeadlineExpired, note, run_each
 
     assert isinstance(opts, CheckOptions)
+    if not opts.theorem_only:
+        # The result holds a Linearization: its module is imported here, before the worker
+        # forks, so that the worker inherits it and this process does not import it a
+        # second time to unpickle the result (issue 22, cold start).
+        from .analysis import closed_loop  # noqa: F401
 
     def job(path: Path) -> object:
         system = load_system(path, opts.set)
@@ -293,12 +385,11 @@ def validate(
             report_error(res)
             found.append(invalid(str(f), res))
             docs.append({"schema": "idapbc.validate/1", "file": str(f), "errors": [p.as_dict() for p in res.problems]})
-            codes.append(2)
+            codes.append(exit_code(res))
             continue
         name, checks = res
         found.append(Validated(name, str(f), tuple(checks)))
-        code = 1 if any(c.status is CheckStatus.FAIL for c in checks) else (3 if any(c.status is CheckStatus.UNDECIDED for c in checks) else 0)
-        codes.append(code)
+        codes.append(exit_code(checks))
         if json_out:
             docs.append(validate_dict(name, str(f), checks))
         else:
@@ -387,15 +478,16 @@ def check(
         res = _attempt(get)
         if isinstance(res, IdapbcError):
             report_error(res)
-            codes.append(2)
-            results.append((str(f), 2, res.message))
+            codes.append(exit_code(res))
+            results.append((str(f), codes[-1], res.message))
             from .output.junit import (
                 invalid,  # only on invalid input: xml.etree is not free at start-up
             )
 
             found.append(invalid(str(f), res))
             continue
-        code = res.exit_code  # type: ignore[attr-defined]
+        nominal_code = exit_code(res)
+        code = nominal_code
         if require_robust and code == 0 and res.robust_passed is False:  # type: ignore[attr-defined]
             code = 1
         codes.append(code)
@@ -403,22 +495,22 @@ def check(
         found.append(res)  # type: ignore[arg-type]
         if not json_out:
             _out(check_text(res, color=_color(), hint_suffix=" (run with --correct)"))  # type: ignore[arg-type]
-            if code != res.exit_code:  # type: ignore[attr-defined]
+            if code != nominal_code:
                 _out("exit 1: --require-robust and the robust verdict is fail")
             if latex and res.matrices is not None:  # type: ignore[attr-defined]
                 _out(_latex(res))
     if json_out:
         docs = [
-            check_dict(r) if not isinstance(r, tuple) else {"schema": "idapbc.check/1", "file": r[0], "errors": r[2]}  # type: ignore[arg-type]
-            for r in results
+            check_dict(r, exit_code=code) if not isinstance(r, tuple) else {"schema": "idapbc.check/1", "file": r[0], "errors": r[2]}  # type: ignore[arg-type]
+            for r, code in zip(results, codes, strict=True)
         ]
         _out(to_json(docs[0] if len(files) == 1 else docs))
     elif len(files) > 1:
-        _out(summary_table(results, color=_color()))  # type: ignore[arg-type]
+        _out(summary_table(results, codes=codes, color=_color()))  # type: ignore[arg-type]
     def check_xml() -> str:
         from .output.junit import check_junit
 
-        return check_junit(found)
+        return check_junit(found, codes=codes)
 
     _write_junit(junit, check_xml)
     raise typer.Exit(worst(codes))
@@ -491,7 +583,7 @@ def classify(
     with _guard():
         res = _job(lambda: classify_raw(alpha, beta), seconds, "classify")
     _out(to_json(classify_dict(res)) if json_out else classify_text(res, color=_color()))
-    raise typer.Exit(0 if res.feasible else (3 if res.feasible is None else 1))
+    raise typer.Exit(exit_code(res))
 
 
 @app.command()
@@ -538,21 +630,29 @@ def invariants(
     with _guard():
         overrides = parse_gain_args(set_ or [], "--set")
         res = _job(lambda: run_invariants(file, overrides=overrides, output=output), seconds, file)
-    _out(to_json(invariants_dict(res)) if json_out else invariants_text(res))
-    raise typer.Exit(res.exit_code)
+    _out(to_json(invariants_dict(res, exit_code=exit_code(res))) if json_out else invariants_text(res))
+    raise typer.Exit(exit_code(res))
 
 
 def main() -> None:
     """Console-script entry point; an unexpected exception is reported in one line."""
+    import gc
     import os
 
+    if gc.isenabled():  # until the command's imports are done (_imports_done)
+        gc.disable()
+        _STARTUP_GC[0] = True
     try:
         app()
     except Exception as exc:  # noqa: BLE001 - the last line of defence against tracebacks
         if os.environ.get("IDAPBC_DEBUG"):
             raise
         _err(internal_error_text(exc))
-        sys.exit(4)
+        sys.exit(INTERNAL)
+    finally:
+        if _STARTUP_GC[0]:  # a command that did no work (--help, a usage error)
+            _STARTUP_GC[0] = False
+            gc.enable()
 
 
 @app.command()
@@ -577,7 +677,7 @@ def table(
             results = [get() for get in checked]
         text = systems_table(results)
         # A file whose deadline ran out is an honest inconclusive (exit 3), as in check.
-        code = 3 if any(r.reason_code == Reason.OUT_OF_TIME.value for r in results) else 0
+        code = INCONCLUSIVE if any(r.reason_code == Reason.OUT_OF_TIME.value for r in results) else PASS
         if update is None:
             _out(text)
             raise typer.Exit(code)
@@ -762,7 +862,14 @@ def sweep(
     linearize: Annotated[
         bool, typer.Option("--linearize", help="Also decide the linearized closed loop at each point.")
     ] = False,
-    fmt: Annotated[str, typer.Option("--format", help="Output format: csv, json or md.")] = "csv",
+    fmt: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            help="Output format: csv (with -o, the sweep's identity goes to the sidecar FILE.meta.json), json, md"
+            " or parquet (needs -o and pyarrow: pip install 'idapbc[parquet]').",
+        ),
+    ] = "csv",
     output: Annotated[
         Path | None,
         typer.Option("-o", "--output", help="Write here (via a temporary file renamed at the end); default stdout."),
@@ -813,7 +920,7 @@ def sweep(
     on_error = _junit_on_error(junit, str(file), lambda inv: sweep_junit(str(file), None, require, error=inv))
     with _guard(), on_error:
         if fmt not in {f.value for f in Format}:
-            raise UsageError(f"--format {fmt!r}: expected csv, json or md")
+            raise UsageError(f"--format {fmt!r}: expected csv, json, md or parquet")
         if require is not None and require not in {r.value for r in Require}:
             raise UsageError(f"--require {require!r}: expected feasible or pass")
         if spot < 0:
@@ -870,16 +977,29 @@ def sweep(
         for f in outcome.failures:
             _err("  " + f.describe())
     _write_junit(junit, lambda: sweep_junit(str(file), outcome, require))
-    raise typer.Exit(outcome.exit_code)
+    raise typer.Exit(exit_code(outcome))
 
 
 @app.command()
 def merge(
-    files: Annotated[list[Path], typer.Argument(help="Shard outputs of one sweep (csv or json).", show_default=False)],
-    output: Annotated[Path | None, typer.Option("-o", "--output", help="Write here; default stdout.")] = None,
+    files: Annotated[
+        list[Path], typer.Argument(help="Shard outputs of one sweep (csv, json or parquet).", show_default=False)
+    ],
+    output: Annotated[
+        Path | None,
+        typer.Option("-o", "--output", help="Write here (a CSV also gets its sidecar FILE.meta.json); default stdout."),
+    ] = None,
     require: Annotated[
         str | None, typer.Option("--require", help="feasible or pass: exit 1 when any merged point falls short.")
     ] = None,
+    allow_missing_meta: Annotated[
+        bool,
+        typer.Option(
+            "--allow-missing-meta",
+            help="Join CSV files that lack their sidecar FILE.meta.json (e.g. written to stdout): their identity,"
+            " row counts and digests are then not checked, and the output gets no sidecar.",
+        ),
+    ] = False,
     deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Join the outputs of `sweep --shard I/N` into the output of one run (rows in index order)."""
@@ -896,17 +1016,24 @@ def merge(
 
         def work() -> tuple[Any, str]:
             buffer = _stdout_for_worker()
-            done = merge_files(files, output, require=need, stdout=buffer)  # type: ignore[arg-type]
+            done = merge_files(
+                files, output, require=need, stdout=buffer, allow_missing_meta=allow_missing_meta  # type: ignore[arg-type]
+            )
             return done, buffer.getvalue() if isinstance(buffer, io.StringIO) else ""
 
         outcome, text = _job(work, _seconds(deadline), files[0] if len(files) == 1 else "merge")
         sys.stdout.write(text)
+    if outcome.unchecked:
+        _err(
+            f"merge: not checked: {', '.join(outcome.unchecked)} had no sidecar (--allow-missing-meta): the shards'"
+            " identity, row counts and digests were not checked" + (", and the output has no sidecar" if output else "")
+        )
     _err(f"merged {outcome.rows} rows from {outcome.files} file(s)" + (f" into {output}" if output else ""))
     if outcome.failure_count:
         _err(f"--require {require}: {outcome.failure_count} point(s) fall short; the first {len(outcome.failures)}:")
         for line in outcome.failures:
             _err("  " + line)
-    raise typer.Exit(outcome.exit_code)
+    raise typer.Exit(exit_code(outcome))
 
 
 @app.command()
@@ -958,7 +1085,7 @@ def report(
         )
         seconds = _seconds(deadline)
         built = _job(
-            lambda: make_report(files, output, opts), None if seconds is None else seconds * len(files),
+            lambda: make_report(files, output, opts, exit_code=exit_code), None if seconds is None else seconds * len(files),
             files[0] if len(files) == 1 else "report",
         )
         summary = step_summary_path() if github else None
@@ -979,7 +1106,7 @@ def report(
         _err(f"wrote {display_path(output)}" + (f" and {len(built.images)} image(s)" if built.images else ""))
     if summary is not None:
         _err(f"appended the report to the job summary ({display_path(summary)})")
-    raise typer.Exit(worst(built.exit_codes))
+    raise typer.Exit(worst([e.exit_code for e in built.entries if e.exit_code is not None]))
 
 
 @app.command()

@@ -26,15 +26,20 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mpmath
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from idapbc_cli.base.errors import IdapbcError, InternalError, UsageError
 
 from ..base.deadline import step
+from ..base.reprs import short_repr
+
+if TYPE_CHECKING:  # numpy.typing is not needed at run time (annotations are strings)
+    from numpy.typing import ArrayLike, NDArray
+
+    FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ClosedLoopError",
@@ -50,8 +55,6 @@ __all__ = [
     "linearize",
     "scan_hurwitz",
 ]
-
-FloatArray = NDArray[np.float64]
 
 #: Working precision (decimal digits) of the eigenvalue sign decision.
 MP_DIGITS = 50
@@ -116,6 +119,13 @@ class Linearization:
     exact: bool = False
     zero_tol: float = 0.0
 
+    def __repr__(self) -> str:
+        """``Linearization(verdict=unstable, max_re=0.0846, eigenvalues=4, gains={k: 3000}, ...)``, at most 200 characters."""
+        return short_repr("Linearization", [
+            ("verdict", self.verdict), ("max_re", self.max_real_part), ("eigenvalues", len(self.eigenvalues)),
+            ("exact", self.exact), ("gains", self.gains),
+        ])
+
     def shown(self, x: float) -> float:
         """``x`` for display: 0 when ``|x| <= zero_tol`` (it counts as zero; JSON keeps ``x``)."""
         return 0.0 if abs(x) <= self.zero_tol else x
@@ -162,6 +172,13 @@ class Interval:
     hi_at_bound: bool
     midpoint: float
     midpoint_verdict: Stability
+
+    def __repr__(self) -> str:
+        """``Interval(lo=..., hi=..., midpoint_verdict=hurwitz, ...)``, at most 200 characters."""
+        return short_repr("Interval", [
+            ("lo", self.lo), ("hi", self.hi), ("midpoint_verdict", self.midpoint_verdict),
+            ("lo_at_bound", self.lo_at_bound), ("hi_at_bound", self.hi_at_bound),
+        ])
 
     @property
     def confirmed(self) -> bool:
@@ -210,6 +227,10 @@ class ScanResult:
     points: int
     gain: str = "k"
     unconfirmed: tuple[Interval, ...] = ()
+
+    def __repr__(self) -> str:
+        """``ScanResult(gain='k', result='hurwitz for k in (...)', points=...)``, at most 200 characters."""
+        return short_repr("ScanResult", [("gain", self.gain), ("result", self.describe()), ("points", self.points)])
 
     def describe(self) -> str:
         """One line of English, e.g. ``hurwitz for k in (12.3, 456.7)``."""

@@ -39,13 +39,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import sympy as sp
-from numpy.typing import ArrayLike, NDArray
 
 from ..base.errors import UsageError
 from ..base.exact import is_exact, to_numpy
+from ..base.reprs import short_repr
 from .condition import ConditionMatrices
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # numpy.typing is not needed at run time (annotations are strings)
+    from numpy.typing import ArrayLike, NDArray
+
     from ..model.system import System
     from .check import CheckResult
     from .closed_loop import Linearization
@@ -68,7 +70,8 @@ __all__ = [
     "validate_correction",
 ]
 
-FloatArray = NDArray[np.float64]
+if TYPE_CHECKING:
+    FloatArray = NDArray[np.float64]
 
 #: A float skew residual or asymmetry within ``RESIDUAL_RTOL`` of its scale counts as zero.
 RESIDUAL_RTOL = 1e-9
@@ -135,6 +138,13 @@ class TargetInertia:
     status: str
     reason: str
 
+    def __repr__(self) -> str:
+        """``TargetInertia(found=True, distance=..., margin=..., reason='...')``, at most 200 characters."""
+        return short_repr("TargetInertia", [
+            ("found", self.found), ("distance", self.distance), ("margin", self.margin),
+            ("Md_eigenvalues", self.Md_eigenvalues), ("reason", self.reason),
+        ])
+
     def as_dict(self) -> dict[str, Any]:
         """JSON form (plain lists and floats)."""
         return {
@@ -196,6 +206,13 @@ class Correction:
     def exists(self) -> bool:
         """True when ``J_C`` is symmetric, i.e. (8) with ``beta_C`` is sufficient."""
         return self.status is CorrectionStatus.EXACT
+
+    def __repr__(self) -> str:
+        """``Correction(status=exact, source=min-norm, C=[[1300/53, -2340/53]], ...)``, at most 200 characters."""
+        return short_repr("Correction", [
+            ("status", self.status), ("source", self.source), ("C", self.C.tolist()),
+            ("skew_residual", self.skew_residual), ("asymmetry", self.asymmetry), ("reason", self.reason),
+        ])
 
     def C_float(self) -> FloatArray:
         """C as an (m, n) float array."""
@@ -867,6 +884,17 @@ class CorrectionAnalysis:
     def exists(self) -> bool:
         """True when ``J_C`` is symmetric, so that (8) with ``beta_C`` is sufficient."""
         return self.correction.exists
+
+    def __repr__(self) -> str:
+        """``CorrectionAnalysis(verdict='pass', reason='hurwitz', C=..., bound=..., max_re=...)``, at most 200 characters."""
+        r = self.result
+        lin = None if r is None else r.linearization
+        bounds = None if r is None else "; ".join(b.describe(g) for g, b in r.bounds.items()) or None
+        return short_repr("CorrectionAnalysis", [
+            ("verdict", self.verdict), ("reason", self.reason_code), ("exists", self.exists),
+            ("C", self.correction.C.tolist()), ("case", None if r is None else r.case), ("bound", bounds),
+            ("max_re", None if lin is None else lin.max_real_part),
+        ])
 
     @property
     def verdict(self) -> str | None:

@@ -41,9 +41,13 @@ from .writers import (
     Require,
     Summary,
     atomic_output,
+    remove_stale,
     shortfalls,
+    sidecar_doc,
+    sidecar_target,
     summary_line,
     sweep_identity,
+    write_sidecar,
 )
 
 __all__ = [
@@ -102,11 +106,6 @@ class SweepOutcome:
     output: Path | None
     spot_points: tuple[int, ...]
 
-    @property
-    def exit_code(self) -> int:
-        """1 when ``--require`` is not met, else 0."""
-        return 1 if self.failure_count else 0
-
 
 def _source(req: SweepRequest) -> PointSource:
     if req.grids and req.points is not None:
@@ -143,7 +142,8 @@ def _meta(req: SweepRequest, model: SweepModel, source: PointSource) -> dict[str
         "columns": column_names(model) + (list(ROBUST_COLUMNS) if req.box is not None else []),
         "sweep": sweep_identity(
             req.path, source.source_dict(), req.points, {"set": dict(req.set_), "gains": dict(req.gains),
-            "linearize": req.linearize, "spot": req.spot, "correct": req.correct}, req.shard, source.total,
+            "linearize": req.linearize, "spot": req.spot, "correct": req.correct, **_box_identity(req.box)},
+            req.shard, source.total,
             shard_count(source.total, req.shard),
         ),  # fmt: skip
     }
@@ -175,6 +175,12 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
 
     if req.chunk < 1:
         raise UsageError(f"--chunk {req.chunk}: expected a positive number of points")
+    if req.fmt is Format.PARQUET:
+        from .parquet import arrow
+
+        arrow("--format parquet")
+        if req.output is None:
+            raise UsageError("--format parquet writes a binary file: give -o FILE")
     source = _source(req)
     spec = load_spec(req.path)
     first = next(_values_at(source, [0]))[1]
@@ -196,9 +202,17 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
     failures = Failures()
     columns = column_names(model) + (list(ROBUST_COLUMNS) if robust is not None else [])
     done = 0
-    with atomic_output(req.output, stdout) as out:
-        writer = WRITERS[req.fmt](out, columns)
-        writer.begin(_meta(req, model, source))
+    meta = _meta(req, model, source)
+    side = sidecar_target(req.output) if req.fmt is Format.CSV else None
+    writer: Any
+    with _open_output(req, stdout, side) as out:
+        if req.fmt is Format.PARQUET:
+            from .parquet import ParquetWriter
+
+            writer = ParquetWriter(out, columns)
+        else:
+            writer = WRITERS[req.fmt](out, columns)
+        writer.begin(meta)
         for idx, vals in source.chunks(req.shard, req.chunk):
             local = {ix: st for ix, st in spot_status.items() if idx[0] <= ix <= idx[-1]}
             cols = evaluate(model, idx, vals, local)
@@ -211,7 +225,13 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
             done += len(idx)
             if progress is not None:
                 progress(done, mine)
+        if req.fmt is Format.PARQUET and done == 0:  # a shard without points: the columns' types still
+            idx, vals = next(source.chunks((0, 1), 1))
+            head = evaluate(model, idx, vals, {})
+            writer.rows([_empty(c) for c in (head if robust is None else [*head, *robust.columns(head)])])
         writer.end(summary.as_dict())
+    if side is not None:
+        write_sidecar(side, sidecar_doc(meta["sweep"], writer.digest, writer.size, columns, meta["source"]))
     return SweepOutcome(
         system=model.system.name,
         total=total,
@@ -222,6 +242,15 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
         output=req.output,
         spot_points=tuple(spots),
     )
+
+
+def _box_identity(box: Any) -> dict[str, Any]:
+    """The box in the sweep's identity (nothing without one, so other sweeps keep theirs)."""
+    if box is None:
+        return {}
+    from ..analysis.robust import box_texts
+
+    return {"box": list(box_texts(box)), "samples": box.samples}
 
 
 #: The columns ``sweep --perturb`` adds: the worst max Re over the box and the sampled verdict.
@@ -279,6 +308,18 @@ class RobustColumns:
             passed[r] = st.hurwitz.all(axis=1).astype(np.int8)
         worst = np.where(np.isinf(worst), np.nan, worst)
         return [Column("robust_worst_max_re", "float", worst), Column("robust", "tri", passed)]
+
+
+def _open_output(req: SweepRequest, stdout: IO[str] | None, side: Path | None) -> Any:
+    """The output stream: text, or binary for Parquet (which needs ``-o FILE``); a CSV's old
+    sidecar ``side`` is removed just before the new CSV replaces the old one."""
+    if req.fmt is Format.PARQUET:
+        return atomic_output(req.output, binary=True)
+    return atomic_output(req.output, stdout, before_replace=lambda: remove_stale(side))
+
+
+def _empty(col: Column) -> Column:
+    return Column(col.name, col.kind, col.values[:0], col.cats)
 
 
 def _check_swept_gains(model: SweepModel, source: PointSource, req: SweepRequest) -> None:
