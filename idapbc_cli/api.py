@@ -155,6 +155,11 @@ def check(
     scan_range: tuple[float, float] | None = None,
     linearize: bool = True,
     correct: bool = False,
+    perturb: Mapping[str, Any] | Sequence[str] | None = None,
+    actuator_gain: Any = None,
+    samples: int = 1024,
+    fragile_threshold: float | str = 0.1,
+    margins: bool = True,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> CheckResult:
     """Check a system: model checks, condition (8), bounds, linearization and verdict.
@@ -173,6 +178,21 @@ def check(
         Judge the corrected law u - C (q - q_d) (docs/method.md, "The exactness
         correction"); its verdict becomes the result's, and ``result.correction``
         holds C, beta_C, the bounds and the corrected linearization.
+    perturb
+        The plant's parameter errors (docs/method.md, "Robustness"): texts as
+        ``--perturb`` (``["M_c=-10%:+10%"]``) or a mapping name -> ``"-10%:+10%"``
+        or ``(lo, hi)`` (absolute values).  The law stays nominal.
+    actuator_gain
+        ``"0.8:1.2"`` or ``(0.8, 1.2)`` for every input, or a mapping input
+        number (from 1) -> range.
+    samples
+        Interior points of the box (scrambled Sobol, fixed seed) besides its vertices.
+    fragile_threshold
+        The ``fragile`` warning below this relative margin (0.1 or ``"10%"``).
+    margins
+        Measure the margins of a hurwitz linearization (actuator gain, each
+        physical parameter); ``result.robustness`` holds them and the box verdict
+        (``result.robust_passed``).
     deadline
         Seconds the whole call may take (loading a path included); None or 0:
         no deadline.  When it runs out the result is inconclusive (reason
@@ -198,6 +218,8 @@ def check(
     bound = None if k_max is None else _positive(k_max, "k_max")
     given = {k: (v if not isinstance(v, int | float) else _text(v)) for k, v in _mapping(gains, "gains").items()}
     rng = _scan_range(scan_range)
+    box, threshold = _box(perturb, actuator_gain, samples), _threshold(fragile_threshold)
+    with_margins = _flag(margins, "margins")
     if not isinstance(system, System):
         path = system
         try:
@@ -207,13 +229,53 @@ def check(
     opts = CheckOptions(
         set=dict(system.overrides), gains=given, force_lmi=flags["lmi"], objective=objective, k_max=bound,
         theorem_only=flags["theorem_only"], scan=flags["scan"], scan_range=rng, linearize=flags["linearize"],
-        correct=flags["correct"], gain_label="gains=",
+        correct=flags["correct"], gain_label="gains=", box=box, fragile_threshold=threshold, margins=with_margins,
     )
     built = system
     try:
         return run(lambda: check_system(built, opts), seconds)
     except DeadlineExpired as exc:
         return out_of_time(built.spec.path, built.name, built.n, built.m, built.gain_names, exc.message)
+
+
+def _range_text(v: Any, what: str) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, Sequence) and len(v) == 2:
+        return f"{_text(v[0])}:{_text(v[1])}"
+    raise UsageError(f"{what}: expected 'LO:HI' or (lo, hi), got {v!r}")
+
+
+def _box(perturb: Any, actuator: Any, samples: int) -> Any:
+    """The uncertainty box of ``perturb=`` and ``actuator_gain=`` (None when empty)."""
+    from .analysis.robust import Box, parse_actuator, parse_perturb
+
+    if not isinstance(samples, int) or isinstance(samples, bool) or not 0 <= samples <= 1_000_000:
+        raise UsageError(f"samples={samples!r}: expected an integer from 0 to 1000000")
+    items: list[str] = []
+    if isinstance(perturb, Mapping):
+        items = [f"{k}={_range_text(v, f'perturb[{k}]')}" for k, v in perturb.items()]
+    elif perturb is not None:
+        if isinstance(perturb, str):
+            raise UsageError("perturb=: expected a list of 'NAME=LO:HI' texts or a mapping, not one string")
+        items = [str(t) for t in perturb]
+    acts: list[str] = []
+    if isinstance(actuator, Mapping):
+        acts = [f"{k}={_range_text(v, f'actuator_gain[{k}]')}" for k, v in actuator.items()]
+    elif actuator is not None:
+        acts = [_range_text(actuator, "actuator_gain=")]
+    box = Box(
+        tuple(parse_perturb(t, "perturb=") for t in items),
+        tuple(parse_actuator(t, None, "actuator_gain=") for t in acts),
+        samples,
+    )
+    return None if box.empty else box
+
+
+def _threshold(value: float | str) -> float:
+    from .analysis.robust import parse_threshold
+
+    return parse_threshold(value, "fragile_threshold=")
 
 
 def _scan_range(value: Any) -> tuple[float, float] | None:
@@ -274,6 +336,9 @@ def sweep(
     linearize: bool = False,
     chunk: int = 65536,
     correct: bool = False,
+    perturb: Mapping[str, Any] | Sequence[str] | None = None,
+    actuator_gain: Any = None,
+    samples: int = 1024,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> SweepResult:
     """Evaluate a design space, as ``idapbc sweep`` does; the columns as numpy arrays.
@@ -296,6 +361,11 @@ def sweep(
         Judge the corrected law u - C (q - q_d) at every point (minimum-norm C,
         or the file's ``correction:`` C); the columns ``corrected``,
         ``skew_residual`` and ``C_i_j`` are added.
+    perturb, actuator_gain, samples
+        As for :func:`check`: each point's design (at its probe or given gains)
+        on the sampled box, the columns ``robust_worst_max_re`` and ``robust``
+        (True: every sampled point hurwitz; sampling is not a proof).  Only
+        gains may be swept then; ``linearize`` is implied.
     deadline
         Seconds the whole sweep may take; None or 0: no deadline.
 
@@ -322,8 +392,9 @@ def sweep(
     if not axes:
         raise UsageError(f"grid: expected at least one name, got {_found(grid)}")
     fixed = {k: _text(v) for k, v in _mapping(gains, "gains").items()}
-    options = (_flag(linearize, "linearize"), _chunk(chunk), _flag(correct, "correct"))
-    return run(lambda: _sweep(system, axes, fixed, *options), seconds)
+    box = _box(perturb, actuator_gain, samples)
+    options = (_flag(linearize, "linearize") or box is not None, _chunk(chunk), _flag(correct, "correct"))
+    return run(lambda: _sweep(system, axes, fixed, *options, box=box), seconds)
 
 
 def _sweep(
@@ -333,12 +404,13 @@ def _sweep(
     linearize: bool,
     chunk: int,
     correct: bool,
+    box: Any = None,
 ) -> SweepResult:
     """:func:`sweep` without its deadline, its arguments checked."""
     from .model.gains import check_positive
     from .sweeps.evaluate import evaluate
     from .sweeps.prepare import prepare, spot_statuses
-    from .sweeps.run import spot_indices
+    from .sweeps.run import RobustColumns, spot_indices
 
     if not isinstance(system, System):
         system = load(system)
@@ -368,6 +440,7 @@ def _sweep(
     )
     for g in model.swept_gains:
         check_positive(g, values[g], f"grid {g}")
+    robust = RobustColumns(model, box) if box is not None else None
     spots = spot_indices(total, 3) if model.spot_ids else ()
     spot_status = {}
     for ix in spots:
@@ -378,7 +451,8 @@ def _sweep(
     for start in range(0, total, chunk):
         idx = np.arange(start, min(total, start + chunk), dtype=np.int64)
         local = {ix: st for ix, st in spot_status.items() if idx[0] <= ix <= idx[-1]}
-        parts.append(evaluate(model, idx, {nm: v[idx] for nm, v in values.items()}, local))
+        cols = evaluate(model, idx, {nm: v[idx] for nm, v in values.items()}, local)
+        parts.append(cols if robust is None else [*cols, *robust.columns(cols)])
     out: dict[str, np.ndarray] = {}
     flags: set[str] = set()
     for j, col in enumerate(parts[0]):

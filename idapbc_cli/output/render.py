@@ -110,6 +110,7 @@ def check_dict(r: CheckResult, *, exit_code: int) -> dict[str, Any]:
     }
     if r.correction is not None:
         out["correction"] = r.correction.as_dict()
+    out["robustness"] = r.robustness.as_dict() if r.robustness is not None else None
     return out
 
 
@@ -295,8 +296,23 @@ def check_text(
             con.print(line, markup=False, highlight=False, soft_wrap=True)
     if r.correction_hint is not None:
         con.print(_labelled(Text("correction:", style="bold"), r.correction_hint + hint_suffix))
+    from .render_robust import shown
+
+    if r.robustness is not None and shown(r.robustness):
+        from .render_robust import robustness_lines
+
+        title, *lines = robustness_lines(r.robustness)
+        con.print(Text(title, style="bold underline"))
+        for line in lines:
+            con.print(line, markup=False, highlight=False, soft_wrap=True)
     verdict = Text.assemble(("verdict: ", "bold"), (r.verdict.value.upper(), _VERDICT_STYLE[r.verdict.value]))
     con.print(_labelled(verdict, r.reason))
+    if r.robustness is not None:
+        from .render_robust import robust_verdict_line
+
+        rline = robust_verdict_line(r.robustness)
+        if rline is not None:
+            con.print(rline, markup=False, highlight=False, soft_wrap=True)
     return _finish(con)
 
 
@@ -433,12 +449,16 @@ def systems_table(results: Sequence[CheckResult]) -> str:
 
     ``results`` come from ``check`` with the correction (``correct=True``): the
     paper's columns show :attr:`CheckResult.paper` (the design as the file gives
-    it), the last two the corrected law's bound and verdict.
+    it), then the corrected law's bound and verdict, and its robustness margins (the
+    actuator-gain interval, the parameter of M, V, G with the smallest margin).
     """
     head = [
         "system", "n", "m", "gains", "case", "rho", "bound", "LMI", "linearization at the probe", "verdict",
-        "corrected bound", "corrected verdict", "source's claim",
+        "corrected bound", "corrected verdict", "actuator gain (corrected)", "smallest parameter margin (corrected)",
+        "source's claim",
     ]
+    from .render_robust import gain_cell, param_cell
+
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for res in results:
         r = res.paper if res.paper is not None else res
@@ -474,7 +494,8 @@ def systems_table(results: Sequence[CheckResult]) -> str:
         row = [
             f"[{md_inline(r.system)}]({quote(Path(r.path).name)})", str(r.n), str(r.m), ", ".join(r.gains),
             ", ".join(r.cases) or "-", exact_and_float(r.two_by_two.rho, 5) if r.two_by_two else "-",
-            bounds, lmi, lin, f"**{r.verdict.value}**", c_bound, c_verdict, said,
+            bounds, lmi, lin, f"**{r.verdict.value}**", c_bound, c_verdict,
+            gain_cell(res.robustness), param_cell(res.robustness), said,
         ]
         lines.append("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |")
     return "\n".join(lines) + "\n"
