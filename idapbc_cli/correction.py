@@ -65,6 +65,7 @@ __all__ = [
     "existence_matrix",
     "jc_symmetric",
     "min_norm_correction",
+    "symmetry_directions",
     "target_inertia",
     "validate_correction",
 ]
@@ -499,6 +500,47 @@ def correct(
     if C is None:
         return min_norm_correction(cm, with_target=with_target, margin_rel=margin_rel)
     return validate_correction(cm, C, with_target=with_target, margin_rel=margin_rel)
+
+
+def symmetry_directions(cm: ConditionMatrices) -> tuple[sp.Matrix, ...]:
+    """A basis of the C's that keep ``J_C`` symmetric when added: ``skew(M Md^-1 G C) = 0``.
+
+    The null space of the symmetry equations ``A vec(C) = b`` (linear in C): every
+    ``C_0 + sum_j z_j B_j`` with ``J_{C_0}`` symmetric leaves ``J_C`` symmetric
+    (``idapbc tune --free-correction``).  Exact (rational matrices, each scaled to
+    integer entries) when M, M_d and G are rational at q_d; otherwise from the SVD
+    of the float equations (orthonormal, ``PINV_RTOL``).
+
+    Parameters
+    ----------
+    cm
+        Condition matrices at q_d (numeric).
+
+    Returns
+    -------
+    tuple of sympy.Matrix
+        m x n matrices; empty when no direction is free.
+    """
+    _require_numeric(cm)
+    n, m = cm.G.shape
+    P = cm.M * cm.Md_inv * cm.G
+    A, _ = _skew_system(P, cm.J)
+    exact = all(is_exact(e) for e in P)
+    if A.shape[0] == 0:
+        basis = [sp.Matrix([1 if k == j else 0 for k in range(m * n)]) for j in range(m * n)]
+    elif exact:
+        basis = []
+        for v in A.applyfunc(sp.expand).nullspace():
+            den = sp.ilcm(*[sp.fraction(sp.Rational(e))[1] for e in v]) if len(v) else 1
+            w = v * den
+            g = sp.igcd(*[int(e) for e in w]) or 1
+            basis.append(w / g)
+    else:
+        Af = to_numpy(A)
+        _, s, Vt = np.linalg.svd(Af)
+        rank = int(np.sum(s > PINV_RTOL * (s[0] if s.size else 1.0)))
+        basis = [sp.Matrix([sp.Float(float(x)) for x in Vt[j]]) for j in range(rank, m * n)]
+    return tuple(sp.Matrix(m, n, list(v)) for v in basis)
 
 
 # --------------------------------------------------------------------------- batched route

@@ -61,7 +61,7 @@ from .writers import (
     Column,
 )
 
-__all__ = ["LIN_VERDICTS", "REASONS", "column_names", "evaluate"]
+__all__ = ["LIN_VERDICTS", "REASONS", "column_names", "evaluate", "model_checks_pass"]
 
 #: Largest real part of A_cl within this relative band of zero is re-decided at 50 digits.
 AMBIGUOUS_RTOL = num.AMBIGUOUS_RTOL
@@ -553,3 +553,20 @@ def _linearize(
         M, Md, G, Gp, Jg, H, Kv, J2=J2, C=None if C is None else np.ascontiguousarray(C[sel])
     )
     return num.decide(A, {g: probe[g][sel] for g in model.gains}, Kv)
+
+
+def model_checks_pass(model: SweepModel, blk: Mapping[str, FloatArray]) -> np.ndarray:
+    """Where every model check with a per-point or a fixed outcome passes (spot checks left out).
+
+    The same per-point tests as :func:`evaluate` (``idapbc tune --free`` screens its
+    candidates with them; the tuned design is then checked in full).
+    """
+    N = next(iter(blk.values())).shape[0]
+    ok = np.ones(N, dtype=bool)
+    for p in model.plans:
+        if p.kind is Kind.CONST:
+            if p.status is CheckStatus.FAIL:
+                ok[:] = False
+        elif p.kind is Kind.VECTOR:
+            ok &= _vector_check(p, blk)
+    return ok

@@ -1,0 +1,103 @@
+"""Rendering of ``idapbc tune`` results: pure functions of a :class:`~idapbc_cli.tune.TuneResult`.
+
+The text report (``str(result)``, the command's output) and the markdown Jupyter
+shows; the JSON document is :meth:`TuneResult.as_dict`.  The time taken is
+printed, never used in a decision.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from .exact import fmt_compact
+
+if TYPE_CHECKING:
+    from .tune import TuneDesign, TuneResult
+
+__all__ = ["tune_markdown", "tune_text"]
+
+
+def _f(x: float | None, digits: int = 4) -> str:
+    if x is None or not math.isfinite(x):
+        return "-" if x is None or math.isnan(x) else ("inf" if x > 0 else "-inf")
+    return fmt_compact(x, digits)
+
+
+def _duration(t: float) -> str:
+    if not math.isfinite(t):
+        return "inf"
+    if t >= 3600:
+        return f"{_f(t, 4)} s ({_f(t / 3600, 3)} h)"
+    return f"{_f(t, 4)} s"
+
+
+def _matrix(rows: tuple[tuple[float, ...], ...]) -> str:
+    return "[" + ", ".join("[" + ", ".join(_f(v, 6) for v in row) + "]" for row in rows) + "]"
+
+
+def _design_lines(d: TuneDesign) -> list[tuple[str, str]]:
+    rows = [
+        ("gains", ", ".join(f"{g} = {_f(v, 6)}" for g, v in d.gains.items())),
+        ("Kv", _matrix(d.Kv)),
+    ]
+    if d.C is not None:
+        rows.append(("C", _matrix(d.C)))
+    if d.params:
+        rows.append(("parameters", ", ".join(f"{k} = {_f(v, 6)}" for k, v in d.params.items())))
+    rows += [
+        ("decay rate sigma", _f(d.sigma)),
+        ("time constant 1/sigma", _duration(d.time_constant)),
+        ("2% settling 4/sigma", _duration(d.settling)),
+        ("zeta_min", f"{_f(d.zeta_min)} (at |lambda| = {_f(d.omega_at_zeta_min)})"),
+    ]
+    return rows
+
+
+def _table(r: TuneResult) -> list[str]:
+    start = dict(_design_lines(r.start)) if r.start is not None else {}
+    tuned = dict(_design_lines(r.tuned)) if r.tuned is not None else {}
+    keys = list(dict.fromkeys([*start, *tuned]))
+    w = max(len(k) for k in keys) if keys else 0
+    out = []
+    for k in keys:
+        out.append(f"  {k:<{w}}  start: {start.get(k, '-')}")
+        out.append(f"  {'':<{w}}  tuned: {tuned.get(k, '-')}")
+    return out
+
+
+def tune_text(r: TuneResult) -> str:
+    """The text report of a tuning run."""
+    law = "corrected law u - C (q - q_d)" if r.corrected else "the paper's law (3)"
+    head = [
+        f"{r.path}: {r.system}: tune ({r.objective.value}) of {law}",
+        f"  variables: {', '.join(r.variables)}; Kv {r.kv_form.value}"
+        + ("; free correction" if r.free_correction else ""),
+        "  bounds: " + "; ".join(f"{k} in [{_f(a, 6)}, {_f(b, 6)}]" for k, (a, b) in r.bounds.items()),
+    ]
+    lines = head + _table(r)
+    lines.append(f"  {r.effort}")
+    lines.append(
+        f"  evaluations: {r.evaluations} ({r.global_evaluations} global, {r.local_evaluations} local);"
+        f" time {r.seconds:.2f} s (local optimum of a nonsmooth function)"
+    )
+    if r.verdict is not None:
+        mre = "" if r.max_re is None else f" (max Re = {_f(r.max_re, 6)})"
+        lines.append(f"  check on the tuned file: {r.verdict} ({r.reason}){mre}")
+    lines.append(f"{r.status.value}: {r.message}")
+    return "\n".join(lines) + "\n"
+
+
+def tune_markdown(r: TuneResult) -> str:
+    """Markdown for Jupyter: the two designs side by side."""
+    from .mdtext import md_code, md_inline
+
+    start = dict(_design_lines(r.start)) if r.start is not None else {}
+    tuned = dict(_design_lines(r.tuned)) if r.tuned is not None else {}
+    keys = list(dict.fromkeys([*start, *tuned]))
+    out = [f"## tune: {md_inline(r.system)}", "", f"File: {md_code(r.path)}; objective {r.objective.value}.", "",
+           "| | start | tuned |", "|---|---|---|"]
+    out += [f"| {md_inline(k)} | {md_inline(start.get(k, '-'))} | {md_inline(tuned.get(k, '-'))} |" for k in keys]
+    out += ["", f"Evaluations: {r.evaluations}; time {r.seconds:.2f} s.", "",
+            f"**{r.status.value}**: {md_inline(r.message)}", ""]
+    return "\n".join(out)

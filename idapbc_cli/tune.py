@@ -1,0 +1,1089 @@
+"""Design for performance: the gains, Kv and correction that maximize the decay rate.
+
+This module owns ``idapbc tune`` and ``ip.tune`` (issue 19; docs/method.md,
+"Tuning"): it searches the design variables for the largest decay rate
+``sigma = -max Re(lambda(A_cl))`` of the (corrected) linearized closed loop, or,
+with ``objective=damping``, the largest smallest damping ratio ``zeta_min`` with
+``sigma`` above a floor, and hands the best design to ``check``.
+
+Variables (each candidate is a point of a box in search coordinates)
+    * the gains ``k_i`` (log), inside the admissible set of (8) with a margin:
+      ``sum_i k_i / (1 + margin) alpha_i + beta > 0`` (for one gain this is
+      ``k >= (1 + margin) k*``), the test ``check`` applies to given gains;
+    * Kv (log): ``c I`` (scalar), a positive diagonal, or ``L L^T`` (full, L
+      lower triangular with a log diagonal);
+    * with ``free_correction``: ``C = C_0 + sum_j z_j B_j``, the directions of
+      :func:`idapbc_cli.correction.symmetry_directions`, so that ``J_C`` stays
+      symmetric and beta_C moves with C;
+    * with ``free``: named parameters of the file (linear), each candidate
+      passing the vectorized model checks of the sweep.
+
+Method
+    Whole populations are evaluated at once: A_cl stacks from
+    :func:`idapbc_cli.acl.closed_loop_matrix` on the sweep's prepared arrays
+    (:func:`idapbc_cli.sweep_model.prepare`), ``numpy.linalg.eigvals`` on the
+    stack and :func:`idapbc_cli.figures.spectral_figures`.  A global stage
+    (scipy's ``differential_evolution``, ``vectorized=True``, a fixed seed) is
+    followed by Nelder-Mead from its best point: deterministic, so the same input
+    gives the same design.  The best design is snapped to short decimals, written
+    into a copy of the file and checked by :func:`idapbc_cli.check.check_system`
+    (exactly where the numbers are rational); a design that check does not pass
+    is never reported.  The time taken is reported and never used in a decision.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from decimal import Decimal
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import sympy as sp
+
+from .deadline import step
+from .errors import IdapbcError, UsageError
+from .exact import REL_TOL
+from .figures import spectral_figures
+from .model import MAX_GAIN, System
+
+__all__ = [
+    "KvForm",
+    "TuneDesign",
+    "TuneObjective",
+    "TuneOptions",
+    "TuneResult",
+    "TuneStatus",
+    "parse_free",
+    "tune_system",
+    "tuned_text",
+]
+
+FloatArray = np.ndarray
+
+#: The seed of the global stage (same input, same output).
+SEED = 19
+#: Infeasible candidates score at least this (a finite penalty keeps Nelder-Mead's simplex finite).
+PENALTY = 1e30
+
+
+class TuneObjective(StrEnum):
+    """What tune maximizes."""
+
+    DECAY = "decay"  # sigma = -max Re
+    DAMPING = "damping"  # zeta_min, subject to sigma >= sigma_min
+
+
+class KvForm(StrEnum):
+    """How Kv is parametrized."""
+
+    SCALAR = "scalar"
+    DIAGONAL = "diagonal"
+    FULL = "full"
+
+
+class TuneStatus(StrEnum):
+    """The outcome of a tuning run."""
+
+    TUNED = "tuned"  # a design check passes
+    NOT_FOUND = "not-found"  # no candidate within the bounds passes
+
+
+@dataclass(frozen=True)
+class TuneOptions:
+    """The choices of ``idapbc tune`` (see the CLI's help).
+
+    Attributes
+    ----------
+    correct
+        Tune the corrected law ``u - C (q - q_d)`` (minimum-norm C unless the file gives one).
+    free_correction
+        Also search the C's that keep ``J_C`` symmetric (implies ``correct``).
+    kv_form
+        Scalar, diagonal or full Kv.
+    free
+        ``(name, lo, hi)`` per free parameter of the file.
+    k_max, k_min
+        Bounds of every gain (None: 100 times the starting gains; ``k_max * 1e-6``
+        where (8) gives no positive bound).
+    kv_min, kv_max
+        Bounds of Kv's eigenvalues (entries for scalar and diagonal forms).
+    c_max
+        Bound of each correction coordinate ``|z_j|`` (None: 10 max(1, |C_0|, the
+        stiffness scale)).
+    margin
+        Gains satisfy (8) at ``k / (1 + margin)``.
+    objective, sigma_min
+        ``decay``, or ``damping`` with the floor ``sigma_min`` (None: the starting design's sigma).
+    popsize, maxiter, local_maxfev
+        Effort of the global and the local stage.
+    digits
+        Significant digits of the snapped design (more are tried when it fails).
+    """
+
+    correct: bool = False
+    free_correction: bool = False
+    kv_form: KvForm = KvForm.SCALAR
+    free: tuple[tuple[str, float, float], ...] = ()
+    k_max: float | None = None
+    k_min: float | None = None
+    kv_min: float = 0.01
+    kv_max: float = 100.0
+    c_max: float | None = None
+    margin: float = 1e-3
+    objective: TuneObjective = TuneObjective.DECAY
+    sigma_min: float | None = None
+    popsize: int = 20
+    maxiter: int = 120
+    local_maxfev: int = 600
+    digits: int = 4
+    set: Mapping[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TuneDesign:
+    """One design and its figures.
+
+    Attributes
+    ----------
+    gains, Kv, C, params
+        Gain values, Kv (m x m), the correction C (m x n; None: the paper's law)
+        and the free parameters' values.
+    sigma, time_constant, settling, zeta_min, omega_at_zeta_min
+        :func:`idapbc_cli.figures.spectral_figures` of the linearization.
+    text
+        Exact decimal text of each value written to the file (tuned design only).
+    """
+
+    gains: dict[str, float]
+    Kv: tuple[tuple[float, ...], ...]
+    C: tuple[tuple[float, ...], ...] | None
+    params: dict[str, float]
+    sigma: float
+    time_constant: float
+    settling: float
+    zeta_min: float
+    omega_at_zeta_min: float
+    text: dict[str, Any] | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (non-finite numbers as null)."""
+
+        def num(x: float) -> float | None:
+            return float(x) if math.isfinite(x) else None
+
+        return {
+            "gains": {k: num(v) for k, v in self.gains.items()},
+            "Kv": [[num(x) for x in row] for row in self.Kv],
+            "C": None if self.C is None else [[num(x) for x in row] for row in self.C],
+            "params": {k: num(v) for k, v in self.params.items()},
+            "sigma": num(self.sigma),
+            "time_constant": num(self.time_constant),
+            "settling": num(self.settling),
+            "zeta_min": num(self.zeta_min),
+            "omega_at_zeta_min": num(self.omega_at_zeta_min),
+        }
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    """The result of ``idapbc tune``: the starting and the tuned design, verified by check.
+
+    Attributes
+    ----------
+    path, system
+        The file and the system's name.
+    status
+        TUNED (check passes the tuned design) or NOT_FOUND.
+    objective
+        What was maximized.
+    variables
+        Names of the search coordinates (``log k``, ``log Kv``, ``z1``, parameters).
+    bounds
+        Gain name -> ``(low, high)`` of the search, and ``Kv`` -> ``(kv_min, kv_max)``.
+    start
+        The starting design (the file's gains, or check's probe, and Kv), or None
+        when its linearization could not be built.
+    tuned
+        The verified design (None unless TUNED).
+    verdict, reason, max_re
+        check's verdict and reason code on the tuned file, and its largest real
+        part (50 digits or exact).
+    evaluations, global_evaluations, local_evaluations
+        Candidates evaluated (each one A_cl and its eigenvalues).
+    seconds
+        Wall time of the search and the verification (reported only).
+    corrected
+        Whether the corrected law was tuned.
+    yaml
+        The tuned file's text (``-o``); None unless TUNED.
+    message
+        One sentence on the outcome.
+    """
+
+    path: str
+    system: str
+    status: TuneStatus
+    objective: TuneObjective
+    variables: tuple[str, ...]
+    bounds: dict[str, tuple[float, float]]
+    start: TuneDesign | None
+    tuned: TuneDesign | None
+    verdict: str | None
+    reason: str | None
+    max_re: float | None
+    evaluations: int
+    global_evaluations: int
+    local_evaluations: int
+    seconds: float
+    corrected: bool
+    yaml: str | None
+    message: str
+    kv_form: KvForm = KvForm.SCALAR
+    free_correction: bool = False
+    effort: str = "|K| is not available in this version (the linear feedback K is not computed)"
+
+    @property
+    def exit_code(self) -> int:
+        """0 when a tuned design passes check, else 1."""
+        return 0 if self.status is TuneStatus.TUNED else 1
+
+    def as_dict(self) -> dict[str, Any]:
+        """The ``idapbc.tune/1`` document."""
+        return {
+            "schema": "idapbc.tune/1",
+            "file": self.path,
+            "system": self.system,
+            "status": self.status.value,
+            "objective": self.objective.value,
+            "corrected": self.corrected,
+            "kv_form": self.kv_form.value,
+            "free_correction": self.free_correction,
+            "variables": list(self.variables),
+            "bounds": {k: [float(a), float(b)] for k, (a, b) in self.bounds.items()},
+            "start": None if self.start is None else self.start.as_dict(),
+            "tuned": None if self.tuned is None else self.tuned.as_dict(),
+            "verification": {"verdict": self.verdict, "reason": self.reason, "max_re": self.max_re},
+            "evaluations": {
+                "total": self.evaluations, "global": self.global_evaluations, "local": self.local_evaluations,
+            },
+            "seconds": round(self.seconds, 3),
+            "message": self.message,
+        }
+
+    def __str__(self) -> str:
+        from .render_tune import tune_text
+
+        return tune_text(self)
+
+    def _repr_markdown_(self) -> str:
+        from .render_tune import tune_markdown
+
+        return tune_markdown(self)
+
+
+# ---------------------------------------------------------------------------
+# Options
+# ---------------------------------------------------------------------------
+
+
+def parse_free(items: Sequence[str], label: str = "--free") -> tuple[tuple[str, float, float], ...]:
+    """``NAME=LO:HI`` texts as ``(name, lo, hi)`` with finite ``lo < hi``.
+
+    Raises
+    ------
+    UsageError
+        For malformed text, non-finite bounds, ``lo >= hi`` or a name given twice.
+    """
+    out: list[tuple[str, float, float]] = []
+    for text in items:
+        name, sep, rest = text.partition("=")
+        lo_t, sep2, hi_t = rest.partition(":")
+        name = name.strip()
+        if not sep or not sep2 or not name:
+            raise UsageError(f"{label} {text}: expected NAME=LO:HI")
+        try:
+            lo, hi = float(lo_t), float(hi_t)
+        except ValueError:
+            raise UsageError(f"{label} {text}: LO and HI must be numbers") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)) or not lo < hi:
+            raise UsageError(f"{label} {text}: expected finite numbers LO < HI")
+        if any(nm == name for nm, _, _ in out):
+            raise UsageError(f"{label} {text}: '{name}' is given twice")
+        out.append((name, lo, hi))
+    return tuple(out)
+
+
+def _check_options(opts: TuneOptions) -> None:
+    def positive(name: str, v: float | None) -> None:
+        if v is None:
+            return
+        if not (math.isfinite(v) and 0 < v <= MAX_GAIN):
+            raise UsageError(f"{name} {v}: expected a positive number at most {MAX_GAIN:.0e}")
+
+    positive("--k-max", opts.k_max)
+    positive("--k-min", opts.k_min)
+    positive("--kv-min", opts.kv_min)
+    positive("--kv-max", opts.kv_max)
+    positive("--c-max", opts.c_max)
+    if opts.kv_min >= opts.kv_max:
+        raise UsageError(f"--kv-min {opts.kv_min} must be below --kv-max {opts.kv_max}")
+    if opts.k_min is not None and opts.k_max is not None and opts.k_min >= opts.k_max:
+        raise UsageError(f"--k-min {opts.k_min} must be below --k-max {opts.k_max}")
+    if not (math.isfinite(opts.margin) and 0 <= opts.margin <= 10):
+        raise UsageError(f"--margin {opts.margin}: expected a number in [0, 10]")
+    if opts.sigma_min is not None and not (math.isfinite(opts.sigma_min) and opts.sigma_min > 0):
+        raise UsageError(f"--sigma-min {opts.sigma_min}: expected a positive number")
+    if not 1 <= opts.popsize <= 1000 or not 1 <= opts.maxiter <= 100000 or not 0 <= opts.local_maxfev <= 10**6:
+        raise UsageError("--popsize, --maxiter, --local-maxfev: out of range")
+    if not 2 <= opts.digits <= 12:
+        raise UsageError(f"--digits {opts.digits}: expected 2 to 12")
+    if opts.free and opts.free_correction:
+        raise UsageError("--free and --free-correction cannot be combined (yet): tune one, then the other")
+
+
+# ---------------------------------------------------------------------------
+# The search problem: a box in search coordinates, evaluated on stacks
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class _Problem:
+    """Everything one vectorized evaluation needs (float arrays at q_d)."""
+
+    model: Any
+    gains: tuple[str, ...]
+    n: int
+    m: int
+    blocks: dict[str, FloatArray]  # (1, r, c) when no parameter is free
+    kv_form: KvForm
+    free: tuple[tuple[str, float, float], ...]
+    C0: FloatArray | None  # (m, n) fixed correction, or None
+    basis: FloatArray | None  # (d, m, n) free correction directions (unit Frobenius)
+    lo: FloatArray
+    hi: FloatArray
+    names: tuple[str, ...]
+    margin: float
+    kv_min: float
+    kv_max: float
+    objective: TuneObjective
+    sigma_floor: float
+    count: int = 0
+
+    # -- layout of the search vector ---------------------------------------------------
+    @property
+    def n_kv(self) -> int:
+        m = self.m
+        return {KvForm.SCALAR: 1, KvForm.DIAGONAL: m, KvForm.FULL: m * (m + 1) // 2}[self.kv_form]
+
+    @property
+    def n_c(self) -> int:
+        return 0 if self.basis is None else int(self.basis.shape[0])
+
+    def split(self, X: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        g, kv, c = len(self.gains), self.n_kv, self.n_c
+        return X[:, :g], X[:, g : g + kv], X[:, g + kv : g + kv + c], X[:, g + kv + c :]
+
+    def kv_matrix(self, x: FloatArray) -> FloatArray:
+        """Kv stack (N, m, m) from its search coordinates."""
+        N, m = x.shape[0], self.m
+        if self.kv_form is KvForm.SCALAR:
+            return np.exp(x[:, 0])[:, None, None] * np.eye(m)[None]
+        if self.kv_form is KvForm.DIAGONAL:
+            out = np.zeros((N, m, m))
+            idx = np.arange(m)
+            out[:, idx, idx] = np.exp(x)
+            return out
+        L = np.zeros((N, m, m))
+        j = 0
+        for r in range(m):
+            for c in range(r + 1):
+                L[:, r, c] = np.exp(x[:, j]) if r == c else x[:, j]
+                j += 1
+        return L @ np.swapaxes(L, 1, 2)
+
+    def design_blocks(self, xp: FloatArray) -> dict[str, FloatArray]:
+        """The prepared blocks at the candidates' parameter values (N rows)."""
+        N = xp.shape[0]
+        if not self.free:
+            return {k: np.broadcast_to(v, (N, *v.shape[1:])) for k, v in self.blocks.items()}
+        values = {nm: xp[:, j] for j, (nm, _, _) in enumerate(self.free)}
+        E = self.model.entries(values, N)
+        return dict(self.model.blocks(E))
+
+    def evaluate(self, X: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Scores (lower is better), sigma, zeta_min and feasibility of candidates X (N, d)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        N = X.shape[0]
+        self.count += N
+        xg, xkv, xc, xp = self.split(X)
+        blk = self.design_blocks(xp)
+        ok = np.ones(N, dtype=bool)
+        if self.free:
+            from .sweep_eval import model_checks_pass
+
+            ok &= model_checks_pass(self.model, blk)
+            E = np.concatenate([np.asarray(v).reshape(N, -1) for v in blk.values()], axis=1)
+            ok &= np.isfinite(E).all(axis=1)
+        k = np.exp(xg)
+        Kv = self.kv_matrix(xkv)
+        if self.kv_form is KvForm.FULL:
+            ev_kv = np.linalg.eigvalsh(Kv)
+            ok &= (ev_kv[:, 0] >= self.kv_min * (1 - 1e-12)) & (ev_kv[:, -1] <= self.kv_max * (1 + 1e-12))
+        M, Md, G, Gp, Jg = (np.asarray(blk[key], dtype=float) for key in ("M", "Md", "G", "Gp", "Jg"))
+        C, beta = self.correction(blk, xc, N)
+        H = np.zeros((N, self.n, self.n))
+        for i, g in enumerate(self.gains):
+            H = H + k[:, i, None, None] * np.asarray(blk[f"alpha:{g}"], dtype=float)
+        with np.errstate(all="ignore"):
+            ev8 = _eigvalsh(H / (1 + self.margin) + beta)
+            scale = np.max(np.abs(ev8), axis=1)
+            ok &= ev8[:, 0] > REL_TOL * np.where(scale > 0, scale, 1.0)
+        J2 = np.asarray(blk["J2"], dtype=float) if "J2" in blk else None
+        from .acl import closed_loop_matrix
+
+        with np.errstate(all="ignore"):
+            A = closed_loop_matrix(M, Md, G, Gp, Jg, H, Kv, J2=J2, C=C)
+        finite = np.isfinite(A.reshape(N, -1)).all(axis=1)
+        ok &= finite
+        A = np.where(ok[:, None, None], A, 0.0)
+        ev = np.linalg.eigvals(A)
+        fig = spectral_figures(ev)
+        sigma = np.where(ok, fig.sigma, -np.inf)
+        zeta = np.where(ok, fig.zeta_min, -np.inf)
+        if self.objective is TuneObjective.DECAY:
+            score = np.where(ok, -fig.sigma, PENALTY * (2 - ev8[:, 0] / np.where(scale > 0, scale, 1.0)))
+        else:
+            floor_ok = ok & (fig.sigma >= self.sigma_floor)
+            short = (self.sigma_floor - fig.sigma) / self.sigma_floor
+            score = np.where(floor_ok, -fig.zeta_min, np.where(ok, 2.0 + short, PENALTY))
+        score = np.where(np.isfinite(score), score, PENALTY * 3)
+        return score, sigma, zeta, ok
+
+    def correction(self, blk: Mapping[str, FloatArray], xc: FloatArray, N: int) -> tuple[FloatArray | None, FloatArray]:
+        """C per candidate and the beta the admissible set uses (beta_C when corrected)."""
+        if self.C0 is None and not (self.free and self.model.corrected):
+            return None, np.asarray(blk["beta"], dtype=float)
+        M, Md, G = (np.asarray(blk[key], dtype=float) for key in ("M", "Md", "G"))
+        if self.free and "C" not in blk:
+            from .correction import batched_correction
+
+            bc = batched_correction(M, Md, G, np.asarray(blk["Gp"]), np.asarray(blk["Jg"]))
+            return bc.C, bc.beta
+        C0 = np.asarray(blk["C"], dtype=float) if "C" in blk and self.free else self.C0
+        C = np.broadcast_to(C0, (N, self.m, self.n)).copy()
+        if self.basis is not None:
+            C = C + np.einsum("nj,jab->nab", xc, self.basis)
+        with np.errstate(all="ignore"):
+            P = M @ np.linalg.solve(Md, G)
+            JC = np.asarray(blk["J"], dtype=float) + P @ C
+        return C, (JC + np.swapaxes(JC, 1, 2)) / 2
+
+
+def _eigvalsh(X: FloatArray) -> FloatArray:
+    from . import numeric as num
+
+    return np.asarray(num.eigvalsh(np.ascontiguousarray(X)))
+
+
+# ---------------------------------------------------------------------------
+# The search
+# ---------------------------------------------------------------------------
+
+
+def _search(pb: _Problem, x0: FloatArray | None, opts: TuneOptions) -> tuple[FloatArray, int, int]:
+    """Differential evolution (vectorized, seeded), then Nelder-Mead from its best point."""
+    from scipy.optimize import Bounds, differential_evolution, minimize
+
+    d = len(pb.lo)
+    bounds = Bounds(pb.lo, pb.hi)
+
+    def batch(xT: FloatArray) -> FloatArray:
+        step("tune: global search")
+        X = np.asarray(xT, dtype=float).T if np.ndim(xT) == 2 else np.asarray(xT, dtype=float)[None]
+        return pb.evaluate(X)[0]
+
+    if x0 is not None:
+        x0 = np.clip(x0, pb.lo, pb.hi)
+    before = pb.count
+    de = differential_evolution(
+        batch, bounds, seed=SEED, vectorized=True, updating="deferred", polish=False,
+        popsize=opts.popsize, maxiter=opts.maxiter, tol=1e-8, atol=0.0, init="sobol", x0=x0,
+    )
+    n_global = pb.count - before
+    best = np.asarray(de.x, dtype=float)
+    fbest = float(pb.evaluate(best[None])[0][0])
+    before = pb.count
+    if opts.local_maxfev and d:
+
+        def one(x: FloatArray) -> float:
+            step("tune: local refinement")
+            return float(pb.evaluate(np.asarray(x, dtype=float)[None])[0][0])
+
+        span = pb.hi - pb.lo
+        simplex = np.vstack([best] + [np.clip(best + 0.05 * span[j] * np.eye(d)[j], pb.lo, pb.hi)
+                                      if best[j] + 0.05 * span[j] <= pb.hi[j]
+                                      else best - 0.05 * span[j] * np.eye(d)[j] for j in range(d)])
+        res = minimize(
+            one, best, method="Nelder-Mead", bounds=bounds,
+            options={"maxfev": opts.local_maxfev, "xatol": 1e-7, "fatol": 1e-10 * max(1.0, abs(fbest)),
+                     "initial_simplex": simplex, "adaptive": d > 2},
+        )
+        if float(res.fun) < fbest:
+            best = np.asarray(res.x, dtype=float)
+    return best, n_global, pb.count - before
+
+
+# ---------------------------------------------------------------------------
+# Snapping to short decimals
+# ---------------------------------------------------------------------------
+
+
+def short_decimal(x: float, digits: int) -> str:
+    """``x`` rounded to ``digits`` significant digits, as plain decimal text (exact in the file)."""
+    if x == 0 or not math.isfinite(x):
+        return "0"
+    text = format(Decimal(f"{x:.{digits - 1}e}").normalize(), "f")
+    return text[:-2] if text.endswith(".0") else text
+
+
+def _rat(text: str) -> sp.Rational:
+    return sp.Rational(text)
+
+
+# ---------------------------------------------------------------------------
+# Writing the tuned file
+# ---------------------------------------------------------------------------
+
+
+def _last_line(node: Any) -> int:
+    end = node.end_mark
+    return end.line - 1 if end.column == 0 else end.line
+
+
+def tuned_text(
+    text: str,
+    path: str,
+    *,
+    gains: Mapping[str, str],
+    Kv: Sequence[Sequence[str]],
+    correction: str | Sequence[Sequence[str]] | None,
+    params: Mapping[str, str],
+) -> str:
+    """The system-file ``text`` with its ``gains``, ``Kv``, ``correction`` and parameter values set.
+
+    Only the lines of those keys are replaced (new keys are appended at the end), and a
+    parameter's value is replaced in place (its comment stays); every other byte
+    stays.  The result is read back with ruamel.yaml's round-trip loader and compared
+    with the original document with these values set; a mismatch is an error.
+
+    Parameters
+    ----------
+    text, path
+        The file's text and name (errors).
+    gains, Kv, correction, params
+        Exact value texts: gain -> text, Kv rows, ``"min-norm"`` or C rows (None:
+        leave the key as it is), parameter -> text.
+
+    Returns
+    -------
+    str
+    """
+    import yaml
+    from ruamel.yaml import YAML
+
+    from .writers import line_ending
+
+    root = yaml.compose(text, Loader=yaml.SafeLoader)
+    if not isinstance(root, yaml.MappingNode) or root.flow_style:
+        raise UsageError(f"{path}: cannot write the tuned file: the top level is not a block mapping")
+    eol = line_ending(text)
+    lines = text.splitlines(keepends=True)
+    if lines and not lines[-1].endswith(("\n", "\r")):
+        lines[-1] += eol
+    keys = {k.value: (k, v) for k, v in root.value if isinstance(k, yaml.ScalarNode)}
+
+    def q(s: str) -> str:
+        return json.dumps(s)
+
+    blocks: dict[str, str] = {
+        "gains": "gains: {" + ", ".join(f"{g}: {q(v)}" for g, v in gains.items()) + "}",
+        "Kv": "Kv: [" + ", ".join("[" + ", ".join(q(x) for x in row) + "]" for row in Kv) + "]",
+    }
+    if correction is not None:
+        blocks["correction"] = (
+            f"correction: {correction}" if isinstance(correction, str)
+            else "correction: [" + ", ".join("[" + ", ".join(q(x) for x in row) + "]" for row in correction) + "]"
+        )
+    # -- parameter values in place (one line each, right to left on a line) ---------------
+    edits: list[tuple[int, int, int, str]] = []
+    if params:
+        pnode = keys.get("parameters")
+        if pnode is None or not isinstance(pnode[1], yaml.MappingNode):
+            raise UsageError(f"{path}: cannot set parameters: no 'parameters' mapping")
+        found = {k.value: v for k, v in pnode[1].value if isinstance(k, yaml.ScalarNode)}
+        for name, val in params.items():
+            v = found.get(name)
+            if not isinstance(v, yaml.ScalarNode) or v.start_mark.line != v.end_mark.line:
+                raise UsageError(f"{path}: cannot set parameter '{name}': its value is not a one-line scalar")
+            edits.append((v.start_mark.line, v.start_mark.column, v.end_mark.column, q(val)))
+    for line, c0, c1, new in sorted(edits, reverse=True):
+        s = lines[line]
+        lines[line] = s[:c0] + new + s[c1:]
+    # -- top-level keys: replace their lines, or append -----------------------------------
+    spans = []
+    for key in blocks:
+        if key in keys:
+            k, v = keys[key]
+            spans.append((k.start_mark.line, _last_line(v) + 1, key))
+    for start, stop, key in sorted(spans, reverse=True):
+        lines[start:stop] = [blocks[key] + eol]
+    for key, block in blocks.items():
+        if key not in keys:
+            lines.append(block + eol)
+    new = "".join(lines)
+
+    rt = YAML(typ="rt")
+    try:
+        before = rt.load(text)
+        after = rt.load(new)
+    except Exception as exc:  # noqa: BLE001 - ruamel's errors have no common base worth naming
+        raise IdapbcError(f"{path}: the tuned file could not be read back with ruamel.yaml: {exc}") from None
+    expected = json.loads(json.dumps(before, default=str))
+    expected["gains"] = dict(gains)
+    expected["Kv"] = [list(r) for r in Kv]
+    if correction is not None:
+        expected["correction"] = correction if isinstance(correction, str) else [list(r) for r in correction]
+    for name, val in params.items():
+        expected["parameters"][name] = val
+    got = json.loads(json.dumps(after, default=str))
+    if got != expected:
+        raise IdapbcError(f"{path}: internal error: the tuned file does not read back as expected")
+    return new
+
+
+# ---------------------------------------------------------------------------
+# The whole run
+# ---------------------------------------------------------------------------
+
+
+def _design(
+    pb: _Problem, x: FloatArray, fig: tuple[float, float, float, float, float], text: dict[str, Any] | None = None
+) -> TuneDesign:
+    xg, xkv, xc, xp = pb.split(x[None])
+    Kv = pb.kv_matrix(xkv)[0]
+    C = pb.correction(pb.design_blocks(xp), xc, 1)[0] if (pb.C0 is not None or pb.free) else None
+    return TuneDesign(
+        gains={g: float(np.exp(xg[0, i])) for i, g in enumerate(pb.gains)},
+        Kv=tuple(tuple(float(v) for v in row) for row in Kv),
+        C=None if C is None else tuple(tuple(float(v) for v in row) for row in C[0]),
+        params={nm: float(xp[0, j]) for j, (nm, _, _) in enumerate(pb.free)},
+        sigma=fig[0], time_constant=fig[1], settling=fig[2], zeta_min=fig[3], omega_at_zeta_min=fig[4],
+        text=text,
+    )
+
+
+def _figs_of(ev: Sequence[complex]) -> tuple[float, float, float, float, float]:
+    f = spectral_figures(np.asarray([list(ev)], dtype=complex))
+    return (float(f.sigma[0]), float(f.time_constant[0]), float(f.settling[0]), float(f.zeta_min[0]),
+            float(f.omega_at_zeta_min[0]))
+
+
+def _eval_figs(pb: _Problem, x: FloatArray) -> tuple[float, tuple[float, float, float, float, float], bool]:
+    score, _, _, ok = pb.evaluate(x[None])
+    xg, xkv, xc, xp = pb.split(x[None])
+    blk = pb.design_blocks(xp)
+    from .acl import closed_loop_matrix
+
+    k = np.exp(xg)
+    H = sum(k[:, i, None, None] * np.asarray(blk[f"alpha:{g}"]) for i, g in enumerate(pb.gains))
+    C, _ = pb.correction(blk, xc, 1)
+    with np.errstate(all="ignore"):
+        A = closed_loop_matrix(*(np.asarray(blk[key], float) for key in ("M", "Md", "G", "Gp", "Jg")),
+                               np.asarray(H), pb.kv_matrix(xkv),
+                               J2=np.asarray(blk["J2"], float) if "J2" in blk else None, C=C)
+    if not np.isfinite(A).all():
+        return float(score[0]), (math.nan,) * 5, False  # type: ignore[return-value]
+    return float(score[0]), _figs_of(np.linalg.eigvals(A[0])), bool(ok[0])
+
+
+def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = None) -> TuneResult:
+    """Tune a system read from a file; see the module docstring.
+
+    Parameters
+    ----------
+    system
+        Built from a file (its text is needed for the tuned copy and its check).
+    opts
+        The choices.
+    file_text
+        The file's text (default: read from ``system.spec.path``).
+
+    Returns
+    -------
+    TuneResult
+
+    Raises
+    ------
+    UsageError
+        For invalid options, a system without a file, unknown ``free`` names, or
+        a system whose model checks fail.
+    """
+    t0 = time.perf_counter()
+    _check_options(opts)
+    if opts.free_correction:
+        opts = replace(opts, correct=True)
+    spec = system.spec
+    if not spec.M:
+        raise UsageError("tune needs a system read from a file (it writes and checks a tuned copy)")
+    if file_text is None:
+        try:
+            file_text = Path(spec.path).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise UsageError(f"{spec.path}: cannot read the file again: {exc.strerror}") from None
+    params = [nm for nm, _, _ in spec.parameters]
+    for nm, _, _ in opts.free:
+        if nm not in params:
+            raise UsageError(f"--free {nm}: unknown parameter (parameters: {', '.join(params) or '-'})")
+        if nm in opts.set:
+            raise UsageError(f"--free {nm}: '{nm}' is also fixed by --set")
+    step("tune: model")
+    from .sweep_eval import evaluate
+    from .sweep_model import prepare
+
+    free_names = [nm for nm, _, _ in opts.free]
+    start_params = {}
+    if opts.free:
+        cur = {str(s): float(sp.N(v, 30)) for s, v in system.param_values.items()}
+        for nm, lo, hi in opts.free:
+            v = cur.get(nm, math.nan)
+            start_params[nm] = v if lo <= v <= hi else (lo + hi) / 2
+    model = prepare(
+        spec, free_names, set_=dict(opts.set), linearize=True, correct=opts.correct,
+        first_point=start_params or None, system=None if opts.free else system,
+    )
+    if model.all_fail is not None:
+        raise UsageError(f"{spec.path}: the model check '{model.all_fail}' fails: fix the design before tuning it")
+    gains = model.gains
+    n, m = model.n, model.m
+    # -- the starting design, as check judges it (the sweep's one decision) ----------------
+    cols = {c.name: c for c in evaluate(model, np.array([0], dtype=np.int64),
+                                        {nm: np.array([v]) for nm, v in start_params.items()})}
+    E = model.entries({nm: np.array([v]) for nm, v in start_params.items()}, 1)
+    blocks = {k: np.array(v) for k, v in model.blocks(E).items()}
+    if int(cols["feasible"].values[0]) != 1:
+        raise UsageError(f"{spec.path}: condition (8) has no admissible gains here: nothing to tune")
+    start_gain = {g: float(cols[f"probe_{g}"].values[0]) for g in gains}
+    bound = {g: float(np.nan_to_num(cols[f"bound_{g}"].values[0], nan=0.0)) for g in gains}
+    k_max = opts.k_max if opts.k_max is not None else 100.0 * max(start_gain.values())
+    k_max = min(k_max, MAX_GAIN)
+    lo_k = {}
+    for g in gains:
+        lo = (1 + opts.margin) * bound[g] if bound[g] > 0 else (opts.k_min or k_max * 1e-6)
+        if opts.k_min is not None:
+            lo = max(lo, opts.k_min)
+        if lo >= k_max:
+            raise UsageError(f"--k-max {k_max:.6g}: below the admissible set of {g} (k > {bound[g]:.6g})")
+        lo_k[g] = lo
+    # -- correction ------------------------------------------------------------------------
+    C0: FloatArray | None = None
+    basis: FloatArray | None = None
+    basis_exact: tuple[sp.Matrix, ...] = ()
+    corr_exact = None
+    if model.corrected and not opts.free:
+        if "C" in blocks:
+            C0 = blocks["C"][0]
+        else:
+            from .correction import batched_correction
+
+            bc = batched_correction(blocks["M"], blocks["Md"], blocks["G"], blocks["Gp"], blocks["Jg"])
+            if not bool(bc.exists[0]):
+                raise UsageError(f"{spec.path}: no correction C makes J_C symmetric for this M_d: nothing to tune"
+                                 " with --correct (run check --correct for the target M_d)")
+            C0 = bc.C[0]
+        if opts.free_correction:
+            from .condition import condition_matrices
+            from .correction import correction_for, symmetry_directions
+
+            cm = condition_matrices(system)
+            corr_exact = correction_for(system, cm, force=True, with_target=False)
+            basis_exact = symmetry_directions(cm)
+            if basis_exact:
+                B = np.array([np.array(b.evalf(30).tolist(), dtype=float) for b in basis_exact])
+                basis = B / np.linalg.norm(B.reshape(len(B), -1), axis=1)[:, None, None]
+    # -- the box ----------------------------------------------------------------------------
+    names: list[str] = [f"log {g}" for g in gains]
+    lo: list[float] = [math.log(lo_k[g]) for g in gains]
+    hi: list[float] = [math.log(k_max)] * len(gains)
+    if opts.kv_form is KvForm.FULL:
+        for r in range(m):
+            for c in range(r + 1):
+                if r == c:
+                    names.append(f"log L{r + 1}{c + 1}")
+                    lo.append(0.5 * math.log(opts.kv_min))
+                    hi.append(0.5 * math.log(opts.kv_max))
+                else:
+                    names.append(f"L{r + 1}{c + 1}")
+                    lo.append(-math.sqrt(opts.kv_max))
+                    hi.append(math.sqrt(opts.kv_max))
+    else:
+        count = 1 if opts.kv_form is KvForm.SCALAR else m
+        names += ["log Kv"] if count == 1 else [f"log Kv{i + 1}" for i in range(m)]
+        lo += [math.log(opts.kv_min)] * count
+        hi += [math.log(opts.kv_max)] * count
+    if basis is not None:
+        assert C0 is not None
+        stiff = max(abs(a) for g in gains for a in (k_max * blocks[f"alpha:{g}"][0]).ravel())
+        c_max = opts.c_max if opts.c_max is not None else 10 * max(1.0, float(np.linalg.norm(C0)), math.sqrt(stiff))
+        for j in range(basis.shape[0]):
+            names.append(f"z{j + 1}")
+            lo.append(-c_max)
+            hi.append(c_max)
+    for nm, a, b in opts.free:
+        names.append(nm)
+        lo.append(a)
+        hi.append(b)
+    # -- objective floor ----------------------------------------------------------------------
+    pb = _Problem(
+        model=model, gains=gains, n=n, m=m, blocks=blocks, kv_form=opts.kv_form, free=opts.free, C0=C0,
+        basis=basis, lo=np.array(lo), hi=np.array(hi), names=tuple(names), margin=opts.margin,
+        kv_min=opts.kv_min, kv_max=opts.kv_max, objective=opts.objective, sigma_floor=1.0,
+    )
+    Kv_start = blocks["Kv"][0]
+    x_start = _start_vector(pb, start_gain, Kv_start, start_params)
+    start: TuneDesign | None = None
+    if x_start is not None:
+        _, fig0, _ = _eval_figs(pb, x_start)
+        start = _design(pb, x_start, fig0)
+    if opts.objective is TuneObjective.DAMPING:
+        floor = opts.sigma_min if opts.sigma_min is not None else (start.sigma if start is not None else math.nan)
+        if not (math.isfinite(floor) and floor > 0):
+            raise UsageError("--objective damping needs --sigma-min (the starting design does not decay)")
+        pb.sigma_floor = floor
+    pb.count = 0
+    step("tune: global search")
+    x_in = None if x_start is None else np.clip(x_start, pb.lo, pb.hi)
+    best, n_global, n_local = _search(pb, x_in, opts)
+    evaluations = pb.count
+    # -- snap, write, verify -------------------------------------------------------------------
+    step("tune: verification")
+    bounds = {g: (lo_k[g], k_max) for g in gains}
+    bounds["Kv"] = (opts.kv_min, opts.kv_max)
+    base = dict(path=spec.path, system=system.name, objective=opts.objective, variables=tuple(names),
+                bounds=bounds, start=start, evaluations=evaluations, global_evaluations=n_global,
+                local_evaluations=n_local, corrected=model.corrected, kv_form=opts.kv_form,
+                free_correction=opts.free_correction)
+    score_best, _, ok_best = _eval_figs(pb, best)
+    if not ok_best:
+        return TuneResult(status=TuneStatus.NOT_FOUND, tuned=None, verdict=None, reason=None, max_re=None,
+                          seconds=time.perf_counter() - t0, yaml=None,
+                          message="no candidate within the bounds satisfies (8) with the margin", **base)
+    last_fail: tuple[str, str, float | None] | None = None
+    for digits in range(opts.digits, 13):
+        snapped = _snap(pb, best, digits, basis_exact, corr_exact)
+        if snapped is None:
+            continue
+        x_s, texts = snapped
+        sc, fig_s, ok_s = _eval_figs(pb, x_s)
+        if not ok_s or (sc > score_best + 1e-3 * abs(score_best) and digits < 12):
+            continue
+        new_text = tuned_text(
+            file_text, spec.path, gains=texts["gains"], Kv=texts["Kv"], correction=texts["correction"],
+            params=texts["params"],
+        )
+        verdict, reason, max_re, eig = _verify(new_text, spec.path, opts)
+        if verdict == "pass" and eig is not None:
+            fig_v = _figs_of(eig)
+            design = _design(pb, x_s, fig_v, texts)
+            return TuneResult(
+                status=TuneStatus.TUNED, tuned=design, verdict=verdict, reason=reason, max_re=max_re,
+                seconds=time.perf_counter() - t0, yaml=new_text,
+                message=_message(opts.objective, start, design), **base,
+            )
+        last_fail = (verdict, reason, max_re)
+    v, r, mr = last_fail if last_fail is not None else (None, None, None)
+    return TuneResult(
+        status=TuneStatus.NOT_FOUND, tuned=None, verdict=v, reason=r, max_re=mr,
+        seconds=time.perf_counter() - t0, yaml=None,
+        message="the best candidate does not pass check" + (f" ({v}: {r})" if v else ""), **base,
+    )
+
+
+def _message(objective: TuneObjective, start: TuneDesign | None, d: TuneDesign) -> str:
+    what = (f"decay rate {d.sigma:.4g} (time constant {d.time_constant:.4g} s)"
+            if objective is TuneObjective.DECAY else f"zeta_min {d.zeta_min:.4g} at decay rate {d.sigma:.4g}")
+    if start is not None and start.sigma > 0 and objective is TuneObjective.DECAY:
+        what += f", {d.sigma / start.sigma:.3g} times the starting design's"
+    return f"check passes the tuned design: {what}"
+
+
+def _start_vector(
+    pb: _Problem, gains: Mapping[str, float], Kv: FloatArray, params: Mapping[str, float]
+) -> FloatArray | None:
+    """The starting design in search coordinates (None when Kv has no such form)."""
+    x: list[float] = [math.log(gains[g]) if gains[g] > 0 else math.nan for g in pb.gains]
+    Kv = np.asarray(Kv, dtype=float)
+    m = pb.m
+    if not np.isfinite(Kv).all():
+        return None
+    if pb.kv_form is KvForm.SCALAR:
+        c = float(np.mean(np.diag(Kv)))
+        if not np.allclose(Kv, c * np.eye(m), rtol=1e-12, atol=0) or c <= 0:
+            return None
+        x.append(math.log(c))
+    elif pb.kv_form is KvForm.DIAGONAL:
+        d = np.diag(Kv)
+        if not np.allclose(Kv, np.diag(d), rtol=1e-12, atol=0) or (d <= 0).any():
+            return None
+        x += [math.log(float(v)) for v in d]
+    else:
+        try:
+            L = np.linalg.cholesky((Kv + Kv.T) / 2)
+        except np.linalg.LinAlgError:
+            return None
+        for r in range(m):
+            for c in range(r + 1):
+                x.append(math.log(L[r, c]) if r == c else float(L[r, c]))
+    x += [0.0] * pb.n_c
+    x += [float(params[nm]) for nm, _, _ in pb.free]
+    out = np.array(x)
+    return out if np.isfinite(out).all() else None
+
+
+def _values(pb: _Problem, x: FloatArray, norms: Sequence[float]) -> list[float]:
+    """The design's values at ``x``: gains, Kv entries, correction coefficients, parameters."""
+    xg, xkv, xc, xp = pb.split(x[None])
+    vals = [float(np.exp(v)) for v in xg[0]]
+    Kv = pb.kv_matrix(xkv)[0]
+    m = pb.m
+    if pb.kv_form is KvForm.FULL:
+        vals += [float(Kv[r, c]) for r in range(m) for c in range(r, m)]
+    elif pb.kv_form is KvForm.DIAGONAL:
+        vals += [float(Kv[i, i]) for i in range(m)]
+    else:
+        vals.append(float(Kv[0, 0]))
+    vals += [float(z) / nb for z, nb in zip(xc[0], norms, strict=True)]
+    vals += [float(v) for v in xp[0]]
+    return vals
+
+
+def _rounded(x: float, digits: int) -> tuple[str, ...]:
+    """``x`` rounded down and up to ``digits`` significant digits (one text when exact)."""
+    from decimal import ROUND_CEILING, ROUND_FLOOR
+
+    if x == 0 or not math.isfinite(x):
+        return ("0",)
+    d = Decimal(repr(float(x)))
+    exp = d.adjusted() - digits + 1
+    q = Decimal(1).scaleb(exp)
+    out = []
+    for mode in (ROUND_FLOOR, ROUND_CEILING):
+        t = format(d.quantize(q, rounding=mode).normalize(), "f")
+        out.append(t[:-2] if t.endswith(".0") else t)
+    return tuple(dict.fromkeys(out))
+
+
+def _assemble(
+    pb: _Problem, texts: Sequence[str], norms: Sequence[float], basis_exact: Sequence[sp.Matrix], corr_exact: Any
+) -> tuple[FloatArray, dict[str, Any]] | None:
+    """Search vector and file texts of a design given as value texts (order of :func:`_values`)."""
+    it = iter(texts)
+    m = pb.m
+    gains = {g: next(it) for g in pb.gains}
+    if pb.kv_form is KvForm.FULL:
+        up = {(r, c): next(it) for r in range(m) for c in range(r, m)}
+        kv_t = [[up[(min(r, c), max(r, c))] for c in range(m)] for r in range(m)]
+    elif pb.kv_form is KvForm.DIAGONAL:
+        diag = [next(it) for _ in range(m)]
+        kv_t = [[diag[r] if r == c else "0" for c in range(m)] for r in range(m)]
+    else:
+        c0 = next(it)
+        kv_t = [[c0 if r == c else "0" for c in range(m)] for r in range(m)]
+    coef = [next(it) for _ in range(pb.n_c)]
+    params = {nm: next(it) for nm, _, _ in pb.free}
+    Kv_s = np.array([[float(_rat(t)) for t in row] for row in kv_t])
+    try:
+        L = np.linalg.cholesky(Kv_s)
+    except np.linalg.LinAlgError:
+        return None
+    if any(float(_rat(v)) <= 0 for v in gains.values()):
+        return None
+    xs: list[float] = [math.log(float(_rat(gains[g]))) for g in pb.gains]
+    if pb.kv_form is KvForm.SCALAR:
+        xs.append(math.log(Kv_s[0, 0]))
+    elif pb.kv_form is KvForm.DIAGONAL:
+        xs += [math.log(Kv_s[i, i]) for i in range(m)]
+    else:
+        for r in range(m):
+            for c in range(r + 1):
+                xs.append(math.log(L[r, c]) if r == c else float(L[r, c]))
+    # The file's own correction: key stays; --correct without one writes min-norm.
+    correction: Any = (
+        "min-norm" if (pb.C0 is not None or (pb.free and pb.model.corrected))
+        and pb.model.system.correction_spec is None else None
+    )
+    if pb.basis is not None and basis_exact:
+        assert corr_exact is not None
+        C = sp.Matrix(corr_exact.C)
+        for t, b in zip(coef, basis_exact, strict=True):
+            C = C + _rat(t) * b
+        correction = [[_exact_entry(e) for e in C.row(i)] for i in range(C.shape[0])]
+        xs += [float(_rat(t)) * nb for t, nb in zip(coef, norms, strict=True)]
+    xs += [float(_rat(params[nm])) for nm, _, _ in pb.free]
+    return np.array(xs), {"gains": gains, "Kv": kv_t, "correction": correction, "params": params}
+
+
+def _snap(
+    pb: _Problem, x: FloatArray, digits: int, basis_exact: Sequence[sp.Matrix], corr_exact: Any
+) -> tuple[FloatArray, dict[str, Any]] | None:
+    """The best design whose values are ``x``'s rounded down or up to ``digits`` significant digits.
+
+    Every combination of the two roundings is evaluated in one stack (the nearest
+    rounding only when there are more than 4096); the spectral abscissa is not
+    Lipschitz where eigenvalues coalesce, so the nearest rounding can lose more
+    than the best neighbour.  None when no rounded design is admissible.
+    """
+    import itertools
+
+    norms = [float(np.linalg.norm(np.array(b.evalf(30).tolist(), dtype=float))) for b in basis_exact]
+    if pb.basis is None:
+        norms = []
+    vals = _values(pb, x, norms)
+    options = [_rounded(v, digits) for v in vals]
+    if math.prod(len(o) for o in options) > 4096:
+        options = [(short_decimal(v, digits),) for v in vals]
+    cands = [c for texts in itertools.product(*options)
+             if (c := _assemble(pb, texts, norms, basis_exact, corr_exact)) is not None]
+    if not cands:
+        return None
+    X = np.array([c[0] for c in cands])
+    score, _, _, ok = pb.evaluate(X)
+    score = np.where(ok, score, np.inf)
+    j = int(np.argmin(score))
+    return cands[j] if np.isfinite(score[j]) else None
+
+
+def _exact_entry(e: sp.Expr) -> str:
+    if isinstance(e, sp.Rational):
+        return str(e)
+    return repr(float(e))
+
+
+def _verify(text: str, path: str, opts: TuneOptions) -> tuple[str, str, float | None, list[complex] | None]:
+    """check on the tuned file's text: verdict, reason code, max Re and eigenvalues of its linearization."""
+    from .check import CheckOptions, check_system
+    from .model import build_system
+    from .spec import parse_spec
+
+    spec = parse_spec(text, path, partial=True)
+    system = build_system(spec, dict(opts.set))
+    res = check_system(system, CheckOptions(set=dict(opts.set), correct=opts.correct))
+    lin = res.correction.linearization if res.correction is not None else res.linearization
+    if lin is None:
+        return res.verdict.value, res.reason_code, None, None
+    return res.verdict.value, res.reason_code, float(lin.max_real_part), list(lin.eigenvalues)
