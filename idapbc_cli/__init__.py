@@ -2,6 +2,7 @@
 
 The Python API (``import idapbc_cli as ip``): :func:`ip.load <idapbc_cli.api.load>`,
 :func:`ip.check <idapbc_cli.api.check>`, :func:`ip.sweep <idapbc_cli.api.sweep>`,
+:func:`ip.tune <idapbc_cli.api.tune>`,
 :func:`ip.controller <idapbc_cli.design.controller.controller>` and ``ip.System.from_sympy``.
 They are imported on first use (module ``__getattr__``), so that ``import idapbc_cli``
 stays cheap for the command line.
@@ -29,21 +30,25 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 __all__ = [
-    "CheckResult", "DeadlineExpired", "IdapbcError", "InternalError", "System", "check", "controller", "load", "sweep",
+    "CheckResult", "DeadlineExpired", "IdapbcError", "InternalError", "System", "TuneResult", "check", "controller",
+    "load", "sweep", "tune",
 ]
 
 if TYPE_CHECKING:
     from .analysis.check import CheckResult
-    from .api import check, load, sweep
+    from .api import check, load, sweep, tune
     from .base.deadline import DeadlineExpired
     from .base.errors import IdapbcError, InternalError
     from .design.controller import controller
+    from .design.tune import TuneResult
     from .model.system import System
 
 _LAZY = {
     "load": ("api", "load"),
     "check": ("api", "check"),
     "sweep": ("api", "sweep"),
+    "tune": ("api", "tune"),
+    "TuneResult": ("design.tune", "TuneResult"),
     "controller": ("design.controller", "controller"),
     "System": ("model.system", "System"),
     "CheckResult": ("analysis.check", "CheckResult"),

@@ -38,7 +38,7 @@ from .base.deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, ru
 from .base.errors import UsageError
 from .model.system import System
 
-__all__ = ["check", "load", "sweep"]
+__all__ = ["check", "load", "sweep", "tune"]
 
 
 def _text(value: Any) -> str:
@@ -274,3 +274,70 @@ def _sweep(
         else:
             out[col.name] = np.concatenate([p[j].values for p in parts])
     return out
+
+
+def tune(
+    system: System | str | Path,
+    *,
+    correct: bool = False,
+    free_correction: bool = False,
+    kv_form: str = "scalar",
+    free: Mapping[str, tuple[float, float]] | None = None,
+    k_max: float | None = None,
+    k_min: float | None = None,
+    kv_min: float = 0.01,
+    kv_max: float = 100.0,
+    c_max: float | None = None,
+    margin: float = 1e-3,
+    objective: str = "decay",
+    sigma_min: float | None = None,
+    deadline: float | None = DEFAULT_DEADLINE,
+) -> Any:
+    """Tune the gains and Kv for the largest decay rate, as ``idapbc tune`` does (docs/method.md, "Tuning").
+
+    Parameters
+    ----------
+    system
+        From :func:`load` (a path is loaded first); the tuned copy of its file is checked.
+    correct, free_correction, kv_form, k_max, k_min, kv_min, kv_max, c_max, margin, objective, sigma_min
+        As the options of ``idapbc tune`` (``kv_form``: scalar, diagonal or full;
+        ``objective``: decay or damping).
+    free
+        Parameter name -> ``(low, high)``: parameters of the file to search.
+    deadline
+        Seconds the whole call may take; None or 0: no deadline.
+
+    Returns
+    -------
+    TuneResult
+        ``str()`` is the text report; ``tuned`` the verified design (None when no
+        candidate passes check), ``start`` the starting one, ``yaml`` the tuned file.
+
+    Raises
+    ------
+    DeadlineExpired
+        When the deadline ran out (the search ends without an answer).
+    """
+    from .design.tune import KvForm, TuneObjective, TuneOptions, parse_free, tune_system
+
+    seconds = check_deadline(deadline, "deadline=")
+    try:
+        form = KvForm(kv_form)
+    except ValueError:
+        raise UsageError(f"kv_form={kv_form!r}: expected scalar, diagonal or full") from None
+    try:
+        obj = TuneObjective(objective)
+    except ValueError:
+        raise UsageError(f"objective={objective!r}: expected decay or damping") from None
+    spans = parse_free([f"{k}={float(a)!r}:{float(b)!r}" for k, (a, b) in (free or {}).items()], "free=")
+
+    def job() -> Any:
+        built = system if isinstance(system, System) else load(system, deadline=None)
+        opts = TuneOptions(
+            correct=correct, free_correction=free_correction, kv_form=form, free=spans, k_max=k_max,
+            k_min=k_min, kv_min=kv_min, kv_max=kv_max, c_max=c_max, margin=margin, objective=obj,
+            sigma_min=sigma_min, set=dict(built.overrides),
+        )
+        return tune_system(built, opts)
+
+    return run(job, seconds)

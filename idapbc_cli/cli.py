@@ -486,6 +486,101 @@ def invariants(
     raise typer.Exit(res.exit_code)
 
 
+@app.command()
+def tune(
+    file: Annotated[Path, typer.Argument(help="System file (YAML).", show_default=False)],
+    correct: Annotated[
+        bool, typer.Option("--correct", help="Tune the corrected law u - C (q - q_d) (minimum-norm C, or the file's).")
+    ] = False,
+    free_correction: Annotated[
+        bool,
+        typer.Option("--free-correction", help="Also search the C's that keep J_C symmetric (implies --correct)."),
+    ] = False,
+    kv_form: Annotated[str, typer.Option("--kv-form", help="Kv: scalar (c I), diagonal, or full (SPD, L L^T).")] = "scalar",
+    free: Annotated[
+        list[str] | None,
+        typer.Option("--free", help="Search a parameter of the file: NAME=LO:HI (repeatable; linear)."),
+    ] = None,
+    k_max: Annotated[
+        float | None, typer.Option("--k-max", help="Largest gain (default: 100 times the largest starting gain).")
+    ] = None,
+    k_min: Annotated[
+        float | None,
+        typer.Option("--k-min", help="Smallest gain where (8) gives no positive bound (default: 1e-6 --k-max)."),
+    ] = None,
+    kv_min: Annotated[float, typer.Option("--kv-min", help="Smallest eigenvalue of Kv.")] = 0.01,
+    kv_max: Annotated[float, typer.Option("--kv-max", help="Largest eigenvalue of Kv.")] = 100.0,
+    c_max: Annotated[
+        float | None, typer.Option("--c-max", help="Largest |z_j| of the free correction directions (unit norm).")
+    ] = None,
+    margin: Annotated[
+        float, typer.Option("--margin", help="The gains satisfy (8) at k / (1 + MARGIN): one gain, k >= (1 + MARGIN) k*.")
+    ] = 1e-3,
+    objective: Annotated[
+        str, typer.Option("--objective", help="decay (largest sigma = -max Re) or damping (largest zeta_min).")
+    ] = "decay",
+    sigma_min: Annotated[
+        float | None,
+        typer.Option("--sigma-min", help="damping: the floor on sigma (default: the starting design's sigma)."),
+    ] = None,
+    popsize: Annotated[int, typer.Option("--popsize", help="Differential evolution: population per variable.")] = 20,
+    maxiter: Annotated[int, typer.Option("--maxiter", help="Differential evolution: generations.")] = 120,
+    output: Annotated[
+        Path | None,
+        typer.Option("-o", "--output", help="Write a copy of the file with the tuned gains, Kv, correction, parameters."),
+    ] = None,
+    json_out: JsonOpt = False,
+    set_: SetOpt = None,
+    deadline: DeadlineOpt = 60.0,
+) -> None:
+    """Tune gains and Kv for the largest decay rate of the linearized closed loop, verified by check.
+
+    Searches log k_i inside the admissible set of (8) (with a margin), Kv (scalar, diagonal,
+    or full SPD), optionally the correction C and named parameters; differential evolution
+    (fixed seed) then Nelder-Mead: a local optimum of a nonsmooth function, the same for the
+    same input. The best design is rounded to short decimals and checked (exactly where the
+    numbers are rational); a design check does not pass is never reported. Exit 0 when
+    tuned, 1 when no candidate passes, 2 invalid input, 3 when the deadline ran out.
+    """
+    from .base.errors import UsageError
+    from .design.tune import KvForm, TuneObjective, TuneOptions, parse_free, tune_system
+    from .model.gains import parse_assignments
+    from .output.render import to_json
+
+    seconds = _seconds(deadline)
+    with _guard():
+        try:
+            form = KvForm(kv_form)
+        except ValueError:
+            raise UsageError(f"--kv-form {kv_form}: expected scalar, diagonal or full") from None
+        try:
+            obj = TuneObjective(objective)
+        except ValueError:
+            raise UsageError(f"--objective {objective}: expected decay or damping") from None
+        overrides = parse_assignments(set_ or [], "--set")
+        opts = TuneOptions(
+            correct=correct, free_correction=free_correction, kv_form=form, free=parse_free(free or []),
+            k_max=k_max, k_min=k_min, kv_min=kv_min, kv_max=kv_max, c_max=c_max, margin=margin, objective=obj,
+            sigma_min=sigma_min, popsize=popsize, maxiter=maxiter, set=overrides,
+        )
+
+        def work() -> Any:
+            from .analysis.check import load_system
+
+            return tune_system(load_system(file, overrides), opts)
+
+        res = _job(work, seconds, file)
+        if output is not None and res.yaml is not None:
+            from .sweeps.writers import atomic_output
+
+            with atomic_output(output) as fh:
+                fh.write(res.yaml)
+        elif output is not None:
+            _err(f"{output} not written: {res.message}")
+    _out(to_json(res.as_dict()) if json_out else str(res))
+    raise typer.Exit(res.exit_code)
+
+
 def main() -> None:
     """Console-script entry point; an unexpected exception is reported in one line."""
     import os

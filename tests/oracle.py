@@ -598,3 +598,60 @@ def law(
         return np.linalg.solve(Gq.T @ Gq, Gq.T @ inner) - Kv_f @ Gq.T @ Mdi @ pp - C_f @ (np.asarray(qq) - qd_f)
 
     return u
+
+
+def _floats(X: sp.Matrix) -> np.ndarray:
+    return np.array(X.evalf(30).tolist(), dtype=float)
+
+
+def decay_rates(
+    o: Oracle, gains: dict[str, np.ndarray], kv: np.ndarray, C: sp.Matrix | None = None,
+    *, with_spectra: bool = False,
+) -> Any:
+    """-max Re of A_cl (Kv = kv I) and whether (8) holds, at N designs, in plain numpy.
+
+    A_cl = [[0, M^-1], [-(M_d M^-1 H + D + G C), -G Kv G^T M_d^-1]] with H = sum_i k_i alpha_i,
+    and (8) with beta_C = sym(M M_d^-1 (D + G C)) (beta when C is None): k alpha + beta_C > 0.
+    ``gains`` and ``kv`` are arrays of one shape (N,); written here from the Oracle's exact
+    matrices, independently of idapbc_cli.  ``with_spectra``: also the eigenvalues (N, 2n).
+    """
+    n = o.n
+    Minv, Md, Mdinv, G, D = (_floats(X) for X in (o.M.inv(), o.Md, o.Md_inv, o.G, o.D))
+    Cf = np.zeros((o.m, n)) if C is None else _floats(C)
+    kv = np.asarray(kv, dtype=float).ravel()
+    N = kv.size
+    H = np.zeros((N, n, n))
+    for g in o.gains:
+        H += np.asarray(gains[g], dtype=float).ravel()[:, None, None] * _floats(o.alpha[g])[None]
+    JC = _floats(o.M) @ Mdinv @ (D + G @ Cf)
+    beta = (JC + JC.T) / 2
+    ev8 = np.linalg.eigvalsh(H + beta[None])
+    admissible = ev8[:, 0] > 1e-9 * np.max(np.abs(ev8), axis=1)
+    A = np.zeros((N, 2 * n, 2 * n))
+    A[:, :n, n:] = Minv
+    A[:, n:, :n] = -(Md @ Minv @ H + (D + G @ Cf)[None])
+    A[:, n:, n:] = -kv[:, None, None] * (G @ G.T @ Mdinv)[None]
+    ev = np.linalg.eigvals(A)
+    sigma = -np.max(ev.real, axis=1)
+    return (sigma, admissible, ev) if with_spectra else (sigma, admissible)
+
+
+def decay_grid(
+    o: Oracle, C: sp.Matrix | None, k_ranges: dict[str, tuple[float, float]], kv_range: tuple[float, float], num: int
+) -> tuple[float, dict[str, float], float]:
+    """The largest decay rate over a log grid of num points per gain and for Kv = kv I.
+
+    Returns ``(sigma, gains, kv)`` at the best admissible grid point (condition (8) with beta_C).
+    """
+    axes = [np.geomspace(*k_ranges[g], num) for g in o.gains] + [np.geomspace(*kv_range, num)]
+    mesh = [a.ravel() for a in np.meshgrid(*axes, indexing="ij")]
+    best = (-np.inf, {}, 0.0)
+    step = 200_000
+    for s in range(0, mesh[0].size, step):
+        part = [a[s : s + step] for a in mesh]
+        sig, ok = decay_rates(o, dict(zip(o.gains, part[:-1], strict=True)), part[-1], C)
+        sig = np.where(ok, sig, -np.inf)
+        j = int(np.argmax(sig))
+        if sig[j] > best[0]:
+            best = (float(sig[j]), {g: float(part[i][j]) for i, g in enumerate(o.gains)}, float(part[-1][j]))
+    return best

@@ -13,20 +13,20 @@ Variables (each candidate is a point of a box in search coordinates)
     * Kv (log): ``c I`` (scalar), a positive diagonal, or ``L L^T`` (full, L
       lower triangular with a log diagonal);
     * with ``free_correction``: ``C = C_0 + sum_j z_j B_j``, the directions of
-      :func:`idapbc_cli.correction.symmetry_directions`, so that ``J_C`` stays
+      :func:`idapbc_cli.analysis.correction.symmetry_directions`, so that ``J_C`` stays
       symmetric and beta_C moves with C;
     * with ``free``: named parameters of the file (linear), each candidate
       passing the vectorized model checks of the sweep.
 
 Method
     Whole populations are evaluated at once: A_cl stacks from
-    :func:`idapbc_cli.acl.closed_loop_matrix` on the sweep's prepared arrays
-    (:func:`idapbc_cli.sweep_model.prepare`), ``numpy.linalg.eigvals`` on the
-    stack and :func:`idapbc_cli.figures.spectral_figures`.  A global stage
+    :func:`idapbc_cli.analysis.acl.closed_loop_matrix` on the sweep's prepared arrays
+    (:func:`idapbc_cli.sweeps.prepare.prepare`), ``numpy.linalg.eigvals`` on the
+    stack and :func:`idapbc_cli.analysis.figures.spectral_figures`.  A global stage
     (scipy's ``differential_evolution``, ``vectorized=True``, a fixed seed) is
     followed by Nelder-Mead from its best point: deterministic, so the same input
     gives the same design.  The best design is snapped to short decimals, written
-    into a copy of the file and checked by :func:`idapbc_cli.check.check_system`
+    into a copy of the file and checked by :func:`idapbc_cli.analysis.check.check_system`
     (exactly where the numbers are rational); a design that check does not pass
     is never reported.  The time taken is reported and never used in a decision.
 """
@@ -46,11 +46,11 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from .deadline import step
-from .errors import IdapbcError, UsageError
-from .exact import REL_TOL
-from .figures import spectral_figures
-from .model import MAX_GAIN, System
+from ..analysis.figures import spectral_figures
+from ..base.deadline import step
+from ..base.errors import IdapbcError, UsageError
+from ..base.exact import REL_TOL
+from ..model.system import MAX_GAIN, System
 
 __all__ = [
     "KvForm",
@@ -155,7 +155,7 @@ class TuneDesign:
         Gain values, Kv (m x m), the correction C (m x n; None: the paper's law)
         and the free parameters' values.
     sigma, time_constant, settling, zeta_min, omega_at_zeta_min
-        :func:`idapbc_cli.figures.spectral_figures` of the linearization.
+        :func:`idapbc_cli.analysis.figures.spectral_figures` of the linearization.
     text
         Exact decimal text of each value written to the file (tuned design only).
     """
@@ -277,12 +277,12 @@ class TuneResult:
         }
 
     def __str__(self) -> str:
-        from .render_tune import tune_text
+        from ..output.render_tune import tune_text
 
         return tune_text(self)
 
     def _repr_markdown_(self) -> str:
-        from .render_tune import tune_markdown
+        from ..output.render_tune import tune_markdown
 
         return tune_markdown(self)
 
@@ -425,7 +425,7 @@ class _Problem:
         blk = self.design_blocks(xp)
         ok = np.ones(N, dtype=bool)
         if self.free:
-            from .sweep_eval import model_checks_pass
+            from ..sweeps.evaluate import model_checks_pass
 
             ok &= model_checks_pass(self.model, blk)
             E = np.concatenate([np.asarray(v).reshape(N, -1) for v in blk.values()], axis=1)
@@ -445,7 +445,7 @@ class _Problem:
             scale = np.max(np.abs(ev8), axis=1)
             ok &= ev8[:, 0] > REL_TOL * np.where(scale > 0, scale, 1.0)
         J2 = np.asarray(blk["J2"], dtype=float) if "J2" in blk else None
-        from .acl import closed_loop_matrix
+        from ..analysis.acl import closed_loop_matrix
 
         with np.errstate(all="ignore"):
             A = closed_loop_matrix(M, Md, G, Gp, Jg, H, Kv, J2=J2, C=C)
@@ -471,11 +471,12 @@ class _Problem:
             return None, np.asarray(blk["beta"], dtype=float)
         M, Md, G = (np.asarray(blk[key], dtype=float) for key in ("M", "Md", "G"))
         if self.free and "C" not in blk:
-            from .correction import batched_correction
+            from ..analysis.correction import batched_correction
 
             bc = batched_correction(M, Md, G, np.asarray(blk["Gp"]), np.asarray(blk["Jg"]))
             return bc.C, bc.beta
         C0 = np.asarray(blk["C"], dtype=float) if "C" in blk and self.free else self.C0
+        assert C0 is not None
         C = np.broadcast_to(C0, (N, self.m, self.n)).copy()
         if self.basis is not None:
             C = C + np.einsum("nj,jab->nab", xc, self.basis)
@@ -486,7 +487,7 @@ class _Problem:
 
 
 def _eigvalsh(X: FloatArray) -> FloatArray:
-    from . import numeric as num
+    from ..analysis import numeric as num
 
     return np.asarray(num.eigvalsh(np.ascontiguousarray(X)))
 
@@ -537,6 +538,49 @@ def _search(pb: _Problem, x0: FloatArray | None, opts: TuneOptions) -> tuple[Flo
         if float(res.fun) < fbest:
             best = np.asarray(res.x, dtype=float)
     return best, n_global, pb.count - before
+
+
+def _staged_search(
+    pb: _Problem, x0: FloatArray | None, opts: TuneOptions
+) -> tuple[FloatArray, FloatArray | None, int, int]:
+    """The search in stages, each started at the optimum of the smaller one it contains.
+
+    With free correction directions, the problem with C fixed is solved first (the
+    search without ``--free-correction``: the same seed and box), and z = 0 embeds its
+    optimum; with a diagonal or full Kv, the scalar Kv first (``c I`` is ``L = sqrt(c) I``).
+    Differential evolution keeps its best member and starts with ``x0``, so a larger
+    problem never ends worse than the smaller one.  Returns the best point, the best
+    point of the largest proper stage (None without stages), and the global and local
+    evaluation counts.
+    """
+    g = len(pb.gains)
+    if pb.basis is not None:
+        a, b = g + pb.n_kv, g + pb.n_kv + pb.n_c
+        sub = replace(pb, basis=None, lo=np.delete(pb.lo, np.s_[a:b]), hi=np.delete(pb.hi, np.s_[a:b]), count=0)
+        bs, _, ng, nl = _staged_search(sub, None if x0 is None else np.delete(x0, np.s_[a:b]), opts)
+        start = np.insert(bs, a, np.zeros(pb.n_c))
+    elif pb.kv_form is not KvForm.SCALAR:
+        a, b = g, g + pb.n_kv
+        lo_kv, hi_kv = math.log(pb.kv_min), math.log(pb.kv_max)
+        sub = replace(pb, kv_form=KvForm.SCALAR, lo=np.concatenate([pb.lo[:a], [lo_kv], pb.lo[b:]]),
+                      hi=np.concatenate([pb.hi[:a], [hi_kv], pb.hi[b:]]), count=0)
+        x_sub = None
+        if x0 is not None:
+            Kv0 = pb.kv_matrix(x0[None, a:b])[0]
+            x_sub = np.concatenate([x0[:a], [math.log(max(float(np.mean(np.diag(Kv0))), 1e-300))], x0[b:]])
+        bs, _, ng, nl = _staged_search(sub, x_sub, opts)
+        c = float(bs[a])
+        m = pb.m
+        if pb.kv_form is KvForm.DIAGONAL:
+            kv = [c] * m
+        else:
+            kv = [0.5 * c if r == cc else 0.0 for r in range(m) for cc in range(r + 1)]
+        start = np.concatenate([bs[:a], kv, bs[a + 1 :]])
+    else:
+        best, ng, nl = _search(pb, x0, opts)
+        return best, None, ng, nl
+    best, ng2, nl2 = _search(pb, start, opts)
+    return best, start, ng + ng2, nl + nl2
 
 
 # ---------------------------------------------------------------------------
@@ -597,7 +641,7 @@ def tuned_text(
     import yaml
     from ruamel.yaml import YAML
 
-    from .writers import line_ending
+    from ..sweeps.writers import line_ending
 
     root = yaml.compose(text, Loader=yaml.SafeLoader)
     if not isinstance(root, yaml.MappingNode) or root.flow_style:
@@ -698,18 +742,19 @@ def _eval_figs(pb: _Problem, x: FloatArray) -> tuple[float, tuple[float, float, 
     score, _, _, ok = pb.evaluate(x[None])
     xg, xkv, xc, xp = pb.split(x[None])
     blk = pb.design_blocks(xp)
-    from .acl import closed_loop_matrix
+    from ..analysis.acl import closed_loop_matrix
 
     k = np.exp(xg)
     H = sum(k[:, i, None, None] * np.asarray(blk[f"alpha:{g}"]) for i, g in enumerate(pb.gains))
     C, _ = pb.correction(blk, xc, 1)
+    M, Md, G, Gp, Jg = (np.asarray(blk[key], float) for key in ("M", "Md", "G", "Gp", "Jg"))
+    J2 = np.asarray(blk["J2"], float) if "J2" in blk else None
     with np.errstate(all="ignore"):
-        A = closed_loop_matrix(*(np.asarray(blk[key], float) for key in ("M", "Md", "G", "Gp", "Jg")),
-                               np.asarray(H), pb.kv_matrix(xkv),
-                               J2=np.asarray(blk["J2"], float) if "J2" in blk else None, C=C)
+        A = closed_loop_matrix(M, Md, G, Gp, Jg, np.asarray(H), pb.kv_matrix(xkv), J2=J2, C=C)
     if not np.isfinite(A).all():
-        return float(score[0]), (math.nan,) * 5, False  # type: ignore[return-value]
-    return float(score[0]), _figs_of(np.linalg.eigvals(A[0])), bool(ok[0])
+        nan = math.nan
+        return float(score[0]), (nan, nan, nan, nan, nan), False
+    return float(score[0]), _figs_of(list(np.linalg.eigvals(A[0]))), bool(ok[0])
 
 
 def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = None) -> TuneResult:
@@ -743,8 +788,10 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         raise UsageError("tune needs a system read from a file (it writes and checks a tuned copy)")
     if file_text is None:
         try:
-            file_text = Path(spec.path).read_text(encoding="utf-8")
-        except OSError as exc:
+            from ..sweeps.writers import read_text_as_is
+
+            file_text = read_text_as_is(Path(spec.path), option="tune")
+        except OSError as exc:  # pragma: no cover - read_text_as_is raises UsageError
             raise UsageError(f"{spec.path}: cannot read the file again: {exc.strerror}") from None
     params = [nm for nm, _, _ in spec.parameters]
     for nm, _, _ in opts.free:
@@ -753,16 +800,16 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         if nm in opts.set:
             raise UsageError(f"--free {nm}: '{nm}' is also fixed by --set")
     step("tune: model")
-    from .sweep_eval import evaluate
-    from .sweep_model import prepare
+    from ..sweeps.evaluate import evaluate
+    from ..sweeps.prepare import prepare
 
     free_names = [nm for nm, _, _ in opts.free]
     start_params = {}
     if opts.free:
         cur = {str(s): float(sp.N(v, 30)) for s, v in system.param_values.items()}
-        for nm, lo, hi in opts.free:
+        for nm, a, b in opts.free:
             v = cur.get(nm, math.nan)
-            start_params[nm] = v if lo <= v <= hi else (lo + hi) / 2
+            start_params[nm] = v if a <= v <= b else (a + b) / 2
     model = prepare(
         spec, free_names, set_=dict(opts.set), linearize=True, correct=opts.correct,
         first_point=start_params or None, system=None if opts.free else system,
@@ -782,14 +829,14 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     bound = {g: float(np.nan_to_num(cols[f"bound_{g}"].values[0], nan=0.0)) for g in gains}
     k_max = opts.k_max if opts.k_max is not None else 100.0 * max(start_gain.values())
     k_max = min(k_max, MAX_GAIN)
-    lo_k = {}
+    lo_k: dict[str, float] = {}
     for g in gains:
-        lo = (1 + opts.margin) * bound[g] if bound[g] > 0 else (opts.k_min or k_max * 1e-6)
+        low = (1 + opts.margin) * bound[g] if bound[g] > 0 else (opts.k_min or k_max * 1e-6)
         if opts.k_min is not None:
-            lo = max(lo, opts.k_min)
-        if lo >= k_max:
+            low = max(low, opts.k_min)
+        if low >= k_max:
             raise UsageError(f"--k-max {k_max:.6g}: below the admissible set of {g} (k > {bound[g]:.6g})")
-        lo_k[g] = lo
+        lo_k[g] = low
     # -- correction ------------------------------------------------------------------------
     C0: FloatArray | None = None
     basis: FloatArray | None = None
@@ -799,7 +846,7 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         if "C" in blocks:
             C0 = blocks["C"][0]
         else:
-            from .correction import batched_correction
+            from ..analysis.correction import batched_correction
 
             bc = batched_correction(blocks["M"], blocks["Md"], blocks["G"], blocks["Gp"], blocks["Jg"])
             if not bool(bc.exists[0]):
@@ -807,8 +854,8 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
                                  " with --correct (run check --correct for the target M_d)")
             C0 = bc.C[0]
         if opts.free_correction:
-            from .condition import condition_matrices
-            from .correction import correction_for, symmetry_directions
+            from ..analysis.condition import condition_matrices
+            from ..analysis.correction import correction_for, symmetry_directions
 
             cm = condition_matrices(system)
             corr_exact = correction_for(system, cm, force=True, with_target=False)
@@ -868,13 +915,13 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     pb.count = 0
     step("tune: global search")
     x_in = None if x_start is None else np.clip(x_start, pb.lo, pb.hi)
-    best, n_global, n_local = _search(pb, x_in, opts)
-    evaluations = pb.count
+    best, best_fixed, n_global, n_local = _staged_search(pb, x_in, opts)
+    evaluations = n_global + n_local
     # -- snap, write, verify -------------------------------------------------------------------
     step("tune: verification")
     bounds = {g: (lo_k[g], k_max) for g in gains}
     bounds["Kv"] = (opts.kv_min, opts.kv_max)
-    base = dict(path=spec.path, system=system.name, objective=opts.objective, variables=tuple(names),
+    base: dict[str, Any] = dict(path=spec.path, system=system.name, objective=opts.objective, variables=tuple(names),
                 bounds=bounds, start=start, evaluations=evaluations, global_evaluations=n_global,
                 local_evaluations=n_local, corrected=model.corrected, kv_form=opts.kv_form,
                 free_correction=opts.free_correction)
@@ -883,9 +930,14 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         return TuneResult(status=TuneStatus.NOT_FOUND, tuned=None, verdict=None, reason=None, max_re=None,
                           seconds=time.perf_counter() - t0, yaml=None,
                           message="no candidate within the bounds satisfies (8) with the margin", **base)
-    last_fail: tuple[str, str, float | None] | None = None
+    last_fail: tuple[str | None, str | None, float | None] | None = None
     for digits in range(opts.digits, 13):
         snapped = _snap(pb, best, digits, basis_exact, corr_exact)
+        if best_fixed is not None:
+            other = _snap(pb, best_fixed, digits, basis_exact, corr_exact)
+            if other is not None and (snapped is None or pb.evaluate(other[0][None])[0][0]
+                                      < pb.evaluate(snapped[0][None])[0][0]):
+                snapped = other
         if snapped is None:
             continue
         x_s, texts = snapped
@@ -906,15 +958,18 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
                 message=_message(opts.objective, start, design), **base,
             )
         last_fail = (verdict, reason, max_re)
-    v, r, mr = last_fail if last_fail is not None else (None, None, None)
+    fv, fr, fmr = last_fail if last_fail is not None else (None, None, None)
     return TuneResult(
-        status=TuneStatus.NOT_FOUND, tuned=None, verdict=v, reason=r, max_re=mr,
+        status=TuneStatus.NOT_FOUND, tuned=None, verdict=fv, reason=fr, max_re=fmr,
         seconds=time.perf_counter() - t0, yaml=None,
-        message="the best candidate does not pass check" + (f" ({v}: {r})" if v else ""), **base,
+        message="the best candidate does not pass check" + (f" ({fv}: {fr})" if fv else ""), **base,
     )
 
 
 def _message(objective: TuneObjective, start: TuneDesign | None, d: TuneDesign) -> str:
+    if not d.sigma > 0:
+        return ("check passes the tuned design, but its linearization is marginal (sigma = 0):"
+                " no candidate within the bounds moves the slowest mode off the imaginary axis")
     what = (f"decay rate {d.sigma:.4g} (time constant {d.time_constant:.4g} s)"
             if objective is TuneObjective.DECAY else f"zeta_min {d.zeta_min:.4g} at decay rate {d.sigma:.4g}")
     if start is not None and start.sigma > 0 and objective is TuneObjective.DECAY:
@@ -1076,9 +1131,9 @@ def _exact_entry(e: sp.Expr) -> str:
 
 def _verify(text: str, path: str, opts: TuneOptions) -> tuple[str, str, float | None, list[complex] | None]:
     """check on the tuned file's text: verdict, reason code, max Re and eigenvalues of its linearization."""
-    from .check import CheckOptions, check_system
-    from .model import build_system
-    from .spec import parse_spec
+    from ..analysis.check import CheckOptions, check_system
+    from ..model.spec import parse_spec
+    from ..model.system import build_system
 
     spec = parse_spec(text, path, partial=True)
     system = build_system(spec, dict(opts.set))

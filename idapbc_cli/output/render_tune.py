@@ -1,4 +1,4 @@
-"""Rendering of ``idapbc tune`` results: pure functions of a :class:`~idapbc_cli.tune.TuneResult`.
+"""Rendering of ``idapbc tune`` results: pure functions of a :class:`~idapbc_cli.design.tune.TuneResult`.
 
 The text report (``str(result)``, the command's output) and the markdown Jupyter
 shows; the JSON document is :meth:`TuneResult.as_dict`.  The time taken is
@@ -10,10 +10,10 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from .exact import fmt_compact
+from ..base.exact import fmt_compact
 
 if TYPE_CHECKING:
-    from .tune import TuneDesign, TuneResult
+    from ..design.tune import TuneDesign, TuneResult
 
 __all__ = ["tune_markdown", "tune_text"]
 
@@ -21,7 +21,7 @@ __all__ = ["tune_markdown", "tune_text"]
 def _f(x: float | None, digits: int = 4) -> str:
     if x is None or not math.isfinite(x):
         return "-" if x is None or math.isnan(x) else ("inf" if x > 0 else "-inf")
-    return fmt_compact(x, digits)
+    return fmt_compact(x + 0.0, digits)  # -0.0 prints as 0
 
 
 def _duration(t: float) -> str:
@@ -90,7 +90,7 @@ def tune_text(r: TuneResult) -> str:
 
 def tune_markdown(r: TuneResult) -> str:
     """Markdown for Jupyter: the two designs side by side."""
-    from .mdtext import md_code, md_inline
+    from ..base.fmt import md_code, md_inline
 
     start = dict(_design_lines(r.start)) if r.start is not None else {}
     tuned = dict(_design_lines(r.tuned)) if r.tuned is not None else {}

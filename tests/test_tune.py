@@ -1,0 +1,235 @@
+"""Tests of ``idapbc tune`` and ``ip.tune`` (issue 19, items 3 and 4).
+
+Every tuned figure is compared with a second computation in tests/oracle.py, which
+never imports idapbc_cli: the corrected closed loop A_cl and condition (8) with
+beta_C are rebuilt there from the file with plain sympy and numpy, and a dense log
+grid over (k, Kv) gives the decay rate tune must reach (within 1%, issue 19,
+"Figures to reach").  The bounds of the grid are derived from the oracle's own
+corrected bound, and the test asserts that tune searched the same box.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import oracle
+import pytest
+import sympy as sp
+import yaml
+from conftest import validate_document
+from typer.testing import CliRunner
+
+from idapbc_cli.analysis.check import load_system
+from idapbc_cli.cli import app
+from idapbc_cli.design.tune import TuneObjective, TuneOptions, TuneStatus, tune_system
+
+ROOT = Path(__file__).resolve().parents[1]
+SYSTEMS = ROOT / "systems"
+ONE_GAIN = ["acrobot", "ball_beam", "cart_pole", "inertia_wheel", "pendubot"]
+MARGIN = 1e-3
+
+
+def run(*args: object) -> tuple[int, str, str]:
+    r = CliRunner().invoke(app, [str(a) for a in args])
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    return r.exit_code, r.stdout, r.stderr
+
+
+def _written(text: str) -> tuple[dict[str, sp.Rational], sp.Rational, sp.Matrix | None]:
+    """Gains, the scalar Kv and an explicit C as the tuned file writes them (exact text)."""
+    doc = yaml.safe_load(text)
+    gains = {str(k): sp.Rational(str(v)) for k, v in doc["gains"].items()}
+    kv = sp.Rational(str(doc["Kv"][0][0]))
+    corr = doc.get("correction")
+    C = sp.Matrix([[sp.Rational(str(x)) for x in row] for row in corr]) if isinstance(corr, list) else None
+    return gains, kv, C
+
+
+@pytest.fixture(scope="module")
+def tuned_one_gain() -> dict[str, object]:
+    return {
+        name: tune_system(load_system(SYSTEMS / f"{name}.yaml"), TuneOptions(correct=True)) for name in ONE_GAIN
+    }
+
+
+@pytest.mark.parametrize("name", ONE_GAIN)
+def test_one_gain_tune_reaches_the_dense_grid(name: str, tuned_one_gain: dict[str, object]) -> None:
+    res = tuned_one_gain[name]
+    assert res.status is TuneStatus.TUNED and res.verdict == "pass"
+    o = oracle.build(SYSTEMS / f"{name}.yaml")
+    c = oracle.correction(o)
+    kstar = float(c.bounds["k"])
+    # The box: (1 + margin) k* up to 100 times the probe 2 k* (the oracle's own bound).
+    lo, hi = res.bounds["k"]
+    assert lo == pytest.approx((1 + MARGIN) * kstar, rel=1e-9)
+    assert hi == pytest.approx(200 * kstar, rel=1e-9)
+    assert res.bounds["Kv"] == (0.01, 100.0)
+    grid_sigma, at_k, at_kv = oracle.decay_grid(o, c.C, {"k": (lo, hi)}, (0.01, 100.0), 300)
+    assert grid_sigma > 0
+    assert res.tuned.sigma >= 0.99 * grid_sigma, (res.tuned.sigma, grid_sigma, at_k, at_kv)
+    # The reported figure is the true decay rate of the written design (oracle's A_cl, exact text).
+    gains, kv, C = _written(res.yaml)
+    assert C is None  # min-norm: the oracle's own C
+    sig, ok = oracle.decay_rates(o, {"k": np.array([float(gains["k"])])}, np.array([float(kv)]), c.C)
+    assert ok[0]
+    assert res.tuned.sigma == pytest.approx(float(sig[0]), rel=1e-7)
+    assert -res.max_re == pytest.approx(float(sig[0]), rel=1e-7)
+    # ... and it is far better than the starting design (issue 19: 6.5x to 24x).
+    assert res.tuned.sigma > 5 * res.start.sigma
+    assert float(gains["k"]) >= (1 + MARGIN) * kstar * (1 - 1e-12)
+
+
+@pytest.mark.parametrize("name", ["pendubot", "acrobot"])
+def test_free_correction_is_at_least_as_good(name: str, tuned_one_gain: dict[str, object]) -> None:
+    fixed = tuned_one_gain[name]
+    free = tune_system(load_system(SYSTEMS / f"{name}.yaml"), TuneOptions(free_correction=True))
+    assert free.status is TuneStatus.TUNED and free.variables[-1] == "z1"
+    assert free.tuned.sigma >= fixed.tuned.sigma * (1 - 1e-9)
+    # The written C keeps J_C symmetric exactly (oracle: M M_d^-1 (D + G C)), and (8)
+    # with beta_C holds at the written gains; the decay rate is the oracle's.
+    o = oracle.build(SYSTEMS / f"{name}.yaml")
+    gains, kv, C = _written(free.yaml)
+    assert C is not None
+    JC = (o.M * o.Md_inv * (o.D + o.G * C)).applyfunc(sp.nsimplify)
+    assert (JC - JC.T).applyfunc(sp.simplify) == sp.zeros(o.n, o.n)
+    sig, ok = oracle.decay_rates(o, {"k": np.array([float(gains["k"])])}, np.array([float(kv)]), C)
+    assert ok[0] and free.tuned.sigma == pytest.approx(float(sig[0]), rel=1e-7)
+
+
+def test_output_file_passes_check_with_the_tuned_rate(tmp_path: Path) -> None:
+    src = SYSTEMS / "pendubot.yaml"
+    out = tmp_path / "tuned.yaml"
+    code, text, err = run("tune", src, "--correct", "-o", out, "--json")
+    assert code == 0, err
+    doc = json.loads(text)
+    assert validate_document(doc) == "idapbc.tune/1"
+    code, ctext, _ = run("check", out, "--correct", "--json")
+    assert code == 0
+    check = json.loads(ctext)
+    assert check["verdict"] == "pass"
+    max_re = check["correction"]["linearization"]["max_real_part"]
+    assert -float(max_re) == pytest.approx(doc["tuned"]["sigma"], rel=1e-9)
+    # Comments and every line of the original stay; only the three keys are added.
+    old = src.read_text().splitlines()
+    new = out.read_text().splitlines()
+    assert new[: len(old)] == old
+    assert [ln.split(":")[0] for ln in new[len(old) :]] == ["gains", "Kv", "correction"]
+    # The oracle reads the written file itself and finds the same decay rate.
+    o = oracle.build(out)
+    sig, ok = oracle.decay_rates(o, {"k": np.array([float(o.file_gains["k"])])}, np.array([float(o.Kv[0, 0])]),
+                                 oracle.correction(o).C)
+    assert ok[0] and float(sig[0]) == pytest.approx(doc["tuned"]["sigma"], rel=1e-7)
+
+
+def test_free_parameter_written_in_place(tmp_path: Path) -> None:
+    out = tmp_path / "tuned.yaml"
+    code, text, err = run("tune", SYSTEMS / "pendubot.yaml", "--correct", "--free", "X0=20:40", "-o", out, "--json")
+    assert code == 0, err
+    doc = json.loads(text)
+    x0 = doc["tuned"]["params"]["X0"]
+    assert 20 <= x0 <= 40
+    line = next(ln for ln in out.read_text().splitlines() if ln.strip().startswith("X0:"))
+    assert line.endswith("# not printed: (M_d^-1)_22 at q_d; 27 reproduces the paper's beta; needs a1*X0 > b1**2")
+    o = oracle.build(out)  # M_d, the invariant and beta at the written X0
+    sig, ok = oracle.decay_rates(o, {"k": np.array([float(o.file_gains["k"])])}, np.array([float(o.Kv[0, 0])]),
+                                 oracle.correction(o).C)
+    assert ok[0] and float(sig[0]) == pytest.approx(doc["tuned"]["sigma"], rel=1e-7)
+    # Searching X0 too can only do better than X0 = 27 (it contains that design).
+    fixed = oracle.build(SYSTEMS / "pendubot.yaml")
+    c = oracle.correction(fixed)
+    kstar = float(c.bounds["k"])
+    grid, _, _ = oracle.decay_grid(fixed, c.C, {"k": ((1 + MARGIN) * kstar, 200 * kstar)}, (0.01, 100.0), 200)
+    assert doc["tuned"]["sigma"] >= 0.99 * grid
+
+
+def test_vtol_without_gains_reaches_a_three_dimensional_grid(tmp_path: Path) -> None:
+    f = tmp_path / "vtol.yaml"
+    f.write_text("".join(ln for ln in (SYSTEMS / "vtol.yaml").read_text().splitlines(True) if not ln.startswith("gains:")))
+    res = tune_system(load_system(f), TuneOptions(correct=True, kv_max=100.0))
+    assert res.status is TuneStatus.TUNED
+    o = oracle.build(f)
+    c = oracle.correction(o)
+    lo1, hi1 = res.bounds["k1"]
+    lo2, hi2 = res.bounds["k2"]
+    assert lo1 == pytest.approx((1 + MARGIN) * float(c.bounds["k1"]), rel=1e-9)
+    assert lo2 == pytest.approx(1e-6 * hi2, rel=1e-9) and hi1 == hi2
+    grid, _, _ = oracle.decay_grid(o, c.C, {"k1": (lo1, hi1), "k2": (lo2, hi2)}, (0.01, 100.0), 40)
+    assert res.tuned.sigma >= 0.99 * grid
+    gains, kv, _ = _written(res.yaml)
+    sig, ok = oracle.decay_rates(o, {g: np.array([float(v)]) for g, v in gains.items()}, np.array([float(kv)]), c.C)
+    assert ok[0] and res.tuned.sigma == pytest.approx(float(sig[0]), rel=1e-7)
+    assert res.start.sigma < 1e-4  # the probe k2 = 3.3e-5 decays in hours (issue 19)
+
+
+def test_damping_objective_keeps_the_floor() -> None:
+    system = load_system(SYSTEMS / "inertia_wheel.yaml")
+    res = tune_system(system, TuneOptions(correct=True, objective=TuneObjective.DAMPING, sigma_min=0.5))
+    assert res.status is TuneStatus.TUNED
+    o = oracle.build(SYSTEMS / "inertia_wheel.yaml")
+    c = oracle.correction(o)
+    gains, kv, _ = _written(res.yaml)
+    sig, ok, ev = oracle.decay_rates(o, {"k": np.array([float(gains["k"])])}, np.array([float(kv)]), c.C,
+                                     with_spectra=True)
+    zeta = float(np.min(-ev.real / np.abs(ev)))
+    assert ok[0] and float(sig[0]) >= 0.5
+    assert res.tuned.zeta_min == pytest.approx(zeta, rel=1e-7)
+    # No grid point with sigma >= 0.5 is better damped (by more than 1%).
+    lo, hi = res.bounds["k"]
+    K, V = (a.ravel() for a in np.meshgrid(np.geomspace(lo, hi, 200), np.geomspace(0.01, 100, 200), indexing="ij"))
+    s, okg, evg = oracle.decay_rates(o, {"k": K}, V, c.C, with_spectra=True)
+    z = np.min(-evg.real / np.abs(evg), axis=1)
+    best = float(np.max(np.where(okg & (s >= 0.5), z, -np.inf)))
+    assert res.tuned.zeta_min >= best - 0.01
+
+
+def test_same_input_same_output() -> None:
+    system = load_system(SYSTEMS / "inertia_wheel.yaml")
+    a = tune_system(system, TuneOptions(correct=True)).as_dict()
+    b = tune_system(system, TuneOptions(correct=True)).as_dict()
+    a.pop("seconds")
+    b.pop("seconds")
+    assert a == b
+
+
+def test_deadline_is_an_honest_inconclusive() -> None:
+    code, out, err = run("tune", SYSTEMS / "vtol.yaml", "--correct", "--deadline", "0.5")
+    assert code == 3
+    assert "inconclusive" in err and "deadline" in err
+    assert out == ""
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--kv-form", "cubic"], "--kv-form cubic: expected scalar, diagonal or full"),
+        (["--free", "nosuch=0:1"], "--free nosuch: unknown parameter"),
+        (["--free", "X0=5:1"], "expected finite numbers LO < HI"),
+        (["--kv-min", "10", "--kv-max", "1"], "--kv-min 10.0 must be below --kv-max 1.0"),
+        (["--objective", "speed"], "--objective speed: expected decay or damping"),
+    ],
+)
+def test_usage_errors(args: list[str], message: str) -> None:
+    code, out, err = run("tune", SYSTEMS / "pendubot.yaml", "--correct", *args)
+    assert code == 2
+    assert message in err and "Traceback" not in err
+
+
+def test_tune_schema_rejects_a_document_without_tuned() -> None:
+    res = tune_system(load_system(SYSTEMS / "inertia_wheel.yaml"), TuneOptions(correct=True))
+    doc = json.loads(json.dumps(res.as_dict()))
+    assert validate_document(doc) == "idapbc.tune/1"
+    del doc["tuned"]
+    with pytest.raises(AssertionError, match="tuned"):
+        validate_document(doc)
+
+
+def test_api_tune_prints_well() -> None:
+    import idapbc_cli as ip
+
+    res = ip.tune(str(SYSTEMS / "inertia_wheel.yaml"), correct=True, deadline=120)
+    text = str(res)
+    assert "decay rate sigma" in text and "start:" in text and "tuned:" in text
+    assert "check on the tuned file: pass" in text
+    assert res._repr_markdown_().startswith("## tune: inertia_wheel")
