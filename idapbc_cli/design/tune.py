@@ -942,7 +942,7 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
             continue
         x_s, texts = snapped
         sc, fig_s, ok_s = _eval_figs(pb, x_s)
-        if not ok_s or (sc > score_best + 1e-3 * abs(score_best) and digits < 12):
+        if not ok_s or (sc > score_best + 1e-3 * abs(score_best) + 1e-12 and digits < 12):
             continue
         new_text = tuned_text(
             file_text, spec.path, gains=texts["gains"], Kv=texts["Kv"], correction=texts["correction"],
