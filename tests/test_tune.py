@@ -11,6 +11,7 @@ corrected bound, and the test asserts that tune searched the same box.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -49,8 +50,9 @@ def _written(text: str) -> tuple[dict[str, sp.Rational], sp.Rational, sp.Matrix 
 
 @pytest.fixture(scope="module")
 def tuned_one_gain() -> dict[str, object]:
+    """``tune --correct`` of every bundled design (the one-gain ones and the two LMI ones)."""
     return {
-        name: tune_system(load_system(SYSTEMS / f"{name}.yaml"), TuneOptions(correct=True)) for name in ONE_GAIN
+        f.stem: tune_system(load_system(f), TuneOptions(correct=True)) for f in sorted(SYSTEMS.glob("*.yaml"))
     }
 
 
@@ -233,3 +235,32 @@ def test_api_tune_prints_well() -> None:
     assert "decay rate sigma" in text and "start:" in text and "tuned:" in text
     assert "check on the tuned file: pass" in text
     assert res._repr_markdown_().startswith("## tune: inertia_wheel")
+
+
+def _g4(x: float) -> str:
+    from idapbc_cli.base.exact import fmt_compact
+
+    return fmt_compact(x + 0.0, 4)
+
+
+def test_systems_readme_has_the_tuned_figures(tuned_one_gain: dict[str, object]) -> None:
+    """systems/README.md's "Tuned designs" table: start and tuned sigma and zeta_min of every file.
+
+    The figures are also pinned against the oracle above for the one-gain designs.
+    """
+    text = (SYSTEMS / "README.md").read_text()
+    table = text.split("<!-- tune figures: sigma and zeta_min, start and tuned -->")[1].split("<!-- /tune figures -->")[0]
+    rows = {}
+    for line in table.strip().splitlines()[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        rows[re.match(r"\[(\w+)\]", cells[0]).group(1)] = cells
+    assert set(rows) == set(tuned_one_gain)
+    for name, res in tuned_one_gain.items():
+        cells = rows[name]
+        assert res.status is TuneStatus.TUNED
+        assert cells[1] == _g4(res.start.sigma), name
+        assert cells[2] == _g4(res.start.zeta_min), name
+        assert cells[4] == f"**{_g4(res.tuned.sigma)}**", name
+        assert cells[6] == _g4(res.tuned.zeta_min), name
+        gains = ", ".join(f"{g} = {v}" for g, v in res.tuned.text["gains"].items())
+        assert cells[3] == f"{gains}; Kv = {res.tuned.text['Kv'][0][0]} I", name
