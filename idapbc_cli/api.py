@@ -37,6 +37,8 @@ from .analysis.check import (
 from .base.deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
 from .base.errors import UsageError
 from .model.system import System
+from .output import render as _render  # noqa: F401 - str() and Jupyter markdown of results
+from .output import render_tune as _render_tune  # noqa: F401 - the same for ip.tune's result
 
 __all__ = ["check", "load", "sweep", "tune"]
 

@@ -155,7 +155,7 @@ DeadlineOpt = Annotated[
 ]
 JunitOpt = Annotated[
     Path | None,
-    typer.Option("--junit", help="Also write JUnit XML here (one test case per file; see the README's CI section)."),
+    typer.Option("--junit", help="Also write JUnit XML here (one test case per file; see docs/ci.md)."),
 ]
 
 
@@ -545,6 +545,7 @@ def tune(
     from .base.errors import UsageError
     from .design.tune import KvForm, TuneObjective, TuneOptions, parse_free, tune_system
     from .model.gains import parse_assignments
+    from .output import render_tune  # noqa: F401 - registers str() of the result
     from .output.render import to_json
 
     seconds = _seconds(deadline)

@@ -238,7 +238,7 @@ def test_api_tune_prints_well() -> None:
 
 
 def _g4(x: float) -> str:
-    from idapbc_cli.base.exact import fmt_compact
+    from idapbc_cli.base.fmt import fmt_compact
 
     return fmt_compact(x + 0.0, 4)
 

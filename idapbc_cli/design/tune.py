@@ -47,6 +47,7 @@ import numpy as np
 import sympy as sp
 
 from ..analysis.figures import spectral_figures
+from ..base import present
 from ..base.deadline import step
 from ..base.errors import IdapbcError, UsageError
 from ..base.exact import REL_TOL
@@ -277,14 +278,10 @@ class TuneResult:
         }
 
     def __str__(self) -> str:
-        from ..output.render_tune import tune_text
-
-        return tune_text(self)
+        return present.text(self)  # the text report (idapbc_cli.output.render_tune)
 
     def _repr_markdown_(self) -> str:
-        from ..output.render_tune import tune_markdown
-
-        return tune_markdown(self)
+        return present.markdown(self)  # Jupyter's markdown (idapbc_cli.output.render_tune)
 
 
 # ---------------------------------------------------------------------------

@@ -8,12 +8,10 @@ printed, never used in a decision.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
-from ..base.exact import fmt_compact
-
-if TYPE_CHECKING:
-    from ..design.tune import TuneDesign, TuneResult
+from ..base import present
+from ..base.fmt import fmt_compact
+from ..design.tune import TuneDesign, TuneResult
 
 __all__ = ["tune_markdown", "tune_text"]
 
@@ -101,3 +99,7 @@ def tune_markdown(r: TuneResult) -> str:
     out += ["", f"Evaluations: {r.evaluations}; time {r.seconds:.2f} s.", "",
             f"**{r.status.value}**: {md_inline(r.message)}", ""]
     return "\n".join(out)
+
+
+present.text.register(TuneResult)(tune_text)  # str(result) / Jupyter (idapbc_cli.base.present)
+present.markdown.register(TuneResult)(tune_markdown)
