@@ -264,3 +264,42 @@ def test_systems_readme_has_the_tuned_figures(tuned_one_gain: dict[str, object])
         assert cells[6] == _g4(res.tuned.zeta_min), name
         gains = ", ".join(f"{g} = {v}" for g, v in res.tuned.text["gains"].items())
         assert cells[3] == f"{gains}; Kv = {res.tuned.text['Kv'][0][0]} I", name
+
+
+def test_tune_text_and_json_golden(tuned_one_gain: dict[str, object]) -> None:
+    """How text and JSON show a tuning run (pendubot; the figures are pinned above by the oracle).
+
+    The time taken is the one value that changes from run to run: it is set to 1.25 s here.
+    Regenerate with IDAPBC_REGEN_GOLDEN=1 after an intended wording change.
+    """
+    import dataclasses
+    import os
+
+    from golden_noise import round_floats
+
+    from idapbc_cli.output.render import to_json
+    from idapbc_cli.output.render_tune import tune_text
+
+    res = dataclasses.replace(tuned_one_gain["pendubot"], seconds=1.25)
+    golden = Path(__file__).resolve().parent / "golden"
+    text = tune_text(res).replace(str(ROOT), "ROOT")
+    doc = json.loads(json.dumps(res.as_dict()).replace(str(ROOT), "ROOT"))
+    assert validate_document(doc) == "idapbc.tune/1"
+    for name, got in (("tune_pendubot.txt", text), ("tune_pendubot.json", to_json(round_floats(doc)) + "\n")):
+        path = golden / name
+        if os.environ.get("IDAPBC_REGEN_GOLDEN") == "1":
+            path.write_text(got)
+        assert got == path.read_text()
+
+
+def test_uncorrected_pendubot_is_not_found_and_nothing_is_written(tmp_path: Path) -> None:
+    """The Pendubot's paper law is unstable for every k and Kv = c (third Hurwitz determinant
+    -96000 c^2/49, tests/test_check.py): tune finds nothing, says so, exits 1 and writes no file."""
+    out = tmp_path / "tuned.yaml"
+    code, text, err = run("tune", SYSTEMS / "pendubot.yaml", "-o", out, "--json")
+    doc = json.loads(text)
+    assert code == 1 and doc["status"] == "not-found" and doc["tuned"] is None
+    assert doc["verification"]["verdict"] == "fail" and doc["verification"]["max_re"] > 0
+    assert "no candidate within the bounds has a hurwitz linearization" in doc["message"]
+    assert "--correct" in doc["message"]
+    assert not out.exists() and "not written" in err

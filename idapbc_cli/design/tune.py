@@ -959,8 +959,17 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     return TuneResult(
         status=TuneStatus.NOT_FOUND, tuned=None, verdict=fv, reason=fr, max_re=fmr,
         seconds=time.perf_counter() - t0, yaml=None,
-        message="the best candidate does not pass check" + (f" ({fv}: {fr})" if fv else ""), **base,
+        message=_not_found(fv, fr, fmr, model.corrected), **base,
     )
+
+
+def _not_found(verdict: str | None, reason: str | None, max_re: float | None, corrected: bool) -> str:
+    text = "the best candidate does not pass check" + (f" ({verdict}: {reason})" if verdict else "")
+    if max_re is not None and max_re >= 0:
+        text += f": no candidate within the bounds has a hurwitz linearization (best max Re = {max_re:.4g})"
+        if not corrected:
+            text += "; the corrected law may have one (--correct)"
+    return text
 
 
 def _message(objective: TuneObjective, start: TuneDesign | None, d: TuneDesign) -> str:
