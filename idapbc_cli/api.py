@@ -331,7 +331,11 @@ def tune(
         obj = TuneObjective(objective)
     except ValueError:
         raise UsageError(f"objective={objective!r}: expected decay or damping") from None
-    spans = parse_free([f"{k}={float(a)!r}:{float(b)!r}" for k, (a, b) in (free or {}).items()], "free=")
+    try:
+        texts = [f"{k}={float(a)!r}:{float(b)!r}" for k, (a, b) in (free or {}).items()]
+    except (TypeError, ValueError):
+        raise UsageError(f"free={free!r}: expected parameter name -> (low, high) numbers") from None
+    spans = parse_free(texts, "free:")
 
     def job() -> Any:
         built = system if isinstance(system, System) else load(system, deadline=None)

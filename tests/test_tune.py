@@ -303,3 +303,35 @@ def test_uncorrected_pendubot_is_not_found_and_nothing_is_written(tmp_path: Path
     assert "no candidate within the bounds has a hurwitz linearization" in doc["message"]
     assert "--correct" in doc["message"]
     assert not out.exists() and "not written" in err
+
+
+def test_tuned_file_keeps_every_other_line_and_the_comment_of_a_replaced_key(tmp_path: Path) -> None:
+    """VTOL's `gains: {k1: 10, k2: 10}   # not in the paper ...` is replaced, its comment kept, every
+    other line byte for byte (CRLF line endings too)."""
+    from idapbc_cli.design.tune import tuned_text
+
+    src = (SYSTEMS / "vtol.yaml").read_text().replace("\n", "\r\n")
+    new = tuned_text(src, "vtol.yaml", gains={"k1": "9/2", "k2": "5"}, Kv=[["3", "0"], ["0", "3"]],
+                     correction="min-norm", params={"eps": "1/3"})
+    old_lines, new_lines = src.split("\r\n"), new.split("\r\n")
+    gi = next(i for i, ln in enumerate(old_lines) if ln.startswith("gains:"))
+    comment = old_lines[gi][old_lines[gi].index("#") :]
+    assert new_lines[gi] == 'gains: {k1: "9/2", k2: "5"}   ' + comment
+    ei = next(i for i, ln in enumerate(old_lines) if ln.lstrip().startswith("eps:"))
+    assert new_lines[ei] == '  eps: "1/3"     # not printed: illustrative coupling coefficient epsilon'
+    changed = [i for i, (a, b) in enumerate(zip(old_lines[:-1], new_lines, strict=False)) if a != b]
+    assert changed == sorted([gi, ei])
+    assert new_lines[len(old_lines) - 1 :] == ['Kv: [["3", "0"], ["0", "3"]]', "correction: min-norm", ""]
+    doc = yaml.safe_load(new)
+    assert doc["gains"] == {"k1": "9/2", "k2": "5"} and doc["correction"] == "min-norm"
+
+
+def test_api_deadline_raises_and_bad_keywords_are_refused() -> None:
+    import idapbc_cli as ip
+
+    with pytest.raises(ip.DeadlineExpired, match="deadline"):
+        ip.tune(str(SYSTEMS / "vtol.yaml"), correct=True, deadline=0.5)
+    with pytest.raises(ip.IdapbcError, match="kv_form='cube'"):
+        ip.tune(str(SYSTEMS / "pendubot.yaml"), kv_form="cube")
+    with pytest.raises(ip.IdapbcError, match="free: X0=5.0:1.0: expected finite numbers LO < HI"):
+        ip.tune(str(SYSTEMS / "pendubot.yaml"), free={"X0": (5, 1)})

@@ -681,9 +681,13 @@ def tuned_text(
     for key in blocks:
         if key in keys:
             k, v = keys[key]
-            spans.append((k.start_mark.line, _last_line(v) + 1, key))
-    for start, stop, key in sorted(spans, reverse=True):
-        lines[start:stop] = [blocks[key] + eol]
+            last = _last_line(v)
+            # A comment after the value on its last line stays (e.g. "gains: {...}  # why").
+            tail = lines[last][v.end_mark.column :] if v.end_mark.line == last else ""
+            comment = tail.rstrip("\r\n") if tail.lstrip().startswith("#") else ""
+            spans.append((k.start_mark.line, last + 1, key, comment))
+    for start, stop, key, comment in sorted(spans, reverse=True):
+        lines[start:stop] = [blocks[key] + comment + eol]
     for key, block in blocks.items():
         if key not in keys:
             lines.append(block + eol)
