@@ -127,11 +127,12 @@ def test_output_file_passes_check_with_the_tuned_rate(tmp_path: Path) -> None:
 
 def test_free_parameter_written_in_place(tmp_path: Path) -> None:
     out = tmp_path / "tuned.yaml"
-    code, text, err = run("tune", SYSTEMS / "pendubot.yaml", "--correct", "--free", "X0=20:40", "-o", out, "--json")
+    # X0 < b1^2 / a1 = 25 makes M_d^-1(q_d) indefinite: those candidates fail the model check Md_pd.
+    code, text, err = run("tune", SYSTEMS / "pendubot.yaml", "--correct", "--free", "X0=10:40", "-o", out, "--json")
     assert code == 0, err
     doc = json.loads(text)
     x0 = doc["tuned"]["params"]["X0"]
-    assert 20 <= x0 <= 40
+    assert 25 < x0 <= 40
     line = next(ln for ln in out.read_text().splitlines() if ln.strip().startswith("X0:"))
     assert line.endswith("# not printed: (M_d^-1)_22 at q_d; 27 reproduces the paper's beta; needs a1*X0 > b1**2")
     o = oracle.build(out)  # M_d, the invariant and beta at the written X0

@@ -427,13 +427,21 @@ class _Problem:
             ok &= model_checks_pass(self.model, blk)
             E = np.concatenate([np.asarray(v).reshape(N, -1) for v in blk.values()], axis=1)
             ok &= np.isfinite(E).all(axis=1)
+            if not ok.all():
+                # Candidates that fail a model check (a singular M_d, ...) are scored infeasible;
+                # their rows get the starting design's blocks so that no solve meets a singular matrix.
+                bad = ~ok
+                blk = {key: np.array(v) for key, v in blk.items()}
+                for key, v in blk.items():
+                    v[bad] = self.blocks[key][0]
         k = np.exp(xg)
         Kv = self.kv_matrix(xkv)
         if self.kv_form is KvForm.FULL:
             ev_kv = np.linalg.eigvalsh(Kv)
             ok &= (ev_kv[:, 0] >= self.kv_min * (1 - 1e-12)) & (ev_kv[:, -1] <= self.kv_max * (1 + 1e-12))
         M, Md, G, Gp, Jg = (np.asarray(blk[key], dtype=float) for key in ("M", "Md", "G", "Gp", "Jg"))
-        C, beta = self.correction(blk, xc, N)
+        C, beta, exists = self.correction(blk, xc, N)
+        ok &= exists
         H = np.zeros((N, self.n, self.n))
         for i, g in enumerate(self.gains):
             H = H + k[:, i, None, None] * np.asarray(blk[f"alpha:{g}"], dtype=float)
@@ -462,16 +470,21 @@ class _Problem:
         score = np.where(np.isfinite(score), score, PENALTY * 3)
         return score, sigma, zeta, ok
 
-    def correction(self, blk: Mapping[str, FloatArray], xc: FloatArray, N: int) -> tuple[FloatArray | None, FloatArray]:
-        """C per candidate and the beta the admissible set uses (beta_C when corrected)."""
+    def correction(
+        self, blk: Mapping[str, FloatArray], xc: FloatArray, N: int
+    ) -> tuple[FloatArray | None, FloatArray, np.ndarray]:
+        """C per candidate, the beta the admissible set uses (beta_C when corrected), and
+        where the correction exists (a minimum-norm C per candidate with ``--free``)."""
+        everywhere = np.ones(N, dtype=bool)
         if self.C0 is None and not (self.free and self.model.corrected):
-            return None, np.asarray(blk["beta"], dtype=float)
+            return None, np.asarray(blk["beta"], dtype=float), everywhere
         M, Md, G = (np.asarray(blk[key], dtype=float) for key in ("M", "Md", "G"))
         if self.free and "C" not in blk:
             from ..analysis.correction import batched_correction
 
-            bc = batched_correction(M, Md, G, np.asarray(blk["Gp"]), np.asarray(blk["Jg"]))
-            return bc.C, bc.beta
+            with np.errstate(all="ignore"):
+                bc = batched_correction(M, Md, G, np.asarray(blk["Gp"]), np.asarray(blk["Jg"]))
+            return bc.C, bc.beta, np.asarray(bc.exists, dtype=bool)
         C0 = np.asarray(blk["C"], dtype=float) if "C" in blk and self.free else self.C0
         assert C0 is not None
         C = np.broadcast_to(C0, (N, self.m, self.n)).copy()
@@ -480,7 +493,7 @@ class _Problem:
         with np.errstate(all="ignore"):
             P = M @ np.linalg.solve(Md, G)
             JC = np.asarray(blk["J"], dtype=float) + P @ C
-        return C, (JC + np.swapaxes(JC, 1, 2)) / 2
+        return C, (JC + np.swapaxes(JC, 1, 2)) / 2, everywhere
 
 
 def _eigvalsh(X: FloatArray) -> FloatArray:
@@ -747,7 +760,7 @@ def _eval_figs(pb: _Problem, x: FloatArray) -> tuple[float, tuple[float, float, 
 
     k = np.exp(xg)
     H = sum(k[:, i, None, None] * np.asarray(blk[f"alpha:{g}"]) for i, g in enumerate(pb.gains))
-    C, _ = pb.correction(blk, xc, 1)
+    C, _, _ = pb.correction(blk, xc, 1)
     M, Md, G, Gp, Jg = (np.asarray(blk[key], float) for key in ("M", "Md", "G", "Gp", "Jg"))
     J2 = np.asarray(blk["J2"], float) if "J2" in blk else None
     with np.errstate(all="ignore"):
