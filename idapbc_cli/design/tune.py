@@ -115,8 +115,8 @@ class TuneOptions:
     kv_min, kv_max
         Bounds of Kv's eigenvalues (entries for scalar and diagonal forms).
     c_max
-        Bound of each correction coordinate ``|z_j|`` (None: 10 max(1, |C_0|, the
-        stiffness scale)).
+        Bound of each correction coordinate ``|z_j|`` along unit-norm directions (None:
+        ``10 max(1, |C_0|_F, sqrt(k_max max |alpha_ij|))``).
     margin
         Gains satisfy (8) at ``k / (1 + margin)``.
     objective, sigma_min
