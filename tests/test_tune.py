@@ -254,7 +254,7 @@ def test_systems_readme_has_the_tuned_figures(tuned_one_gain: dict[str, object])
     rows = {}
     for line in table.strip().splitlines()[2:]:
         cells = [c.strip() for c in line.strip("|").split("|")]
-        rows[re.match(r"\[(\w+)\]", cells[0]).group(1)] = cells
+        rows[cells[0]] = cells
     assert set(rows) == set(tuned_one_gain)
     for name, res in tuned_one_gain.items():
         cells = rows[name]
