@@ -30,18 +30,19 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 __all__ = [
-    "CheckResult", "DeadlineExpired", "IdapbcError", "InternalError", "System", "TuneResult", "check", "controller",
-    "load", "sweep", "tune",
+    "CheckResult", "DeadlineExpired", "IdapbcError", "InternalError", "SweepResult", "System", "TuneResult",
+    "UsageError", "check", "controller", "load", "sweep", "tune",
 ]
 
 if TYPE_CHECKING:
     from .analysis.check import CheckResult
     from .api import check, load, sweep, tune
     from .base.deadline import DeadlineExpired
-    from .base.errors import IdapbcError, InternalError
+    from .base.errors import IdapbcError, InternalError, UsageError
     from .design.controller import controller
     from .design.tune import TuneResult
     from .model.system import System
+    from .sweeps.result import SweepResult
 
 _LAZY = {
     "load": ("api", "load"),
@@ -55,6 +56,8 @@ _LAZY = {
     "DeadlineExpired": ("base.deadline", "DeadlineExpired"),
     "IdapbcError": ("base.errors", "IdapbcError"),
     "InternalError": ("base.errors", "InternalError"),
+    "UsageError": ("base.errors", "UsageError"),
+    "SweepResult": ("sweeps.result", "SweepResult"),
 }
 
 

@@ -11,7 +11,6 @@ corrected bound, and the test asserts that tune searched the same box.
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -236,6 +235,9 @@ def test_api_tune_prints_well() -> None:
     assert "decay rate sigma" in text and "start:" in text and "tuned:" in text
     assert "check on the tuned file: pass" in text
     assert res._repr_markdown_().startswith("## tune: inertia_wheel")
+    short = repr(res)
+    assert short.startswith("TuneResult('inertia_wheel', status=tuned, objective=decay, sigma=1.1177")
+    assert len(short) <= 200 and "yaml" not in short
 
 
 def _g4(x: float) -> str:

@@ -36,6 +36,7 @@ from ..base.exact import (
     within_size,
 )
 from ..base.fmt import fmt_num
+from ..base.reprs import short_repr
 from ..model.spec import Claim, load_spec
 from ..model.system import System, build_system
 from .classify import (
@@ -63,16 +64,11 @@ SCHEMA = "idapbc.check/1"
 
 
 class Verdict(StrEnum):
-    """Overall verdict of a check; maps to the exit code."""
+    """Overall verdict of a check (the command line maps it to its exit code: :func:`idapbc_cli.cli.exit_code`)."""
 
     PASS = "pass"
     FAIL = "fail"
     INCONCLUSIVE = "inconclusive"
-
-    @property
-    def exit_code(self) -> int:
-        """0 pass, 1 fail, 3 inconclusive."""
-        return {"pass": 0, "fail": 1, "inconclusive": 3}[self.value]
 
 
 class Method(StrEnum):
@@ -90,6 +86,10 @@ class Warning_:
 
     code: str
     message: str
+
+    def __repr__(self) -> str:
+        """``Warning_(code='eta-not-exact', message='...')``, at most 200 characters."""
+        return short_repr("Warning_", [("code", self.code), ("message", self.message)])
 
     def as_dict(self) -> dict[str, str]:
         """JSON form ``{code, message}``."""
@@ -135,6 +135,13 @@ class Classical:
     feasible: bool | None
     bounds: dict[str, GainBound]
     detail: str
+
+    def __repr__(self) -> str:
+        """``Classical(feasible=True, bound='k > 0', detail='...')``, at most 200 characters."""
+        bounds = "; ".join(b.describe(g) for g, b in self.bounds.items()) or None
+        return short_repr("Classical", [
+            ("feasible", self.feasible), ("gradient_zero", self.gradient_zero), ("bound", bounds), ("detail", self.detail),
+        ])
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
@@ -256,10 +263,19 @@ class CheckResult:
     def _repr_markdown_(self) -> str:
         return present.markdown(self)  # the report's markdown (idapbc_cli.output.report)
 
-    @property
-    def exit_code(self) -> int:
-        """0 pass, 1 fail, 3 inconclusive."""
-        return self.verdict.exit_code
+    def __repr__(self) -> str:
+        """``CheckResult('pendubot', verdict=fail, reason='unstable', case=A1, bound='k > 2444.46', ...)``, at most 200 characters."""
+        # When the correction decided the verdict, its figures are shown (paper=: the uncorrected verdict).
+        judged = self.correction.result if self.paper is not None and self.correction is not None else None
+        shown = judged if judged is not None else self
+        lin = shown.linearization
+        bounds = "; ".join(b.describe(g) for g, b in shown.bounds.items()) or None
+        paper = None if self.paper is None else self.paper.verdict
+        return short_repr("CheckResult", [
+            ("verdict", self.verdict), ("reason", self.reason_code), ("paper", paper), ("case", shown.case),
+            ("bound", bounds), ("max_re", None if lin is None else lin.max_real_part),
+            ("gains", self.given_gains or None), ("path", self.path),
+        ], lead=self.system)
 
     @property
     def claim(self) -> Claim | None:

@@ -51,6 +51,7 @@ from ..base import present
 from ..base.deadline import step
 from ..base.errors import IdapbcError, UsageError
 from ..base.exact import REL_TOL
+from ..base.reprs import short_repr
 from ..model.system import MAX_GAIN, System
 
 __all__ = [
@@ -172,6 +173,12 @@ class TuneDesign:
     omega_at_zeta_min: float
     text: dict[str, Any] | None = None
 
+    def __repr__(self) -> str:
+        return short_repr("TuneDesign", [
+            ("gains", self.gains), ("Kv", self.Kv), ("sigma", self.sigma), ("zeta_min", self.zeta_min),
+            ("params", self.params or None),
+        ])
+
     def as_dict(self) -> dict[str, Any]:
         """JSON form (non-finite numbers as null)."""
 
@@ -249,11 +256,6 @@ class TuneResult:
     free_correction: bool = False
     effort: str = "|K| is not available in this version (the linear feedback K is not computed)"
 
-    @property
-    def exit_code(self) -> int:
-        """0 when a tuned design passes check, else 1."""
-        return 0 if self.status is TuneStatus.TUNED else 1
-
     def as_dict(self) -> dict[str, Any]:
         """The ``idapbc.tune/1`` document."""
         return {
@@ -276,6 +278,16 @@ class TuneResult:
             "seconds": round(self.seconds, 3),
             "message": self.message,
         }
+
+    def __repr__(self) -> str:
+        tuned = self.tuned
+        return short_repr("TuneResult", [
+            ("status", self.status), ("objective", self.objective),
+            ("sigma", None if tuned is None else tuned.sigma),
+            ("start_sigma", None if self.start is None else self.start.sigma),
+            ("zeta_min", None if tuned is None else tuned.zeta_min),
+            ("gains", None if tuned is None else tuned.gains), ("evaluations", self.evaluations),
+        ], lead=self.system)
 
     def __str__(self) -> str:
         return present.text(self)  # the text report (idapbc_cli.output.render_tune)
