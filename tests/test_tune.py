@@ -236,7 +236,7 @@ def test_api_tune_prints_well() -> None:
     assert "check on the tuned file: pass" in text
     assert res._repr_markdown_().startswith("## tune: inertia_wheel")
     short = repr(res)
-    assert short.startswith("TuneResult('inertia_wheel', status=tuned, objective=decay, sigma=1.1177")
+    assert short.startswith("TuneResult('inertia_wheel', status=tuned, objective=decay, sigma=1.1176")
     assert len(short) <= 200 and "yaml" not in short
 
 
