@@ -40,6 +40,7 @@ import numpy as np
 import sympy as sp
 
 from ..base.errors import UsageError
+from ..base.reprs import short_repr
 from ..model.system import System
 from .numeric import AMBIGUOUS_RTOL
 
@@ -787,6 +788,12 @@ class BoxResult:
     offset_at: dict[str, float]
     box: tuple[str, ...]
 
+    def __repr__(self) -> str:
+        return short_repr("BoxResult", [
+            ("passed", self.passed), ("points", self.points), ("hurwitz_points", self.hurwitz_points),
+            ("worst_max_re", self.worst_max_re), ("worst_at", self.worst_at),
+        ])
+
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
         return {
@@ -888,6 +895,14 @@ class Margins:
     gain_hi: float | None
     params: tuple[ParamMargin, ...]
     threshold: float
+
+    def __repr__(self) -> str:
+        low = self.smallest_param
+        return short_repr("Margins", [
+            ("gain", (self.gain_lo, self.gain_hi)),
+            ("smallest", None if low is None else f"{low.name} {low.smallest:.3g}"),
+            ("params", len(self.params)), ("threshold", self.threshold),
+        ])
 
     @property
     def gain_margin(self) -> float:
@@ -1034,6 +1049,12 @@ class Robustness:
     note: str | None = None
     #: The box as given, when one was asked for (also when it could not be evaluated).
     requested: tuple[str, ...] = ()
+
+    def __repr__(self) -> str:
+        return short_repr("Robustness", [
+            ("nominal_max_re", self.nominal_max_re), ("margins", self.margins is not None),
+            ("box", None if self.box is None else ("pass" if self.box.passed else "fail")), ("note", self.note),
+        ])
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
