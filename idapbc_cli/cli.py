@@ -565,7 +565,7 @@ def _assignments(items: list[str] | None, valid: list[str], what: str) -> dict[s
 def simulate(
     file: Annotated[Path, typer.Argument(help="System file (YAML).", show_default=False)],
     t: Annotated[float, typer.Option("--t", help="Simulated time in seconds.")] = 10.0,
-    q0: Annotated[list[str] | None, typer.Option("--q0", help="Initial coordinates NAME=VALUE (default: q_d + 0.02 in each).")] = None,
+    q0: Annotated[list[str] | None, typer.Option("--q0", help="Initial coordinates NAME=VALUE; the others start at q_d (default: q_d + 0.02 in each).")] = None,
     p0: Annotated[list[str] | None, typer.Option("--p0", help="Initial momenta by coordinate name, NAME=VALUE (default 0).")] = None,
     gain: Annotated[
         list[str] | None,
@@ -618,8 +618,11 @@ def simulate(
             corr = file_correction(system, force=correct)
             gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr, purpose="simulate")
             qd = system.qd_floats()
-            q0v = {c: v + 0.02 for c, v in zip(names, qd, strict=True)}
-            q0v.update(_assignments(q0, names, "--q0"))
+            given_q0 = _assignments(q0, names, "--q0")
+            # --q0 sets the named coordinates and leaves the rest at q_d; without it, q_d + 0.02
+            offset = 0.0 if given_q0 else 0.02
+            q0v = {c: v + offset for c, v in zip(names, qd, strict=True)}
+            q0v.update(given_q0)
             p0v = dict.fromkeys(names, 0.0)
             p0v.update(_assignments(p0, names, "--p0"))
             Kv = damping_option(kv, system.m)

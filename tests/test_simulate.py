@@ -140,3 +140,17 @@ def test_the_field_takes_kv_from_the_one_accessor(monkeypatch: pytest.MonkeyPatc
     other = np.array([[7.0, 0.0], [0.0, 7.0]])
     monkeypatch.setattr(System, "kv_floats", lambda self: other)
     assert np.array_equal(compile_field(s, {"k": 3.0}).Kv, other)
+
+
+def test_q0_sets_only_the_named_coordinates() -> None:
+    """Issue 21 item 7: ``--q0 x=1.1`` starts x at 1.1 and every other coordinate at q_d
+    (the file's x_d = 1, y_d = -1, z_d = 0); before, they started at q_d + 0.02."""
+    import json
+
+    result = runner.invoke(app, ["simulate", str(SYSTEMS / "cable_robot.yaml"), "--q0", "x=1.1", "--t", "0.1", "--samples", "3", "--json"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["q0"] == [1.1, -1.0, 0.0]
+    # without --q0 the default offset of 0.02 in each coordinate stays
+    result = runner.invoke(app, ["simulate", str(SYSTEMS / "cable_robot.yaml"), "--t", "0.1", "--samples", "3", "--json"])
+    assert json.loads(result.stdout)["q0"] == pytest.approx([1.02, -0.98, 0.02])

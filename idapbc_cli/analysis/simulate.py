@@ -47,6 +47,34 @@ BLOWUP = 1e6
 MAX_EVALS_PER_SEGMENT = 10_000
 
 
+def _solve(A: FloatArray, b: FloatArray) -> FloatArray:
+    """``A[i]^-1 b[i]`` for stacks A (N, k, k) and b (N, k); NaN in the rows where A[i] is singular."""
+    try:
+        return np.linalg.solve(A, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.full(b.shape, np.nan)
+        for i in range(A.shape[0]):
+            try:
+                out[i] = np.linalg.solve(A[i], b[i])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
+def _inv(A: FloatArray) -> FloatArray:
+    """``A[i]^-1`` for a stack A (N, k, k); NaN in the rows where A[i] is singular."""
+    try:
+        return np.linalg.inv(A)
+    except np.linalg.LinAlgError:
+        out = np.full(A.shape, np.nan)
+        for i in range(A.shape[0]):
+            try:
+                out[i] = np.linalg.inv(A[i])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
 class _Stalled(Exception):
     """Raised inside the right-hand side when a segment needs too many evaluations."""
 
@@ -70,55 +98,73 @@ class ClosedLoopField:
 
     #: ``(name, shape)`` of each block in ``f_q``'s output.
     shapes: tuple[tuple[str, tuple[int, ...]], ...] = ()
+    #: Saturation of the law: each input clipped to ``[-u_max, u_max]``; None for none.
+    u_max: float | None = None
 
-    def _parts(self, q: FloatArray) -> dict[str, Any]:
-        n = self.n
-        flat = np.asarray(self.f_q(*q), dtype=float)
+    def _parts(self, Q: FloatArray) -> dict[str, FloatArray]:
+        """The blocks of the law at the rows of ``Q`` (N x n), each with a leading axis N."""
+        N = Q.shape[0]
+        out = self.f_q(*Q.T)
+        flat = np.stack([np.broadcast_to(np.asarray(e, dtype=float), (N,)) for e in out], axis=1)
         B: dict[str, FloatArray] = {}
         k = 0
         for name, shape in self.shapes:
             size = int(np.prod(shape))
-            B[name] = flat[k : k + size].reshape(shape)
+            B[name] = flat[:, k : k + size].reshape((N, *shape))
             k += size
-        return {
-            "M": B["Mq"], "dM": list(B["dM"]), "Md_x": B["Mdx"], "dMd_x": list(B["dMdx"]),
-            "gradV": B["gradV"], "G": B["G"], "z": B["z"], "gz": B["gz"].reshape(-1, n),
-        }  # fmt: skip
+        return B
+
+    def evaluate_batch(self, X: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The closed loop at the rows of ``X`` (N x 2n): ``(X', U, H_d)``, shapes (N, 2n), (N, m), (N,).
+
+        The one evaluation of the law (3) (with the correction and the saturation
+        ``|u_j| <= u_max`` when the field has them): :meth:`evaluate` is its row of one.
+        A row where M, M_d or G^T G is singular, or where a block is not finite, gets
+        NaN in that row only.
+        """
+        n = self.n
+        X = np.asarray(X, dtype=float)
+        N = X.shape[0]
+        Q, P = X[:, :n], X[:, n:]
+        with np.errstate(all="ignore"):
+            B = self._parts(Q)
+            M = B["Mq"]
+            Minv_p = _solve(M, P)
+            if self.md_given_as_inverse:
+                Mdinv = B["Mdx"]
+                Md = _inv(Mdinv)
+                dMdinv = B["dMdx"]
+            else:
+                Md = B["Mdx"]
+                Mdinv = _inv(Md)
+                dMdinv = -np.einsum("Nab,Njbc,Ncd->Njad", Mdinv, B["dMdx"], Mdinv)
+            k = np.asarray(self.gains, dtype=float)
+            dz = B["z"] - np.asarray(self.z_star, dtype=float)
+            gradVd = np.einsum("Ni,Nij->Nj", k * dz, B["gz"]) if len(k) else np.zeros((N, n))
+            dH = -0.5 * np.einsum("Na,Njab,Nb->Nj", Minv_p, B["dM"], Minv_p) + B["gradV"]
+            Mdinv_p = np.einsum("Nab,Nb->Na", Mdinv, P)
+            dHd = 0.5 * np.einsum("Na,Njab,Nb->Nj", P, dMdinv, P) + gradVd
+            G = B["G"]
+            inner = dH - np.einsum("Nab,Nb->Na", Md, _solve(M, dHd))
+            if self.f_qp is not None:
+                outp = self.f_qp(*Q.T, *P.T)
+                J2 = np.stack([np.broadcast_to(np.asarray(e, dtype=float), (N,)) for e in outp], axis=1)
+                inner = inner + np.einsum("Nab,Nb->Na", J2.reshape(N, n, n), Mdinv_p)
+            GtG = np.einsum("Nai,Naj->Nij", G, G)
+            Gt_Mdinv_p = np.einsum("Nai,Na->Ni", G, Mdinv_p)
+            U = _solve(GtG, np.einsum("Nai,Na->Ni", G, inner)) - Gt_Mdinv_p @ np.asarray(self.Kv, dtype=float).T
+            if self.correction is not None:
+                U = U - (Q - self.qd) @ self.correction.T
+            if self.u_max is not None:
+                U = np.clip(U, -self.u_max, self.u_max)
+            pdot = -dH + np.einsum("Nai,Ni->Na", G, U)
+            Hd = 0.5 * np.sum(P * Mdinv_p, axis=1) + 0.5 * np.sum(k * dz * dz, axis=1)
+        return np.concatenate([Minv_p, pdot], axis=1), U, Hd
 
     def evaluate(self, x: FloatArray) -> tuple[FloatArray, FloatArray, float]:
-        """Return ``(x', u, H_d)`` at state ``x = (q, p)``."""
-        n = self.n
-        q, p = x[:n], x[n:]
-        P = self._parts(q)
-        M = P["M"]
-        Minv_p = np.linalg.solve(M, p)
-        if self.md_given_as_inverse:
-            Mdinv = P["Md_x"]
-            Md = np.linalg.inv(Mdinv)
-            dMdinv = P["dMd_x"]
-        else:
-            Md = P["Md_x"]
-            Mdinv = np.linalg.inv(Md)
-            dMdinv = [-Mdinv @ dMj @ Mdinv for dMj in P["dMd_x"]]
-        k = np.asarray(self.gains)
-        dz = P["z"] - np.asarray(self.z_star)
-        gradVd = (k * dz) @ P["gz"] if len(k) else np.zeros(n)
-        dH = np.array([-0.5 * Minv_p @ P["dM"][j] @ Minv_p for j in range(n)]) + P["gradV"]
-        Mdinv_p = Mdinv @ p
-        dHd = np.array([0.5 * p @ dMdinv[j] @ p for j in range(n)]) + gradVd
-        G = P["G"]
-        J2p = np.zeros(n)
-        if self.f_qp is not None:
-            J2 = np.asarray(self.f_qp(*q, *p), dtype=float).reshape(n, n)
-            J2p = J2 @ Mdinv_p
-        inner = dH - Md @ np.linalg.solve(M, dHd) + J2p
-        u = np.linalg.solve(G.T @ G, G.T @ inner) - self.Kv @ (G.T @ Mdinv_p)
-        if self.correction is not None:
-            u = u - self.correction @ (q - self.qd)
-        qdot = Minv_p
-        pdot = -dH + G @ u
-        Hd = 0.5 * p @ Mdinv_p + 0.5 * float(np.sum(k * dz * dz))
-        return np.concatenate([qdot, pdot]), u, float(Hd)
+        """Return ``(x', u, H_d)`` at state ``x = (q, p)`` (:meth:`evaluate_batch` of one row)."""
+        xdot, u, hd = self.evaluate_batch(np.asarray(x, dtype=float).reshape(1, -1))
+        return xdot[0], u[0], float(hd[0])
 
     def rhs(self, t: float, x: FloatArray) -> FloatArray:
         """``solve_ivp`` right-hand side."""
