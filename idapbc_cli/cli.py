@@ -665,6 +665,161 @@ def simulate(
     raise typer.Exit(130 if result.interrupted else 0)
 
 
+def _region_kv(text: str | None, system: Any) -> Any:
+    """``--kv`` of region: a number (Kv = KV * I) or rows split by ';', entries by ',' (e.g. '2,0;0,3').
+
+    The syntax of the ``--kv`` that branch perf gives check, simulate and controller;
+    entries are parsed with the expression parser (never evaluated), Kv must be m x m,
+    symmetric and positive definite.  Returns an (m, m) float array, or None.
+    """
+    import numpy as np
+
+    from .base.errors import ExpressionError, UsageError
+    from .model.expr import parse_expression
+
+    if text is None:
+        return None
+    names = {str(p): p for p in system.params}
+    rows: list[list[float]] = []
+    for row in text.split(";"):
+        vals = []
+        for entry in row.split(","):
+            e = entry.strip()
+            if not e:
+                raise UsageError("--kv: expected a number or the rows of Kv (e.g. 2,0;0,3), found an empty entry")
+            try:
+                v = parse_expression(e, names, exact_decimals=True).xreplace(system.param_values)
+            except ExpressionError as exc:
+                raise UsageError(f"--kv: entry {e!r}: {exc.message}") from None
+            if v.free_symbols or not v.is_number:
+                raise UsageError(f"--kv: entry {e!r}: expected a number")
+            try:
+                f = float(v)
+            except (TypeError, ValueError):
+                raise UsageError(f"--kv: entry {e!r}: expected a real number") from None
+            vals.append(f)
+        rows.append(vals)
+    m = system.m
+    if any(len(r) != len(rows[0]) for r in rows):
+        raise UsageError("--kv: the rows have different lengths")
+    Kv = np.eye(m) * rows[0][0] if len(rows) == 1 and len(rows[0]) == 1 else np.array(rows, dtype=float)
+    if Kv.shape != (m, m):
+        raise UsageError(f"--kv: Kv must be {m} x {m} ({system.name} has m = {m} inputs), found {Kv.shape[0]} x {Kv.shape[1]}")
+    if not np.all(np.isfinite(Kv)):
+        raise UsageError("--kv: Kv entries must be finite numbers")
+    if not np.array_equal(Kv, Kv.T):
+        raise UsageError(f"--kv: Kv is not symmetric: Kv = {text}")
+    ev = np.linalg.eigvalsh(Kv)
+    if not ev.min() > 0:
+        raise UsageError(f"--kv: Kv is not positive definite: eigenvalues {', '.join(f'{x:.4g}' for x in ev)}")
+    return Kv
+
+
+@app.command()
+def region(
+    file: Annotated[Path, typer.Argument(help="System file (YAML).", show_default=False)],
+    grid: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--grid",
+            help="Initial coordinate NAME=START:STOP:NUM (one or two; default: the first two coordinates over"
+            " q_d +- 1 with 41 points each). The other coordinates start at q_d.",
+        ),
+    ] = None,
+    p0: Annotated[list[str] | None, typer.Option("--p0", help="Initial momenta by coordinate name, NAME=VALUE (default 0).")] = None,
+    gain: Annotated[
+        list[str] | None,
+        typer.Option("--gain", help="Gain of the law: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
+    ] = None,
+    set_: SetOpt = None,
+    kv: Annotated[
+        str | None,
+        typer.Option("--kv", help="Damping gain Kv: a number (Kv = KV * I) or rows split by ';', entries by ',' (e.g. '2,0;0,3'); SPD."),
+    ] = None,
+    correct: Annotated[
+        bool,
+        typer.Option("--correct", help="Map the corrected law u - C (q - q_d): the file's correction C, else the minimum-norm C."),
+    ] = False,
+    horizon: Annotated[
+        float | None,
+        typer.Option("--horizon", help="Seconds per start (default: 10 time constants of the linearization, at most 300 s)."),
+    ] = None,
+    u_max: Annotated[float | None, typer.Option("--u-max", help="Saturate each input to [-U, U].")] = None,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Save the PNG map here (needs idapbc[plot]).")] = None,
+    json_out: JsonOpt = False,
+    csv_path: Annotated[Path | None, typer.Option("--csv", help="Write one row per start to this CSV file.")] = None,
+    deadline: DeadlineOpt = 120.0,
+) -> None:
+    """Map where the nonlinear closed loop converges, from a grid of initial coordinates.
+
+    Every start is integrated at once (Dormand-Prince 5(4), an error control per start)
+    and is converged (|x - x_d| < 1e-3 before the horizon), diverged (non-finite, beyond
+    |q - q_d|_inf <= 2 pi or |p| <= 1e6, or a collapsed step size) or not settled. Also a
+    sampled Lyapunov estimate {V <= c} of the linearization's P: a sampled estimate, not
+    a proof. Exit 0 when the map was made.
+    """
+    from .analysis.check import load_system
+    from .analysis.region import linearization, region_map
+    from .analysis.simulate import compile_field
+    from .base.errors import UsageError
+    from .design.controller import default_gains, file_correction
+    from .model.gains import parse_assignments as parse_gain_args
+    from .output.render import to_json
+    from .output.render_region import (
+        region_csv,
+        region_dict,
+        region_png,
+        region_text,
+        require_matplotlib,
+    )
+    from .sweeps.points import parse_grid
+    from .sweeps.writers import atomic_output
+
+    with _guard():
+        grids = [parse_grid(g) for g in grid or []]
+        if horizon is not None and not (horizon > 0 and horizon < float("inf")):
+            raise UsageError(f"--horizon {horizon}: expected a positive time")
+        if u_max is not None and not (u_max > 0 and u_max < float("inf")):
+            raise UsageError(f"--u-max {u_max}: expected a positive finite number")
+        if output is not None:
+            require_matplotlib()
+            if not (output.parent if str(output.parent) else Path(".")).is_dir():
+                raise UsageError(f"-o {output}: the directory {output.parent} does not exist")
+        overrides, given = parse_gain_args(set_ or [], "--set"), parse_gain_args(gain or [], "--gain")
+
+        def work() -> Any:
+            system = load_system(file, overrides)
+            names = [str(c) for c in system.q]
+            Kv = _region_kv(kv, system)
+            p0v = dict.fromkeys(names, 0.0)
+            p0v.update(_assignments(p0, names, "--p0"))
+            axes = None
+            if grids:
+                from .analysis.region import check_axes
+
+                axes = [(g.name, tuple(float(x) for x in g.values())) for g in grids]
+                check_axes(names, axes)
+            corr = file_correction(system, force=correct)
+            gains = default_gains(system, given, correction=corr, purpose="map")
+            field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
+            A = linearization(system, gains, Kv, corr)
+            return region_map(
+                field, A, file=display_path(file), system=system.name, coordinates=names, gains=gains,
+                axes=axes, p0=[p0v[c] for c in names], horizon=horizon, u_max=u_max,
+            )  # fmt: skip
+
+        res = _job(work, _seconds(deadline), file)
+        if csv_path is not None:
+            with atomic_output(csv_path, option="--csv") as fh:
+                region_csv(res, fh)
+        if output is not None:
+            region_png(res, output)
+    _out(to_json(region_dict(res)) if json_out else region_text(res))
+    if output is not None:
+        _err(f"wrote {display_path(output)}")
+    raise typer.Exit(0)
+
+
 def _correction_line(corr: object) -> str:
     """``corrected: u_C = u - C (q - q_d) with C = ...`` (exact text where C is exact)."""
     from .analysis.correction import Correction, CorrectionSource
@@ -862,7 +1017,14 @@ def report(
     plots: Annotated[
         bool, typer.Option("--plots/--no-plots", help="Save PNG plots beside the report (needs matplotlib and -o).")
     ] = True,
-    t: Annotated[float, typer.Option("--t", help="Simulated time of the simulation plot, in seconds.")] = 10.0,
+    t: Annotated[
+        float | None,
+        typer.Option(
+            "--t",
+            help="Simulated time of the simulation plots, in seconds (default: 10 time constants of the"
+            " linearization, at most 300 s; stated in the report).",
+        ),
+    ] = None,
     github: Annotated[
         bool,
         typer.Option(
@@ -890,7 +1052,7 @@ def report(
     from .sweeps.writers import atomic_output
 
     with _guard():
-        if not t > 0:
+        if t is not None and not t > 0:
             raise UsageError(f"--t {t}: expected a positive time")
         opts = ReportOptions(
             set=parse_gain_args(set_ or [], "--set"),

@@ -47,22 +47,28 @@ BLOWUP = 1e6
 MAX_EVALS_PER_SEGMENT = 10_000
 
 
-def _solve(A: FloatArray, b: FloatArray) -> FloatArray:
-    """``A[i]^-1 b[i]`` for stacks A (N, k, k) and b (N, k); NaN in the rows where A[i] is singular."""
-    try:
-        return np.linalg.solve(A, b[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        out = np.full(b.shape, np.nan)
-        for i in range(A.shape[0]):
-            try:
-                out[i] = np.linalg.solve(A[i], b[i])
-            except np.linalg.LinAlgError:
-                pass
-        return out
+def _quad(D: FloatArray, v: FloatArray) -> FloatArray:
+    """``v^T D[:, j] v`` for each j: D (N, n, n, n), v (N, n) -> (N, n)."""
+    return np.asarray(np.einsum("Nja,Na->Nj", np.einsum("Njab,Nb->Nja", D, v), v))
 
 
 def _inv(A: FloatArray) -> FloatArray:
-    """``A[i]^-1`` for a stack A (N, k, k); NaN in the rows where A[i] is singular."""
+    """``A[i]^-1`` for a stack A (N, k, k); NaN in the rows where A[i] is singular.
+
+    1 x 1 and 2 x 2 in closed form (the batched LAPACK call costs more than the
+    arithmetic at these sizes), larger ones with :func:`numpy.linalg.inv`.
+    """
+    k = A.shape[-1]
+    with np.errstate(all="ignore"):
+        if k == 1:
+            return np.asarray(np.where(A != 0, 1.0 / A, np.nan))
+        if k == 2:
+            a, b, c, d = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
+            det = a * d - b * c
+            det = np.where(det != 0, det, np.nan)
+            out = np.empty_like(A)
+            out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = d / det, -b / det, -c / det, a / det
+            return out
     try:
         return np.linalg.inv(A)
     except np.linalg.LinAlgError:
@@ -105,7 +111,9 @@ class ClosedLoopField:
         """The blocks of the law at the rows of ``Q`` (N x n), each with a leading axis N."""
         N = Q.shape[0]
         out = self.f_q(*Q.T)
-        flat = np.stack([np.broadcast_to(np.asarray(e, dtype=float), (N,)) for e in out], axis=1)
+        flat = np.empty((N, len(out)))
+        for i, e in enumerate(out):
+            flat[:, i] = e  # a constant entry broadcasts
         B: dict[str, FloatArray] = {}
         k = 0
         for name, shape in self.shapes:
@@ -128,8 +136,8 @@ class ClosedLoopField:
         Q, P = X[:, :n], X[:, n:]
         with np.errstate(all="ignore"):
             B = self._parts(Q)
-            M = B["Mq"]
-            Minv_p = _solve(M, P)
+            Minv = _inv(B["Mq"])
+            Minv_p = np.einsum("Nab,Nb->Na", Minv, P)
             if self.md_given_as_inverse:
                 Mdinv = B["Mdx"]
                 Md = _inv(Mdinv)
@@ -137,22 +145,25 @@ class ClosedLoopField:
             else:
                 Md = B["Mdx"]
                 Mdinv = _inv(Md)
-                dMdinv = -np.einsum("Nab,Njbc,Ncd->Njad", Mdinv, B["dMdx"], Mdinv)
+                dMdinv = -np.einsum("Nab,Njbd->Njad", Mdinv, np.einsum("Njbc,Ncd->Njbd", B["dMdx"], Mdinv))
             k = np.asarray(self.gains, dtype=float)
             dz = B["z"] - np.asarray(self.z_star, dtype=float)
             gradVd = np.einsum("Ni,Nij->Nj", k * dz, B["gz"]) if len(k) else np.zeros((N, n))
-            dH = -0.5 * np.einsum("Na,Njab,Nb->Nj", Minv_p, B["dM"], Minv_p) + B["gradV"]
+            dH = -0.5 * _quad(B["dM"], Minv_p) + B["gradV"]
             Mdinv_p = np.einsum("Nab,Nb->Na", Mdinv, P)
-            dHd = 0.5 * np.einsum("Na,Njab,Nb->Nj", P, dMdinv, P) + gradVd
+            dHd = 0.5 * _quad(dMdinv, P) + gradVd
             G = B["G"]
-            inner = dH - np.einsum("Nab,Nb->Na", Md, _solve(M, dHd))
+            inner = dH - np.einsum("Nab,Nb->Na", Md, np.einsum("Nbc,Nc->Nb", Minv, dHd))
             if self.f_qp is not None:
                 outp = self.f_qp(*Q.T, *P.T)
-                J2 = np.stack([np.broadcast_to(np.asarray(e, dtype=float), (N,)) for e in outp], axis=1)
+                J2 = np.empty((N, len(outp)))
+                for i, e in enumerate(outp):
+                    J2[:, i] = e
                 inner = inner + np.einsum("Nab,Nb->Na", J2.reshape(N, n, n), Mdinv_p)
             GtG = np.einsum("Nai,Naj->Nij", G, G)
             Gt_Mdinv_p = np.einsum("Nai,Na->Ni", G, Mdinv_p)
-            U = _solve(GtG, np.einsum("Nai,Na->Ni", G, inner)) - Gt_Mdinv_p @ np.asarray(self.Kv, dtype=float).T
+            U = np.einsum("Nij,Nj->Ni", _inv(GtG), np.einsum("Nai,Na->Ni", G, inner))
+            U = U - Gt_Mdinv_p @ np.asarray(self.Kv, dtype=float).T
             if self.correction is not None:
                 U = U - (Q - self.qd) @ self.correction.T
             if self.u_max is not None:

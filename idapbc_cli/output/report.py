@@ -64,8 +64,12 @@ __all__ = [
     "step_summary_path",
 ]
 
-#: Simulated time of the simulation plot (seconds) unless asked otherwise.
+#: Simulated time of the simulation plots when there is no linearization to take it from (seconds).
 SIM_TIME = 10.0
+#: Points per axis of the report's coarse region map (2-DOF designs).
+REGION_POINTS = 11
+#: Points per round of the region map's Lyapunov estimate in the report.
+REGION_SAMPLES = 20_000
 #: Output samples of the simulation plot.
 SIM_SAMPLES = 1001
 
@@ -93,7 +97,8 @@ class ReportOptions:
     set: Mapping[str, str] = field(default_factory=dict)
     gains: Mapping[str, str] = field(default_factory=dict)
     plots: bool = True
-    t_sim: float = SIM_TIME
+    #: Seconds simulated; None: from the decay rate (:func:`simulation_horizon`).
+    t_sim: float | None = None
 
 
 @dataclass(frozen=True)
@@ -186,7 +191,9 @@ _STATUS = {
 # ---------------------------------------------------------------------------
 
 
-def render_report(results: Sequence[ReportEntry], *, images: Mapping[str, Mapping[str, str]]) -> str:
+def render_report(
+    results: Sequence[ReportEntry], *, images: Mapping[str, Mapping[str, str]], t_sim: float | None = None
+) -> str:
     """Render the markdown report.
 
     Parameters
@@ -196,6 +203,10 @@ def render_report(results: Sequence[ReportEntry], *, images: Mapping[str, Mappin
     images
         ``entry.path`` -> ``{"min_eig": link, "simulation": link}`` (either may be
         absent); links are written as given, relative to the report.
+    t_sim
+        The simulated time asked for (``--t``); None: each simulation's horizon
+        follows its linearization's decay rate (:func:`simulation_horizon`), and the
+        report says so.
 
     Returns
     -------
@@ -205,7 +216,7 @@ def render_report(results: Sequence[ReportEntry], *, images: Mapping[str, Mappin
     out: list[str] = ["# idapbc report", ""]
     out += _summary(results)
     for i, entry in enumerate(results, start=1):
-        out += _entry(i, entry, images.get(entry.path, {}))
+        out += _entry(i, entry, images.get(entry.path, {}), t_sim)
     return "\n".join(out).rstrip("\n") + "\n"
 
 
@@ -234,7 +245,45 @@ def _summary(results: Sequence[ReportEntry]) -> list[str]:
     return out
 
 
-def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
+def simulation_horizon(lin: Linearization | None, t_sim: float | None = None) -> tuple[float, str]:
+    """The seconds a report's simulation runs, and the sentence that says why.
+
+    ``t_sim`` when given (``--t``); else :func:`idapbc_cli.analysis.region.horizon_of`
+    of the linearization at the simulated gains (10 time constants, at most 300 s),
+    the one rule of ``region``; :data:`SIM_TIME` when there is no linearization.
+    """
+    from ..analysis.region import HORIZON_CAP, HORIZON_TIME_CONSTANTS, horizon_of
+
+    if t_sim is not None:
+        return t_sim, f"{_f(t_sim, 4)} s (as asked with --t)"
+    if lin is None:
+        return SIM_TIME, f"{_f(SIM_TIME, 4)} s (no linearization to take a time constant from)"
+    T, tau = horizon_of(lin.eigenvalues)
+    if math.isinf(tau):
+        return T, f"{_f(T, 4)} s (the linearization does not decay: the cap of {HORIZON_CAP:g} s)"
+    capped = " (capped)" if T < HORIZON_TIME_CONSTANTS * tau else ""
+    return T, (
+        f"{_f(T, 4)} s{capped}: {HORIZON_TIME_CONSTANTS:g} time constants 1/sigma = {_f(tau, 4)} s of the"
+        f" linearization at these gains, at most {HORIZON_CAP:g} s"
+    )
+
+
+def _simulated_lin(r: CheckResult) -> Linearization | None:
+    """The linearization at the gains the paper's law is simulated at."""
+    return r.linearization
+
+
+def _region_law(e: ReportEntry) -> tuple[str, dict[str, float] | None, bool]:
+    """Which law the region map of an entry shows: the corrected one when a correction exists, else the paper's."""
+    a, r = e.correction, e.result
+    if a is not None and a.exists and a.gains:
+        return "the corrected law u_C = u - C (q - q_d)", a.gains, True
+    assert r is not None
+    gains = r.given_gains if r.given_gains is not None else (r.linearization.gains if r.linearization else None)
+    return "the paper's law", None if gains is None else dict(gains), False
+
+
+def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str], t_sim: float | None = None) -> list[str]:
     if e.result is None or e.system is None:
         return [f"## {i}. {md_code(e.path)}", "", "The file could not be checked:", "", *md_fence(e.error or ""), ""]
     r, s = e.result, e.system
@@ -256,11 +305,30 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str]) -> list[str]:
         if "min_eig" in imgs:
             out += [f"![min eig of condition (8) against the gain, bound marked]({md_link(imgs['min_eig'])})", ""]
         if "simulation" in imgs:
+            _, why = simulation_horizon(_simulated_lin(r), t_sim)
             out += [f"![simulation of the closed loop from q_d + 0.02]({md_link(imgs['simulation'])})", ""]
+            out += [f"Simulated for {md_text(why)}.", ""]
         if "correction_min_eig" in imgs:
             out += [f"![min eig of condition (8) with beta and with beta_C, both bounds marked]({md_link(imgs['correction_min_eig'])})", ""]
         if "correction_simulation" in imgs:
+            assert e.correction is not None
+            _, why = simulation_horizon(e.correction.linearization, t_sim)
             out += [f"![the paper's law and the corrected law from q_d + 0.02]({md_link(imgs['correction_simulation'])})", ""]
+            out += [f"Both laws simulated for {md_text(why)} (the corrected law's)."]
+            out += [""]
+        if "region" in imgs:
+            law, _, _ = _region_law(e)
+            out += [
+                f"![region map of {law}: time to converge and peak |u| from {REGION_POINTS} x {REGION_POINTS} starts]"
+                f"({md_link(imgs['region'])})",
+                "",
+                md_text(
+                    f"Region map of {law} (idapbc region, a coarse {REGION_POINTS} x {REGION_POINTS} grid over"
+                    " q_d +- 1, zero momenta; dark: diverged, light: not settled; in red the boundary of the"
+                    " sampled Lyapunov estimate, a sampled estimate, not a proof); idapbc region draws the full map."
+                ),
+                "",
+            ]
     return out
 
 
@@ -589,12 +657,14 @@ def plots_available() -> bool:
     return importlib.util.find_spec("matplotlib") is not None
 
 
-def make_images(entry: ReportEntry, directory: Path, stem: str, number: int, t_sim: float = SIM_TIME) -> dict[str, str]:
+def make_images(entry: ReportEntry, directory: Path, stem: str, number: int, t_sim: float | None = None) -> dict[str, str]:
     """Save the PNGs of one entry beside the report; return the links by kind.
 
     Files are ``{stem}-{number}-{system}-min-eig.png`` and
-    ``{stem}-{number}-{system}-simulation.png``; a plot that cannot be made
-    (no matrices, no gains to simulate) is left out.
+    ``{stem}-{number}-{system}-simulation.png`` (and the correction's, and for a
+    2-DOF design ``{stem}-{number}-{system}-region.png``); a plot that cannot be made
+    (no matrices, no gains to simulate) is left out.  ``t_sim`` None: each
+    simulation's horizon follows its decay rate (:func:`simulation_horizon`).
     """
     r, s = entry.result, entry.system
     if r is None or s is None or not plots_available():
@@ -609,7 +679,7 @@ def make_images(entry: ReportEntry, directory: Path, stem: str, number: int, t_s
     gains = r.given_gains if r.given_gains is not None else (r.linearization.gains if r.linearization else None)
     if gains and not s.free:
         name = f"{base}-simulation.png"
-        if _plot_simulation(s, gains, t_sim, directory / name):
+        if _plot_simulation(s, gains, simulation_horizon(_simulated_lin(r), t_sim)[0], directory / name):
             links["simulation"] = name
     a = entry.correction
     if a is not None and a.exists:
@@ -620,9 +690,40 @@ def make_images(entry: ReportEntry, directory: Path, stem: str, number: int, t_s
             links["correction_min_eig"] = name
         if a.gains and not s.free:
             name = f"{base}-correction-simulation.png"
-            if _plot_corrected_simulation(s, a, t_sim, directory / name):
+            if _plot_corrected_simulation(s, a, simulation_horizon(a.linearization, t_sim)[0], directory / name):
                 links["correction_simulation"] = name
+    if s.n == 2 and not s.free:
+        name = f"{base}-region.png"
+        if _plot_region(entry, directory / name):
+            links["region"] = name
     return links
+
+
+def _plot_region(entry: ReportEntry, path: Path) -> bool:
+    """The coarse region map of :func:`_region_law`'s law (``idapbc region``'s library function)."""
+    from ..analysis.region import default_axes, linearization, region_map
+    from .render_region import region_png
+
+    s = entry.system
+    assert s is not None
+    _, gains, corrected = _region_law(entry)
+    if not gains:
+        return False
+    corr = entry.correction.correction if corrected and entry.correction is not None else None
+    try:
+        from ..analysis.simulate import compile_field
+
+        field = compile_field(s, gains, correction=None if corr is None else corr.C_float())
+        A = linearization(s, gains, None, corr)
+    except IdapbcError:
+        return False
+    names = [str(x) for x in s.q]
+    res = region_map(
+        field, A, file=entry.path, system=s.name, coordinates=names, gains=gains,
+        axes=default_axes(names, s.qd_floats(), REGION_POINTS), lyapunov_samples=REGION_SAMPLES,
+    )  # fmt: skip
+    region_png(res, path)
+    return True
 
 
 def _plot_corrected_curves(curves: tuple[Curve, Curve], r: CheckResult, path: Path) -> None:
@@ -776,7 +877,7 @@ def make_report(paths: Sequence[Path], output: Path | None, opts: ReportOptions)
             if links:
                 images[e.path] = links
                 written += [directory / v for v in links.values()]
-    return BuiltReport(render_report(entries, images=images), tuple(entries), tuple(written), codes)
+    return BuiltReport(render_report(entries, images=images, t_sim=opts.t_sim), tuple(entries), tuple(written), codes)
 
 
 # ---------------------------------------------------------------------------

@@ -23,6 +23,7 @@ SCHEMAS: dict[str, str] = {
     "idapbc.validate/1": "validate.json",
     "idapbc.sweep/1": "sweep.json",
     "idapbc.invariants/1": "invariants.json",
+    "idapbc.region/1": "region.json",
 }
 
 #: Short names accepted by ``idapbc schema`` next to the full ids.
@@ -31,6 +32,7 @@ ALIASES: dict[str, str] = {
     "validate": "idapbc.validate/1",
     "sweep": "idapbc.sweep/1",
     "invariants": "idapbc.invariants/1",
+    "region": "idapbc.region/1",
 }
 
 
