@@ -36,6 +36,7 @@ from idapbc_cli.output.report import (
     plots_available,
     render_report,
     report_correction,
+    simulation_horizon,
 )
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
@@ -46,6 +47,7 @@ IMAGES = {
         "simulation": "report-1-pendubot-simulation.png",
         "correction_min_eig": "report-1-pendubot-correction-min-eig.png",
         "correction_simulation": "report-1-pendubot-correction-simulation.png",
+        "region": "report-1-pendubot-region.png",
     },
 }
 
@@ -158,8 +160,10 @@ def test_make_report_saves_linked_pngs(tmp_path: Path) -> None:
         "review-1-pendubot-correction-min-eig.png",
         "review-1-pendubot-correction-simulation.png",
         "review-1-pendubot-min-eig.png",
+        "review-1-pendubot-region.png",  # a 2-DOF design: the coarse region map (issue 21 item 7)
         "review-1-pendubot-simulation.png",
     ]
+    assert "Simulated for 1 s (as asked with --t)." in built.text
     for p in built.images:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"]({p.name})" in built.text
@@ -177,3 +181,23 @@ def test_cli_report(tmp_path: Path) -> None:
     assert sorted(os.listdir(tmp_path)) == ["r.md"]  # no plots asked, no temporary file left
     r = runner.invoke(app, ["report", str(GOLDEN / "cable_robot.yaml")])
     assert r.exit_code == 0 and r.stdout.startswith("# idapbc report\n")
+
+
+def test_simulation_horizon_follows_the_decay_rate(entries: dict[str, ReportEntry]) -> None:
+    """Issue 21 item 7: without --t the report simulates 10 time constants 1/sigma (at most
+    300 s) of the linearization at the simulated gains, and says so; it simulated 10 s,
+    about one time constant of the corrected Pendubot."""
+    e = entries["pendubot.yaml"]
+    a = e.correction
+    assert a is not None and a.linearization is not None
+    sigma = -max(z.real for z in a.linearization.eigenvalues)  # the corrected law's decay rate
+    T, why = simulation_horizon(a.linearization)
+    assert T == pytest.approx(min(10 / sigma, 300.0)) and T > 50
+    assert f"{10 / sigma:.4g} s" in why or f"{T:.4g} s" in why
+    text = render_report([e], images=IMAGES)
+    assert f"Both laws simulated for {T:.4g} s" in text
+    # the paper's law at the probe is unstable: its linearization does not decay, the cap
+    assert e.result is not None and e.result.linearization is not None
+    assert max(z.real for z in e.result.linearization.eigenvalues) > 0
+    assert simulation_horizon(e.result.linearization)[0] == 300.0
+    assert "Simulated for 300 s (the linearization does not decay: the cap of 300 s)." in text

@@ -61,6 +61,7 @@ __all__ = [
     "min_eig_curve",
     "render_report",
     "report_correction",
+    "simulation_horizon",
     "step_summary_path",
 ]
 
