@@ -308,15 +308,14 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str], t_sim: float | None 
         if "simulation" in imgs:
             _, why = simulation_horizon(_simulated_lin(r), t_sim)
             out += [f"![simulation of the closed loop from q_d + 0.02]({md_link(imgs['simulation'])})", ""]
-            out += [f"Simulated for {md_text(why)}.", ""]
+            out += [md_text(f"Simulated for {why}."), ""]
         if "correction_min_eig" in imgs:
             out += [f"![min eig of condition (8) with beta and with beta_C, both bounds marked]({md_link(imgs['correction_min_eig'])})", ""]
         if "correction_simulation" in imgs:
             assert e.correction is not None
             _, why = simulation_horizon(e.correction.linearization, t_sim)
             out += [f"![the paper's law and the corrected law from q_d + 0.02]({md_link(imgs['correction_simulation'])})", ""]
-            out += [f"Both laws simulated for {md_text(why)} (the corrected law's)."]
-            out += [""]
+            out += [md_text(f"Both laws simulated for {why} (the corrected law's)."), ""]
         if "region" in imgs:
             law, _, _ = _region_law(e)
             out += [
