@@ -216,9 +216,9 @@ def test_cli_region_text_states_the_default_horizon() -> None:
     [
         (["--grid", "q3=0:1:3"], "--grid q3: unknown coordinate 'q3' (coordinates: q1, q2)"),
         (["--grid", "q1=0:1:3", "--grid", "q1=0:1:3"], "--grid q1: 'q1' is given twice"),
-        (["--kv", "0,1;1,0"], "--kv: Kv is not positive definite"),
+        (["--kv", "-1"], "--kv: Kv is not positive definite: eigenvalues -1"),
         (["--kv", "1,2"], "--kv: Kv must be 1 x 1"),
-        (["--kv", "x"], "--kv: entry 'x': expected a number"),
+        (["--kv", "x"], "--kv: entry 'x': unknown name 'x'"),
         (["--u-max", "-1"], "--u-max -1.0: expected a positive finite number"),
         (["--horizon", "0"], "--horizon 0.0: expected a positive time"),
         (["--p0", "q9=1"], "--p0 q9: unknown name 'q9'"),
