@@ -51,7 +51,7 @@ def _lyapunov_line(r: RegionResult) -> str:
     return (
         f"Lyapunov estimate: {{V <= c}} with V = (x - x_d)^T P (x - x_d), A_cl^T P + P A_cl = -I, c = {_f(ly.c, 6)}{capped};"
         f" dV/dt < 0 at {ly.samples} sampled points of it (seed {ly.seed}, {ly.rounds} round(s)): a sampled estimate,"
-        f" not a proof. {inside} of the map's starts lie in it, {conv_in} of them converged."
+        f" not a proof. Starts in it: {inside} of {r.total}, {conv_in} of them converged."
     )
 
 
