@@ -442,10 +442,10 @@ def classify(
 def schema(
     name: Annotated[
         str,
-        typer.Argument(help="check, validate, sweep or invariants (or the full id, e.g. idapbc.check/1).", show_default=False),
+        typer.Argument(help="check, validate, sweep, invariants or region (or the full id, e.g. idapbc.check/1).", show_default=False),
     ],
 ) -> None:
-    """Print the JSON Schema of a JSON output: idapbc.check/1, idapbc.validate/1, idapbc.sweep/1 or idapbc.invariants/1."""
+    """Print the JSON Schema of a JSON output: idapbc.check/1, idapbc.validate/1, idapbc.sweep/1, idapbc.invariants/1 or idapbc.region/1."""
     from .output.schema import schema_text
 
     with _guard():

@@ -201,6 +201,17 @@ def test_cli_region_json_csv_and_png(tmp_path: Path) -> None:
     rows = csv_path.read_text().splitlines()
     assert rows[0].split(",")[:4] == ["q1", "q2", "outcome", "reason"] and len(rows) == 10
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the conftest plugin validated the document as idapbc.region/1; the schema can also fail
+    from conftest import validate_document
+
+    assert validate_document(doc) == "idapbc.region/1"
+    broken = json.loads(result.stdout)
+    broken["starts"][0]["outcome"] = "escaped"
+    with pytest.raises(AssertionError, match="violates idapbc.region/1"):
+        validate_document(broken)
+    del broken["lyapunov"]
+    with pytest.raises(AssertionError, match="violates idapbc.region/1"):
+        validate_document(broken)
 
 
 def test_cli_region_text_states_the_default_horizon() -> None:

@@ -64,7 +64,8 @@ def test_unknown_schema_exits_2_with_the_list() -> None:
     assert code == 2 and out == ""
     assert err.strip() == (
         "schema 'idapbc.check/2': unknown; known schemas: check (idapbc.check/1),"
-        " validate (idapbc.validate/1), sweep (idapbc.sweep/1), invariants (idapbc.invariants/1)"
+        " validate (idapbc.validate/1), sweep (idapbc.sweep/1), invariants (idapbc.invariants/1),"
+        " region (idapbc.region/1)"
     )
 
 
