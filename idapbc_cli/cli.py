@@ -754,7 +754,7 @@ def region(
 
     Every start is integrated at once (Dormand-Prince 5(4), an error control per start)
     and is converged (|x - x_d| < 1e-3 before the horizon), diverged (non-finite, beyond
-    |q - q_d|_inf <= 2 pi or |p| <= 1e6, or a collapsed step size) or not settled. Also a
+    |q - q_d|_inf <= 2 pi, |p| <= 1e6 or |u| <= 1e9, or a collapsed step size) or not settled. Also a
     sampled Lyapunov estimate {V <= c} of the linearization's P: a sampled estimate, not
     a proof. Exit 0 when the map was made.
     """

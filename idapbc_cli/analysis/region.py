@@ -12,7 +12,7 @@ This module owns the region map (docs/method.md, "Region of attraction"):
 * each start is **converged** (``|x - x_d| < tol`` before the horizon, with the
   time it first got there), **diverged** (the state or the law stopped being
   finite, the coordinates left ``|q - q_d|_inf <= bound`` (a full turn by default) or the
-  momenta ``|p|_inf <= 1e6``, the step size
+  momenta ``|p|_inf <= 1e6``, the law's value left ``|u|_inf <= 1e9``, the step size
   collapsed, or, once a domain is plugged in, the state left the law's domain),
   or **not settled** (neither by the horizon);
 * the default horizon is a few time constants of the linearization
@@ -71,7 +71,9 @@ P_BOUND = 1e6
 RTOL = 1e-6
 ATOL = 1e-8
 #: Steps per start before it counts as stalled (the step size collapsed).
-MAX_STEPS = 50_000
+MAX_STEPS = 20_000
+#: A start whose law value leaves ``|u|_inf <= U_BOUND`` has diverged (the law is singular nearby).
+U_BOUND = 1e9
 #: A step below ``H_MIN_REL * max(1, horizon)`` counts as a collapsed step size.
 H_MIN_REL = 1e-12
 #: Points of the Lyapunov sample and its seed.
@@ -94,6 +96,7 @@ class Divergence(Enum):
 
     NON_FINITE = "non-finite"
     BOUND = "bound"
+    LAW = "law"
     STALLED = "stalled"
     DOMAIN = "domain"
 
@@ -102,7 +105,8 @@ class Divergence(Enum):
         """A sentence for the text output."""
         return {
             "non-finite": "the state or the law's value stopped being finite",
-            "bound": "the state left the bound (|q - q_d|_inf <= bound, |p|_inf <= 1e6)",
+            "bound": "the state left the bound on |q - q_d|_inf or on |p|_inf",
+            "law": "the law's value left |u|_inf <= 1e9 (the law is singular nearby)",
             "stalled": "the step size collapsed (the law is singular nearby, or the state escapes in finite time)",
             "domain": "the state left the law's domain",
         }[self.value]
@@ -251,15 +255,16 @@ def integrate_starts(
             """Diverged rows among ``rows`` (their state just accepted): set, and return the rest's mask."""
             bad = ~(np.all(np.isfinite(Xr), axis=1) & np.all(np.isfinite(Fr), axis=1) & np.all(np.isfinite(Ur), axis=1))
             out = ~bad & ((np.max(np.abs(Xr[:, :n] - xd[:n]), axis=1) > bound) | (np.max(np.abs(Xr[:, n:]), axis=1) > P_BOUND))
+            law = ~bad & ~out & (np.max(np.abs(Ur), axis=1, initial=0.0) > U_BOUND)
             dom = np.zeros(len(rows), dtype=bool)
             if domain is not None:
-                dom = ~bad & ~out & ~np.asarray(domain.inside(Xr[:, :n]), dtype=bool)
-            for mask, why in ((bad, Divergence.NON_FINITE), (out, Divergence.BOUND), (dom, Divergence.DOMAIN)):
+                dom = ~bad & ~out & ~law & ~np.asarray(domain.inside(Xr[:, :n]), dtype=bool)
+            for mask, why in ((bad, Divergence.NON_FINITE), (out, Divergence.BOUND), (law, Divergence.LAW), (dom, Divergence.DOMAIN)):
                 r = rows[mask]
                 outcome[r] = 1
                 divergence[r] = list(Divergence).index(why)
                 t_end[r] = t[r]
-            return ~(bad | out | dom)
+            return ~(bad | out | law | dom)
 
         all_rows = np.arange(N)
         alive = classify(all_rows, X, F, U)

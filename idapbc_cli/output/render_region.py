@@ -13,7 +13,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from ..analysis.region import HORIZON_CAP, HORIZON_TIME_CONSTANTS, P_BOUND, Outcome, RegionResult
+from ..analysis.region import HORIZON_CAP, HORIZON_TIME_CONSTANTS, P_BOUND, U_BOUND, Outcome, RegionResult
 from ..base.errors import UsageError
 from ..base.fmt import fmt_compact
 
@@ -66,7 +66,7 @@ def region_text(r: RegionResult) -> str:
     lines.append("  " + _horizon_line(r))
     sat = f"; |u_j| saturated at {_f(r.u_max)}" if r.u_max is not None else ""
     lines.append(
-        f"  converged: |x - x_d| < {_f(r.tol)}; diverged: non-finite, |q - q_d|_inf > {_f(r.bound)}, |p|_inf > {P_BOUND:g},"
+        f"  converged: |x - x_d| < {_f(r.tol)}; diverged: non-finite, |q - q_d|_inf > {_f(r.bound)}, |p|_inf > {P_BOUND:g}, |u|_inf > {U_BOUND:g},"
         f" a collapsed step size{', or outside ' + r.domain if r.domain else ''}{sat}"
     )
     total = r.total
@@ -123,7 +123,7 @@ def region_dict(r: RegionResult) -> dict[str, Any]:
             "time_constant": None if math.isinf(r.time_constant) else r.time_constant,
         },
         "classification": {
-            "tol": r.tol, "q_bound": r.bound, "p_bound": P_BOUND, "u_max": r.u_max, "domain": r.domain,
+            "tol": r.tol, "q_bound": r.bound, "p_bound": P_BOUND, "u_bound": U_BOUND, "u_max": r.u_max, "domain": r.domain,
         },  # fmt: skip
         "integrator": {"method": "Dormand-Prince 5(4), a step size per start", "rtol": r.rtol, "atol": r.atol, "evaluations": r.evaluations},
         "counts": {o.value: r.count(o) for o in Outcome},
