@@ -13,7 +13,14 @@ from typing import IO, Any
 
 import numpy as np
 
-from ..analysis.region import HORIZON_CAP, HORIZON_TIME_CONSTANTS, P_BOUND, U_BOUND, Outcome, RegionResult
+from ..analysis.region import (
+    HORIZON_CAP,
+    HORIZON_TIME_CONSTANTS,
+    P_BOUND,
+    U_BOUND,
+    Outcome,
+    RegionResult,
+)
 from ..base.errors import UsageError
 from ..base.fmt import fmt_compact
 
