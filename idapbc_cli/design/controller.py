@@ -66,6 +66,7 @@ from ..analysis.correction import (
 from ..analysis.law import Block, law_terms
 from ..base.deadline import step
 from ..base.errors import Problem, SpecError, UsageError
+from ..base.reprs import short_repr
 from ..model.spec import name_problem
 from ..model.system import MAX_GAIN, System
 
@@ -121,6 +122,15 @@ class LawVerdict:
     check_verdict: Verdict
     corrected: CorrectedLinearization | None = None
     corrected_reason: str | None = None
+
+    def __repr__(self) -> str:
+        """``LawVerdict(verdict=fail, check_verdict=fail, corrected=..., max_re=...)``, at most 200 characters."""
+        c = self.corrected
+        return short_repr("LawVerdict", [
+            ("verdict", self.verdict), ("check_verdict", self.check_verdict),
+            ("corrected", None if c is None else c.stability), ("max_re", None if c is None else c.max_real_part),
+            ("summary", self.summary),
+        ])
 
     @property
     def summary(self) -> str:
@@ -192,6 +202,13 @@ class ControllerCode:
     def corrected(self) -> bool:
         """Whether the law carries a correction C."""
         return self.correction is not None
+
+    def __repr__(self) -> str:
+        """``ControllerCode('pendubot', lang=python, verdict=fail, gains={k: 3000}, ...)``, at most 200 characters."""
+        return short_repr("ControllerCode", [
+            ("lang", self.lang), ("verdict", self.verdict.verdict), ("gains", self.gains), ("corrected", self.corrected),
+            ("source", f"{len(self.source)} characters"),
+        ], lead=self.system)
 
     @property
     def exportable(self) -> bool:
@@ -306,10 +323,14 @@ def _gain_vector(system: System, gains: Mapping[str, float]) -> dict[str, float]
 
 
 def _float_matrix(a: Any, rows: int, cols: int, what: str) -> FloatArray:
-    if isinstance(a, sp.MatrixBase):
-        arr = np.array(a.evalf(30).tolist(), dtype=float)
-    else:
-        arr = np.array(a, dtype=float)
+    try:
+        if isinstance(a, sp.MatrixBase):
+            arr = np.array(a.evalf(30).tolist(), dtype=float)
+        else:
+            arr = np.array(a, dtype=float)
+    except (TypeError, ValueError):
+        shown = repr(a) if len(repr(a)) <= 60 else repr(a)[:57] + "..."
+        raise UsageError(f"{what}: expected a {rows} x {cols} matrix of numbers, got {shown}") from None
     if arr.size != rows * cols:
         raise UsageError(f"{what}: expected a {rows} x {cols} matrix, got shape {arr.shape}")
     arr = arr.reshape(rows, cols)
@@ -1205,6 +1226,21 @@ def controller(
     from ..base.deadline import check_deadline, run
 
     seconds = check_deadline(deadline, "deadline=")
+    if not isinstance(system, System):
+        raise UsageError(f"system: expected a System (ip.load, System.from_sympy), got {type(system).__name__}")
+    if lang not in {x.value for x in Lang}:
+        raise UsageError(f"lang: expected 'python', 'c' or 'latex', got {lang!r}")
+    if gains is not None and not isinstance(gains, Mapping):
+        raise UsageError(f"gains: expected a mapping of name to value (a dict), got {type(gains).__name__}")
+    for g, v in (gains or {}).items():
+        if g not in system.gain_names:
+            raise UsageError(f"gains: expected the gains of {system.name} ({', '.join(system.gain_names)}), got {g!r}")
+        if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+            raise UsageError(f"gains[{g!r}]: expected a number, got {v!r}")
+    if name is not None and not isinstance(name, str):
+        raise UsageError(f"name: expected an identifier such as pendubot (text), got {name!r}")
+    if not isinstance(correct, bool):
+        raise UsageError(f"correct: expected True or False, got {correct!r}")
 
     def work() -> ControllerCode:
         corr = file_correction(system, force=correct)
