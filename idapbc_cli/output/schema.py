@@ -24,6 +24,7 @@ SCHEMAS: dict[str, str] = {
     "idapbc.sweep/1": "sweep.json",
     "idapbc.invariants/1": "invariants.json",
     "idapbc.tune/1": "tune.json",
+    "idapbc.region/1": "region.json",
 }
 
 #: Short names accepted by ``idapbc schema`` next to the full ids.
@@ -33,6 +34,7 @@ ALIASES: dict[str, str] = {
     "sweep": "idapbc.sweep/1",
     "invariants": "idapbc.invariants/1",
     "tune": "idapbc.tune/1",
+    "region": "idapbc.region/1",
 }
 
 
