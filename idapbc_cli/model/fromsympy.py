@@ -116,27 +116,9 @@ def system_fields(
 
     Parameters
     ----------
-    q
-        The coordinates: sympy Symbols or dynamic symbols ``q(t)``.
-    M, V, G
-        Inertia (n x n), potential energy and input matrix (n x m) in ``q``.
-    Md, Md_inv
-        The desired inertia or its inverse (exactly one).
-    invariants
-        ``(z_i(q), gain name)`` pairs: the invariants of (6) and their gains in (7).
-    qd
-        The equilibrium, coordinate -> value (default 0 for each coordinate).
-    Kv, J2, G_perp, Vdn
-        Damping gain (m x m), the J2 of (3) (in the momenta ``p``), the left
-        annihilator of G (computed when not given) and a particular solution of (5).
-    params
-        Parameter symbols and their values (None leaves one free: symbolic mode).
-    p
-        The momenta symbols ``J2`` is written in (default ``p1 .. pn``).
-    gains
-        Gain values (numbers or sympy numbers), as the ``gains:`` of a file.
-    name
-        Shown in reports.
+    q, M, V, G, Md, Md_inv, invariants, qd, Kv, J2, G_perp, Vdn, params, p, gains, name
+        As in :meth:`System.from_sympy <idapbc_cli.model.system.System.from_sympy>`,
+        which documents each (its signature is this function's, a test pins it).
 
     Returns
     -------
