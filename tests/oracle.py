@@ -542,19 +542,10 @@ def plant_field(path: str | Path, overrides: dict[str, Any] | None = None) -> Pl
     return PlantField(n, m, qd, f, Gf)
 
 
-def law(
-    path: str | Path,
-    gains: dict[str, Any],
-    C: sp.Matrix | None = None,
-    Kv: sp.Matrix | None = None,
-    overrides: dict[str, Any] | None = None,
-) -> Any:
-    """The control law (3) with V_d = V_dh, minus C (q - q_d), written from the file with sympy.
-
-    u = (G^T G)^-1 G^T (grad_q H - M_d M^-1 grad_q H_d + J2 M_d^-1 p) - Kv G^T M_d^-1 p - C (q - q_d),
-    H = 1/2 p^T M^-1 p + V, H_d = 1/2 p^T M_d^-1 p + sum_i k_i/2 (z_i - z_i*)^2, with J2's
-    momenta named p1..pn. Returns a numpy function (q, p) -> u.
-    """
+def _law_pieces(
+    path: str | Path, gains: dict[str, Any], C: Any, Kv: Any, overrides: dict[str, Any] | None
+) -> tuple[Any, ...]:
+    """q, p, M, M^-1, G, M_d^-1, J2, Kv, C, q_d, grad_q H and grad_q H_d of the law (3), from the file."""
     doc, ns, q, values = _load(path, overrides)
     n = len(q)
     p = sp.Matrix(sp.symbols(f"p1:{n + 1}"))
@@ -584,6 +575,24 @@ def law(
     Hd = (p.T * Md_inv * p)[0, 0] / 2 + Vdh
     dH = sp.Matrix([sp.diff(H, x) for x in q])
     dHd = sp.Matrix([sp.diff(Hd, x) for x in q])
+    return q, p, M, Minv, G, Md_inv, J2, Kv, C, qd, dH, dHd
+
+
+def law(
+    path: str | Path,
+    gains: dict[str, Any],
+    C: sp.Matrix | None = None,
+    Kv: sp.Matrix | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> Any:
+    """The control law (3) with V_d = V_dh, minus C (q - q_d), written from the file with sympy.
+
+    u = (G^T G)^-1 G^T (grad_q H - M_d M^-1 grad_q H_d + J2 M_d^-1 p) - Kv G^T M_d^-1 p - C (q - q_d),
+    H = 1/2 p^T M^-1 p + V, H_d = 1/2 p^T M_d^-1 p + sum_i k_i/2 (z_i - z_i*)^2, with J2's
+    momenta named p1..pn. Returns a numpy function (q, p) -> u.
+    """
+    q, p, M, Minv, G, Md_inv, J2, Kv, C, qd, dH, dHd = _law_pieces(path, gains, C, Kv, overrides)
+    n, m = G.shape
     parts = sp.lambdify([list(q), list(p)], [M, Md_inv, G, J2, dH, dHd], "numpy")
     qd_f = np.array([float(qd[x]) for x in q])
     Kv_f = np.array(Kv.evalf(30).tolist(), dtype=float)
@@ -621,35 +630,7 @@ def law_symbolic(
 
     u = (G^T G)^-1 G^T (grad_q H - M_d M^-1 grad_q H_d + J2 M_d^-1 p) - Kv G^T M_d^-1 p - C (q - q_d).
     """
-    doc, ns, q, values = _load(path, None)
-    n = len(q)
-    p = sp.Matrix(sp.symbols(f"p1:{n + 1}"))
-    ns = dict(ns)
-    ns.update({str(s): s for s in p})
-
-    def sub(e: Any) -> Any:
-        return e.xreplace(values)
-
-    M = sub(_matrix(doc["M"], ns))
-    V = sub(_value(doc["V"], ns))
-    G = sub(_matrix(doc["G"], ns))
-    Md_inv = sub(_matrix(doc["Md_inv"], ns)) if "Md_inv" in doc else sub(_matrix(doc["Md"], ns)).inv()
-    J2 = sub(_matrix(doc["J2"], ns)) if "J2" in doc else sp.zeros(n, n)
-    m = G.shape[1]
-    Kv = (sub(_matrix(doc["Kv"], ns)) if "Kv" in doc else sp.eye(m)) if Kv is None else Kv
-    C = sp.zeros(m, n) if C is None else C
-    qd = {x: _num(sub(_value(doc["equilibrium"][str(x)], ns))) for x in q}
-    invs = doc["invariants"]
-    Vdh = sp.Integer(0)
-    for i, inv in enumerate(invs):
-        z = sub(_value(inv["expr"], ns))
-        g = str(inv.get("gain") or ("k" if len(invs) == 1 else f"k{i + 1}"))
-        Vdh += sp.nsimplify(gains[g]) / 2 * (z - z.xreplace(qd)) ** 2
-    Minv = M.inv()
-    H = (p.T * Minv * p)[0, 0] / 2 + V
-    Hd = (p.T * Md_inv * p)[0, 0] / 2 + Vdh
-    dH = sp.Matrix([sp.diff(H, x) for x in q])
-    dHd = sp.Matrix([sp.diff(Hd, x) for x in q])
+    q, p, M, Minv, G, Md_inv, J2, Kv, C, qd, dH, dHd = _law_pieces(path, gains, C, Kv, None)
     dq = sp.Matrix([x - qd[x] for x in q])
     u = (G.T * G).inv() * G.T * (dH - Md_inv.inv() * Minv * dHd + J2 * Md_inv * p) - Kv * G.T * Md_inv * p - C * dq
     return SymbolicLaw(q, tuple(p), u, M, qd)
