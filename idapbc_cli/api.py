@@ -483,6 +483,9 @@ def tune(
     margin: float = 1e-3,
     objective: str = "decay",
     sigma_min: float | None = None,
+    perturb: Mapping[str, Any] | Sequence[str] | None = None,
+    actuator_gain: Any = None,
+    samples: int = 64,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> Any:
     """Tune the gains and Kv for the largest decay rate, as ``idapbc tune`` does (docs/method.md, "Tuning").
@@ -496,6 +499,10 @@ def tune(
         ``objective``: decay or damping).
     free
         Parameter name -> ``(low, high)``: parameters of the file to search.
+    perturb, actuator_gain, samples
+        The uncertainty box, as for :func:`check` (``samples``: Sobol points besides the
+        vertices, 64 by default): maximize the worst-case decay rate over it; the result's
+        ``robust`` holds the worst case beside the nominal decay rate.
     deadline
         Seconds the whole call may take; None or 0: no deadline.
 
@@ -526,13 +533,14 @@ def tune(
     except (TypeError, ValueError):
         raise UsageError(f"free={free!r}: expected parameter name -> (low, high) numbers") from None
     spans = parse_free(texts, "free:")
+    box = _box(perturb, actuator_gain, samples)
 
     def job() -> Any:
         built = system if isinstance(system, System) else load(system, deadline=None)
         opts = TuneOptions(
             correct=correct, free_correction=free_correction, kv_form=form, free=spans, k_max=k_max,
             k_min=k_min, kv_min=kv_min, kv_max=kv_max, c_max=c_max, margin=margin, objective=obj,
-            sigma_min=sigma_min, set=dict(built.overrides),
+            sigma_min=sigma_min, set=dict(built.overrides), box=box,
         )
         return tune_system(built, opts)
 

@@ -674,6 +674,16 @@ def tune(
         float | None,
         typer.Option("--sigma-min", help="damping: the floor on sigma (default: the starting design's sigma)."),
     ] = None,
+    perturb: PerturbOpt = None,
+    actuator_gain: ActuatorOpt = None,
+    samples: Annotated[
+        int,
+        typer.Option(
+            "--samples",
+            help="Interior points of the box (scrambled Sobol, fixed seed, check's sequence), besides its vertices;"
+            " fewer than check's 1024 by default, for speed.",
+        ),
+    ] = 64,
     popsize: Annotated[int, typer.Option("--popsize", help="Differential evolution: population per variable.")] = 20,
     maxiter: Annotated[int, typer.Option("--maxiter", help="Differential evolution: generations.")] = 120,
     output: Annotated[
@@ -714,6 +724,7 @@ def tune(
             correct=correct, free_correction=free_correction, kv_form=form, free=parse_free(free or []),
             k_max=k_max, k_min=k_min, kv_min=kv_min, kv_max=kv_max, c_max=c_max, margin=margin, objective=obj,
             sigma_min=sigma_min, popsize=popsize, maxiter=maxiter, set=overrides,
+            box=_box(perturb, actuator_gain, samples),
         )
 
         def work() -> Any:

@@ -47,6 +47,16 @@ import numpy as np
 import sympy as sp
 
 from ..analysis.figures import spectral_figures
+from ..analysis.robust import (
+    Box,
+    Design,
+    LoopModel,
+    box_points,
+    box_texts,
+    closed_loops,
+    compile_loop,
+    worst_decay_rate,
+)
 from ..base import present
 from ..base.deadline import step
 from ..base.errors import IdapbcError, UsageError
@@ -60,6 +70,8 @@ __all__ = [
     "TuneObjective",
     "TuneOptions",
     "TuneResult",
+    "TuneRobust",
+    "TUNE_SAMPLES",
     "TuneStatus",
     "parse_free",
     "tune_system",
@@ -70,6 +82,10 @@ FloatArray = np.ndarray
 
 #: The seed of the global stage (same input, same output).
 SEED = 19
+#: Interior Sobol points of the box in a robust tune by default (check's default is 1024).
+TUNE_SAMPLES = 64
+#: A feasible candidate with no equilibrium at some box point scores this (below PENALTY).
+NO_EQUILIBRIUM = 1e20
 #: Infeasible candidates score at least this (a finite penalty keeps Nelder-Mead's simplex finite).
 PENALTY = 1e30
 
@@ -126,6 +142,10 @@ class TuneOptions:
         Effort of the global and the local stage.
     digits
         Significant digits of the snapped design (more are tried when it fails).
+    box
+        With a non-empty box, the objective is the worst decay rate over its vertices
+        and ``box.samples`` Sobol points (:func:`idapbc_cli.analysis.robust.box_points`,
+        the points ``check --perturb`` judges); ``TUNE_SAMPLES`` by default in the CLI.
     """
 
     correct: bool = False
@@ -145,6 +165,8 @@ class TuneOptions:
     local_maxfev: int = 600
     digits: int = 4
     set: Mapping[str, str] = field(default_factory=dict)
+    #: The uncertainty box (``--perturb`` / ``--actuator-gain``): maximize the worst-case decay rate over it.
+    box: Box | None = None
 
 
 @dataclass(frozen=True)
@@ -195,6 +217,59 @@ class TuneDesign:
             "settling": num(self.settling),
             "zeta_min": num(self.zeta_min),
             "omega_at_zeta_min": num(self.omega_at_zeta_min),
+        }
+
+
+@dataclass(frozen=True)
+class TuneRobust:
+    """The worst case over the uncertainty box of a robust tune (docs/method.md, "Tuning").
+
+    Attributes
+    ----------
+    box
+        The ranges as given.
+    points, vertices
+        Box points evaluated (vertices first, then the Sobol interior: check's points).
+    worst_sigma, worst_max_re
+        The worst decay rate over the points of the reported design (``-worst_max_re``;
+        ``-inf``: some point has no equilibrium near q_d), and where it occurs.
+    worst_at
+        Parameter and actuator values of the worst point.
+    nominal_sigma
+        The same design's decay rate on the nominal plant.
+    start_worst_sigma
+        The starting design's worst decay rate (None without a starting design).
+    hurwitz
+        Every point is hurwitz (sampling is not a proof).
+    check_verdict, check_worst_max_re
+        check's robust verdict (``pass``/``fail``) and worst max Re on the written file
+        over the same box (None when check was not reached).
+    """
+
+    box: tuple[str, ...]
+    points: int
+    vertices: int
+    worst_sigma: float
+    worst_max_re: float
+    worst_at: dict[str, float]
+    nominal_sigma: float
+    start_worst_sigma: float | None
+    hurwitz: bool
+    check_verdict: str | None = None
+    check_worst_max_re: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (non-finite numbers as null)."""
+
+        def num(x: float | None) -> float | None:
+            return float(x) if x is not None and math.isfinite(x) else None
+
+        return {
+            "box": list(self.box), "points": self.points, "vertices": self.vertices,
+            "worst_sigma": num(self.worst_sigma), "worst_max_re": num(self.worst_max_re),
+            "worst_at": dict(self.worst_at), "nominal_sigma": num(self.nominal_sigma),
+            "start_worst_sigma": num(self.start_worst_sigma), "hurwitz": self.hurwitz,
+            "check_verdict": self.check_verdict, "check_worst_max_re": num(self.check_worst_max_re),
         }
 
 
@@ -255,6 +330,8 @@ class TuneResult:
     kv_form: KvForm = KvForm.SCALAR
     free_correction: bool = False
     effort: str = "|K| is not available in this version (the linear feedback K is not computed)"
+    #: The worst case over the box of a robust tune (None without a box).
+    robust: TuneRobust | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The ``idapbc.tune/1`` document."""
@@ -275,6 +352,7 @@ class TuneResult:
             "evaluations": {
                 "total": self.evaluations, "global": self.global_evaluations, "local": self.local_evaluations,
             },
+            "robust": None if self.robust is None else self.robust.as_dict(),
             "seconds": round(self.seconds, 3),
             "message": self.message,
         }
@@ -354,6 +432,12 @@ def _check_options(opts: TuneOptions) -> None:
         raise UsageError(f"--digits {opts.digits}: expected 2 to 12")
     if opts.free and opts.free_correction:
         raise UsageError("--free and --free-correction cannot be combined (yet): tune one, then the other")
+    if opts.box is not None and not opts.box.empty:
+        if opts.free:
+            raise UsageError("--perturb / --actuator-gain and --free cannot be combined (yet): the box is"
+                             " relative to the file's parameters")
+        if opts.objective is not TuneObjective.DECAY:
+            raise UsageError("--perturb / --actuator-gain tune the worst-case decay rate: use --objective decay")
 
 
 # ---------------------------------------------------------------------------
@@ -383,6 +467,8 @@ class _Problem:
     objective: TuneObjective
     sigma_floor: float
     count: int = 0
+    #: Robust objective: the loop model, the box points (theta, lam) and the column order of the gains.
+    robust: tuple[LoopModel, FloatArray, FloatArray, tuple[int, ...]] | None = None
 
     # -- layout of the search vector ---------------------------------------------------
     @property
@@ -473,7 +559,11 @@ class _Problem:
         fig = spectral_figures(ev)
         sigma = np.where(ok, fig.sigma, -np.inf)
         zeta = np.where(ok, fig.zeta_min, -np.inf)
-        if self.objective is TuneObjective.DECAY:
+        if self.robust is not None:
+            wsig = self.worst_sigma(k, Kv, C, ok)
+            score = np.where(ok, np.where(np.isfinite(wsig), -wsig, NO_EQUILIBRIUM),
+                             PENALTY * (2 - ev8[:, 0] / np.where(scale > 0, scale, 1.0)))
+        elif self.objective is TuneObjective.DECAY:
             score = np.where(ok, -fig.sigma, PENALTY * (2 - ev8[:, 0] / np.where(scale > 0, scale, 1.0)))
         else:
             floor_ok = ok & (fig.sigma >= self.sigma_floor)
@@ -481,6 +571,18 @@ class _Problem:
             score = np.where(floor_ok, -fig.zeta_min, np.where(ok, 2.0 + short, PENALTY))
         score = np.where(np.isfinite(score), score, PENALTY * 3)
         return score, sigma, zeta, ok
+
+    def worst_sigma(self, k: FloatArray, Kv: FloatArray, C: FloatArray | None, ok: np.ndarray) -> FloatArray:
+        """The worst decay rate over the box points of the rows ``ok`` (``-inf`` elsewhere), in one stack."""
+        assert self.robust is not None
+        loop, theta, lam, order = self.robust
+        out = np.full(k.shape[0], -np.inf)
+        idx = np.flatnonzero(ok)
+        if idx.size:
+            Cd = np.zeros((idx.size, self.m, self.n)) if C is None else np.array(C[idx], dtype=float)
+            design = Design(np.array(k[idx][:, list(order)], dtype=float), np.array(Kv[idx], dtype=float), Cd)
+            out[idx] = worst_decay_rate(loop, design, theta, lam)[0]
+        return out
 
     def correction(
         self, blk: Mapping[str, FloatArray], xc: FloatArray, N: int
@@ -927,6 +1029,16 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         basis=basis, lo=np.array(lo), hi=np.array(hi), names=tuple(names), margin=opts.margin,
         kv_min=opts.kv_min, kv_max=opts.kv_max, objective=opts.objective, sigma_floor=1.0,
     )
+    box = opts.box if opts.box is not None and not opts.box.empty else None
+    n_vertices = 0
+    if box is not None:
+        step("tune: box")
+        loop = compile_loop(system, perturb=[r.name for r in box.params])
+        for a in box.actuator:
+            if a.index is not None and a.index >= loop.m:
+                raise UsageError(f"--actuator-gain: input {a.index + 1} does not exist (the system has {loop.m})")
+        theta, lam, n_vertices = box_points(loop, box)
+        pb.robust = (loop, theta, lam, tuple(gains.index(g) for g in loop.gains))
     Kv_start = blocks["Kv"][0]
     x_start = _start_vector(pb, start_gain, Kv_start, start_params)
     start: TuneDesign | None = None
@@ -974,10 +1086,23 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
             file_text, spec.path, gains=texts["gains"], Kv=texts["Kv"], correction=texts["correction"],
             params=texts["params"],
         )
-        verdict, reason, max_re, eig = _verify(new_text, spec.path, opts)
+        verdict, reason, max_re, eig, rob_check = _verify(new_text, spec.path, opts)
         if verdict == "pass" and eig is not None:
             fig_v = _figs_of(eig)
             design = _design(pb, x_s, fig_v, texts)
+            if box is not None:
+                rob = _robust_figures(pb, box, x_s, fig_v[0], x_start, n_vertices, rob_check)
+                if not (rob.hurwitz and rob.check_verdict == "pass"):
+                    return TuneResult(
+                        status=TuneStatus.NOT_FOUND, tuned=None, verdict=verdict, reason=reason, max_re=max_re,
+                        seconds=time.perf_counter() - t0, yaml=None, robust=rob,
+                        message=_not_robust(rob), **base,
+                    )
+                return TuneResult(
+                    status=TuneStatus.TUNED, tuned=design, verdict=verdict, reason=reason, max_re=max_re,
+                    seconds=time.perf_counter() - t0, yaml=new_text, robust=rob,
+                    message=_message(opts.objective, start, design) + _robust_message(rob), **base,
+                )
             return TuneResult(
                 status=TuneStatus.TUNED, tuned=design, verdict=verdict, reason=reason, max_re=max_re,
                 seconds=time.perf_counter() - t0, yaml=new_text,
@@ -990,6 +1115,48 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         seconds=time.perf_counter() - t0, yaml=None,
         message=_not_found(fv, fr, fmr, model.corrected), **base,
     )
+
+
+def _robust_figures(
+    pb: _Problem, box: Box, x: FloatArray, nominal_sigma: float, x_start: FloatArray | None, n_vertices: int,
+    check: tuple[str, float] | None,
+) -> TuneRobust:
+    """The worst case over the box of the design ``x`` (and of the start), and check's robust figures."""
+    assert pb.robust is not None
+    loop, theta, lam, order = pb.robust
+    X = np.atleast_2d(x) if x_start is None else np.vstack([x, x_start])
+    xg, xkv, xc, xp = pb.split(X)
+    blk = pb.design_blocks(xp)
+    C, _, _ = pb.correction(blk, xc, X.shape[0])
+    N = X.shape[0]
+    Cd = np.zeros((N, pb.m, pb.n)) if C is None else np.array(C, dtype=float)
+    design = Design(np.exp(xg)[:, list(order)], np.array(pb.kv_matrix(xkv), dtype=float), Cd)
+    wsig, at, _ = worst_decay_rate(loop, design, theta, lam)
+    j = int(at[0])
+    where: dict[str, float] = {}
+    for r in box.params:
+        where[r.name] = float(theta[j, loop.params.index(r.name)])
+    for a in box.actuator:
+        where["actuator" if a.index is None else f"actuator[{a.index + 1}]"] = float(lam[j, 0 if a.index is None else a.index])
+    hur = bool(closed_loops(loop, Design(design.gains[:1], design.Kv[:1], design.C[:1]), theta, lam).hurwitz.all())
+    return TuneRobust(
+        box=box_texts(box), points=int(theta.shape[0]), vertices=n_vertices, worst_sigma=float(wsig[0]),
+        worst_max_re=float(-wsig[0]), worst_at=where, nominal_sigma=float(nominal_sigma),
+        start_worst_sigma=None if x_start is None else float(wsig[1]), hurwitz=hur,
+        check_verdict=None if check is None else check[0], check_worst_max_re=None if check is None else check[1],
+    )
+
+
+def _robust_message(r: TuneRobust) -> str:
+    return (f"; worst-case decay rate {r.worst_sigma:.4g} over the box ({r.points} points: {r.vertices} vertices"
+            f" and a Sobol sample, not a proof), check --perturb: robust {r.check_verdict}")
+
+
+def _not_robust(r: TuneRobust) -> str:
+    at = ", ".join(f"{k} = {v:.6g}" for k, v in r.worst_at.items())
+    return (f"no design within the bounds has a hurwitz worst case over the box: the best worst case is"
+            f" max Re = {r.worst_max_re:.4g} (at {at}; nominal decay rate {r.nominal_sigma:.4g}),"
+            f" check --perturb: robust {r.check_verdict}")
 
 
 def _not_found(verdict: str | None, reason: str | None, max_re: float | None, corrected: bool) -> str:
@@ -1164,16 +1331,24 @@ def _exact_entry(e: sp.Expr) -> str:
     return repr(float(e))
 
 
-def _verify(text: str, path: str, opts: TuneOptions) -> tuple[str, str, float | None, list[complex] | None]:
-    """check on the tuned file's text: verdict, reason code, max Re and eigenvalues of its linearization."""
+def _verify(
+    text: str, path: str, opts: TuneOptions
+) -> tuple[str, str, float | None, list[complex] | None, tuple[str, float] | None]:
+    """check on the tuned file's text: verdict, reason code, max Re and eigenvalues of its linearization,
+    and with a box check's robust verdict and worst max Re over it (check's own route)."""
     from ..analysis.check import CheckOptions, check_system
     from ..model.spec import parse_spec
     from ..model.system import build_system
 
     spec = parse_spec(text, path, partial=True)
     system = build_system(spec, dict(opts.set))
-    res = check_system(system, CheckOptions(set=dict(opts.set), correct=opts.correct))
+    box = opts.box if opts.box is not None and not opts.box.empty else None
+    res = check_system(system, CheckOptions(set=dict(opts.set), correct=opts.correct, box=box, margins=box is None))
     lin = res.correction.linearization if res.correction is not None else res.linearization
+    rob = None
+    if box is not None and res.robustness is not None and res.robustness.box is not None:
+        bx = res.robustness.box
+        rob = ("pass" if bx.passed else "fail", float(bx.worst_max_re))
     if lin is None:
-        return res.verdict.value, res.reason_code, None, None
-    return res.verdict.value, res.reason_code, float(lin.max_real_part), list(lin.eigenvalues)
+        return res.verdict.value, res.reason_code, None, None, rob
+    return res.verdict.value, res.reason_code, float(lin.max_real_part), list(lin.eigenvalues), rob
