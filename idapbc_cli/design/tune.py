@@ -257,6 +257,8 @@ class TuneRobust:
     hurwitz: bool
     check_verdict: str | None = None
     check_worst_max_re: float | None = None
+    #: The design judged (with a status not-found, the best design found, which is not written).
+    design: TuneDesign | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form (non-finite numbers as null)."""
@@ -270,6 +272,7 @@ class TuneRobust:
             "worst_at": dict(self.worst_at), "nominal_sigma": num(self.nominal_sigma),
             "start_worst_sigma": num(self.start_worst_sigma), "hurwitz": self.hurwitz,
             "check_verdict": self.check_verdict, "check_worst_max_re": num(self.check_worst_max_re),
+            "design": None if self.design is None else self.design.as_dict(),
         }
 
 
@@ -1091,7 +1094,7 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
             fig_v = _figs_of(eig)
             design = _design(pb, x_s, fig_v, texts)
             if box is not None:
-                rob = _robust_figures(pb, box, x_s, fig_v[0], x_start, n_vertices, rob_check)
+                rob = replace(_robust_figures(pb, box, x_s, fig_v[0], x_start, n_vertices, rob_check), design=design)
                 if not (rob.hurwitz and rob.check_verdict == "pass"):
                     return TuneResult(
                         status=TuneStatus.NOT_FOUND, tuned=None, verdict=verdict, reason=reason, max_re=max_re,

@@ -82,8 +82,31 @@ def tune_text(r: TuneResult) -> str:
     if r.verdict is not None:
         mre = "" if r.max_re is None else f" (max Re = {_f(r.max_re, 6)})"
         lines.append(f"  check on the tuned file: {r.verdict} ({r.reason}){mre}")
+    lines += _robust_lines(r)
     lines.append(f"{r.status.value}: {r.message}")
     return "\n".join(lines) + "\n"
+
+
+def _robust_lines(r: TuneResult) -> list[str]:
+    """The worst case over the box beside the nominal decay rate (robust tune only)."""
+    b = r.robust
+    if b is None:
+        return []
+    what = "tuned design" if r.tuned is not None else "best design (not written)"
+    out = [f"  robust objective: worst decay rate over {b.points} box points ({b.vertices} vertices and"
+           f" {b.points - b.vertices} Sobol points; sampling is not a proof): {', '.join(b.box)}"]
+    if b.design is not None and r.tuned is None:
+        d = b.design
+        out.append(f"  {what}: " + ", ".join(f"{g} = {_f(v, 6)}" for g, v in d.gains.items())
+                   + f"; Kv {_matrix(d.Kv)}")
+    start = "" if b.start_worst_sigma is None else f"; start: worst {_f(b.start_worst_sigma)}"
+    out.append(f"  {what}: worst-case sigma {_f(b.worst_sigma)} (max Re {_f(b.worst_max_re, 6)}),"
+               f" nominal sigma {_f(b.nominal_sigma)}{start}")
+    out.append("  worst at: " + ", ".join(f"{k} = {_f(v, 6)}" for k, v in b.worst_at.items()))
+    if b.check_verdict is not None:
+        out.append(f"  check --perturb on the design: robust {b.check_verdict}"
+                   f" (worst max Re = {_f(b.check_worst_max_re, 6)})")
+    return out
 
 
 def tune_markdown(r: TuneResult) -> str:
@@ -96,6 +119,7 @@ def tune_markdown(r: TuneResult) -> str:
     out = [f"## tune: {md_inline(r.system)}", "", f"File: {md_code(r.path)}; objective {r.objective.value}.", "",
            "| | start | tuned |", "|---|---|---|"]
     out += [f"| {md_inline(k)} | {md_inline(start.get(k, '-'))} | {md_inline(tuned.get(k, '-'))} |" for k in keys]
+    out += ["", *(f"{md_inline(line.strip())}  " for line in _robust_lines(r))] if r.robust is not None else []
     out += ["", f"Evaluations: {r.evaluations}; time {r.seconds:.2f} s.", "",
             f"**{r.status.value}**: {md_inline(r.message)}", ""]
     return "\n".join(out)
