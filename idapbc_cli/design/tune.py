@@ -1037,9 +1037,9 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     if box is not None:
         step("tune: box")
         loop = compile_loop(system, perturb=[r.name for r in box.params])
-        for a in box.actuator:
-            if a.index is not None and a.index >= loop.m:
-                raise UsageError(f"--actuator-gain: input {a.index + 1} does not exist (the system has {loop.m})")
+        for act in box.actuator:
+            if act.index is not None and act.index >= loop.m:
+                raise UsageError(f"--actuator-gain: input {act.index + 1} does not exist (the system has {loop.m})")
         theta, lam, n_vertices = box_points(loop, box)
         pb.robust = (loop, theta, lam, tuple(gains.index(g) for g in loop.gains))
     Kv_start = blocks["Kv"][0]
