@@ -139,3 +139,13 @@ def test_no_hurwitz_worst_case_is_said_clearly_with_exit_1(tmp_path: Path) -> No
 def test_robust_tune_usage_errors(extra: list[str], needle: str) -> None:
     code, _, err = run("tune", CART, "--correct", "--perturb", "M_c=-10%:+10%", *extra)
     assert code == 2 and needle in err, err
+
+
+def test_api_takes_the_box_as_check_does() -> None:
+    import idapbc_cli as ip
+    from idapbc_cli.base.errors import UsageError
+
+    with pytest.raises(UsageError, match="samples=-1"):
+        ip.tune(CART, correct=True, perturb=["M_c=-5%:+5%"], samples=-1)
+    with pytest.raises(UsageError, match="cannot be combined"):
+        ip.tune(CART, correct=True, perturb={"M_c": "-5%:+5%"}, free={"a1": (0.5, 2.0)})
