@@ -149,3 +149,22 @@ def test_api_takes_the_box_as_check_does() -> None:
         ip.tune(CART, correct=True, perturb=["M_c=-5%:+5%"], samples=-1)
     with pytest.raises(UsageError, match="cannot be combined"):
         ip.tune(CART, correct=True, perturb={"M_c": "-5%:+5%"}, free={"a1": (0.5, 2.0)})
+
+
+def test_text_and_markdown_show_the_worst_case_beside_the_nominal_decay_rate() -> None:
+    """The report's figures are the result's own (which the tests above pin against check)."""
+    from idapbc_cli.analysis.check import load_system
+    from idapbc_cli.analysis.robust import Box, parse_perturb
+    from idapbc_cli.design.tune import TuneOptions, TuneStatus, tune_system
+    from idapbc_cli.output import render_tune  # noqa: F401 - registers str() of the result
+
+    box = Box((parse_perturb("M_c=-5%:+5%"),), (), 0)
+    r = tune_system(load_system(CART, {}), TuneOptions(correct=True, maxiter=15, box=box))
+    assert r.status is TuneStatus.TUNED and r.robust is not None and r.robust.points == 2
+    rb = r.robust
+    text, md = str(r), r._repr_markdown_()
+    line = f"worst-case sigma {rb.worst_sigma:.4g}"
+    assert line in text and line in md
+    assert f"nominal sigma {rb.nominal_sigma:.4g}" in text
+    assert "check --perturb on the design: robust pass" in text
+    assert rb.worst_at == {"M_c": pytest.approx(2.85)}
