@@ -31,6 +31,7 @@ from .check import CheckOptions, CheckResult, check_system, identity_of, load_sy
 from .deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
 from .errors import UsageError
 from .model import System
+from .performance import Thresholds
 
 __all__ = ["check", "load", "sweep"]
 
@@ -101,6 +102,9 @@ def check(
     scan_range: tuple[float, float] | None = None,
     linearize: bool = True,
     correct: bool = False,
+    kv: Any = None,
+    slow_decay_factor: float = 100.0,
+    min_damping: float = 0.05,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> CheckResult:
     """Check a system: model checks, condition (8), bounds, linearization and verdict.
@@ -119,6 +123,14 @@ def check(
         Judge the corrected law u - C (q - q_d) (docs/method.md, "The exactness
         correction"); its verdict becomes the result's, and ``result.correction``
         holds C, beta_C, the bounds and the corrected linearization.
+    kv
+        The damping gain Kv instead of the system's: a number (Kv = kv * I), a
+        nested list, a numpy array, a sympy matrix or text ``"2,0;0,3"``;
+        symmetric positive definite (:func:`idapbc_cli.gains.damping_matrix`).
+    slow_decay_factor, min_damping
+        Thresholds of the ``slow-decay`` and ``low-damping`` warnings
+        (docs/method.md, "Closed-loop figures"); they never change the verdict.
+        ``result.linearization.performance`` holds the figures and K.
     deadline
         Seconds the whole call may take (loading a path included); None or 0:
         no deadline.  When it runs out the result is inconclusive (reason
@@ -145,7 +157,8 @@ def check(
     opts = CheckOptions(
         set=dict(system.overrides), gains=given, force_lmi=lmi, objective=objective, k_max=k_max,
         theorem_only=theorem_only, scan=scan, scan_range=scan_range, linearize=linearize, correct=correct,
-        gain_label="gains=",
+        gain_label="gains=", kv=kv, kv_label="kv=",
+        thresholds=Thresholds(slow_decay_factor, min_damping).validated("slow_decay_factor=", "min_damping="),
     )
     built = system
     try:

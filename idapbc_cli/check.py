@@ -48,6 +48,7 @@ from .exact import (
     within_size,
 )
 from .model import System, build_system
+from .performance import Thresholds
 from .spec import Claim, load_spec
 from .verdict import LIN_CODES, REASONS, Reason
 from .verdict import decide as decide_verdict
@@ -58,6 +59,8 @@ if TYPE_CHECKING:
     from .lmi import LmiResult
 
 SCHEMA = "idapbc.check/1"
+#: Warnings on a hurwitz design that is not usable (docs/method.md, "Closed-loop figures").
+USABILITY_WARNINGS = ("slow-decay", "low-damping")
 
 
 class Verdict(StrEnum):
@@ -195,6 +198,14 @@ class CheckOptions:
     #: the minimum-norm C, or the file's ``correction:`` C.  A file with that key is
     #: corrected whatever this says.
     correct: bool = False
+    #: The damping gain Kv instead of the file's (``--kv`` text, a number, a nested list,
+    #: an array or a sympy matrix; :func:`idapbc_cli.gains.damping_matrix`); None: the file's.
+    kv: Any = None
+    #: Where ``kv`` came from, for messages (``--kv``, ``kv=``).
+    kv_label: str = "--kv"
+    #: Thresholds of the ``slow-decay`` and ``low-damping`` warnings (docs/method.md,
+    #: "Closed-loop figures"); they never change the verdict.
+    thresholds: Thresholds = field(default_factory=Thresholds)
 
 
 @dataclass(frozen=True)
@@ -380,7 +391,9 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     what the correction would give.
     """
     from .correction import CorrectionAnalysis, correction_for
+    from .gains import with_damping
 
+    system = with_damping(system, opts.kv, opts.kv_label)
     res = _check_paper_design(system, opts)
     _refuse_given_correction(system, res.checks)
     cm = res.matrices
@@ -396,9 +409,14 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
         if not corr.exists:  # no C exists for this M_d: the paper's verdict stands
             return replace(res, correction=CorrectionAnalysis(corr, None, corr.target))
         res_c = check_corrected(system, cm, corr, opts, checks=res.checks)
+        # The corrected design is the one handed over: its usability warnings are the result's too.
+        usability = tuple(
+            Warning_(w.code, f"corrected law: {w.message}") for w in res_c.warnings if w.code in USABILITY_WARNINGS
+        )
         return replace(
             res, correction=CorrectionAnalysis(corr, res_c, None), verdict=res_c.verdict,
             reason_code=res_c.reason_code, paper=res,
+            warnings=tuple(w for w in res.warnings if w.code not in USABILITY_WARNINGS) + usability,
         )
     if res.verdict is Verdict.FAIL and not res.eta_exact:
         from .render_correction import hint_text
@@ -673,6 +691,9 @@ def _judge_design(
         exact_gains = given if given is not None else {g: sp.Rational(v) for g, v in probe.items()}
         lin = _linearize(system, cm, probe, exact_gains)
         _cross_check_linearization(system, cm, probe, lin)
+        lin = _with_performance(system, cm, lin, opts.thresholds)
+        perf = lin.performance
+        warnings.extend(Warning_(c, perf.warning_message(c)) for c in perf.warning_codes)
     if opts.scan and one_gain:
         scan = _scan(system, cm, bounds, opts)
     code = -1 if lin is None else LIN_CODES.index(lin.verdict.value)
@@ -807,6 +828,14 @@ def _linearize(
         raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
     exact = None if exact_gains is None else _exact_A_cl(system, cm, exact_gains)
     return assess(A, gains, Kv, exact=exact)
+
+
+def _with_performance(system: System, cm: ConditionMatrices, lin: Linearization, thresholds: Thresholds) -> Linearization:
+    """``lin`` with its figures, K and warnings (:func:`idapbc_cli.performance.performance`)."""
+    from .performance import performance
+
+    perf = performance(system, cm, lin.gains, np.array(lin.Kv, dtype=float), lin.eigenvalues, lin.max_real_part, thresholds)
+    return replace(lin, performance=perf)
 
 
 def _key_position(system: System, matrix: str) -> Position:

@@ -153,6 +153,25 @@ DeadlineOpt = Annotated[
         " the step it was in. 0: no deadline.",
     ),
 ]
+KvOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--kv",
+        help="Damping gain Kv instead of the file's: a number (Kv = KV * I) or the rows of Kv, entries split"
+        " by ',' and rows by ';' (e.g. '2,0;0,3'); symmetric positive definite.",
+    ),
+]
+SlowOpt = Annotated[
+    float,
+    typer.Option(
+        "--slow-decay-factor",
+        help="Warn slow-decay when the time constant 1/sigma exceeds this many plant time scales"
+        " (1/|fastest open-loop eigenvalue| at q_d).",
+    ),
+]
+DampingOpt = Annotated[
+    float, typer.Option("--min-damping", help="Warn low-damping when the smallest damping ratio zeta_min is below this.")
+]
 JunitOpt = Annotated[
     Path | None,
     typer.Option("--junit", help="Also write JUnit XML here (one test case per file; see the README's CI section)."),
@@ -335,6 +354,9 @@ def check(
             " (or the file's correction: C); its verdict is the exit code.",
         ),
     ] = False,
+    kv: KvOpt = None,
+    slow_decay_factor: SlowOpt = 100.0,
+    min_damping: DampingOpt = 0.05,
     junit: JunitOpt = None,
     deadline: DeadlineOpt = 60.0,
 ) -> None:
@@ -346,6 +368,7 @@ def check(
     from .check import CheckOptions, CheckResult
     from .errors import UsageError
     from .gains import parse_assignments as parse_gain_args
+    from .performance import Thresholds
     from .render import check_dict, check_text, summary_table, to_json
 
     seconds = _seconds(deadline)
@@ -371,6 +394,8 @@ def check(
             scan=scan,
             scan_range=rng,
             correct=correct,
+            kv=kv,
+            thresholds=Thresholds(slow_decay_factor, min_damping).validated(),
         )
     results: list[object] = []
     codes: list[int] = []
@@ -570,7 +595,7 @@ def simulate(
         typer.Option("--gain", help="Gain to export: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
     ] = None,
     set_: SetOpt = None,
-    kv: Annotated[float | None, typer.Option("--kv", help="Scalar damping: Kv = KV * I (default: the file's Kv or I).")] = None,
+    kv: KvOpt = None,
     samples: Annotated[int, typer.Option("--samples", help="Number of output samples.")] = 2001,
     csv_path: Annotated[Path | None, typer.Option("--csv", help="Write t, q, p, u, H_d to this CSV file.")] = None,
     plot_path: Annotated[Path | None, typer.Option("--plot", help="Save a PNG of q(t) and u(t) (needs idapbc[plot]).")] = None,
@@ -591,8 +616,8 @@ def simulate(
     from .check import load_system
     from .controller import default_gains, file_correction
     from .errors import UsageError
-    from .gains import damping_option
     from .gains import parse_assignments as parse_gain_args
+    from .gains import with_damping
     from .render import simulate_text, to_json
     from .simulate import compile_field
     from .simulate import plot as plot_png
@@ -608,10 +633,9 @@ def simulate(
                 import matplotlib  # noqa: F401
             except ImportError:
                 raise UsageError("--plot needs matplotlib: pip install 'idapbc[plot]'") from None
-        damping_option(kv, 1)  # refused before anything slow
 
         def work() -> tuple[str, list[str], Any, Any]:
-            system = load_system(file, parse_gain_args(set_ or [], "--set"))
+            system = with_damping(load_system(file, parse_gain_args(set_ or [], "--set")), kv)
             names = [str(c) for c in system.q]
             corr = file_correction(system, force=correct)
             gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr, purpose="simulate")
@@ -620,8 +644,7 @@ def simulate(
             q0v.update(_assignments(q0, names, "--q0"))
             p0v = dict.fromkeys(names, 0.0)
             p0v.update(_assignments(p0, names, "--p0"))
-            Kv = damping_option(kv, system.m)
-            field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
+            field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
             if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
                 raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
             from contextlib import nullcontext
@@ -866,6 +889,9 @@ def report(
             " then stdout stays empty unless -o is given. Without that variable: as if not given, with a note.",
         ),
     ] = False,
+    kv: KvOpt = None,
+    slow_decay_factor: SlowOpt = 100.0,
+    min_damping: DampingOpt = 0.05,
     deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Write a markdown report for a pull request, with plots.
@@ -875,6 +901,7 @@ def report(
     """
     from .errors import UsageError
     from .gains import parse_assignments as parse_gain_args
+    from .performance import Thresholds
     from .report import (
         ReportOptions,
         append_step_summary,
@@ -892,6 +919,8 @@ def report(
             gains=parse_gain_args(gain or [], "--gain"),
             plots=plots and output is not None,
             t_sim=t,
+            kv=kv,
+            thresholds=Thresholds(slow_decay_factor, min_damping).validated(),
         )
         seconds = _seconds(deadline)
         built = _job(
@@ -932,7 +961,7 @@ def controller(
         typer.Option("--gain", help="Gain to export: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
     ] = None,
     set_: SetOpt = None,
-    kv: Annotated[float | None, typer.Option("--kv", help="Scalar damping: Kv = KV * I (default: the file's Kv or I).")] = None,
+    kv: KvOpt = None,
     name: Annotated[str | None, typer.Option("--name", help="Prefix of the C symbols, NAME_u (default: the system name).")] = None,
     allow_fail: Annotated[
         bool, typer.Option("--allow-fail", help="Export even when check's verdict at these gains is fail.")
@@ -957,23 +986,21 @@ def controller(
     from .check import load_system
     from .controller import Lang, default_gains, file_correction, generate_controller, header_path
     from .errors import UsageError
-    from .gains import damping_option
     from .gains import parse_assignments as parse_gain_args
+    from .gains import with_damping
     from .writers import atomic_output
 
     with _guard():
         if lang not in {x.value for x in Lang}:
             raise UsageError(f"--lang {lang!r}: expected python, c or latex")
-        damping_option(kv, 1)  # refused before anything slow
         hpath = header_path(output, [file]) if output is not None and lang == Lang.C.value else None
         overrides, given = parse_gain_args(set_ or [], "--set"), parse_gain_args(gain or [], "--gain")
 
         def work() -> Any:
-            system = load_system(file, overrides)
+            system = with_damping(load_system(file, overrides), kv)
             corr = file_correction(system, force=correct)
             gains = default_gains(system, given, correction=corr)
-            Kv = damping_option(kv, system.m)
-            return generate_controller(system, gains, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+            return generate_controller(system, gains, correction=corr, lang=Lang(lang), name=name)
 
         code = _job(work, _seconds(deadline), file)
         if not code.exportable:

@@ -115,6 +115,9 @@ class Linearization:
     verdict: Stability
     exact: bool = False
     zero_tol: float = 0.0
+    #: Its figures, the equivalent linear feedback and the usability warnings
+    #: (:class:`idapbc_cli.performance.Performance`; set by check, None elsewhere).
+    performance: Any = None
 
     def shown(self, x: float) -> float:
         """``x`` for display: 0 when ``|x| <= zero_tol`` (it counts as zero; JSON keeps ``x``)."""
@@ -135,6 +138,7 @@ class Linearization:
             "max_real_part": self.max_real_part,
             "eigenvalues": [[z.real, z.imag] for z in self.eigenvalues],
             "verdict": self.verdict.value,
+            "figures": None if self.performance is None else self.performance.as_dict(),
         }
 
 

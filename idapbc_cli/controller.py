@@ -1171,6 +1171,7 @@ def controller(
     Kv: Any = None,
     name: str | None = None,
     deadline: float | None = 60.0,
+    kv: Any = None,
 ) -> ControllerCode:
     """The API of ``idapbc controller``: export the law of ``system`` (``ip.controller``).
 
@@ -1188,6 +1189,9 @@ def controller(
         minimum-norm C; docs/method.md, "The exactness correction").
     Kv, name
         As in :func:`generate_controller`.
+    kv
+        The damping gain as ``ip.check`` takes it (a number, a matrix, or text
+        ``"2,0;0,3"``), validated by :func:`idapbc_cli.gains.damping_matrix`.
     deadline
         Seconds the whole export may take (default 60, as the command's
         ``--deadline``); None or 0: no deadline (:mod:`idapbc_cli.deadline`).
@@ -1203,8 +1207,10 @@ def controller(
         When the deadline ran out (naming the step).
     """
     from .deadline import check_deadline, run
+    from .gains import with_damping
 
     seconds = check_deadline(deadline, "deadline=")
+    system = with_damping(system, kv, "kv=")
 
     def work() -> ControllerCode:
         corr = file_correction(system, force=correct)

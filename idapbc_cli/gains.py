@@ -24,7 +24,7 @@ from .errors import ExpressionError, Position, UsageError
 from .exact import sign_of
 from .model import System
 
-__all__ = ["check_positive", "damping_option", "parse_assignments", "resolve_gains"]
+__all__ = ["check_positive", "damping_matrix", "damping_option", "parse_assignments", "resolve_gains", "with_damping"]
 
 #: Why a gain must be positive, in every message that refuses one.
 POSITIVE = "the gains k_i of V_dh (7) must be positive"
@@ -186,3 +186,121 @@ def check_positive(name: str, values: np.ndarray, where: str) -> None:
     if bad.any():
         first = float(v[np.flatnonzero(bad)[0]])
         raise UsageError(f"{where}: gain {name} = {first:.6g} at some points: {POSITIVE}")
+
+
+#: The one syntax of a damping matrix on the command line: rows split by ``;``, entries by ``,``.
+KV_SYNTAX = "a number (Kv = KV * I) or the rows of Kv, entries split by ',' and rows by ';' (e.g. 2,0;0,3)"
+
+
+def _kv_entries(value: object, label: str, names: Mapping[str, sp.Expr]) -> list[list[sp.Expr]]:
+    """The rows of a ``--kv`` / ``kv=`` value, each entry an exact sympy number (text parsed safely)."""
+    from . import expr as expr_mod
+
+    def entry(x: object) -> sp.Expr:
+        if isinstance(x, str):
+            text = x.strip()
+            if not text:
+                raise UsageError(f"{label}: expected {KV_SYNTAX}, found an empty entry")
+            try:
+                return expr_mod.parse_expression(text, names, exact_decimals=True)
+            except ExpressionError as exc:
+                raise UsageError(f"{label}: entry {text!r}: {exc.message}") from None
+        if isinstance(x, sp.Expr):
+            return x
+        if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
+            raise UsageError(f"{label}: expected numbers, found {type(x).__name__}")
+        if not math.isfinite(float(x)):
+            raise UsageError(f"{label}: expected finite numbers, found {x!r}")
+        return sp.Integer(int(x)) if isinstance(x, int | np.integer) else sp.Rational(float(x))
+
+    if isinstance(value, str):
+        rows = [r for r in value.split(";")]
+        return [[entry(x) for x in r.split(",")] for r in rows]
+    if isinstance(value, sp.MatrixBase):
+        return [[entry(value[i, j]) for j in range(value.cols)] for i in range(value.rows)]
+    if isinstance(value, np.ndarray | list | tuple):
+        arr = np.asarray(value, dtype=object)
+        if arr.ndim == 0:
+            return [[entry(arr.item())]]
+        if arr.ndim == 1:
+            if arr.size != 1:
+                raise UsageError(f"{label}: expected a number or a square matrix, found a vector of {arr.size}")
+            return [[entry(arr[0])]]
+        if arr.ndim != 2:
+            raise UsageError(f"{label}: expected a number or a square matrix, found an array of {arr.ndim} dimensions")
+        return [[entry(x) for x in row] for row in arr.tolist()]
+    return [[entry(value)]]
+
+
+def damping_matrix(system: System, value: object, label: str = "--kv") -> sp.Matrix:
+    """The damping gain ``Kv`` of ``--kv`` / ``kv=``, exact and validated.
+
+    Parameters
+    ----------
+    system
+        The built system (its m, and the parameters an entry may name).
+    value
+        Text in :data:`KV_SYNTAX` (each entry parsed with the expression parser, decimals
+        exact; never evaluated), a number (``Kv = value * I``), a nested list, a numpy
+        array or a sympy matrix.
+    label
+        Where ``value`` came from (``--kv``, ``kv=``), for messages.
+
+    Returns
+    -------
+    sympy.Matrix, m x m
+        Symmetric positive definite, every entry a finite number of magnitude at most
+        :data:`idapbc_cli.model.MAX_GAIN`.
+
+    Raises
+    ------
+    UsageError
+        Naming ``label``, what was expected and what was found: a malformed or
+        non-numeric entry, a wrong shape, a non-symmetric or not positive definite
+        matrix (with its eigenvalues), or an entry out of range.
+    """
+    from .exact import eigenvalues_at, fmt_num, positive_definite
+    from .model import MAX_GAIN
+
+    names = {str(s): s for s in system.params}
+    rows = _kv_entries(value, label, names)
+    m = system.m
+    if any(len(r) != len(rows[0]) for r in rows):
+        raise UsageError(f"{label}: the rows have different lengths ({', '.join(str(len(r)) for r in rows)}); expected {KV_SYNTAX}")
+    if len(rows) == 1 and len(rows[0]) == 1:
+        Kv = sp.eye(m) * rows[0][0]
+    else:
+        Kv = sp.Matrix(rows)
+    Kv = Kv.xreplace(system.param_values)
+    if Kv.shape != (m, m):
+        raise UsageError(f"{label}: Kv must be {m} x {m} ({system.name} has m = {m} inputs), found {Kv.rows} x {Kv.cols}")
+    for e in Kv:
+        if e.free_symbols:
+            raise UsageError(f"{label}: Kv entries must be numbers, found {e} (free: {', '.join(sorted(map(str, e.free_symbols)))})")
+        try:
+            v = complex(sp.N(e, 30))
+        except (TypeError, ValueError, OverflowError):
+            v = complex("nan")
+        if v.imag != 0 or not math.isfinite(v.real):
+            raise UsageError(f"{label}: Kv entries must be finite real numbers, found {e}")
+        if abs(v.real) > MAX_GAIN:
+            raise UsageError(f"{label}: Kv entry {fmt_num(v.real)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
+    if any(sp.simplify(Kv[i, j] - Kv[j, i]) != 0 for i in range(m) for j in range(i + 1, m)):
+        raise UsageError(f"{label}: Kv is not symmetric: Kv = {_kv_text(Kv)}")
+    if not positive_definite(Kv):
+        ev = ", ".join(fmt_num(x, 4) for x in eigenvalues_at(Kv))
+        raise UsageError(f"{label}: Kv is not positive definite: eigenvalues {ev}")
+    return sp.Matrix(Kv)
+
+
+def _kv_text(Kv: sp.Matrix) -> str:
+    return ";".join(",".join(str(e) for e in Kv.row(i)) for i in range(Kv.rows))
+
+
+def with_damping(system: System, value: object, label: str = "--kv") -> System:
+    """``system`` with its ``Kv`` replaced by :func:`damping_matrix` (unchanged when ``value`` is None)."""
+    if value is None:
+        return system
+    import dataclasses
+
+    return dataclasses.replace(system, Kv=damping_matrix(system, value, label))

@@ -88,7 +88,7 @@ def reason_text(r: CheckResult) -> str:
     if code is Reason.HURWITZ:
         return (
             f"condition (8) holds for {cond}, and the linearized closed loop {where}"
-            f" is hurwitz (max Re = {mre})"
+            f" is hurwitz (max Re = {mre})" + ("" if lin.performance is None else lin.performance.caveat())
         )
     if code is Reason.MARGINAL_EXACT:
         return (

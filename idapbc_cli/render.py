@@ -314,6 +314,10 @@ def check_text(
         con.print(Text.assemble(f"  at {gains}, Kv = {lin.Kv}: ", (lin.verdict.value, "bold"), f"  (max Re = {num(lin.shown(lin.max_real_part), 4)}{lin.zero_note(lambda t: num(t, 2))})"))
         ev = ", ".join(_eig(complex(lin.shown(z.real), z.imag)) for z in lin.eigenvalues)
         con.print(_labelled("eigenvalues:", ev, indent=2))
+        if lin.performance is not None:
+            for line in performance_lines(lin.performance, ""):
+                label, body = line.split(": ", 1)
+                con.print(_labelled(label + ":", body, indent=2))
     if r.scan is not None:
         con.print(f"  scan: {r.scan.describe()}")
     for w in r.warnings:
@@ -347,11 +351,47 @@ def _eig(z: complex) -> str:
     return f"{num(z.real, 4)} {sign} {num(abs(z.imag), 4)}i"
 
 
+def _row_text(row: Sequence[float]) -> str:
+    return "[" + ", ".join(num(x, 4) for x in row) + "]"
+
+
+def feedback_text(K: Sequence[Sequence[float]]) -> str:
+    """``[-214.5, -195.8, -4.5, -2.5]`` (one row) or ``[[...], [...]]`` (4 significant digits)."""
+    rows = [_row_text(r) for r in K]
+    return rows[0] if len(rows) == 1 else "[" + ", ".join(rows) + "]"
+
+
+def performance_lines(perf: Any, lead: str = "  ") -> list[str]:
+    """The figures of a linearization (:class:`idapbc_cli.performance.Performance`), one string per line.
+
+    ``sigma``, time constant, 2% settling, zeta_min and its mode, the plant's time scale,
+    and the equivalent linear feedback K in (q, qdot) and (q, p) coordinates.
+    """
+    from .performance import fmt_duration
+
+    src = "open loop" if perf.time_scale_source == "open-loop" else "closed loop: the open loop has no nonzero eigenvalue"
+    fb = perf.feedback
+    return [
+        f"{lead}figures: sigma = {num(perf.sigma, 4)} 1/s, time constant {fmt_duration(perf.time_constant)},"
+        f" 2% settling {fmt_duration(perf.settling)}; zeta_min = {num(perf.zeta_min, 3)}"
+        f" (mode at {num(perf.omega_at_zeta_min, 4)} rad/s); plant time scale {fmt_duration(perf.plant_time_scale)} ({src})",
+        f"{lead}K (u ~ u* - K dx): {feedback_text(fb.K_qqdot)} on (q, qdot), |K| = {num(fb.norm, 4)};"
+        f" {feedback_text(fb.K_qp)} on (q, p)",
+    ]
+
+
 def _print_matrix(con: Console, label: str, Mx: sp.Matrix) -> None:
     rows = matrix_text(Mx)
     pad = " " * (len(label) + 5)
     for i, row in enumerate(rows):
         con.print(("  " + label + " = " if i == 0 else pad) + row, markup=False)
+
+
+def _lin_cell(lin: Any) -> str:
+    """``hurwitz``, or ``hurwitz, but time constant 8.2 h`` when a usability warning holds."""
+    if lin is None:
+        return "-"
+    return lin.verdict.value + ("" if lin.performance is None else lin.performance.caveat())
 
 
 def summary_table(results: Sequence[CheckResult | tuple[str, int, str]], *, color: bool = False, width: int = 120) -> str:
@@ -366,11 +406,11 @@ def summary_table(results: Sequence[CheckResult | tuple[str, int, str]], *, colo
             t.add_row(path, "-", "-", "-", "-", "-", Text("invalid", style="bold red"), str(code))
             continue
         bounds = "; ".join(b.describe(g) for g, b in r.bounds.items()) or "-"
-        lin = r.linearization.verdict.value if r.linearization else "-"
+        lin = _lin_cell(r.linearization)
         a = r.correction
         if r.paper is not None and a is not None:  # the corrected law decided: show its figures
             bounds = f"{a.bounds_text()} (corrected)"
-            lin = f"{a.linearization.verdict.value} (corrected)" if a.linearization is not None else "-"
+            lin = f"{_lin_cell(a.linearization)} (corrected)" if a.linearization is not None else "-"
         t.add_row(
             r.path, r.system, ", ".join(r.cases) or "-", num(r.rho, 5) if r.rho is not None else "-",
             bounds, lin, Text(r.verdict.value, style=_VERDICT_STYLE[r.verdict.value]), str(r.exit_code),

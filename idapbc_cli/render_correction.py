@@ -93,7 +93,8 @@ def _sentence(r: CheckResult, law: str) -> str:
         return f"{law}: {reason_text(r)}"
     mre = fmt_num(lin.max_real_part, 3)
     if code is Reason.HURWITZ:
-        return f"{lead}; the corrected linearization is hurwitz at {at} (max Re = {mre})"
+        caveat = "" if lin.performance is None else lin.performance.caveat()
+        return f"{lead}; the corrected linearization is hurwitz at {at} (max Re = {mre}){caveat}"
     if code is Reason.MARGINAL_EXACT:
         return (
             f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact"
@@ -232,6 +233,8 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
     if lin is not None:
         out.append(f"  linearization {linearization_text(lin, a.gains_given)}")
         out.append("  eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues))
+        if lin.performance is not None:
+            out += _render.performance_lines(lin.performance)
     if a.result is not None and a.result.scan is not None:
         out.append(f"  scan (corrected A_cl): {a.result.scan.describe()}")
     out.append(f"  verdict (corrected): {str(a.verdict).upper()}  {a.reason}")
@@ -285,5 +288,7 @@ def correction_markdown_lines(a: CorrectionAnalysis, heading: str | None = "### 
     if lin is not None:
         out.append(f"- linearization {linearization_text(lin, a.gains_given)}")
         out.append("- eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues))
+        if lin.performance is not None:
+            out += _render.performance_lines(lin.performance, "- ")
     out += ["", f"Corrected verdict: **{str(a.verdict).upper()}**: {a.reason}", ""]
     return out

@@ -45,8 +45,10 @@ from .closed_loop import Linearization
 from .correction import CorrectionAnalysis, analyse
 from .errors import IdapbcError, display_path
 from .exact import fmt_compact, to_numpy
+from .gains import with_damping
 from .mdtext import md_cell, md_code, md_fence, md_inline, md_link, md_text
 from .model import System, with_annihilator
+from .performance import Thresholds
 
 __all__ = [
     "STEP_SUMMARY_LIMIT",
@@ -93,6 +95,10 @@ class ReportOptions:
     gains: Mapping[str, str] = field(default_factory=dict)
     plots: bool = True
     t_sim: float = SIM_TIME
+    #: ``--kv``: the damping gain instead of the file's (:func:`idapbc_cli.gains.damping_matrix`).
+    kv: Any = None
+    #: ``--slow-decay-factor`` and ``--min-damping``.
+    thresholds: Thresholds = field(default_factory=Thresholds)
 
 
 @dataclass(frozen=True)
@@ -474,6 +480,10 @@ def _linearization_section(r: CheckResult) -> list[str]:
         "",
         *_details(f"{len(lin.eigenvalues)} eigenvalues", ["Eigenvalues: " + ", ".join(_eig(complex(lin.shown(z.real), z.imag)) for z in lin.eigenvalues)]),
     ]
+    if lin.performance is not None:
+        from .render import performance_lines
+
+        out += [*performance_lines(lin.performance, "- "), ""]
     if r.scan is not None:
         out += [f"Scan: {r.scan.describe()}", ""]
     return out
@@ -728,7 +738,7 @@ def _plot_simulation(s: System, gains: Mapping[str, float], t_sim: float, path: 
 # ---------------------------------------------------------------------------
 
 
-def report_correction(system: System, result: CheckResult) -> CorrectionAnalysis | None:
+def report_correction(system: System, result: CheckResult, options: CheckOptions | None = None) -> CorrectionAnalysis | None:
     """:func:`idapbc_cli.correction.analyse` of a checked system, forced; None when it does not apply.
 
     It does not apply without numeric condition matrices (a failed model
@@ -743,7 +753,7 @@ def report_correction(system: System, result: CheckResult) -> CorrectionAnalysis
     if cm is None or cm.symbolic or system.free:
         return None
     try:
-        return analyse(system, cm, gains=result.given_gains, force=True)
+        return analyse(system, cm, gains=result.given_gains, options=options, force=True)
     except IdapbcError:
         return None
 
@@ -758,13 +768,14 @@ def make_report(paths: Sequence[Path], output: Path | None, opts: ReportOptions)
     codes: list[int] = []
     for p in paths:
         try:
-            system = load_system(p, opts.set)
-            result = check_system(system, CheckOptions(set=opts.set, gains=opts.gains))
+            system = with_damping(load_system(p, opts.set), opts.kv)
+            result = check_system(system, CheckOptions(set=opts.set, gains=opts.gains, thresholds=opts.thresholds))
         except IdapbcError as exc:
             entries.append(ReportEntry(display_path(p), None, None, "\n".join(pr.format() for pr in exc.problems)))
             codes.append(2)
             continue
-        entries.append(ReportEntry(display_path(p), system, result, correction=report_correction(system, result)))
+        corr = report_correction(system, result, CheckOptions(thresholds=opts.thresholds))
+        entries.append(ReportEntry(display_path(p), system, result, correction=corr))
         codes.append(result.exit_code)
     images: dict[str, dict[str, str]] = {}
     written: list[Path] = []
