@@ -213,6 +213,12 @@ def test_sweep_identity_metadata_is_accepted() -> None:
         (lambda d: d["checks"][0].update(status="ok"), "checks/0/status"),
         (lambda d: d["bounds"]["k"].update(lower="2444"), "bounds/k/lower"),
         (lambda d: d["linearization"]["eigenvalues"].append([1.0]), "linearization/eigenvalues"),
+        # issue 19: every linearization carries its figures, with the stable warning codes
+        (lambda d: d["linearization"].pop("figures"), "linearization"),
+        (lambda d: d["linearization"]["figures"].update(warnings=["slow"]), "linearization/figures/warnings/0"),
+        (lambda d: d["linearization"]["figures"].update(zeta_min=1.5), "linearization/figures/zeta_min"),
+        (lambda d: d["linearization"]["figures"]["K"].pop("K_qqdot"), "linearization/figures/K"),
+        (lambda d: d["linearization"]["figures"].update(time_scale_source="plant"), "linearization/figures/time_scale_source"),
     ],
 )
 def test_check_schema_rejects(mutate, where: str) -> None:  # type: ignore[no-untyped-def]
