@@ -227,3 +227,20 @@ def test_api_kv_and_thresholds() -> None:
     assert exc.value.message.startswith("kv=: Kv is not positive definite")
     md = res._repr_markdown_()
     assert "figures: sigma" in md and "K (u ~ u* - K dx)" in md
+
+
+def test_sweep_columns_agree_with_check() -> None:
+    import idapbc_cli as ip
+
+    system = ip.load(str(SYSTEMS / "pendubot.yaml"))
+    cols = ip.sweep(system, {"k": [2200.0, 3600.0]}, linearize=True, correct=True)
+    for i, k in enumerate((2200.0, 3600.0)):
+        res = ip.check(system, gains={"k": k}, correct=True)
+        perf = res.correction.result.linearization.performance
+        assert cols["sigma"][i] == pytest.approx(perf.sigma, rel=1e-9)
+        assert cols["time_constant"][i] == pytest.approx(perf.time_constant, rel=1e-9)
+        assert cols["settling_2pct"][i] == pytest.approx(perf.settling, rel=1e-9)
+        assert cols["zeta_min"][i] == pytest.approx(perf.zeta_min, rel=1e-7)
+        assert cols["omega_zeta_min"][i] == pytest.approx(perf.omega_at_zeta_min, rel=1e-7)
+    # more gain, slower decay at Kv = 1 (issue 19's observation): the columns say so
+    assert cols["sigma"][1] < cols["sigma"][0]

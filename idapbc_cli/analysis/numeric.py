@@ -396,13 +396,33 @@ def decide(
     max_re : numpy.ndarray
         The largest real part (50 digits where re-decided).
     """
+    codes, mre, _ = decide_spectra(A, gains, Kv)
+    return codes, mre
+
+
+def decide_spectra(
+    A: FloatArray,
+    gains: Mapping[str, FloatArray],
+    Kv: FloatArray,
+) -> tuple[np.ndarray, FloatArray, np.ndarray]:
+    """:func:`decide` and the float eigenvalues it screened, shape ``(N, 2n)``.
+
+    The eigenvalues feed :func:`idapbc_cli.analysis.figures.spectral_figures` (with the
+    returned largest real parts, 50 digits where re-decided), so that a sweep's figures
+    come from the one eigen-decomposition its verdict used.
+    """
     from .closed_loop import assess
 
-    codes, mre, ambiguous = screen(A)
+    N = A.shape[0]
+    ev = np.linalg.eigvals(A)
+    mre = np.max(ev.real, axis=1)
+    band = AMBIGUOUS_RTOL * np.maximum(1.0, np.linalg.norm(A.reshape(N, -1), axis=1))
+    codes = np.where(mre > band, 2, 0).astype(np.int16)
+    ambiguous = np.abs(mre) <= band
     for k in np.flatnonzero(ambiguous).tolist():
         lin = assess(A[k], {g: float(v[k]) for g, v in gains.items()}, Kv[k])
         # Never hurwitz inside the band (a pass needs more than these floats resolve);
         # an unstable 50-digit verdict stands (a fail is never a wrong pass).
         codes[k] = LIN_VERDICTS.index("unstable" if lin.verdict.value == "unstable" else "marginal")
         mre[k] = lin.max_real_part
-    return codes, mre
+    return codes, mre, ev

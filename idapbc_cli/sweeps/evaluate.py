@@ -48,6 +48,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from ..analysis import numeric as num
+from ..analysis.figures import spectral_figures
 from ..analysis.model_checks import CheckStatus
 from ..analysis.verdict import REASONS as ALL_REASONS
 from ..analysis.verdict import Reason
@@ -76,6 +77,9 @@ FloatArray = np.ndarray
 #: Reasons other than ``model:<id>`` and ``model-undecided:<id>`` (see the module docstring).
 REASONS = tuple(r.value for r in Reason if r not in (Reason.MODEL, Reason.MODEL_UNDECIDED))
 LIN_VERDICTS = num.LIN_VERDICTS
+#: The closed-loop figures of each linearized point (docs/method.md, "Closed-loop figures"):
+#: sigma = -max Re, 1/sigma, 4/sigma (empty where sigma <= 0), zeta_min and its mode's |lambda|.
+FIGURE_COLUMNS = ("sigma", "time_constant", "settling_2pct", "zeta_min", "omega_zeta_min")
 LMI_OUTCOMES = ("feasible", "infeasible", "inconclusive")
 _CASE_NAMES = ("A1", "A2", "A3", "PD", "infeasible")  # bit k is _CASE_NAMES[k]
 #: ``cases`` categories: code ``bits - 1`` for bits 1..31, every case that holds.
@@ -142,7 +146,7 @@ def _figure_columns(model: SweepModel) -> list[str]:
     if not model.one_gain:
         cols += ["lmi", *[f"lmi_{g}" for g in model.gains]]
     if model.linearize:
-        cols += [*[f"probe_{g}" for g in model.gains], "max_re", "linearization"]
+        cols += [*[f"probe_{g}" for g in model.gains], "max_re", "linearization", *FIGURE_COLUMNS]
     cols += ["failed_check", "warnings"]
     if model.spot_ids:
         cols.append("unchecked")
@@ -376,15 +380,21 @@ def _figures(
         probe = num.probe(gains, bounds, lmi_gains=lmi_gains, given=gain_vals if model.given else None)
         lin = np.full(N, -1, dtype=np.int16)
         max_re = np.full(N, np.nan)
+        figs = {c: np.full(N, np.nan) for c in FIGURE_COLUMNS}
         sel = np.flatnonzero(ok8)
         if sel.size:
-            lv, mr = linearize_points(model, blk, alphas, probe, sel, C=Ccorr)
+            lv, mr, ev = linearize_spectra(model, blk, alphas, probe, sel, C=Ccorr)
             lin[sel] = lv
             max_re[sel] = mr
+            f = spectral_figures(ev, max_re=mr)
+            for c, vals in zip(FIGURE_COLUMNS, (f.sigma, f.time_constant, f.settling, f.zeta_min, f.omega_at_zeta_min), strict=True):
+                figs[c][sel] = np.where(np.isfinite(vals), vals, np.nan)  # no decay: no time constant
         for g in gains:
             put(f"probe_{g}", "float", np.where(ok8, probe[g], np.nan))
         put("max_re", "float", max_re)
         put("linearization", "cat", lin, LIN_VERDICTS)
+        for c, vals in figs.items():
+            put(c, "float", vals)
 
     put("eta_skew_norm", "float", np.where(live, skew_norm, np.nan))
     if not model.one_gain:
@@ -544,6 +554,20 @@ def linearize_points(
     (zero where none applies).  Returns the verdict codes (index into
     :data:`LIN_VERDICTS`) and the largest real parts.
     """
+    codes, mre, _ = linearize_spectra(model, blk, alphas, probe, sel, C=C)
+    return codes, mre
+
+
+def linearize_spectra(
+    model: SweepModel,
+    blk: Mapping[str, FloatArray],
+    alphas: Sequence[FloatArray],
+    probe: Mapping[str, FloatArray],
+    sel: np.ndarray,
+    *,
+    C: FloatArray | None = None,
+) -> tuple[np.ndarray, FloatArray, np.ndarray]:
+    """:func:`linearize_points` and the eigenvalues, shape ``(len(sel), 2n)``, its verdict came from."""
     M, Md, G, Gp, Jg, Kv = (np.ascontiguousarray(blk[k][sel]) for k in ("M", "Md", "G", "Gp", "Jg", "Kv"))
     H = np.zeros_like(M)
     for g, a in zip(model.gains, alphas, strict=True):
@@ -552,4 +576,4 @@ def linearize_points(
     A = num.closed_loop_matrix(
         M, Md, G, Gp, Jg, H, Kv, J2=J2, C=None if C is None else np.ascontiguousarray(C[sel])
     )
-    return num.decide(A, {g: probe[g][sel] for g in model.gains}, Kv)
+    return num.decide_spectra(A, {g: probe[g][sel] for g in model.gains}, Kv)
