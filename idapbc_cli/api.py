@@ -189,6 +189,7 @@ def sweep(
     linearize: bool = False,
     chunk: int = 65536,
     correct: bool = False,
+    kv: Any = None,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> dict[str, np.ndarray]:
     """Evaluate a design space, as ``idapbc sweep`` does; the columns as numpy arrays.
@@ -211,6 +212,10 @@ def sweep(
         Judge the corrected law u - C (q - q_d) at every point (minimum-norm C,
         or the file's ``correction:`` C); the columns ``corrected``,
         ``skew_residual`` and ``C_i_j`` are added.
+    kv
+        A fixed damping gain instead of the system's, as :func:`check` takes it.
+        To sweep Kv, put ``"Kv"`` (Kv = x I) or ``"Kv[i,j]"`` in ``grid`` (with
+        ``linearize=True``).
     deadline
         Seconds the whole sweep may take; None or 0: no deadline.
 
@@ -227,7 +232,9 @@ def sweep(
         When the deadline ran out (naming the step).
     """
     seconds = check_deadline(deadline, "deadline=")
-    return run(lambda: _sweep(system, grid, gains=gains, linearize=linearize, chunk=chunk, correct=correct), seconds)
+    return run(
+        lambda: _sweep(system, grid, gains=gains, linearize=linearize, chunk=chunk, correct=correct, kv=kv), seconds
+    )
 
 
 def _sweep(
@@ -238,6 +245,7 @@ def _sweep(
     linearize: bool,
     chunk: int,
     correct: bool,
+    kv: Any = None,
 ) -> dict[str, np.ndarray]:
     """:func:`sweep` without its deadline."""
     from .model.gains import check_positive
@@ -259,7 +267,7 @@ def _sweep(
     model = prepare(
         system.spec, names, set_=dict(system.overrides),
         gains={k: _text(v) for k, v in (gains or {}).items()}, linearize=linearize,
-        first_point={nm: float(values[nm][0]) for nm in names}, correct=correct,
+        first_point={nm: float(values[nm][0]) for nm in names}, correct=correct, kv=kv,
         # A file's system is rebuilt from its spec when parameters are swept; one from
         # System.from_sympy has no spec to rebuild (its spec.M is empty): prepare refuses.
         system=None if swept_params and system.spec.M else system,

@@ -718,7 +718,8 @@ def sweep(
         typer.Option(
             "--grid",
             help="Sweep NAME over START:STOP:NUM (linear) or START:STOP:NUM:log; repeatable,"
-            " Cartesian product, the last grid varying fastest. NAME is a parameter or a gain.",
+            " Cartesian product, the last grid varying fastest. NAME is a parameter, a gain, Kv (Kv = x I)"
+            " or an entry Kv[i,j] (1-based; sets (i, j) and (j, i); needs --linearize).",
         ),
     ] = None,
     points: Annotated[

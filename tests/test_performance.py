@@ -244,3 +244,50 @@ def test_sweep_columns_agree_with_check() -> None:
         assert cols["omega_zeta_min"][i] == pytest.approx(perf.omega_at_zeta_min, rel=1e-7)
     # more gain, slower decay at Kv = 1 (issue 19's observation): the columns say so
     assert cols["sigma"][1] < cols["sigma"][0]
+
+
+def test_sweep_over_kv_matches_check_with_kv() -> None:
+    import idapbc_cli as ip
+
+    system = ip.load(str(DATA / "ringing.yaml"))
+    kvs = [0.5, 1.0, 3.5, 14.0]
+    cols = ip.sweep(system, {"Kv": kvs}, linearize=True)
+    for i, kv in enumerate(kvs):
+        sigma, zeta, _ = _hand(1.0, kv)  # the hand polynomial of ringing.yaml
+        assert cols["sigma"][i] == pytest.approx(sigma, rel=1e-9)
+        assert cols["zeta_min"][i] == pytest.approx(zeta, rel=1e-9)
+        assert cols["sigma"][i] == pytest.approx(ip.check(system, kv=kv).linearization.performance.sigma, rel=1e-9)
+    # a fixed kv= is the same as a one-point grid
+    fixed = ip.sweep(system, {"k": [1.0]}, linearize=True, kv=3.5)
+    assert fixed["sigma"][0] == pytest.approx(cols["sigma"][2], rel=1e-12)
+
+
+def test_sweep_over_a_kv_entry_refuses_a_non_definite_kv() -> None:
+    import idapbc_cli as ip
+
+    system = ip.load(str(SYSTEMS / "cable_robot.yaml"))
+    cols = ip.sweep(system, {"Kv[1,2]": [-2.0, 0.5]}, linearize=True)
+    # Kv = [[1, -2], [-2, 1]] has the eigenvalues -1 and 3: the point fails Kv_pd, as check --kv refuses it
+    assert list(cols["reason"]) == ["model:Kv_pd", "marginal-exact"]
+    res = ip.check(system, kv=[[1, 0.5], [0.5, 1]])
+    assert res.linearization.max_real_part == pytest.approx(cols["max_re"][1], abs=1e-12)
+    with pytest.raises(UsageError, match="needs --linearize|add --linearize"):
+        ip.sweep(system, {"Kv[1,1]": [1.0]})
+    with pytest.raises(UsageError, match="the same entry as Kv"):
+        ip.sweep(system, {"Kv[1,2]": [1.0], "Kv[2,1]": [1.0]}, linearize=True)
+    with pytest.raises(UsageError, match="Kv is 2 x 2"):
+        ip.sweep(system, {"Kv[3,1]": [1.0]}, linearize=True)
+
+
+def test_cli_sweep_grid_over_kv() -> None:
+    runner = CliRunner()
+    out = runner.invoke(
+        app, ["sweep", str(DATA / "ringing.yaml"), "--linearize", "--grid", "Kv=0.5:14:4:log", "--format", "csv"]
+    )
+    assert out.exit_code == 0, out.output
+    rows = [r for r in out.stdout.splitlines() if not r.startswith("#")]
+    header = rows[0].split(",")
+    assert header[1] == "Kv" and "sigma" in header and "zeta_min" in header
+    last = dict(zip(header, rows[-1].split(","), strict=True))
+    assert float(last["Kv"]) == 14.0
+    assert float(last["sigma"]) == pytest.approx(_hand(1.0, 14.0)[0], rel=1e-9)

@@ -87,10 +87,10 @@ def spectral_figures(eigenvalues: np.ndarray, max_re: np.ndarray | None = None) 
         zeta = np.where(zero, 0.0, -re / np.where(zero, 1.0, mod))
     idx = np.argmin(zeta, axis=1)
     rows = np.arange(ev.shape[0])
-    zeta_min = zeta[rows, idx]
+    zeta_min = zeta[rows, idx] + 0.0  # + 0.0: no -0.0 for an undamped mode
     omega = mod[rows, idx]
     mre = np.max(re, axis=1) if max_re is None else np.asarray(max_re, dtype=float).reshape(-1)
-    sigma = -mre
+    sigma = -mre + 0.0  # a zero largest real part is a zero decay rate, not -0.0
     pos = sigma > 0
     with np.errstate(divide="ignore"):
         tau = np.where(pos, 1.0 / np.where(pos, sigma, 1.0), np.inf)

@@ -25,7 +25,8 @@ FloatArray = np.ndarray
 #: Largest sweep accepted: about ten minutes of CSV output on a small machine.  Checked
 #: before anything is allocated (a grid's values, an index array).
 MAX_POINTS = 10**8
-_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+#: A parameter or gain, or an entry of the damping gain: ``Kv`` (m = 1, or Kv = x I) or ``Kv[i,j]`` (1-based).
+_NAME = re.compile(r"^(?:[A-Za-z][A-Za-z0-9_]*|Kv\[[1-9][0-9]*,[1-9][0-9]*\])$")
 GRID_SYNTAX = "expected NAME=START:STOP:NUM or NAME=START:STOP:NUM:log"
 
 # ---------------------------------------------------------------------------

@@ -22,8 +22,9 @@ Preparation (once per sweep)
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from fractions import Fraction
 from typing import Any
@@ -194,6 +195,7 @@ def prepare(
     first_point: Mapping[str, float] | None = None,
     system: System | None = None,
     correct: bool = False,
+    kv: Any = None,
 ) -> SweepModel:
     """Prepare a sweep of ``names`` over ``spec``: symbolic work once, compiled to numpy.
 
@@ -219,6 +221,12 @@ def prepare(
         ``--correct``: judge the corrected law with the minimum-norm C at each point
         when the file has no ``correction:`` key (the key applies without it, as
         in ``simulate`` and ``controller``; an explicit C of the file wins).
+    kv
+        A fixed damping gain instead of the file's (``kv=`` of the API;
+        :func:`idapbc_cli.model.gains.damping_matrix`).  A swept name ``Kv``
+        (Kv = x I) or ``Kv[i,j]`` (the entries (i, j) and (j, i)) sweeps it instead;
+        Kv enters only the linearized closed loop (``linearize``) and the model
+        check ``Kv_pd``, decided per point.
 
     Raises
     ------
@@ -235,10 +243,13 @@ def prepare(
         list(system.gain_names) if system is not None else list(dict.fromkeys(inv.gain for inv in spec.invariants))
     )
     seen: set[str] = set()
+    kv_names = tuple(nm for nm in names if _KV_NAME.match(nm))
     for nm in names:
         if nm in seen:
             raise UsageError(f"--grid {nm}: '{nm}' is swept twice")
         seen.add(nm)
+        if nm in kv_names:
+            continue
         if nm not in params and nm not in gain_names:
             raise UsageError(
                 f"--grid {nm}: unknown name '{nm}' (parameters: {', '.join(params) or '-'};"
@@ -266,6 +277,12 @@ def prepare(
             " give values (--set NAME=VALUE)"
         )
 
+    if kv is not None:
+        from ..model.gains import with_damping
+
+        system = with_damping(system, kv, "kv=")
+    kv_syms, kv_matrix = _swept_damping(system, kv_names, linearize)
+
     # -- gains given per point: file, --gain, swept -------------------------------
     from ..model.gains import resolve_gains
 
@@ -274,6 +291,12 @@ def prepare(
 
     # -- the check plan -------------------------------------------------------------
     plans, inputs, template = _plan_checks(system, syms, spec, overrides, first_point)
+    if kv_matrix is not None:
+        # The swept Kv must be positive definite at every point: Kv_pd is decided per point.
+        inputs["Kv_sym"] = (kv_matrix + kv_matrix.T) / 2
+        if not any(p.id == "Kv_pd" for p in plans):
+            plans.append(CheckPlan("Kv_pd", 0, Kind.VECTOR, CheckStatus.PASS, ""))
+        plans = [replace(p, kind=Kind.VECTOR) if p.id == "Kv_pd" else p for p in plans]
     all_fail = next((f"{p.id}" for p in plans if p.kind is Kind.CONST and p.status is CheckStatus.FAIL), None)
 
     # -- compiled blocks --------------------------------------------------------------
@@ -312,7 +335,7 @@ def prepare(
             blocks["Gp"] = cm.G_perp
             blocks["Jg"] = cm.Jg
         if linearize:
-            blocks["Kv"] = system.kv_at_qd()
+            blocks["Kv"] = system.kv_at_qd() if kv_matrix is None else kv_matrix
             if cm.J2 is not None:
                 blocks["J2"] = cm.J2  # J2(q_d, p = 0) enters A_cl (docs/method.md, "Linearized closed loop")
     for g, e in gain_exprs.items():
@@ -330,13 +353,54 @@ def prepare(
         plans=tuple(plans),
         all_fail=all_fail,
         shapes={k: (int(v.shape[0]), int(v.shape[1])) for k, v in blocks.items()},
-        depends={k: _free_in(v, symset) for k, v in blocks.items()},
+        depends={k: _free_in(v, symset | set(kv_syms)) for k, v in blocks.items()},
         single_invariant=single,
         template=template,
         correction=correction,
     )
-    _compile(model, blocks, syms)
+    _compile(model, blocks, (*syms, *kv_syms))
     return model
+
+
+#: A swept entry of the damping gain: ``Kv`` or ``Kv[i,j]`` (1-based).
+_KV_NAME = re.compile(r"^Kv(?:\[([1-9][0-9]*),([1-9][0-9]*)\])?$")
+
+
+def _swept_damping(
+    system: System, names: Sequence[str], linearize: bool
+) -> tuple[tuple[sp.Symbol, ...], sp.Matrix | None]:
+    """The symbols of the swept Kv entries and the Kv they make (None when Kv is not swept).
+
+    ``Kv`` sweeps ``Kv = x I``; ``Kv[i,j]`` the entries (i, j) and (j, i) of the file's
+    Kv (or I), so that Kv stays symmetric.
+    """
+    if not names:
+        return (), None
+    m = system.m
+    if not linearize:
+        raise UsageError(
+            f"--grid {names[0]}: Kv enters only the linearized closed loop: add --linearize (linearize=True)"
+        )
+    syms = tuple(sp.Symbol(nm) for nm in names)
+    if "Kv" in names:
+        if len(names) > 1:
+            raise UsageError(f"--grid Kv: sweep either Kv (Kv = x I) or its entries Kv[i,j], not both ({', '.join(names)})")
+        return syms, sp.eye(m) * syms[0]
+    K = sp.Matrix(system.kv_at_qd())
+    done: dict[tuple[int, int], str] = {}
+    for nm, x in zip(names, syms, strict=True):
+        mt = _KV_NAME.match(nm)
+        assert mt is not None
+        i, j = int(mt.group(1)), int(mt.group(2))
+        if not (i <= m and j <= m):
+            raise UsageError(f"--grid {nm}: Kv is {m} x {m}, so i and j are 1..{m}")
+        key = (min(i, j), max(i, j))
+        if key in done:
+            raise UsageError(f"--grid {nm}: the same entry as {done[key]} (Kv is symmetric)")
+        done[key] = nm
+        K[i - 1, j - 1] = x
+        K[j - 1, i - 1] = x
+    return syms, K
 
 
 def _check_inputs(system: System) -> dict[str, sp.Matrix]:
