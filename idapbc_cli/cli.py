@@ -750,6 +750,8 @@ def sweep(
         ),
     ] = False,
     chunk: Annotated[int, typer.Option("--chunk", help="Points evaluated at a time.")] = 65536,
+    slow_decay_factor: SlowOpt = 100.0,
+    min_damping: DampingOpt = 0.05,
     spot: Annotated[
         int,
         typer.Option("--spot-checks", help="Points (first, ..., last) where checks with no vectorized form run with sympy."),
@@ -768,6 +770,7 @@ def sweep(
     With --linearize also the linearized closed loop. Points come from --grid (Cartesian
     product) or --points CSV.
     """
+    from .analysis.performance import Thresholds
     from .base.errors import UsageError
     from .model.gains import parse_assignments as parse_gain_args
     from .output.junit import sweep_junit
@@ -797,6 +800,7 @@ def sweep(
             chunk=chunk,
             spot=spot,
             correct=correct,
+            thresholds=Thresholds(slow_decay_factor, min_damping).validated(),
         )
         import io
 

@@ -291,3 +291,20 @@ def test_cli_sweep_grid_over_kv() -> None:
     last = dict(zip(header, rows[-1].split(","), strict=True))
     assert float(last["Kv"]) == 14.0
     assert float(last["sigma"]) == pytest.approx(_hand(1.0, 14.0)[0], rel=1e-9)
+
+
+def test_sweep_warnings_time_scale_and_K_norm_match_check() -> None:
+    import idapbc_cli as ip
+
+    system = ip.load(str(DATA / "ringing.yaml"))
+    cols = ip.sweep(system, {"k": [1.0, 10.0]}, linearize=True)
+    assert list(cols["warnings"]) == ["eta-not-exact;low-damping", "eta-not-exact;slow-decay;low-damping"]
+    assert cols["plant_time_scale"].tolist() == pytest.approx([1 / math.sqrt(20)] * 2, rel=1e-12)
+    # |K| in (q, qdot) by hand: k (21, 7) and (3, 1)/7 (Kv = 1)
+    hand = [math.hypot(21 * k, 7 * k, 3 / 7, 1 / 7) for k in (1.0, 10.0)]
+    assert cols["K_norm"].tolist() == pytest.approx(hand, rel=1e-12)
+    runner = CliRunner()
+    out = runner.invoke(app, ["sweep", str(DATA / "ringing.yaml"), "--linearize", "--grid", "k=1:10:2",
+                              "--min-damping", "0", "--slow-decay-factor", "8000"])
+    assert out.exit_code == 0
+    assert "slow-decay" not in out.stdout and "low-damping" not in out.stdout

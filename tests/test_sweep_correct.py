@@ -179,7 +179,8 @@ def test_pendubot_corrected_row_by_hand() -> None:
     assert row["case"] == "A1"
     assert (row["verdict"], row["reason"]) == ("pass", "hurwitz")
     assert -0.0985 < row["max_re"] < -0.0975
-    assert row["warnings"] is None  # eta_C is exact: no eta-not-exact warning
+    # eta_C is exact: no eta-not-exact warning; zeta_min = 0.030 (issue 19) is below 0.05: low-damping
+    assert row["warnings"] == "low-damping"
     # Without --correct the same point fails: the uncorrected bound is 2444.46 > k.
     plain = runner.invoke(app, ["sweep", str(SYSTEMS / "pendubot.yaml"), "--grid", f"k={k!r}:{k!r}:1"])
     lines = [ln for ln in plain.stdout.splitlines() if ln and not ln.startswith("#")]

@@ -50,6 +50,7 @@ import numpy as np
 from ..analysis import numeric as num
 from ..analysis.figures import spectral_figures
 from ..analysis.model_checks import CheckStatus
+from ..analysis.performance import feedback_matrix, qqdot_feedback, time_scale, warning_flags
 from ..analysis.verdict import REASONS as ALL_REASONS
 from ..analysis.verdict import Reason
 from ..analysis.verdict import decide as decide_verdict
@@ -79,14 +80,18 @@ REASONS = tuple(r.value for r in Reason if r not in (Reason.MODEL, Reason.MODEL_
 LIN_VERDICTS = num.LIN_VERDICTS
 #: The closed-loop figures of each linearized point (docs/method.md, "Closed-loop figures"):
 #: sigma = -max Re, 1/sigma, 4/sigma (empty where sigma <= 0), zeta_min and its mode's |lambda|.
-FIGURE_COLUMNS = ("sigma", "time_constant", "settling_2pct", "zeta_min", "omega_zeta_min")
+#: Then the plant's time scale (analysis.performance.time_scale) and |K|, the largest singular value
+#: of the equivalent linear feedback in (q, qdot) coordinates.
+FIGURE_COLUMNS = (
+    "sigma", "time_constant", "settling_2pct", "zeta_min", "omega_zeta_min", "plant_time_scale", "K_norm",
+)
 LMI_OUTCOMES = ("feasible", "infeasible", "inconclusive")
 _CASE_NAMES = ("A1", "A2", "A3", "PD", "infeasible")  # bit k is _CASE_NAMES[k]
 #: ``cases`` categories: code ``bits - 1`` for bits 1..31, every case that holds.
 CASES_CATS = tuple(";".join(nm for k, nm in enumerate(_CASE_NAMES) if b >> k & 1) for b in range(1, 32))
 #: ``case`` code (the first case that holds) by bits, -1 for none.
 _FIRST_CASE = np.array([-1] + [min(k for k in range(5) if b >> k & 1) for b in range(1, 32)], dtype=np.int16)
-_WARNING_NAMES = ("eta-not-exact", "alpha-diagonal-zero", "lmi-margin")  # bit k
+_WARNING_NAMES = ("eta-not-exact", "alpha-diagonal-zero", "lmi-margin", "slow-decay", "low-damping")  # bit k
 WARNING_CATS = tuple(
     ";".join(nm for k, nm in enumerate(_WARNING_NAMES) if b >> k & 1) for b in range(1, 2 ** len(_WARNING_NAMES))
 )
@@ -387,8 +392,13 @@ def _figures(
             lin[sel] = lv
             max_re[sel] = mr
             f = spectral_figures(ev, max_re=mr)
-            for c, vals in zip(FIGURE_COLUMNS, (f.sigma, f.time_constant, f.settling, f.zeta_min, f.omega_at_zeta_min), strict=True):
-                figs[c][sel] = np.where(np.isfinite(vals), vals, np.nan)  # no decay: no time constant
+            T, K_norm = _plant_and_feedback(model, blk, alphas, probe, sel, ev, Ccorr)
+            slow, low = warning_flags(f.sigma, f.zeta_min, T, model.thresholds)
+            warn[sel] |= (8 * slow + 16 * low).astype(np.int16)
+            every = (f.sigma, f.time_constant, f.settling, f.zeta_min, f.omega_at_zeta_min, T, K_norm)
+            with np.errstate(invalid="ignore"):
+                for c, vals in zip(FIGURE_COLUMNS, every, strict=True):
+                    figs[c][sel] = np.where(np.isfinite(vals), vals, np.nan)  # no decay: no time constant
         for g in gains:
             put(f"probe_{g}", "float", np.where(ok8, probe[g], np.nan))
         put("max_re", "float", max_re)
@@ -556,6 +566,30 @@ def linearize_points(
     """
     codes, mre, _ = linearize_spectra(model, blk, alphas, probe, sel, C=C)
     return codes, mre
+
+
+def _plant_and_feedback(
+    model: SweepModel,
+    blk: Mapping[str, FloatArray],
+    alphas: Sequence[FloatArray],
+    probe: Mapping[str, FloatArray],
+    sel: np.ndarray,
+    ev: np.ndarray,
+    C: FloatArray | None,
+) -> tuple[FloatArray, FloatArray]:
+    """The plant's time scale and |K| at the points ``sel`` (:mod:`idapbc_cli.analysis.performance`)."""
+    M, Md, G, P, Kv = (np.ascontiguousarray(blk[k][sel]) for k in ("M", "Md", "G", "P", "Kv"))
+    H = np.zeros_like(M)
+    for g, a in zip(model.gains, alphas, strict=True):
+        H = H + probe[g][sel][:, None, None] * a[sel]
+    J2 = np.ascontiguousarray(blk["J2"][sel]) if "J2" in blk else None
+    with np.errstate(all="ignore"):
+        T, _ = time_scale(M, P, ev)
+        K = qqdot_feedback(
+            feedback_matrix(M, Md, G, H, P, Kv, J2=J2, C=None if C is None else np.ascontiguousarray(C[sel])), M
+        )
+        K_norm = np.linalg.norm(K, ord=2, axis=(1, 2))
+    return T, K_norm
 
 
 def linearize_spectra(

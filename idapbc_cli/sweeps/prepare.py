@@ -33,6 +33,7 @@ import numpy as np
 import sympy as sp
 
 from ..analysis.model_checks import CheckStatus, run_checks
+from ..analysis.performance import Thresholds, plant_stiffness
 from ..base.deadline import step
 from ..base.errors import IdapbcError, UsageError
 from ..model.spec import SystemSpec
@@ -114,6 +115,8 @@ class SweepModel:
     _layout: list[tuple[str, int, int]] = field(default_factory=list)
     _const: FloatArray | None = None
     _syms: tuple[sp.Symbol, ...] = ()
+    #: Of the ``slow-decay`` and ``low-damping`` warnings (``--slow-decay-factor``, ``--min-damping``).
+    thresholds: Thresholds = field(default_factory=Thresholds)
 
     @property
     def n(self) -> int:
@@ -196,6 +199,7 @@ def prepare(
     system: System | None = None,
     correct: bool = False,
     kv: Any = None,
+    thresholds: Thresholds | None = None,
 ) -> SweepModel:
     """Prepare a sweep of ``names`` over ``spec``: symbolic work once, compiled to numpy.
 
@@ -227,6 +231,8 @@ def prepare(
         (Kv = x I) or ``Kv[i,j]`` (the entries (i, j) and (j, i)) sweeps it instead;
         Kv enters only the linearized closed loop (``linearize``) and the model
         check ``Kv_pd``, decided per point.
+    thresholds
+        Of the ``slow-decay`` and ``low-damping`` warnings (defaults when None).
 
     Raises
     ------
@@ -336,6 +342,7 @@ def prepare(
             blocks["Jg"] = cm.Jg
         if linearize:
             blocks["Kv"] = system.kv_at_qd() if kv_matrix is None else kv_matrix
+            blocks["P"] = plant_stiffness(system)  # the open loop's stiffness: time scale and K
             if cm.J2 is not None:
                 blocks["J2"] = cm.J2  # J2(q_d, p = 0) enters A_cl (docs/method.md, "Linearized closed loop")
     for g, e in gain_exprs.items():
@@ -357,6 +364,7 @@ def prepare(
         single_invariant=single,
         template=template,
         correction=correction,
+        thresholds=thresholds or Thresholds(),
     )
     _compile(model, blocks, (*syms, *kv_syms))
     return model

@@ -25,6 +25,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..analysis.model_checks import CheckStatus
+from ..analysis.performance import Thresholds
 from ..base.errors import UsageError, display_path
 from ..base.exact import REL_TOL
 from .evaluate import LIN_VERDICTS, column_names, evaluate, linearize_points
@@ -82,6 +83,8 @@ class SweepRequest:
     chunk: int = DEFAULT_CHUNK
     spot: int = 3
     correct: bool = False
+    #: ``--slow-decay-factor`` and ``--min-damping`` (the warnings of the linearized points).
+    thresholds: Thresholds = field(default_factory=Thresholds)
 
 
 @dataclass(frozen=True)
@@ -138,7 +141,9 @@ def _meta(req: SweepRequest, model: SweepModel, source: PointSource) -> dict[str
         "columns": column_names(model),
         "sweep": sweep_identity(
             req.path, source.source_dict(), req.points, {"set": dict(req.set_), "gains": dict(req.gains),
-            "linearize": req.linearize, "spot": req.spot, "correct": req.correct}, req.shard, source.total,
+            "linearize": req.linearize, "spot": req.spot, "correct": req.correct,
+            **({} if req.thresholds == Thresholds() else {"thresholds": req.thresholds.as_dict()})},
+            req.shard, source.total,
             shard_count(source.total, req.shard),
         ),  # fmt: skip
     }
@@ -174,7 +179,7 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
     spec = load_spec(req.path)
     first = next(_values_at(source, [0]))[1]
     model = prepare(spec, source.names, set_=req.set_, gains=req.gains, linearize=req.linearize, first_point=first,
-                    correct=req.correct)
+                    correct=req.correct, thresholds=req.thresholds)
     _check_swept_gains(model, source, req)
     total = source.total
     mine = shard_count(total, req.shard)
