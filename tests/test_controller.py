@@ -324,7 +324,8 @@ def test_corrected_verdict_is_the_corrected_linearization(tmp_path: Path) -> Non
     head = _unwrapped_header(code.source, "#")
     assert head[8] == (
         "corrected law at these gains: pass: with u_C = u - C (q - q_d), condition (8) with beta_C"
-        " holds for k > 695.377; the corrected linearization is hurwitz at the given gains (max Re = -0.0979)"
+        " holds for k > 695.377; the corrected linearization is hurwitz at the given gains (max Re = -0.0979),"
+        " but zeta_min 0.03"  # zeta_min = 0.030 (issue 19): the low-damping caveat
     )
 
 
@@ -421,7 +422,7 @@ def test_cli_latex_and_kv(tmp_path: Path) -> None:
     ("args", "line"),
     [
         (["--lang", "rust"], "--lang 'rust': expected python, c or latex"),
-        (["--kv", "nan", "--allow-fail"], "--kv nan: expected a finite number"),
+        (["--kv", "nan", "--allow-fail"], "--kv: expected finite numbers, found nan"),
         (["--gain", "kk=1"], "--gain kk: unknown gain 'kk' (gains of pendubot: k)"),
         (["--lang", "c", "-o", "law.h"], "-o law.h: name the C file (e.g. law.c); its header is written beside it"),
         (["--name", "1x", "--allow-fail"], "--name '1x': expected an identifier such as pendubot (letters, digits, _)"),

@@ -224,7 +224,9 @@ def test_kv_at_the_limit_is_accepted_and_the_option_has_the_same_limit(tmp_path:
     f.write_text(KV_MATRIX.read_text().replace("  kv: 2", '  kv: "10**12"'))
     assert float(load_system(f).kv_floats()[0, 0]) == 1e12
     r = _invoke("controller", PENDUBOT, "--kv", "1.000001e12")
-    assert (r.exit_code, r.stderr.splitlines()) == (2, ["--kv 1000001000000.0: out of range (the limit is 1e+12, as for the gains)"])
+    assert (r.exit_code, r.stderr.splitlines()) == (
+        2, ["--kv: Kv entry 1.000001e+12 is out of range (the limit is 1e+12, as for the gains)"]
+    )
     import sympy as sp
 
     q1, q2 = sp.symbols("q1 q2")

@@ -308,3 +308,11 @@ def test_sweep_warnings_time_scale_and_K_norm_match_check() -> None:
                               "--min-damping", "0", "--slow-decay-factor", "8000"])
     assert out.exit_code == 0
     assert "slow-decay" not in out.stdout and "low-damping" not in out.stdout
+
+
+def test_kv_decimal_literals_are_exact() -> None:
+    system = load_system(DATA / "ringing.yaml")
+    assert damping_matrix(system, "1e-3") == sp.Matrix([[sp.Rational(1, 1000)]])
+    assert damping_matrix(system, "0.1") == sp.Matrix([[sp.Rational(1, 10)]])
+    with pytest.raises(UsageError, match="expected finite numbers, found inf"):
+        damping_matrix(system, "inf")

@@ -15,6 +15,7 @@ its own.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterable, Mapping
 
 import numpy as np
@@ -188,6 +189,9 @@ def check_positive(name: str, values: np.ndarray, where: str) -> None:
         raise UsageError(f"{where}: gain {name} = {first:.6g} at some points: {POSITIVE}")
 
 
+#: A plain decimal number, optionally in scientific notation (read exactly with ``fractions``).
+_DECIMAL = re.compile(r"^[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$")
+
 #: The one syntax of a damping matrix on the command line: rows split by ``;``, entries by ``,``.
 KV_SYNTAX = "a number (Kv = KV * I) or the rows of Kv, entries split by ',' and rows by ';' (e.g. 2,0;0,3)"
 
@@ -201,6 +205,14 @@ def _kv_entries(value: object, label: str, names: Mapping[str, sp.Expr]) -> list
             text = x.strip()
             if not text:
                 raise UsageError(f"{label}: expected {KV_SYNTAX}, found an empty entry")
+            if text.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+                raise UsageError(f"{label}: expected finite numbers, found {text}")
+            if _DECIMAL.match(text):
+                # A decimal literal, scientific notation included (1e-3): its exact value, no float rounding.
+                from fractions import Fraction
+
+                fr = Fraction(text)
+                return sp.Rational(fr.numerator, fr.denominator)
             try:
                 return expr_mod.parse_expression(text, names, exact_decimals=True)
             except ExpressionError as exc:
@@ -284,7 +296,7 @@ def damping_matrix(system: System, value: object, label: str = "--kv") -> sp.Mat
         if v.imag != 0 or not math.isfinite(v.real):
             raise UsageError(f"{label}: Kv entries must be finite real numbers, found {e}")
         if abs(v.real) > MAX_GAIN:
-            raise UsageError(f"{label}: Kv entry {fmt_num(v.real)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
+            raise UsageError(f"{label}: Kv entry {fmt_num(v.real, 10)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
     if any(sp.simplify(Kv[i, j] - Kv[j, i]) != 0 for i in range(m) for j in range(i + 1, m)):
         raise UsageError(f"{label}: Kv is not symmetric: Kv = {_kv_text(Kv)}")
     if not positive_definite(Kv):

@@ -387,11 +387,11 @@ def _print_matrix(con: Console, label: str, Mx: sp.Matrix) -> None:
         con.print(("  " + label + " = " if i == 0 else pad) + row, markup=False)
 
 
-def _lin_cell(lin: Any) -> str:
-    """``hurwitz``, or ``hurwitz, but time constant 8.2 h`` when a usability warning holds."""
+def _lin_cell(lin: Any, note: str = "") -> str:
+    """``hurwitz``, or ``hurwitz (corrected), but time constant 8.2 h`` when a usability warning holds."""
     if lin is None:
         return "-"
-    return lin.verdict.value + ("" if lin.performance is None else lin.performance.caveat())
+    return lin.verdict.value + note + ("" if lin.performance is None else lin.performance.caveat())
 
 
 def summary_table(results: Sequence[CheckResult | tuple[str, int, str]], *, color: bool = False, width: int = 120) -> str:
@@ -410,7 +410,7 @@ def summary_table(results: Sequence[CheckResult | tuple[str, int, str]], *, colo
         a = r.correction
         if r.paper is not None and a is not None:  # the corrected law decided: show its figures
             bounds = f"{a.bounds_text()} (corrected)"
-            lin = f"{_lin_cell(a.linearization)} (corrected)" if a.linearization is not None else "-"
+            lin = _lin_cell(a.linearization, " (corrected)")
         t.add_row(
             r.path, r.system, ", ".join(r.cases) or "-", num(r.rho, 5) if r.rho is not None else "-",
             bounds, lin, Text(r.verdict.value, style=_VERDICT_STYLE[r.verdict.value]), str(r.exit_code),
