@@ -316,3 +316,18 @@ def test_kv_decimal_literals_are_exact() -> None:
     assert damping_matrix(system, "0.1") == sp.Matrix([[sp.Rational(1, 10)]])
     with pytest.raises(UsageError, match="expected finite numbers, found inf"):
         damping_matrix(system, "inf")
+
+
+def test_vtol_without_gains_is_hurwitz_but_hours_slow(tmp_path: Path) -> None:
+    # issue 19: with the gains line removed, check probes k2 = 3.3e-5 and passes with
+    # max Re = -3.3e-5, a time constant of about 8 hours
+    f = tmp_path / "vtol.yaml"
+    f.write_text("".join(ln for ln in (SYSTEMS / "vtol.yaml").read_text().splitlines(True) if not ln.startswith("gains:")))
+    _, res, inner = _decided(f)
+    perf = inner.linearization.performance
+    assert res.verdict.value == "pass"
+    assert perf.sigma == pytest.approx(3.3e-5, rel=0.02)
+    assert 7.5 * 3600 < perf.time_constant < 9 * 3600
+    assert "slow-decay" in perf.warning_codes
+    assert res.reason.endswith(f"but time constant {fmt_duration(perf.time_constant)}")
+    assert fmt_duration(perf.time_constant).endswith(" h")
