@@ -271,7 +271,8 @@ def damping_matrix(system: System, value: object, label: str = "--kv") -> sp.Mat
         non-numeric entry, a wrong shape, a non-symmetric or not positive definite
         matrix (with its eigenvalues), or an entry out of range.
     """
-    from ..base.exact import eigenvalues_at, fmt_num, positive_definite
+    from ..base.exact import eigenvalues_at, positive_definite
+    from ..base.fmt import fmt_num
     from .system import MAX_GAIN
 
     names = {str(s): s for s in system.params}

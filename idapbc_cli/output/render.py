@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,9 @@ from rich.text import Text
 from ..analysis.check import SCHEMA, CheckResult, GainBound
 from ..analysis.classify import RawClassification
 from ..analysis.model_checks import Check, CheckStatus
-from ..base.fmt import md_inline
+from ..base import present
+from ..base.fmt import exact_and_float, matrix_text, md_inline, num
+from .figures_text import performance_lines
 
 VALIDATE_SCHEMA = "idapbc.validate/1"
 
@@ -32,40 +33,6 @@ VALIDATE_SCHEMA = "idapbc.validate/1"
 # ---------------------------------------------------------------------------
 # Numbers and matrices
 # ---------------------------------------------------------------------------
-
-
-def num(x: sp.Expr | float, digits: int = 6) -> str:
-    """A number for people: integers as such, floats to ``digits`` significant figures."""
-    if isinstance(x, sp.Basic):
-        if x.free_symbols:
-            return sp.sstr(x)
-        if x.is_Integer:
-            return str(x)
-        x = float(sp.N(x, 30))
-    if math.isfinite(x) and x == int(x) and abs(x) < 1e15:
-        return str(int(x))
-    return f"{x:.{digits}g}"
-
-
-def exact_and_float(x: sp.Expr, digits: int = 6) -> str:
-    """``560/81 ≈ 6.9136``-style text for exact non-integers, else :func:`num`."""
-    if isinstance(x, sp.Basic) and not x.free_symbols and not x.is_Integer and x.is_Rational:
-        return f"{x} ≈ {num(x, digits)}"
-    return num(x, digits)
-
-
-def cell(x: sp.Expr, digits: int = 6) -> str:
-    """A matrix entry: short exact rationals as ``p/q``, else :func:`num`."""
-    if isinstance(x, sp.Basic) and x.is_Rational and len(str(x)) <= 9:
-        return str(x)
-    return num(x, digits)
-
-
-def matrix_text(Mx: sp.Matrix, digits: int = 6) -> list[str]:
-    """Rows of a matrix aligned in columns."""
-    cells = [[cell(e, digits) for e in Mx.row(i)] for i in range(Mx.shape[0])]
-    widths = [max(len(r[j]) for r in cells) for j in range(Mx.shape[1])]
-    return ["[" + "  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) + "]" for r in cells]
 
 
 def matrix_json(Mx: sp.Matrix) -> list[list[Any]]:
@@ -351,35 +318,6 @@ def _eig(z: complex) -> str:
     return f"{num(z.real, 4)} {sign} {num(abs(z.imag), 4)}i"
 
 
-def _row_text(row: Sequence[float]) -> str:
-    return "[" + ", ".join(num(x, 4) for x in row) + "]"
-
-
-def feedback_text(K: Sequence[Sequence[float]]) -> str:
-    """``[-214.5, -195.8, -4.5, -2.5]`` (one row) or ``[[...], [...]]`` (4 significant digits)."""
-    rows = [_row_text(r) for r in K]
-    return rows[0] if len(rows) == 1 else "[" + ", ".join(rows) + "]"
-
-
-def performance_lines(perf: Any, lead: str = "  ") -> list[str]:
-    """The figures of a linearization (:class:`idapbc_cli.performance.Performance`), one string per line.
-
-    ``sigma``, time constant, 2% settling, zeta_min and its mode, the plant's time scale,
-    and the equivalent linear feedback K in (q, qdot) and (q, p) coordinates.
-    """
-    from ..analysis.performance import fmt_duration
-
-    src = "open loop" if perf.time_scale_source == "open-loop" else "closed loop: the open loop has no nonzero eigenvalue"
-    fb = perf.feedback
-    return [
-        f"{lead}figures: sigma = {num(perf.sigma, 4)} 1/s, time constant {fmt_duration(perf.time_constant)},"
-        f" 2% settling {fmt_duration(perf.settling)}; zeta_min = {num(perf.zeta_min, 3)}"
-        f" (mode at {num(perf.omega_at_zeta_min, 4)} rad/s); plant time scale {fmt_duration(perf.plant_time_scale)} ({src})",
-        f"{lead}K (u ~ u* - K dx): {feedback_text(fb.K_qqdot)} on (q, qdot), |K| = {num(fb.norm, 4)};"
-        f" {feedback_text(fb.K_qp)} on (q, p)",
-    ]
-
-
 def _print_matrix(con: Console, label: str, Mx: sp.Matrix) -> None:
     rows = matrix_text(Mx)
     pad = " " * (len(label) + 5)
@@ -547,3 +485,6 @@ def systems_table(results: Sequence[CheckResult]) -> str:
         ]
         lines.append("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |")
     return "\n".join(lines) + "\n"
+
+
+present.text.register(CheckResult)(check_text)  # str(result) / Jupyter (idapbc_cli.base.present)
