@@ -331,3 +331,28 @@ def test_vtol_without_gains_is_hurwitz_but_hours_slow(tmp_path: Path) -> None:
     assert "slow-decay" in perf.warning_codes
     assert res.reason.endswith(f"but time constant {fmt_duration(perf.time_constant)}")
     assert fmt_duration(perf.time_constant).endswith(" h")
+
+
+def test_controller_and_simulate_take_kv() -> None:
+    import json
+
+    import idapbc_cli as ip
+
+    system = ip.load(str(SYSTEMS / "cable_robot.yaml"))
+    code = ip.controller(system, kv="2,1/2;1/2,3")
+    assert code.Kv == ((2.0, 0.5), (0.5, 3.0))
+    with pytest.raises(UsageError, match="kv=: Kv is not positive definite: eigenvalues -1, 3"):
+        ip.controller(system, kv=[[1, 2], [2, 1]])
+    runner = CliRunner()
+    out = runner.invoke(app, ["simulate", str(DATA / "ringing.yaml"), "--t", "1", "--kv", "7/2", "--json"])
+    assert out.exit_code == 0, out.output
+    # simulate --kv 7/2 integrates the law with Kv = 3.5 (not the file's 1): the same run as a field
+    # compiled with that Kv, from simulate's default start q_d + 0.02, p = 0
+    doc = json.loads(out.stdout)
+    ref = compile_field(load_system(DATA / "ringing.yaml"), {"k": 1.0}, np.array([[3.5]]))
+    from idapbc_cli.analysis.simulate import simulate as run_sim
+
+    res, *_ = run_sim(ref, [0.02, 0.02], [0.0, 0.0], 1.0, gains={"k": 1.0})
+    assert doc["final_state"] == pytest.approx(list(res.final_state), rel=1e-9, abs=1e-12)
+    bad = runner.invoke(app, ["simulate", str(DATA / "ringing.yaml"), "--kv", "0"])
+    assert bad.exit_code == 2 and "--kv: Kv is not positive definite: eigenvalues 0" in bad.output
