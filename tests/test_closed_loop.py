@@ -112,7 +112,9 @@ def test_linearization_record_is_json_ready_and_sorted():
     A = np.diag([-3.0, 1.0, -2.0])
     lin = assess(A, {"k": 2}, [[1, 0], [0, 2]])
     d = lin.as_dict()
-    assert set(d) == {"gains", "Kv", "max_real_part", "eigenvalues", "verdict"}
+    # figures: check's closed-loop figures (issue 19), None for a bare assess() record
+    assert set(d) == {"gains", "Kv", "max_real_part", "eigenvalues", "verdict", "figures"}
+    assert d["figures"] is None
     assert d["eigenvalues"] == [[1.0, 0.0], [-2.0, 0.0], [-3.0, 0.0]]
     assert d["verdict"] == "unstable"
     assert d["gains"] == {"k": 2.0} and d["Kv"] == [[1.0, 0.0], [0.0, 2.0]]

@@ -313,11 +313,12 @@ def test_given_gains_export_a_model_fail_design_with_allow_fail(tmp_path: Path) 
 @pytest.mark.parametrize(
     ("kv", "message"),
     [
-        ("1e308", "--kv 1e+308: out of range (the limit is 1e+12, as for the gains)"),
-        ("1e200", "--kv 1e+200: out of range (the limit is 1e+12, as for the gains)"),
-        ("-1", "--kv -1.0: expected a positive number (Kv = KV * I must be positive definite)"),
-        ("0", "--kv 0.0: expected a positive number (Kv = KV * I must be positive definite)"),
-        ("inf", "--kv inf: expected a finite number"),
+        # --kv is a matrix option since issue 19 (gains.damping_matrix): the messages say what Kv is
+        ("1e308", "--kv: Kv entry 1e+308 is out of range (the limit is 1e+12, as for the gains)"),
+        ("1e200", "--kv: Kv entry 1e+200 is out of range (the limit is 1e+12, as for the gains)"),
+        ("-1", "--kv: Kv is not positive definite: eigenvalues -1, -1"),
+        ("0", "--kv: Kv is not positive definite: eigenvalues 0, 0"),
+        ("inf", "--kv: expected finite numbers, found inf"),
     ],
 )
 @pytest.mark.parametrize("command", ["controller", "simulate"])

@@ -177,8 +177,8 @@ def test_pendubot_corrected_verdict_figures() -> None:
     v = _verdict_at(s, corr, gains)
     assert v.reason == (
         "with u_C = u - C (q - q_d), condition (8) with beta_C holds for k > 695.377;"
-        " the corrected linearization is hurwitz at the given gains (max Re = -0.0979)"
-    )
+        " the corrected linearization is hurwitz at the given gains (max Re = -0.0979), but zeta_min 0.03"
+    )  # zeta_min = 0.030 (issue 19): the low-damping caveat
     # Below the corrected bound (8) fails, whatever the linearization says.
     low = _verdict_at(s, corr, {"k": 600.0})
     assert low.verdict == "fail" and low.result.given_ok is False

@@ -264,16 +264,17 @@ class LinearFeedback:
         return float(np.linalg.norm(np.array(self.K_qqdot), 2))
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON form ``{K_qp, K_qqdot, norm, u_star}``."""
+        """JSON form ``{K_qp, K_qqdot, norm, u_star}`` (an entry beyond a double, of an ill-scaled model, as null)."""
         return {
-            "K_qp": [list(r) for r in self.K_qp],
-            "K_qqdot": [list(r) for r in self.K_qqdot],
-            "norm": self.norm,
-            "u_star": list(self.u_star),
+            "K_qp": [[_finite(x) for x in r] for r in self.K_qp],
+            "K_qqdot": [[_finite(x) for x in r] for r in self.K_qqdot],
+            "norm": _finite(self.norm),
+            "u_star": [_finite(x) for x in self.u_star],
         }
 
 
 def _finite(x: float) -> float | None:
+    """``x``, or None (JSON null) where it is not a finite number."""
     return x if math.isfinite(x) else None
 
 
@@ -350,8 +351,8 @@ class Performance:
             "sigma": self.sigma,
             "time_constant": _finite(self.time_constant),
             "settling_2pct": _finite(self.settling),
-            "zeta_min": self.zeta_min,
-            "omega_at_zeta_min": self.omega_at_zeta_min,
+            "zeta_min": _finite(self.zeta_min),
+            "omega_at_zeta_min": _finite(self.omega_at_zeta_min),
             "plant_time_scale": _finite(self.plant_time_scale),
             "time_scale_source": self.time_scale_source,
             "open_loop_eigenvalues": [[z.real, z.imag] for z in self.open_loop_eigenvalues],

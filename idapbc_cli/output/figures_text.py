@@ -27,7 +27,7 @@ def feedback_text(K: Sequence[Sequence[float]]) -> str:
 
 
 def performance_lines(perf: Any, lead: str = "  ") -> list[str]:
-    """The figures of a linearization (:class:`idapbc_cli.performance.Performance`), one string per line.
+    """The figures of a linearization (:class:`idapbc_cli.analysis.performance.Performance`), one string per line.
 
     ``sigma``, time constant, 2% settling, zeta_min and its mode, the plant's time scale,
     and the equivalent linear feedback K in (q, qdot) and (q, p) coordinates.
