@@ -235,7 +235,7 @@ def test_cli_controller_correct_header(tmp_path: Path) -> None:
         "#     of sum k_i alpha_i + beta = -7.378 (admissible: k > 2444.46)",
         "# corrected law at these gains: pass: with u_C = u - C (q - q_d), condition (8) with beta_C holds",
         "#     for k > 695.377; the corrected linearization is hurwitz at the given gains (max Re =",
-        "#     -0.0979)",
+        "#     -0.0979), but zeta_min 0.03",  # zeta_min = 0.030 (issue 19)
     ]
 
 

@@ -96,7 +96,9 @@ def test_the_reference_run_has_the_outcomes_of_issue_18(reference: list[str]) ->
 
     for text in reference:
         walk(json.loads(text))
-    assert not [k for k in keys if re.search(r"time|elapsed|second|duration", k)], sorted(keys)
+    # The closed-loop figures (issue 19) are durations of the model, computed from eigenvalues, not clocks.
+    model_time = {"time_constant", "plant_time_scale", "time_scale_source"}
+    assert not [k for k in keys - model_time if re.search(r"time|elapsed|second|duration", k)], sorted(keys)
 
 
 def test_the_api_in_worker_threads_gives_the_same_json(reference: list[str]) -> None:
