@@ -34,6 +34,7 @@ from .analysis.check import (
     load_system,
     out_of_time,
 )
+from .analysis.performance import Thresholds
 from .base.deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
 from .base.errors import UsageError
 from .model.system import System
@@ -161,6 +162,9 @@ def check(
     samples: int = 1024,
     fragile_threshold: float | str = 0.1,
     margins: bool = True,
+    kv: Any = None,
+    slow_decay_factor: float = 100.0,
+    min_damping: float = 0.05,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> CheckResult:
     """Check a system: model checks, condition (8), bounds, linearization and verdict.
@@ -194,6 +198,14 @@ def check(
         Measure the margins of a hurwitz linearization (actuator gain, each
         physical parameter); ``result.robustness`` holds them and the box verdict
         (``result.robust_passed``).
+    kv
+        The damping gain Kv instead of the system's: a number (Kv = kv * I), a
+        nested list, a numpy array, a sympy matrix or text ``"2,0;0,3"``;
+        symmetric positive definite (:func:`idapbc_cli.gains.damping_matrix`).
+    slow_decay_factor, min_damping
+        Thresholds of the ``slow-decay`` and ``low-damping`` warnings
+        (docs/method.md, "Closed-loop figures"); they never change the verdict.
+        ``result.linearization.performance`` holds the figures and K.
     deadline
         Seconds the whole call may take (loading a path included); None or 0:
         no deadline.  When it runs out the result is inconclusive (reason
@@ -231,6 +243,8 @@ def check(
         set=dict(system.overrides), gains=given, force_lmi=flags["lmi"], objective=objective, k_max=bound,
         theorem_only=flags["theorem_only"], scan=flags["scan"], scan_range=rng, linearize=flags["linearize"],
         correct=flags["correct"], gain_label="gains=", box=box, fragile_threshold=threshold, margins=with_margins,
+        kv=kv, kv_label="kv=",
+        thresholds=Thresholds(slow_decay_factor, min_damping).validated("slow_decay_factor=", "min_damping="),
     )
     built = system
     try:
@@ -340,6 +354,7 @@ def sweep(
     perturb: Mapping[str, Any] | Sequence[str] | None = None,
     actuator_gain: Any = None,
     samples: int = 1024,
+    kv: Any = None,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> SweepResult:
     """Evaluate a design space, as ``idapbc sweep`` does; the columns as numpy arrays.
@@ -367,6 +382,10 @@ def sweep(
         on the sampled box, the columns ``robust_worst_max_re`` and ``robust``
         (True: every sampled point hurwitz; sampling is not a proof).  Only
         gains may be swept then; ``linearize`` is implied.
+    kv
+        A fixed damping gain instead of the system's, as :func:`check` takes it.
+        To sweep Kv, put ``"Kv"`` (Kv = x I) or ``"Kv[i,j]"`` in ``grid`` (with
+        ``linearize=True``).
     deadline
         Seconds the whole sweep may take; None or 0: no deadline.
 
@@ -395,7 +414,7 @@ def sweep(
     fixed = {k: _text(v) for k, v in _mapping(gains, "gains").items()}
     box = _box(perturb, actuator_gain, samples)
     options = (_flag(linearize, "linearize") or box is not None, _chunk(chunk), _flag(correct, "correct"))
-    return run(lambda: _sweep(system, axes, fixed, *options, box=box), seconds)
+    return run(lambda: _sweep(system, axes, fixed, *options, box=box, kv=kv), seconds)
 
 
 def _sweep(
@@ -406,6 +425,7 @@ def _sweep(
     chunk: int,
     correct: bool,
     box: Any = None,
+    kv: Any = None,
 ) -> SweepResult:
     """:func:`sweep` without its deadline, its arguments checked."""
     from .model.gains import check_positive
@@ -434,7 +454,7 @@ def _sweep(
     model = prepare(
         system.spec, names, set_=dict(system.overrides),
         gains=dict(gains), linearize=linearize,
-        first_point={nm: float(values[nm][0]) for nm in names}, correct=correct,
+        first_point={nm: float(values[nm][0]) for nm in names}, correct=correct, kv=kv,
         # A file's system is rebuilt from its spec when parameters are swept; one from
         # System.from_sympy has no spec to rebuild (its spec.M is empty): prepare refuses.
         system=None if swept_params and system.spec.M else system,

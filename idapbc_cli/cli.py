@@ -218,6 +218,25 @@ DeadlineOpt = Annotated[
         " the step it was in. 0: no deadline.",
     ),
 ]
+KvOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--kv",
+        help="Damping gain Kv instead of the file's: a number (Kv = KV * I) or the rows of Kv, entries split"
+        " by ',' and rows by ';' (e.g. '2,0;0,3'); symmetric positive definite.",
+    ),
+]
+SlowOpt = Annotated[
+    float,
+    typer.Option(
+        "--slow-decay-factor",
+        help="Warn slow-decay when the time constant 1/sigma exceeds this many plant time scales"
+        " (1/|fastest open-loop eigenvalue| at q_d).",
+    ),
+]
+DampingOpt = Annotated[
+    float, typer.Option("--min-damping", help="Warn low-damping when the smallest damping ratio zeta_min is below this.")
+]
 JunitOpt = Annotated[
     Path | None,
     typer.Option("--junit", help="Also write JUnit XML here (one test case per file; see docs/ci.md)."),
@@ -435,6 +454,9 @@ def check(
     samples: SamplesOpt = 1024,
     fragile_threshold: FragileOpt = "10%",
     require_robust: RequireRobustOpt = False,
+    kv: KvOpt = None,
+    slow_decay_factor: SlowOpt = 100.0,
+    min_damping: DampingOpt = 0.05,
     junit: JunitOpt = None,
     deadline: DeadlineOpt = 60.0,
 ) -> None:
@@ -444,6 +466,7 @@ def check(
     LMI gains, and the linearized closed loop, which decides when eta is not exact.
     """
     from .analysis.check import CheckOptions, CheckResult
+    from .analysis.performance import Thresholds
     from .base.errors import UsageError
     from .model.gains import parse_assignments as parse_gain_args
     from .output.render import check_dict, check_text, summary_table, to_json
@@ -473,6 +496,8 @@ def check(
             correct=correct,
             box=_box(perturb, actuator_gain, samples),
             fragile_threshold=_threshold(fragile_threshold),
+            kv=kv,
+            thresholds=Thresholds(slow_decay_factor, min_damping).validated(),
         )
     results: list[object] = []
     codes: list[int] = []
@@ -838,7 +863,7 @@ def simulate(
         typer.Option("--gain", help="Gain to export: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
     ] = None,
     set_: SetOpt = None,
-    kv: Annotated[float | None, typer.Option("--kv", help="Scalar damping: Kv = KV * I (default: the file's Kv or I).")] = None,
+    kv: KvOpt = None,
     samples: Annotated[int, typer.Option("--samples", help="Number of output samples.")] = 2001,
     csv_path: Annotated[Path | None, typer.Option("--csv", help="Write t, q, p, u, H_d to this CSV file.")] = None,
     plot_path: Annotated[Path | None, typer.Option("--plot", help="Save a PNG of q(t) and u(t) (needs idapbc[plot]).")] = None,
@@ -862,8 +887,8 @@ def simulate(
     from .analysis.simulate import simulate as run_sim
     from .base.errors import UsageError
     from .design.controller import default_gains, file_correction
-    from .model.gains import damping_option
     from .model.gains import parse_assignments as parse_gain_args
+    from .model.gains import with_damping
     from .output.render import simulate_text, to_json
 
     with _guard():
@@ -876,10 +901,9 @@ def simulate(
                 import matplotlib  # noqa: F401
             except ImportError:
                 raise UsageError("--plot needs matplotlib: pip install 'idapbc[plot]'") from None
-        damping_option(kv, 1)  # refused before anything slow
 
         def work() -> tuple[str, list[str], Any, Any]:
-            system = load_system(file, parse_gain_args(set_ or [], "--set"))
+            system = with_damping(load_system(file, parse_gain_args(set_ or [], "--set")), kv)
             names = [str(c) for c in system.q]
             corr = file_correction(system, force=correct)
             gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr, purpose="simulate")
@@ -891,8 +915,7 @@ def simulate(
             q0v.update(given_q0)
             p0v = dict.fromkeys(names, 0.0)
             p0v.update(_assignments(p0, names, "--p0"))
-            Kv = damping_option(kv, system.m)
-            field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
+            field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
             if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
                 raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
             from contextlib import nullcontext
@@ -1119,7 +1142,8 @@ def sweep(
         typer.Option(
             "--grid",
             help="Sweep NAME over START:STOP:NUM (linear) or START:STOP:NUM:log; repeatable,"
-            " Cartesian product, the last grid varying fastest. NAME is a parameter or a gain.",
+            " Cartesian product, the last grid varying fastest. NAME is a parameter, a gain, Kv (Kv = x I)"
+            " or an entry Kv[i,j] (1-based; sets (i, j) and (j, i); needs --linearize).",
         ),
     ] = None,
     points: Annotated[
@@ -1157,6 +1181,8 @@ def sweep(
         ),
     ] = False,
     chunk: Annotated[int, typer.Option("--chunk", help="Points evaluated at a time.")] = 65536,
+    slow_decay_factor: SlowOpt = 100.0,
+    min_damping: DampingOpt = 0.05,
     spot: Annotated[
         int,
         typer.Option("--spot-checks", help="Points (first, ..., last) where checks with no vectorized form run with sympy."),
@@ -1178,6 +1204,7 @@ def sweep(
     With --linearize also the linearized closed loop. Points come from --grid (Cartesian
     product) or --points CSV.
     """
+    from .analysis.performance import Thresholds
     from .base.errors import UsageError
     from .model.gains import parse_assignments as parse_gain_args
     from .output.junit import sweep_junit
@@ -1209,6 +1236,7 @@ def sweep(
             spot=spot,
             correct=correct,
             box=box,
+            thresholds=Thresholds(slow_decay_factor, min_damping).validated(),
         )
         import io
 
@@ -1331,6 +1359,9 @@ def report(
             " then stdout stays empty unless -o is given. Without that variable: as if not given, with a note.",
         ),
     ] = False,
+    kv: KvOpt = None,
+    slow_decay_factor: SlowOpt = 100.0,
+    min_damping: DampingOpt = 0.05,
     deadline: DeadlineOpt = 60.0,
 ) -> None:
     """Write a markdown report for a pull request, with plots.
@@ -1338,6 +1369,7 @@ def report(
     The system in LaTeX, the model checks, condition (8), case and bounds, the LMI, the
     linearization and the verdict.
     """
+    from .analysis.performance import Thresholds
     from .base.errors import UsageError
     from .model.gains import parse_assignments as parse_gain_args
     from .output.report import (
@@ -1357,6 +1389,8 @@ def report(
             gains=parse_gain_args(gain or [], "--gain"),
             plots=plots and output is not None,
             t_sim=t,
+            kv=kv,
+            thresholds=Thresholds(slow_decay_factor, min_damping).validated(),
         )
         seconds = _seconds(deadline)
         built = _job(
@@ -1397,7 +1431,7 @@ def controller(
         typer.Option("--gain", help="Gain to export: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
     ] = None,
     set_: SetOpt = None,
-    kv: Annotated[float | None, typer.Option("--kv", help="Scalar damping: Kv = KV * I (default: the file's Kv or I).")] = None,
+    kv: KvOpt = None,
     name: Annotated[str | None, typer.Option("--name", help="Prefix of the C symbols, NAME_u (default: the system name).")] = None,
     allow_fail: Annotated[
         bool, typer.Option("--allow-fail", help="Export even when check's verdict at these gains is fail.")
@@ -1428,23 +1462,21 @@ def controller(
         generate_controller,
         header_path,
     )
-    from .model.gains import damping_option
     from .model.gains import parse_assignments as parse_gain_args
+    from .model.gains import with_damping
     from .sweeps.writers import atomic_output
 
     with _guard():
         if lang not in {x.value for x in Lang}:
             raise UsageError(f"--lang {lang!r}: expected python, c or latex")
-        damping_option(kv, 1)  # refused before anything slow
         hpath = header_path(output, [file]) if output is not None and lang == Lang.C.value else None
         overrides, given = parse_gain_args(set_ or [], "--set"), parse_gain_args(gain or [], "--gain")
 
         def work() -> Any:
-            system = load_system(file, overrides)
+            system = with_damping(load_system(file, overrides), kv)
             corr = file_correction(system, force=correct)
             gains = default_gains(system, given, correction=corr)
-            Kv = damping_option(kv, system.m)
-            return generate_controller(system, gains, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+            return generate_controller(system, gains, correction=corr, lang=Lang(lang), name=name)
 
         code = _job(work, _seconds(deadline), file)
         if not code.exportable:

@@ -52,6 +52,7 @@ from .classify import (
 )
 from .condition import ConditionMatrices, condition_matrices
 from .model_checks import Check, CheckStatus, run_checks
+from .performance import Thresholds
 from .robust import FRAGILE_THRESHOLD, Box, Robustness
 from .verdict import LIN_CODES, REASONS, Reason
 from .verdict import decide as decide_verdict
@@ -62,6 +63,8 @@ if TYPE_CHECKING:
     from .lmi import LmiResult
 
 SCHEMA = "idapbc.check/1"
+#: Warnings on a hurwitz design that is not usable (docs/method.md, "Closed-loop figures").
+USABILITY_WARNINGS = ("slow-decay", "low-damping")
 
 
 class Verdict(StrEnum):
@@ -211,6 +214,14 @@ class CheckOptions:
     margins: bool = True
     #: A margin below this relative error raises the ``fragile`` warning.
     fragile_threshold: float = FRAGILE_THRESHOLD
+    #: The damping gain Kv instead of the file's (``--kv`` text, a number, a nested list,
+    #: an array or a sympy matrix; :func:`idapbc_cli.gains.damping_matrix`); None: the file's.
+    kv: Any = None
+    #: Where ``kv`` came from, for messages (``--kv``, ``kv=``).
+    kv_label: str = "--kv"
+    #: Thresholds of the ``slow-decay`` and ``low-damping`` warnings (docs/method.md,
+    #: "Closed-loop figures"); they never change the verdict.
+    thresholds: Thresholds = field(default_factory=Thresholds)
 
 
 @dataclass(frozen=True)
@@ -413,6 +424,9 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     stands.  Otherwise a fail caused by eta-not-exact carries the sentence of
     what the correction would give.
     """
+    from ..model.gains import with_damping
+
+    system = with_damping(system, opts.kv, opts.kv_label)
     return with_robustness(system, _check_system(system, opts), opts)
 
 
@@ -475,9 +489,14 @@ def _check_system(system: System, opts: CheckOptions) -> CheckResult:
         if not corr.exists:  # no C exists for this M_d: the paper's verdict stands
             return replace(res, correction=CorrectionAnalysis(corr, None, corr.target))
         res_c = check_corrected(system, cm, corr, opts, checks=res.checks)
+        # The corrected design is the one handed over: its usability warnings are the result's too.
+        usability = tuple(
+            Warning_(w.code, f"corrected law: {w.message}") for w in res_c.warnings if w.code in USABILITY_WARNINGS
+        )
         return replace(
             res, correction=CorrectionAnalysis(corr, res_c, None), verdict=res_c.verdict,
             reason_code=res_c.reason_code, paper=res,
+            warnings=tuple(w for w in res.warnings if w.code not in USABILITY_WARNINGS) + usability,
         )
     if res.verdict is Verdict.FAIL and not res.eta_exact:
         from .reasons import hint_text
@@ -752,6 +771,9 @@ def _judge_design(
         exact_gains = given if given is not None else {g: sp.Rational(v) for g, v in probe.items()}
         lin = _linearize(system, cm, probe, exact_gains)
         _cross_check_linearization(system, cm, probe, lin)
+        lin = _with_performance(system, cm, lin, opts.thresholds)
+        perf = lin.performance
+        warnings.extend(Warning_(c, perf.warning_message(c)) for c in perf.warning_codes)
     if opts.scan and one_gain:
         scan = _scan(system, cm, bounds, opts)
     code = -1 if lin is None else LIN_CODES.index(lin.verdict.value)
@@ -886,6 +908,14 @@ def _linearize(
         raise ClosedLoopError(exc.message, _key_position(system, exc.matrix), exc.matrix) from None
     exact = None if exact_gains is None else _exact_A_cl(system, cm, exact_gains)
     return assess(A, gains, Kv, exact=exact)
+
+
+def _with_performance(system: System, cm: ConditionMatrices, lin: Linearization, thresholds: Thresholds) -> Linearization:
+    """``lin`` with its figures, K and warnings (:func:`idapbc_cli.performance.performance`)."""
+    from .performance import performance
+
+    perf = performance(system, cm, lin.gains, np.array(lin.Kv, dtype=float), lin.eigenvalues, lin.max_real_part, thresholds)
+    return replace(lin, performance=perf)
 
 
 def _key_position(system: System, matrix: str) -> Position:

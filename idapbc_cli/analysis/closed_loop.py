@@ -118,6 +118,9 @@ class Linearization:
     verdict: Stability
     exact: bool = False
     zero_tol: float = 0.0
+    #: Its figures, the equivalent linear feedback and the usability warnings
+    #: (:class:`idapbc_cli.performance.Performance`; set by check, None elsewhere).
+    performance: Any = None
 
     def __repr__(self) -> str:
         """``Linearization(verdict=unstable, max_re=0.0846, eigenvalues=4, gains={k: 3000}, ...)``, at most 200 characters."""
@@ -145,6 +148,7 @@ class Linearization:
             "max_real_part": self.max_real_part,
             "eigenvalues": [[z.real, z.imag] for z in self.eigenvalues],
             "verdict": self.verdict.value,
+            "figures": None if self.performance is None else self.performance.as_dict(),
         }
 
 

@@ -89,7 +89,7 @@ def reason_text(r: CheckResult) -> str:
     if code is Reason.HURWITZ:
         return (
             f"condition (8) holds for {cond}, and the linearized closed loop {where}"
-            f" is hurwitz (max Re = {mre})"
+            f" is hurwitz (max Re = {mre})" + ("" if lin.performance is None else lin.performance.caveat())
         )
     if code is Reason.MARGINAL_EXACT:
         return (
@@ -161,7 +161,8 @@ def _sentence(r: CheckResult, law: str) -> str:
         return f"{law}: {reason_text(r)}"
     mre = fmt_num(lin.max_real_part, 3)
     if code is Reason.HURWITZ:
-        return f"{lead}; the corrected linearization is hurwitz at {at} (max Re = {mre})"
+        caveat = "" if lin.performance is None else lin.performance.caveat()
+        return f"{lead}; the corrected linearization is hurwitz at {at} (max Re = {mre}){caveat}"
     if code is Reason.MARGINAL_EXACT:
         return (
             f"{lead}; the corrected linearization is marginal at {at}, and eta_C is exact"

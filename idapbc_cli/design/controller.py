@@ -1192,6 +1192,7 @@ def controller(
     Kv: Any = None,
     name: str | None = None,
     deadline: float | None = 60.0,
+    kv: Any = None,
 ) -> ControllerCode:
     """The API of ``idapbc controller``: export the law of ``system`` (``ip.controller``).
 
@@ -1209,6 +1210,9 @@ def controller(
         minimum-norm C; docs/method.md, "The exactness correction").
     Kv, name
         As in :func:`generate_controller`.
+    kv
+        The damping gain as ``ip.check`` takes it (a number, a matrix, or text
+        ``"2,0;0,3"``), validated by :func:`idapbc_cli.gains.damping_matrix`.
     deadline
         Seconds the whole export may take (default 60, as the command's
         ``--deadline``); None or 0: no deadline (:mod:`idapbc_cli.base.deadline`).
@@ -1224,6 +1228,7 @@ def controller(
         When the deadline ran out (naming the step).
     """
     from ..base.deadline import check_deadline, run
+    from ..model.gains import with_damping
 
     seconds = check_deadline(deadline, "deadline=")
     if not isinstance(system, System):
@@ -1241,6 +1246,7 @@ def controller(
         raise UsageError(f"name: expected an identifier such as pendubot (text), got {name!r}")
     if not isinstance(correct, bool):
         raise UsageError(f"correct: expected True or False, got {correct!r}")
+    system = with_damping(system, kv, "kv=")
 
     def work() -> ControllerCode:
         corr = file_correction(system, force=correct)

@@ -25,6 +25,7 @@ from ..analysis.classify import RawClassification
 from ..analysis.model_checks import Check, CheckStatus
 from ..base import present
 from ..base.fmt import exact_and_float, matrix_text, md_inline, num
+from .figures_text import performance_lines
 
 VALIDATE_SCHEMA = "idapbc.validate/1"
 
@@ -281,6 +282,10 @@ def check_text(
         con.print(Text.assemble(f"  at {gains}, Kv = {lin.Kv}: ", (lin.verdict.value, "bold"), f"  (max Re = {num(lin.shown(lin.max_real_part), 4)}{lin.zero_note(lambda t: num(t, 2))})"))
         ev = ", ".join(_eig(complex(lin.shown(z.real), z.imag)) for z in lin.eigenvalues)
         con.print(_labelled("eigenvalues:", ev, indent=2))
+        if lin.performance is not None:
+            for line in performance_lines(lin.performance, ""):
+                label, body = line.split(": ", 1)
+                con.print(_labelled(label + ":", body, indent=2))
     if r.scan is not None:
         con.print(f"  scan: {r.scan.describe()}")
     for w in r.warnings:
@@ -336,6 +341,13 @@ def _print_matrix(con: Console, label: str, Mx: sp.Matrix) -> None:
         con.print(("  " + label + " = " if i == 0 else pad) + row, markup=False)
 
 
+def _lin_cell(lin: Any, note: str = "") -> str:
+    """``hurwitz``, or ``hurwitz (corrected), but time constant 8.2 h`` when a usability warning holds."""
+    if lin is None:
+        return "-"
+    return lin.verdict.value + note + ("" if lin.performance is None else lin.performance.caveat())
+
+
 def summary_table(
     results: Sequence[CheckResult | tuple[str, int, str]], *, codes: Sequence[int], color: bool = False, width: int = 120
 ) -> str:
@@ -353,11 +365,11 @@ def summary_table(
             t.add_row(path, "-", "-", "-", "-", "-", Text("invalid", style="bold red"), str(code))
             continue
         bounds = "; ".join(b.describe(g) for g, b in r.bounds.items()) or "-"
-        lin = r.linearization.verdict.value if r.linearization else "-"
+        lin = _lin_cell(r.linearization)
         a = r.correction
         if r.paper is not None and a is not None:  # the corrected law decided: show its figures
             bounds = f"{a.bounds_text()} (corrected)"
-            lin = f"{a.linearization.verdict.value} (corrected)" if a.linearization is not None else "-"
+            lin = _lin_cell(a.linearization, " (corrected)")
         t.add_row(
             r.path, r.system, ", ".join(r.cases) or "-", num(r.rho, 5) if r.rho is not None else "-",
             bounds, lin, Text(r.verdict.value, style=_VERDICT_STYLE[r.verdict.value]), str(code),

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import sympy as sp
 
 from ..base.fmt import exact_and_float, matrix_text, num
+from .figures_text import performance_lines
 
 if TYPE_CHECKING:
     from ..analysis.closed_loop import Linearization
@@ -137,6 +138,8 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
     if lin is not None:
         out.append(f"  linearization {linearization_text(lin, a.gains_given)}")
         out.append("  eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues))
+        if lin.performance is not None:
+            out += performance_lines(lin.performance)
     if a.result is not None and a.result.scan is not None:
         out.append(f"  scan (corrected A_cl): {a.result.scan.describe()}")
     out.append(f"  verdict (corrected): {str(a.verdict).upper()}  {a.reason}")
@@ -190,5 +193,7 @@ def correction_markdown_lines(a: CorrectionAnalysis, heading: str | None = "### 
     if lin is not None:
         out.append(f"- linearization {linearization_text(lin, a.gains_given)}")
         out.append("- eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues))
+        if lin.performance is not None:
+            out += performance_lines(lin.performance, "- ")
     out += ["", f"Corrected verdict: **{str(a.verdict).upper()}**: {a.reason}", ""]
     return out

@@ -43,10 +43,12 @@ from ..analysis.check import CheckOptions, CheckResult, analyse, check_system, l
 from ..analysis.closed_loop import Linearization
 from ..analysis.correction import CorrectionAnalysis
 from ..analysis.model_checks import CheckStatus
+from ..analysis.performance import Thresholds
 from ..base import present
 from ..base.errors import IdapbcError, display_path
 from ..base.exact import to_numpy
 from ..base.fmt import fmt_compact, md_cell, md_code, md_fence, md_inline, md_link, md_text
+from ..model.gains import with_damping
 from ..model.system import System, with_annihilator
 from .render_robust import robustness_markdown
 
@@ -103,6 +105,10 @@ class ReportOptions:
     plots: bool = True
     #: Seconds simulated; None: from the decay rate (:func:`simulation_horizon`).
     t_sim: float | None = None
+    #: ``--kv``: the damping gain instead of the file's (:func:`idapbc_cli.gains.damping_matrix`).
+    kv: Any = None
+    #: ``--slow-decay-factor`` and ``--min-damping``.
+    thresholds: Thresholds = field(default_factory=Thresholds)
 
 
 @dataclass(frozen=True)
@@ -551,6 +557,10 @@ def _linearization_section(r: CheckResult) -> list[str]:
         "",
         *_details(f"{len(lin.eigenvalues)} eigenvalues", ["Eigenvalues: " + ", ".join(_eig(complex(lin.shown(z.real), z.imag)) for z in lin.eigenvalues)]),
     ]
+    if lin.performance is not None:
+        from .figures_text import performance_lines
+
+        out += [*performance_lines(lin.performance, "- "), ""]
     if r.scan is not None:
         out += [f"Scan: {r.scan.describe()}", ""]
     return out
@@ -838,7 +848,7 @@ def _plot_simulation(s: System, gains: Mapping[str, float], t_sim: float, path: 
 # ---------------------------------------------------------------------------
 
 
-def report_correction(system: System, result: CheckResult) -> CorrectionAnalysis | None:
+def report_correction(system: System, result: CheckResult, options: CheckOptions | None = None) -> CorrectionAnalysis | None:
     """:func:`idapbc_cli.analysis.check.analyse` of a checked system, forced; None when it does not apply.
 
     It does not apply without numeric condition matrices (a failed model
@@ -853,7 +863,7 @@ def report_correction(system: System, result: CheckResult) -> CorrectionAnalysis
     if cm is None or cm.symbolic or system.free:
         return None
     try:
-        return analyse(system, cm, gains=result.given_gains, force=True)
+        return analyse(system, cm, gains=result.given_gains, options=options, force=True)
     except IdapbcError:
         return None
 
@@ -870,15 +880,14 @@ def make_report(
     entries: list[ReportEntry] = []
     for p in paths:
         try:
-            system = load_system(p, opts.set)
-            result = check_system(system, CheckOptions(set=opts.set, gains=opts.gains))
+            system = with_damping(load_system(p, opts.set), opts.kv)
+            result = check_system(system, CheckOptions(set=opts.set, gains=opts.gains, thresholds=opts.thresholds))
         except IdapbcError as exc:
             text = "\n".join(pr.format() for pr in exc.problems)
             entries.append(ReportEntry(display_path(p), None, None, text, exit_code=exit_code(exc)))
             continue
-        entries.append(ReportEntry(
-            display_path(p), system, result, correction=report_correction(system, result), exit_code=exit_code(result),
-        ))
+        corr = report_correction(system, result, CheckOptions(thresholds=opts.thresholds))
+        entries.append(ReportEntry(display_path(p), system, result, correction=corr, exit_code=exit_code(result)))
     images: dict[str, dict[str, str]] = {}
     written: list[Path] = []
     if opts.plots and output is not None and plots_available():

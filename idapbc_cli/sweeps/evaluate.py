@@ -48,7 +48,9 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from ..analysis import numeric as num
+from ..analysis.figures import spectral_figures
 from ..analysis.model_checks import CheckStatus
+from ..analysis.performance import feedback_matrix, qqdot_feedback, time_scale, warning_flags
 from ..analysis.verdict import REASONS as ALL_REASONS
 from ..analysis.verdict import Reason
 from ..analysis.verdict import decide as decide_verdict
@@ -76,13 +78,20 @@ FloatArray = np.ndarray
 #: Reasons other than ``model:<id>`` and ``model-undecided:<id>`` (see the module docstring).
 REASONS = tuple(r.value for r in Reason if r not in (Reason.MODEL, Reason.MODEL_UNDECIDED))
 LIN_VERDICTS = num.LIN_VERDICTS
+#: The closed-loop figures of each linearized point (docs/method.md, "Closed-loop figures"):
+#: sigma = -max Re, 1/sigma, 4/sigma (empty where sigma <= 0), zeta_min and its mode's |lambda|.
+#: Then the plant's time scale (analysis.performance.time_scale) and |K|, the largest singular value
+#: of the equivalent linear feedback in (q, qdot) coordinates.
+FIGURE_COLUMNS = (
+    "sigma", "time_constant", "settling_2pct", "zeta_min", "omega_zeta_min", "plant_time_scale", "K_norm",
+)
 LMI_OUTCOMES = ("feasible", "infeasible", "inconclusive")
 _CASE_NAMES = ("A1", "A2", "A3", "PD", "infeasible")  # bit k is _CASE_NAMES[k]
 #: ``cases`` categories: code ``bits - 1`` for bits 1..31, every case that holds.
 CASES_CATS = tuple(";".join(nm for k, nm in enumerate(_CASE_NAMES) if b >> k & 1) for b in range(1, 32))
 #: ``case`` code (the first case that holds) by bits, -1 for none.
 _FIRST_CASE = np.array([-1] + [min(k for k in range(5) if b >> k & 1) for b in range(1, 32)], dtype=np.int16)
-_WARNING_NAMES = ("eta-not-exact", "alpha-diagonal-zero", "lmi-margin")  # bit k
+_WARNING_NAMES = ("eta-not-exact", "alpha-diagonal-zero", "lmi-margin", "slow-decay", "low-damping")  # bit k
 WARNING_CATS = tuple(
     ";".join(nm for k, nm in enumerate(_WARNING_NAMES) if b >> k & 1) for b in range(1, 2 ** len(_WARNING_NAMES))
 )
@@ -142,7 +151,7 @@ def _figure_columns(model: SweepModel) -> list[str]:
     if not model.one_gain:
         cols += ["lmi", *[f"lmi_{g}" for g in model.gains]]
     if model.linearize:
-        cols += [*[f"probe_{g}" for g in model.gains], "max_re", "linearization"]
+        cols += [*[f"probe_{g}" for g in model.gains], "max_re", "linearization", *FIGURE_COLUMNS]
     cols += ["failed_check", "warnings"]
     if model.spot_ids:
         cols.append("unchecked")
@@ -376,15 +385,26 @@ def _figures(
         probe = num.probe(gains, bounds, lmi_gains=lmi_gains, given=gain_vals if model.given else None)
         lin = np.full(N, -1, dtype=np.int16)
         max_re = np.full(N, np.nan)
+        figs = {c: np.full(N, np.nan) for c in FIGURE_COLUMNS}
         sel = np.flatnonzero(ok8)
         if sel.size:
-            lv, mr = linearize_points(model, blk, alphas, probe, sel, C=Ccorr)
+            lv, mr, ev = linearize_spectra(model, blk, alphas, probe, sel, C=Ccorr)
             lin[sel] = lv
             max_re[sel] = mr
+            f = spectral_figures(ev, max_re=mr)
+            T, K_norm = _plant_and_feedback(model, blk, alphas, probe, sel, ev, Ccorr)
+            slow, low = warning_flags(f.sigma, f.zeta_min, T, model.thresholds)
+            warn[sel] |= (8 * slow + 16 * low).astype(np.int16)
+            every = (f.sigma, f.time_constant, f.settling, f.zeta_min, f.omega_at_zeta_min, T, K_norm)
+            with np.errstate(invalid="ignore"):
+                for c, vals in zip(FIGURE_COLUMNS, every, strict=True):
+                    figs[c][sel] = np.where(np.isfinite(vals), vals, np.nan)  # no decay: no time constant
         for g in gains:
             put(f"probe_{g}", "float", np.where(ok8, probe[g], np.nan))
         put("max_re", "float", max_re)
         put("linearization", "cat", lin, LIN_VERDICTS)
+        for c, vals in figs.items():
+            put(c, "float", vals)
 
     put("eta_skew_norm", "float", np.where(live, skew_norm, np.nan))
     if not model.one_gain:
@@ -544,6 +564,44 @@ def linearize_points(
     (zero where none applies).  Returns the verdict codes (index into
     :data:`LIN_VERDICTS`) and the largest real parts.
     """
+    codes, mre, _ = linearize_spectra(model, blk, alphas, probe, sel, C=C)
+    return codes, mre
+
+
+def _plant_and_feedback(
+    model: SweepModel,
+    blk: Mapping[str, FloatArray],
+    alphas: Sequence[FloatArray],
+    probe: Mapping[str, FloatArray],
+    sel: np.ndarray,
+    ev: np.ndarray,
+    C: FloatArray | None,
+) -> tuple[FloatArray, FloatArray]:
+    """The plant's time scale and |K| at the points ``sel`` (:mod:`idapbc_cli.analysis.performance`)."""
+    M, Md, G, P, Kv = (np.ascontiguousarray(blk[k][sel]) for k in ("M", "Md", "G", "P", "Kv"))
+    H = np.zeros_like(M)
+    for g, a in zip(model.gains, alphas, strict=True):
+        H = H + probe[g][sel][:, None, None] * a[sel]
+    J2 = np.ascontiguousarray(blk["J2"][sel]) if "J2" in blk else None
+    with np.errstate(all="ignore"):
+        T, _ = time_scale(M, P, ev)
+        K = qqdot_feedback(
+            feedback_matrix(M, Md, G, H, P, Kv, J2=J2, C=None if C is None else np.ascontiguousarray(C[sel])), M
+        )
+        K_norm = np.linalg.norm(K, ord=2, axis=(1, 2))
+    return T, K_norm
+
+
+def linearize_spectra(
+    model: SweepModel,
+    blk: Mapping[str, FloatArray],
+    alphas: Sequence[FloatArray],
+    probe: Mapping[str, FloatArray],
+    sel: np.ndarray,
+    *,
+    C: FloatArray | None = None,
+) -> tuple[np.ndarray, FloatArray, np.ndarray]:
+    """:func:`linearize_points` and the eigenvalues, shape ``(len(sel), 2n)``, its verdict came from."""
     M, Md, G, Gp, Jg, Kv = (np.ascontiguousarray(blk[k][sel]) for k in ("M", "Md", "G", "Gp", "Jg", "Kv"))
     H = np.zeros_like(M)
     for g, a in zip(model.gains, alphas, strict=True):
@@ -552,7 +610,7 @@ def linearize_points(
     A = num.closed_loop_matrix(
         M, Md, G, Gp, Jg, H, Kv, J2=J2, C=None if C is None else np.ascontiguousarray(C[sel])
     )
-    return num.decide(A, {g: probe[g][sel] for g in model.gains}, Kv)
+    return num.decide_spectra(A, {g: probe[g][sel] for g in model.gains}, Kv)
 
 
 def model_checks_pass(model: SweepModel, blk: Mapping[str, FloatArray]) -> np.ndarray:

@@ -25,6 +25,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..analysis.model_checks import CheckStatus
+from ..analysis.performance import Thresholds
 from ..base.errors import UsageError, display_path
 from ..base.exact import REL_TOL
 from .evaluate import LIN_VERDICTS, column_names, evaluate, linearize_points
@@ -91,6 +92,8 @@ class SweepRequest:
     #: ``--perturb`` / ``--actuator-gain``: every point's design judged on the sampled box
     #: (docs/method.md, "Robustness"); only gains may be swept then.
     box: Any = None
+    #: ``--slow-decay-factor`` and ``--min-damping`` (the warnings of the linearized points).
+    thresholds: Thresholds = field(default_factory=Thresholds)
 
 
 @dataclass(frozen=True)
@@ -142,7 +145,8 @@ def _meta(req: SweepRequest, model: SweepModel, source: PointSource) -> dict[str
         "columns": column_names(model) + (list(ROBUST_COLUMNS) if req.box is not None else []),
         "sweep": sweep_identity(
             req.path, source.source_dict(), req.points, {"set": dict(req.set_), "gains": dict(req.gains),
-            "linearize": req.linearize, "spot": req.spot, "correct": req.correct, **_box_identity(req.box)},
+            "linearize": req.linearize, "spot": req.spot, "correct": req.correct, **_box_identity(req.box),
+            **({} if req.thresholds == Thresholds() else {"thresholds": req.thresholds.as_dict()})},
             req.shard, source.total,
             shard_count(source.total, req.shard),
         ),  # fmt: skip
@@ -185,7 +189,7 @@ def run_sweep(req: SweepRequest, *, progress: Callable[[int, int], None] | None 
     spec = load_spec(req.path)
     first = next(_values_at(source, [0]))[1]
     model = prepare(spec, source.names, set_=req.set_, gains=req.gains, linearize=req.linearize, first_point=first,
-                    correct=req.correct)
+                    correct=req.correct, thresholds=req.thresholds)
     _check_swept_gains(model, source, req)
     robust = RobustColumns(model, req.box) if req.box is not None else None
     total = source.total
