@@ -430,7 +430,7 @@ def _sweep(
     """:func:`sweep` without its deadline, its arguments checked."""
     from .model.gains import check_positive
     from .sweeps.evaluate import evaluate
-    from .sweeps.prepare import prepare, spot_statuses
+    from .sweeps.prepare import is_kv_name, prepare, spot_statuses
     from .sweeps.run import RobustColumns, spot_indices
 
     if not isinstance(system, System):
@@ -438,10 +438,10 @@ def _sweep(
     names = [nm for nm, _ in axes]
     params = {str(s) for s in system.params}
     for nm in names:
-        if nm not in params and nm not in system.gain_names:
+        if nm not in params and nm not in system.gain_names and not is_kv_name(nm):
             raise UsageError(
-                f"grid: expected the name of a parameter ({', '.join(str(p) for p in system.params) or '-'}) or a gain"
-                f" ({', '.join(system.gain_names) or '-'}) of {system.name}, got {nm!r}"
+                f"grid: expected the name of a parameter ({', '.join(str(p) for p in system.params) or '-'}), a gain"
+                f" ({', '.join(system.gain_names) or '-'}) or Kv / Kv[i,j] of {system.name}, got {nm!r}"
             )
         if names.count(nm) > 1:
             raise UsageError(f"grid: expected each name once, got {nm!r} {names.count(nm)} times")

@@ -245,7 +245,7 @@ BAD_SWEEP = [
     ({"grid": {"k": [1.0, float("inf")]}}, r"^grid\['k'\]: expected finite numbers, got inf$"),
     ({"grid": {}}, r"^grid: expected at least one name, got \{\} \(dict\)$"),
     ({"grid": {1: [1.0]}}, r"^grid: expected names \(text or sympy Symbols\) as keys, got 1$"),
-    ({"grid": {"zz": [1.0]}}, r"^grid: expected the name of a parameter \(c1, .*\) or a gain \(k\) of pendubot, got 'zz'$"),
+    ({"grid": {"zz": [1.0]}}, r"^grid: expected the name of a parameter \(c1, .*\), a gain \(k\) or Kv / Kv\[i,j\] of pendubot, got 'zz'$"),
     ({"system": 5}, r"^system: expected a System \(ip\.load, System\.from_sympy\) or a file name, got 5$"),
     ({"gains": [1]}, r"^gains: expected a mapping of name to value \(a dict\), got \[1\] \(list\)$"),
     ({"linearize": "yes"}, r"^linearize: expected True or False, got 'yes'$"),

@@ -28,7 +28,7 @@ from idapbc_cli.analysis.closed_loop import cm_linearize
 from idapbc_cli.analysis.performance import Thresholds, fmt_duration
 from idapbc_cli.analysis.simulate import compile_field
 from idapbc_cli.base.errors import UsageError
-from idapbc_cli.cli import app
+from idapbc_cli.cli import app, exit_code
 from idapbc_cli.model.gains import damping_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -127,7 +127,7 @@ def test_ringing_fixture_warns_low_damping_only() -> None:
     assert perf.time_scale_source == "open-loop"
     assert np.allclose(perf.feedback.K_qp, [[21, 7, 2 / 7, -1 / 7]], rtol=1e-12)
     assert np.allclose(perf.feedback.K_qqdot, [[21, 7, 3 / 7, 1 / 7]], rtol=1e-12)
-    assert res.verdict.value == "pass" and res.exit_code == 0
+    assert res.verdict.value == "pass" and exit_code(res) == 0
     assert perf.warning_codes == ("low-damping",)
     assert [w.code for w in res.warnings] == ["eta-not-exact", "low-damping"]
     assert res.reason.endswith(f"but zeta_min {zeta:.2g}")

@@ -338,3 +338,43 @@ def test_api_deadline_raises_and_bad_keywords_are_refused() -> None:
         ip.tune(str(SYSTEMS / "pendubot.yaml"), kv_form="cube")
     with pytest.raises(ip.IdapbcError, match="free: X0=5.0:1.0: expected finite numbers LO < HI"):
         ip.tune(str(SYSTEMS / "pendubot.yaml"), free={"X0": (5, 1)})
+
+
+def _k_norm_by_differences(path: Path, gains: dict[str, object], Kv: sp.Matrix, C: sp.Matrix | None) -> float:
+    """|K| on (q, qdot) from central differences of the oracle's law u(q, p) at q_d, p = 0.
+
+    u ~ u* - K (x - x_d) with x = (q, qdot) and p = M(q) qdot (tests/oracle.py writes the
+    law from the file with sympy; nothing of the package is used).
+    """
+    sym = oracle.law_symbolic(path, gains, C, Kv)
+    u = oracle.law(path, gains, C, Kv)
+    qd = np.array([float(sym.qd[x]) for x in sym.q])
+    Mq = np.array(sym.M.xreplace(sym.qd).evalf(30).tolist(), dtype=float)
+    n, h = len(qd), 1e-6
+    cols = []
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = h
+        cols.append(-(np.asarray(u(qd + e, np.zeros(n))) - np.asarray(u(qd - e, np.zeros(n)))).ravel() / (2 * h))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = h
+        cols.append(-(np.asarray(u(qd, Mq @ e)) - np.asarray(u(qd, -Mq @ e))).ravel() / (2 * h))
+    return float(np.linalg.norm(np.column_stack(cols), 2))
+
+
+def test_start_and_tuned_effort_match_differences_of_the_law(tmp_path: Path) -> None:
+    """The |K| tune reports beside sigma and zeta_min, against the oracle's law (second route)."""
+    src = SYSTEMS / "pendubot.yaml"
+    out = tmp_path / "tuned.yaml"
+    code, text, err = run("tune", src, "--correct", "-o", out, "--json")
+    assert code == 0, err
+    doc = json.loads(text)
+    C0 = oracle.correction(oracle.build(src)).C
+    start = _k_norm_by_differences(src, {"k": sp.Rational(2 * 36855, 53)}, sp.eye(1), C0)
+    assert doc["start"]["K_norm"] == pytest.approx(start, rel=1e-5)
+    gains, kv, C = _written(out.read_text())
+    C = C if C is not None else oracle.correction(oracle.build(out)).C
+    tuned = _k_norm_by_differences(out, gains, sp.Matrix([[kv]]), C)
+    assert doc["tuned"]["K_norm"] == pytest.approx(tuned, rel=1e-5)
+    assert "|K| on (q, qdot)" in run("tune", src, "--correct")[1]

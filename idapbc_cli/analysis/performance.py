@@ -39,6 +39,7 @@ import numpy as np
 import sympy as sp
 
 from ..base.errors import UsageError
+from ..base.reprs import short_repr
 from .figures import spectral_figures
 
 __all__ = [
@@ -258,6 +259,9 @@ class LinearFeedback:
     K_qqdot: tuple[tuple[float, ...], ...]
     u_star: tuple[float, ...]
 
+    def __repr__(self) -> str:
+        return short_repr("LinearFeedback", [("norm", self.norm), ("m", len(self.K_qqdot))])
+
     @property
     def norm(self) -> float:
         """``|K|``: the largest singular value of ``K_qqdot`` (the Euclidean norm of the row when m = 1)."""
@@ -312,6 +316,12 @@ class Performance:
     slow_decay: bool
     low_damping: bool
     thresholds: Thresholds = field(default_factory=Thresholds)
+
+    def __repr__(self) -> str:
+        return short_repr("Performance", [
+            ("sigma", self.sigma), ("zeta_min", self.zeta_min), ("K_norm", self.feedback.norm),
+            ("warnings", ", ".join(self.warning_codes) or None),
+        ])
 
     @property
     def warning_codes(self) -> tuple[str, ...]:

@@ -180,6 +180,11 @@ class TuneDesign:
         and the free parameters' values.
     sigma, time_constant, settling, zeta_min, omega_at_zeta_min
         :func:`idapbc_cli.analysis.figures.spectral_figures` of the linearization.
+    K_norm
+        ``|K|``, the largest singular value of the equivalent linear feedback in
+        (q, qdot) (:mod:`idapbc_cli.analysis.performance`): the start's from the
+        sweep's evaluation, the tuned design's from the verifying check; None
+        where it was not computed.
     text
         Exact decimal text of each value written to the file (tuned design only).
     """
@@ -194,6 +199,7 @@ class TuneDesign:
     zeta_min: float
     omega_at_zeta_min: float
     text: dict[str, Any] | None = None
+    K_norm: float | None = None
 
     def __repr__(self) -> str:
         return short_repr("TuneDesign", [
@@ -217,6 +223,7 @@ class TuneDesign:
             "settling": num(self.settling),
             "zeta_min": num(self.zeta_min),
             "omega_at_zeta_min": num(self.omega_at_zeta_min),
+            "K_norm": None if self.K_norm is None else num(self.K_norm),
         }
 
 
@@ -332,7 +339,6 @@ class TuneResult:
     message: str
     kv_form: KvForm = KvForm.SCALAR
     free_correction: bool = False
-    effort: str = "|K| is not available in this version (the linear feedback K is not computed)"
     #: The worst case over the box of a robust tune (None without a box).
     robust: TuneRobust | None = None
 
@@ -1047,7 +1053,8 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     start: TuneDesign | None = None
     if x_start is not None:
         _, fig0, _ = _eval_figs(pb, x_start)
-        start = _design(pb, x_start, fig0)
+        k0 = float(cols["K_norm"].values[0]) if "K_norm" in cols else math.nan
+        start = replace(_design(pb, x_start, fig0), K_norm=k0 if math.isfinite(k0) else None)
     if opts.objective is TuneObjective.DAMPING:
         floor = opts.sigma_min if opts.sigma_min is not None else (start.sigma if start is not None else math.nan)
         if not (math.isfinite(floor) and floor > 0):
@@ -1089,10 +1096,10 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
             file_text, spec.path, gains=texts["gains"], Kv=texts["Kv"], correction=texts["correction"],
             params=texts["params"],
         )
-        verdict, reason, max_re, eig, rob_check = _verify(new_text, spec.path, opts)
+        verdict, reason, max_re, eig, rob_check, k_norm = _verify(new_text, spec.path, opts)
         if verdict == "pass" and eig is not None:
             fig_v = _figs_of(eig)
-            design = _design(pb, x_s, fig_v, texts)
+            design = replace(_design(pb, x_s, fig_v, texts), K_norm=k_norm)
             if box is not None:
                 rob = replace(_robust_figures(pb, box, x_s, fig_v[0], x_start, n_vertices, rob_check), design=design)
                 if not (rob.hurwitz and rob.check_verdict == "pass"):
@@ -1336,9 +1343,10 @@ def _exact_entry(e: sp.Expr) -> str:
 
 def _verify(
     text: str, path: str, opts: TuneOptions
-) -> tuple[str, str, float | None, list[complex] | None, tuple[str, float] | None]:
+) -> tuple[str, str, float | None, list[complex] | None, tuple[str, float] | None, float | None]:
     """check on the tuned file's text: verdict, reason code, max Re and eigenvalues of its linearization,
-    and with a box check's robust verdict and worst max Re over it (check's own route)."""
+    with a box check's robust verdict and worst max Re over it (check's own route), and |K| of the
+    linearization (None where check has no figures)."""
     from ..analysis.check import CheckOptions, check_system
     from ..model.spec import parse_spec
     from ..model.system import build_system
@@ -1353,5 +1361,7 @@ def _verify(
         bx = res.robustness.box
         rob = ("pass" if bx.passed else "fail", float(bx.worst_max_re))
     if lin is None:
-        return res.verdict.value, res.reason_code, None, None, rob
-    return res.verdict.value, res.reason_code, float(lin.max_real_part), list(lin.eigenvalues), rob
+        return res.verdict.value, res.reason_code, None, None, rob, None
+    perf = lin.performance
+    k_norm = None if perf is None else float(perf.feedback.norm)
+    return res.verdict.value, res.reason_code, float(lin.max_real_part), list(lin.eigenvalues), rob, k_norm

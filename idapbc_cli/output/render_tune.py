@@ -49,6 +49,8 @@ def _design_lines(d: TuneDesign) -> list[tuple[str, str]]:
         ("2% settling 4/sigma", _duration(d.settling)),
         ("zeta_min", f"{_f(d.zeta_min)} (at |lambda| = {_f(d.omega_at_zeta_min)})"),
     ]
+    if d.K_norm is not None:
+        rows.append(("|K| on (q, qdot)", _f(d.K_norm)))
     return rows
 
 
@@ -74,7 +76,6 @@ def tune_text(r: TuneResult) -> str:
         "  bounds: " + "; ".join(f"{k} in [{_f(a, 6)}, {_f(b, 6)}]" for k, (a, b) in r.bounds.items()),
     ]
     lines = head + _table(r)
-    lines.append(f"  {r.effort}")
     lines.append(
         f"  evaluations: {r.evaluations} ({r.global_evaluations} global, {r.local_evaluations} local);"
         f" time {r.seconds:.2f} s (local optimum of a nonsmooth function)"

@@ -39,7 +39,7 @@ from ..base.errors import IdapbcError, UsageError
 from ..model.spec import SystemSpec
 from ..model.system import System, build_system, with_annihilator
 
-__all__ = ["DEFAULT_CHUNK", "CheckPlan", "CorrectionMode", "Kind", "SweepModel", "prepare", "spot_statuses"]
+__all__ = ["DEFAULT_CHUNK", "CheckPlan", "CorrectionMode", "Kind", "SweepModel", "is_kv_name", "prepare", "spot_statuses"]
 
 #: Points evaluated together; memory is bounded by this, not by the number of points.
 DEFAULT_CHUNK = 65536
@@ -368,6 +368,11 @@ def prepare(
 
 #: A swept entry of the damping gain: ``Kv`` or ``Kv[i,j]`` (1-based).
 _KV_NAME = re.compile(r"^Kv(?:\[([1-9][0-9]*),([1-9][0-9]*)\])?$")
+
+
+def is_kv_name(name: str) -> bool:
+    """True for a swept entry of the damping gain: ``Kv`` or ``Kv[i,j]``."""
+    return _KV_NAME.match(name) is not None
 
 
 def _swept_damping(
