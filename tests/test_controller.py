@@ -256,8 +256,8 @@ def _plant_rhs(field: ClosedLoopField, law: object) -> object:
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
         n = field.n
         q, p = x[:n], x[n:]
-        P = field._parts(q)
-        a = np.linalg.solve(P["M"], p)
+        P = {k: v[0] for k, v in field._parts(q[None]).items()}  # the blocks at one state (a stack of one)
+        a = np.linalg.solve(P["Mq"], p)
         dH = np.array([-0.5 * a @ P["dM"][j] @ a for j in range(n)]) + P["gradV"]
         return np.concatenate([a, -dH + P["G"] @ law.u(q, p)])  # type: ignore[attr-defined]
 
