@@ -334,7 +334,7 @@ _KV_VALUES = ["1", "2", "1e-3", "1e12", "1e13", "1e200", "1e308", "0", "-1", "na
 _SET_VALUES = ["2", "1/3", "0", "-1", "null", "10**60", "sin(1)", "x y", "1e5", "pi"]
 _C_NAMES = ["law", "main", "int", "1x", "a b", "u", "x" * 100, "_", "sin"]
 _TEX_PRIMITIVES = re.compile(r"\\(input|include|write|immediate|openout|openin|read|def|catcode|csname|special)\b")
-_CTRL_OK_2 = re.compile(r"^(\S.*:\d+:\d+: \S|--?[a-z][a-z-]* |.*\.yaml: \S)")
+_CTRL_OK_2 = re.compile(r"^(\S.*:\d+:\d+: \S|--?[a-z][a-z-]*:? |.*\.yaml: \S)")
 
 
 def _yaml_quote(text: str) -> str:

@@ -773,7 +773,8 @@ def _judge_design(
         _cross_check_linearization(system, cm, probe, lin)
         lin = _with_performance(system, cm, lin, opts.thresholds)
         perf = lin.performance
-        warnings.extend(Warning_(c, perf.warning_message(c)) for c in perf.warning_codes)
+        if perf is not None:
+            warnings.extend(Warning_(c, perf.warning_message(c)) for c in perf.warning_codes)
     if opts.scan and one_gain:
         scan = _scan(system, cm, bounds, opts)
     code = -1 if lin is None else LIN_CODES.index(lin.verdict.value)
@@ -911,10 +912,20 @@ def _linearize(
 
 
 def _with_performance(system: System, cm: ConditionMatrices, lin: Linearization, thresholds: Thresholds) -> Linearization:
-    """``lin`` with its figures, K and warnings (:func:`idapbc_cli.performance.performance`)."""
+    """``lin`` with its figures, K and warnings (:func:`idapbc_cli.performance.performance`).
+
+    The figures inform and never decide: where they cannot be formed at q_d (G^T G
+    singular, so the law's P_G^+ has no value there; a model check says why), ``lin``
+    stays without them.
+    """
     from .performance import performance
 
-    perf = performance(system, cm, lin.gains, np.array(lin.Kv, dtype=float), lin.eigenvalues, lin.max_real_part, thresholds)
+    try:
+        perf = performance(
+            system, cm, lin.gains, np.array(lin.Kv, dtype=float), lin.eigenvalues, lin.max_real_part, thresholds
+        )
+    except np.linalg.LinAlgError:
+        return lin
     return replace(lin, performance=perf)
 
 
