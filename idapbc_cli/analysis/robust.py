@@ -40,6 +40,7 @@ import numpy as np
 import sympy as sp
 
 from ..base.errors import UsageError
+from ..base.exact import as_expr
 from ..base.reprs import short_repr
 from ..model.system import System
 from .numeric import AMBIGUOUS_RTOL
@@ -336,7 +337,7 @@ def compile_loop(system: System, *, perturb: Sequence[str] = ()) -> LoopModel:
     q = list(system.q)
     n, m = system.n, system.m
     Mt = sp.Matrix(system.M).xreplace(pvals).xreplace(pvals)
-    Vt = sp.sympify(system.V).xreplace(pvals).xreplace(pvals)
+    Vt = as_expr(system.V).xreplace(pvals).xreplace(pvals)
     Gt = sp.Matrix(system.G).xreplace(pvals).xreplace(pvals)
     free = sorted({s for e in [*Mt, Vt, *Gt] for s in e.free_symbols if s not in q}, key=str)
     for nm in perturb:

@@ -568,6 +568,22 @@ def linearize_points(
     return codes, mre
 
 
+def _law_at(
+    model: SweepModel,
+    blk: Mapping[str, FloatArray],
+    alphas: Sequence[FloatArray],
+    probe: Mapping[str, FloatArray],
+    sel: np.ndarray,
+    C: FloatArray | None,
+) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
+    """At the points ``sel``: H = sum_i k_i alpha_i at the probe, J2 (None: none) and C (None: none)."""
+    H = np.zeros_like(blk["M"][sel])
+    for g, a in zip(model.gains, alphas, strict=True):
+        H = H + probe[g][sel][:, None, None] * a[sel]
+    J2 = np.ascontiguousarray(blk["J2"][sel]) if "J2" in blk else None
+    return H, J2, None if C is None else np.ascontiguousarray(C[sel])
+
+
 def _plant_and_feedback(
     model: SweepModel,
     blk: Mapping[str, FloatArray],
@@ -579,15 +595,10 @@ def _plant_and_feedback(
 ) -> tuple[FloatArray, FloatArray]:
     """The plant's time scale and |K| at the points ``sel`` (:mod:`idapbc_cli.analysis.performance`)."""
     M, Md, G, P, Kv = (np.ascontiguousarray(blk[k][sel]) for k in ("M", "Md", "G", "P", "Kv"))
-    H = np.zeros_like(M)
-    for g, a in zip(model.gains, alphas, strict=True):
-        H = H + probe[g][sel][:, None, None] * a[sel]
-    J2 = np.ascontiguousarray(blk["J2"][sel]) if "J2" in blk else None
+    H, J2, Cs = _law_at(model, blk, alphas, probe, sel, C)
     with np.errstate(all="ignore"):
         T, _ = time_scale(M, P, ev)
-        K = qqdot_feedback(
-            feedback_matrix(M, Md, G, H, P, Kv, J2=J2, C=None if C is None else np.ascontiguousarray(C[sel])), M
-        )
+        K = qqdot_feedback(feedback_matrix(M, Md, G, H, P, Kv, J2=J2, C=Cs), M)
         K_norm = np.linalg.norm(K, ord=2, axis=(1, 2))
     return T, K_norm
 
@@ -603,13 +614,8 @@ def linearize_spectra(
 ) -> tuple[np.ndarray, FloatArray, np.ndarray]:
     """:func:`linearize_points` and the eigenvalues, shape ``(len(sel), 2n)``, its verdict came from."""
     M, Md, G, Gp, Jg, Kv = (np.ascontiguousarray(blk[k][sel]) for k in ("M", "Md", "G", "Gp", "Jg", "Kv"))
-    H = np.zeros_like(M)
-    for g, a in zip(model.gains, alphas, strict=True):
-        H = H + probe[g][sel][:, None, None] * a[sel]
-    J2 = np.ascontiguousarray(blk["J2"][sel]) if "J2" in blk else None
-    A = num.closed_loop_matrix(
-        M, Md, G, Gp, Jg, H, Kv, J2=J2, C=None if C is None else np.ascontiguousarray(C[sel])
-    )
+    H, J2, Cs = _law_at(model, blk, alphas, probe, sel, C)
+    A = num.closed_loop_matrix(M, Md, G, Gp, Jg, H, Kv, J2=J2, C=Cs)
     return num.decide_spectra(A, {g: probe[g][sel] for g in model.gains}, Kv)
 
 
