@@ -21,6 +21,14 @@ import typer
 
 from . import __version__
 from .base.errors import IdapbcError, InternalError, display_path
+from .output.exit_codes import (
+    INTERNAL,
+    INTERRUPTED,
+    check_exit_code,
+    exit_code,
+    table_exit_code,
+    worst,
+)
 
 if TYPE_CHECKING:
     from .analysis.robust import Box
@@ -41,79 +49,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
-
-#: Severity order used when several files give several exit codes.
-_SEVERITY = {0: 0, 3: 1, 1: 2, 2: 3}
-
-#: The exit codes (README and docs/cli.md, "Exit codes"); :func:`exit_code` decides which applies.
-PASS, FAIL, INVALID_INPUT, INCONCLUSIVE, INTERNAL = 0, 1, 2, 3, 4
-
-
-def _instance(obj: object, module: str, name: str) -> bool:
-    """``isinstance(obj, module.name)`` without importing ``module`` (not loaded: obj is none of its)."""
-    loaded = sys.modules.get(f"{__package__}.{module}")
-    return loaded is not None and isinstance(obj, getattr(loaded, name))
-
-
-def exit_code(outcome: object) -> int:
-    """The exit code of what a command found: the one mapping from results to exit codes.
-
-    0 pass, 1 fail, 2 invalid input, 3 inconclusive, 4 internal error.  Library
-    results carry no exit code; the commands ask this function.
-
-    Parameters
-    ----------
-    outcome
-        A check ``Verdict`` or ``CheckResult`` (pass 0, fail 1, inconclusive 3); the
-        model checks of ``validate`` (a list of ``Check``: 1 when one fails, else 3 when
-        one is undecided, else 0); a ``RawClassification`` (feasible 0, infeasible 1,
-        undecided 3); an ``InvariantsResult`` (found 0, not integrable 1, otherwise 3,
-        and 3 when found but ``-o`` could not be written); a ``SweepOutcome`` or
-        ``MergeOutcome`` (1 when points fall short of ``--require``, else 0); a ``TuneResult``
-        (tuned 0, no candidate passes check 1); an
-        ``IdapbcError`` (2), ``DeadlineExpired`` (3) or ``InternalError`` (4).
-
-    Returns
-    -------
-    int
-
-    Raises
-    ------
-    InternalError
-        For any other object (a command asked about something it cannot answer).
-    """
-    if isinstance(outcome, InternalError):
-        return INTERNAL
-    if isinstance(outcome, IdapbcError):
-        return INVALID_INPUT
-    if _instance(outcome, "base.deadline", "DeadlineExpired"):
-        return INCONCLUSIVE
-    if _instance(outcome, "analysis.check", "CheckResult"):
-        outcome = outcome.verdict  # type: ignore[attr-defined]
-    if _instance(outcome, "analysis.check", "Verdict"):
-        return {"pass": PASS, "fail": FAIL, "inconclusive": INCONCLUSIVE}[outcome.value]  # type: ignore[attr-defined]
-    if isinstance(outcome, list | tuple) and all(_instance(c, "analysis.model_checks", "Check") for c in outcome):
-        statuses = {c.status.value for c in outcome}
-        return FAIL if "fail" in statuses else INCONCLUSIVE if "undecided" in statuses else PASS
-    if _instance(outcome, "analysis.classify", "RawClassification"):
-        feasible = outcome.feasible  # type: ignore[attr-defined]
-        return PASS if feasible else INCONCLUSIVE if feasible is None else FAIL
-    if _instance(outcome, "design.invariants", "InvariantsResult"):
-        status, write_error = outcome.status.value, outcome.write_error  # type: ignore[attr-defined]
-        if status == "found":
-            return INCONCLUSIVE if write_error is not None else PASS
-        return FAIL if status == "not-integrable" else INCONCLUSIVE
-    if _instance(outcome, "sweeps.run", "SweepOutcome") or _instance(outcome, "sweeps.merge", "MergeOutcome"):
-        return FAIL if outcome.failure_count else PASS  # type: ignore[attr-defined]
-    if _instance(outcome, "design.tune", "TuneResult"):
-        return PASS if outcome.status.value == "tuned" else FAIL  # type: ignore[attr-defined]
-    raise InternalError(f"no exit code for a {type(outcome).__name__}")
-
-
-def worst(codes: list[int]) -> int:
-    """The most severe exit code: invalid (2) > fail (1) > inconclusive (3) > pass (0)."""
-    return max(codes, key=lambda c: _SEVERITY.get(c, 4), default=0)
-
 
 def _terminal_text(text: str) -> str:
     """``text`` with lone surrogates (file names that are not UTF-8) shown as ``\\xNN``,
@@ -162,7 +97,7 @@ def _guard() -> Iterator[None]:
         _internal(exc)
     except KeyboardInterrupt:
         _err("interrupted")
-        raise typer.Exit(130) from None
+        raise typer.Exit(INTERRUPTED) from None
 
 
 def _internal(exc: InternalError) -> None:
@@ -515,9 +450,7 @@ def check(
             found.append(invalid(str(f), res))
             continue
         nominal_code = exit_code(res)
-        code = nominal_code
-        if require_robust and code == 0 and res.robust_passed is False:  # type: ignore[attr-defined]
-            code = 1
+        code = check_exit_code(res, require_robust=require_robust)
         codes.append(code)
         results.append(res)
         found.append(res)  # type: ignore[arg-type]
@@ -800,7 +733,6 @@ def table(
 ) -> None:
     """Print the markdown summary table of several designs (systems/README.md is made with it)."""
     from .analysis.check import CheckOptions
-    from .analysis.verdict import Reason
     from .base.errors import UsageError
     from .output.render import TABLE_BEGIN, TABLE_END, systems_table
 
@@ -811,8 +743,7 @@ def table(
         with closing(_checked_files(files, CheckOptions(correct=True), seconds)) as checked:
             results = [get() for get in checked]
         text = systems_table(results)
-        # A file whose deadline ran out is an honest inconclusive (exit 3), as in check.
-        code = INCONCLUSIVE if any(r.reason_code == Reason.OUT_OF_TIME.value for r in results) else PASS
+        code = table_exit_code(results)
         if update is None:
             _out(text)
             raise typer.Exit(code)
@@ -832,24 +763,6 @@ def table(
             fh.write(head + TABLE_BEGIN + eol + text.replace("\n", eol) + TABLE_END + tail)
         _out(f"updated {update}")
     raise typer.Exit(code)
-
-
-def _assignments(items: list[str] | None, valid: list[str], what: str) -> dict[str, float]:
-    from .base.errors import UsageError
-
-    out: dict[str, float] = {}
-    for item in items or []:
-        for part in item.split(","):
-            if "=" not in part:
-                raise UsageError(f"{what} {part!r}: expected NAME=VALUE (names: {', '.join(valid)})")
-            k, v = (t.strip() for t in part.split("=", 1))
-            if k not in valid:
-                raise UsageError(f"{what} {k}: unknown name '{k}' (valid: {', '.join(valid)})")
-            try:
-                out[k] = float(v)
-            except ValueError:
-                raise UsageError(f"{what} {k}={v}: not a number") from None
-    return out
 
 
 @app.command()
@@ -888,7 +801,7 @@ def simulate(
     from .base.errors import UsageError
     from .design.controller import default_gains, file_correction
     from .model.gains import parse_assignments as parse_gain_args
-    from .model.gains import with_damping
+    from .model.gains import parse_numbers, with_damping
     from .output.render import simulate_text, to_json
 
     with _guard():
@@ -908,13 +821,13 @@ def simulate(
             corr = file_correction(system, force=correct)
             gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr, purpose="simulate")
             qd = system.qd_floats()
-            given_q0 = _assignments(q0, names, "--q0")
+            given_q0 = parse_numbers(q0 or [], names, "--q0", system)
             # --q0 sets the named coordinates and leaves the rest at q_d; without it, q_d + 0.02
             offset = 0.0 if given_q0 else 0.02
             q0v = {c: v + offset for c, v in zip(names, qd, strict=True)}
             q0v.update(given_q0)
             p0v = dict.fromkeys(names, 0.0)
-            p0v.update(_assignments(p0, names, "--p0"))
+            p0v.update(parse_numbers(p0 or [], names, "--p0", system))
             field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
             if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
                 raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
@@ -951,7 +864,7 @@ def simulate(
         if corr is not None:
             lines.insert(1, "  " + _correction_line(corr))
         _out("\n".join(lines))
-    raise typer.Exit(130 if result.interrupted else 0)
+    raise typer.Exit(INTERRUPTED if result.interrupted else 0)
 
 
 def _region_kv(text: str | None, system: Any) -> Any:
@@ -1053,6 +966,7 @@ def region(
     from .base.errors import UsageError
     from .design.controller import default_gains, file_correction
     from .model.gains import parse_assignments as parse_gain_args
+    from .model.gains import parse_numbers
     from .output.render import to_json
     from .output.render_region import (
         region_csv,
@@ -1081,7 +995,7 @@ def region(
             names = [str(c) for c in system.q]
             Kv = _region_kv(kv, system)
             p0v = dict.fromkeys(names, 0.0)
-            p0v.update(_assignments(p0, names, "--p0"))
+            p0v.update(parse_numbers(p0 or [], names, "--p0", system))
             axes = None
             if grids:
                 from .analysis.region import check_axes

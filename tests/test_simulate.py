@@ -154,3 +154,40 @@ def test_q0_sets_only_the_named_coordinates() -> None:
     # without --q0 the default offset of 0.02 in each coordinate stays
     result = runner.invoke(app, ["simulate", str(SYSTEMS / "cable_robot.yaml"), "--t", "0.1", "--samples", "3", "--json"])
     assert json.loads(result.stdout)["q0"] == pytest.approx([1.02, -0.98, 0.02])
+
+
+@pytest.mark.parametrize(
+    ("value", "line"),
+    [
+        ("nan", "<--q0 x>:1:1: x: unknown name 'nan'; declared names: m, g, b, x_d, y_d"),
+        ("inf", "<--q0 x>:1:1: x: unknown name 'inf'; declared names: m, g, b, x_d, y_d"),
+        ("1e400", "<--q0 x>:1:1: x: expected a finite real number, found 1e400"),
+        (" sqrt(-1)", "<--q0 x>:1:2: x: expected a finite real number, found sqrt(-1)"),
+        ("1/0", "<--q0 x>:1:1: x: division by zero in '1/0'"),
+    ],
+)
+def test_q0_takes_finite_numbers_only_with_a_located_error(value: str, line: str) -> None:
+    """``--q0`` / ``--p0`` go through the one NAME=VALUE parser (model/gains.py,
+    parse_numbers): a value that is no finite real number is invalid input, exit 2, located
+    in the option as ``--gain`` is.  Before, simulate's own parser took float(): ``nan``
+    reached the integrator and the run ended as an internal error (exit 4)."""
+    result = runner.invoke(app, ["simulate", str(SYSTEMS / "cable_robot.yaml"), "--q0", f"x={value}", "--t", "0.1", "--samples", "3"])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.splitlines() == [line]
+
+
+def test_q0_values_are_exact_decimals_or_expressions() -> None:
+    """A value is read as the expression parser reads a gain: ``pi/4`` is pi/4 (float() refused
+    it), ``1e-3`` is the decimal 1/1000, and ``,`` splits pairs but not a function's arguments."""
+    import json
+    import math
+
+    from idapbc_cli.model.gains import parse_numbers
+
+    s = load_system(SYSTEMS / "cable_robot.yaml")
+    assert parse_numbers(["x=pi/4,y=1e-3", "z=-2.5"], ["x", "y", "z"], "q0", s) == {"x": math.pi / 4, "y": 0.001, "z": -2.5}
+    # a parameter of the file is a name too, at its value (g = 9.81 in cable_robot.yaml)
+    assert parse_numbers(["x=g/2"], ["x"], "q0", s) == {"x": 9.81 / 2}
+    result = runner.invoke(app, ["simulate", str(SYSTEMS / "cable_robot.yaml"), "--q0", "x=pi/4", "--t", "0.1", "--samples", "3", "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["q0"][0] == math.pi / 4

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 import sympy as sp
@@ -25,7 +25,15 @@ from ..base.errors import ExpressionError, Position, UsageError
 from ..base.exact import sign_of
 from .system import System
 
-__all__ = ["check_positive", "damping_matrix", "damping_option", "parse_assignments", "resolve_gains", "with_damping"]
+__all__ = [
+    "check_positive",
+    "damping_matrix",
+    "damping_option",
+    "parse_assignments",
+    "parse_numbers",
+    "resolve_gains",
+    "with_damping",
+]
 
 #: Why a gain must be positive, in every message that refuses one.
 POSITIVE = "the gains k_i of V_dh (7) must be positive"
@@ -48,6 +56,86 @@ def parse_assignments(items: Iterable[str], label: str = "--gain") -> dict[str, 
         if not k or not v:
             raise UsageError(f"{label} {item!r}: expected NAME=VALUE")
         out[k] = v
+    return out
+
+
+#: A ``,`` that starts another ``NAME=`` pair (``q1=0.1,q2=0.2``); a ``,`` inside a value (``atan2(1, 2)``) does not.
+_NEXT_PAIR = re.compile(r",(?=\s*[A-Za-z_][A-Za-z0-9_]*\s*=)")
+
+
+def parse_numbers(
+    items: Iterable[str],
+    valid: Sequence[str],
+    label: str,
+    system: System | None = None,
+) -> dict[str, float]:
+    """Parse ``NAME=VALUE`` pairs of numbers for the names ``valid`` (e.g. an initial state).
+
+    Each item may hold several pairs split by ``,`` (``q1=0.1,q2=0.2``).  A value is
+    a decimal (scientific notation allowed, read exactly) or an expression of the
+    system's parameters (parsed safely, never evaluated; ``pi/4``), and must be a
+    finite real number.
+
+    Parameters
+    ----------
+    items
+        The texts, e.g. the ``--q0`` options.
+    valid
+        The names a pair may set (e.g. the coordinates).
+    label
+        Where the pairs came from, for messages (``--q0``; for the API its keyword).
+    system
+        The parameters an expression may name, with their values (None: numbers only).
+
+    Returns
+    -------
+    dict of str to float
+
+    Raises
+    ------
+    UsageError
+        For a pair without ``=`` or an unknown name (naming the valid ones).
+    ExpressionError
+        For a value that is not a finite real number, located in the option:
+        ``<LABEL NAME>:1:COL``.
+    """
+    from fractions import Fraction
+
+    from . import expr as expr_mod
+
+    names: dict[str, sp.Expr] = {} if system is None else {str(s): s for s in system.params}
+    values = {} if system is None else system.param_values
+    out: dict[str, float] = {}
+    for item in items:
+        for part in _NEXT_PAIR.split(item):
+            if "=" not in part:
+                raise UsageError(f"{label} {part!r}: expected NAME=VALUE (names: {', '.join(valid)})")
+            k, v = part.split("=", 1)
+            k = k.strip()
+            if k not in valid:
+                raise UsageError(f"{label} {k}: unknown name '{k}' (valid: {', '.join(valid)})")
+            lead = len(v) - len(v.lstrip())
+            text = v.strip()
+            where = Position(f"<{label} {k}>", 1, 1 + lead)
+            if not text:
+                raise ExpressionError(f"{k}: expected a number, found nothing", where)
+            if _DECIMAL.match(text):
+                value: sp.Expr = sp.Rational(Fraction(text).numerator, Fraction(text).denominator)
+            else:
+                try:
+                    value = expr_mod.parse_expression(text, names, exact_decimals=True).xreplace(values)
+                except ExpressionError as exc:
+                    raise ExpressionError(f"{k}: {exc.message}", Position(where.file, 1, where.col + exc.col_offset)) from None
+            if value.free_symbols:
+                free = ", ".join(sorted(map(str, value.free_symbols)))
+                raise ExpressionError(f"{k}: expected a number, found {text} (free: {free})", where)
+            try:
+                number = complex(sp.N(value, 30))
+            except (TypeError, ValueError, OverflowError):
+                number = complex("nan")
+            if number.imag != 0 or not math.isfinite(number.real):
+                raise ExpressionError(f"{k}: expected a finite real number, found {text}", where)
+            out[k] = number.real
     return out
 
 

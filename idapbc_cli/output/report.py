@@ -92,7 +92,7 @@ class ReportEntry:
     result: CheckResult | None
     error: str | None = None
     correction: CorrectionAnalysis | None = None
-    #: The command's exit code for this file (:func:`idapbc_cli.cli.exit_code`), shown with the verdict.
+    #: The command's exit code for this file (:func:`idapbc_cli.output.exit_codes.exit_code`), shown with the verdict.
     exit_code: int | None = None
 
 
@@ -875,7 +875,7 @@ def make_report(
 
     A file that cannot be read becomes an entry with its error; the others are
     checked as ``idapbc check`` does.  ``exit_code`` maps a result or an error to
-    the command's exit code (:func:`idapbc_cli.cli.exit_code`), kept in each entry.
+    the command's exit code (:func:`idapbc_cli.output.exit_codes.exit_code`), kept in each entry.
     """
     entries: list[ReportEntry] = []
     for p in paths:
