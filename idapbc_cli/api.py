@@ -263,10 +263,8 @@ def _range_text(v: Any, what: str) -> str:
 
 def _box(perturb: Any, actuator: Any, samples: int) -> Any:
     """The uncertainty box of ``perturb=`` and ``actuator_gain=`` (None when empty)."""
-    from .analysis.robust import Box, parse_actuator, parse_perturb
+    from .analysis.robust import uncertainty_box
 
-    if not isinstance(samples, int) or isinstance(samples, bool) or not 0 <= samples <= 1_000_000:
-        raise UsageError(f"samples={samples!r}: expected an integer from 0 to 1000000")
     items: list[str] = []
     if isinstance(perturb, Mapping):
         items = [f"{k}={_range_text(v, f'perturb[{k}]')}" for k, v in perturb.items()]
@@ -279,12 +277,7 @@ def _box(perturb: Any, actuator: Any, samples: int) -> Any:
         acts = [f"{k}={_range_text(v, f'actuator_gain[{k}]')}" for k, v in actuator.items()]
     elif actuator is not None:
         acts = [_range_text(actuator, "actuator_gain=")]
-    box = Box(
-        tuple(parse_perturb(t, "perturb=") for t in items),
-        tuple(parse_actuator(t, None, "actuator_gain=") for t in acts),
-        samples,
-    )
-    return None if box.empty else box
+    return uncertainty_box(items, acts, samples)
 
 
 def _threshold(value: float | str) -> float:

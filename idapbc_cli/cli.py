@@ -22,6 +22,7 @@ import typer
 from . import __version__
 from .base.errors import IdapbcError, InternalError, display_path
 from .output.exit_codes import (
+    FAIL,
     INTERNAL,
     INTERRUPTED,
     check_exit_code,
@@ -31,7 +32,6 @@ from .output.exit_codes import (
 )
 
 if TYPE_CHECKING:
-    from .analysis.robust import Box
     from .output.junit import Invalid
 
 T = TypeVar("T")
@@ -317,7 +317,7 @@ def validate(
     from .base.deadline import DeadlineExpired, note, run_each
     from .model.gains import parse_assignments as parse_gain_args
     from .output.junit import Validated, invalid, validate_junit
-    from .output.render import to_json, validate_dict, validate_text
+    from .output.render import error_dict, to_json, validate_dict, validate_text
 
     seconds = _seconds(deadline)
     with _guard():
@@ -341,7 +341,7 @@ def validate(
         if isinstance(res, IdapbcError):
             report_error(res)
             found.append(invalid(str(f), res))
-            docs.append({"schema": "idapbc.validate/1", "file": str(f), "errors": [p.as_dict() for p in res.problems]})
+            docs.append(error_dict("idapbc.validate/1", str(f), res))
             codes.append(exit_code(res))
             continue
         name, checks = res
@@ -402,9 +402,17 @@ def check(
     """
     from .analysis.check import CheckOptions, CheckResult
     from .analysis.performance import Thresholds
+    from .analysis.robust import parse_threshold, uncertainty_box
     from .base.errors import UsageError
     from .model.gains import parse_assignments as parse_gain_args
-    from .output.render import check_dict, check_text, summary_table, to_json
+    from .output.render import (
+        check_dict,
+        check_text,
+        error_dict,
+        latex_text,
+        summary_table,
+        to_json,
+    )
 
     seconds = _seconds(deadline)
     with _guard():
@@ -429,8 +437,11 @@ def check(
             scan=scan,
             scan_range=rng,
             correct=correct,
-            box=_box(perturb, actuator_gain, samples),
-            fragile_threshold=_threshold(fragile_threshold),
+            box=uncertainty_box(
+                perturb or [], actuator_gain or [], samples,
+                perturb_label="--perturb", actuator_label="--actuator-gain", samples_label="--samples",
+            ),
+            fragile_threshold=parse_threshold(fragile_threshold, "--fragile-threshold"),
             kv=kv,
             thresholds=Thresholds(slow_decay_factor, min_damping).validated(),
         )
@@ -459,10 +470,10 @@ def check(
             if code != nominal_code:
                 _out("exit 1: --require-robust and the robust verdict is fail")
             if latex and res.matrices is not None:  # type: ignore[attr-defined]
-                _out(_latex(res))
+                _out(latex_text(res))  # type: ignore[arg-type]
     if json_out:
         docs = [
-            check_dict(r, exit_code=code) if not isinstance(r, tuple) else {"schema": "idapbc.check/1", "file": r[0], "errors": r[2]}  # type: ignore[arg-type]
+            check_dict(r, exit_code=code) if not isinstance(r, tuple) else error_dict("idapbc.check/1", r[0], r[2])  # type: ignore[arg-type]
             for r, code in zip(results, codes, strict=True)
         ]
         _out(to_json(docs[0] if len(files) == 1 else docs))
@@ -501,32 +512,6 @@ FragileOpt = Annotated[
 RequireRobustOpt = Annotated[
     bool, typer.Option("--require-robust", help="Exit 1 when the nominal verdict passes but the robust verdict fails.")
 ]
-
-
-def _box(perturb: list[str] | None, actuator: list[str] | None, samples: int) -> Box | None:
-    """The uncertainty box of --perturb, --actuator-gain and --samples (None when empty)."""
-    from .analysis.robust import Box, parse_actuator, parse_perturb
-    from .base.errors import UsageError
-
-    if not 0 <= samples <= 1_000_000:
-        raise UsageError(f"--samples {samples}: expected 0 to 1000000")
-    box = Box(tuple(parse_perturb(t) for t in perturb or ()), tuple(parse_actuator(t) for t in actuator or ()), samples)
-    return None if box.empty else box
-
-
-def _threshold(text: str) -> float:
-    from .analysis.robust import parse_threshold
-
-    return parse_threshold(text, "--fragile-threshold")
-
-
-def _latex(res: object) -> str:
-    import sympy as sp
-
-    cm = res.matrices  # type: ignore[attr-defined]
-    lines = [f"\\alpha_{{{g}}} = {sp.latex(cm.alpha[g])}" for g in cm.gains]
-    lines.append(f"\\beta = {sp.latex(cm.beta)}")
-    return "\n".join(lines)
 
 
 @app.command()
@@ -661,6 +646,7 @@ def tune(
     numbers are rational); a design check does not pass is never reported. Exit 0 when
     tuned, 1 when no candidate passes, 2 invalid input, 3 when the deadline ran out.
     """
+    from .analysis.robust import uncertainty_box
     from .base.errors import UsageError
     from .design.tune import KvForm, TuneObjective, TuneOptions, parse_free, tune_system
     from .model.gains import parse_assignments
@@ -682,7 +668,10 @@ def tune(
             correct=correct, free_correction=free_correction, kv_form=form, free=parse_free(free or []),
             k_max=k_max, k_min=k_min, kv_min=kv_min, kv_max=kv_max, c_max=c_max, margin=margin, objective=obj,
             sigma_min=sigma_min, popsize=popsize, maxiter=maxiter, set=overrides,
-            box=_box(perturb, actuator_gain, samples),
+            box=uncertainty_box(
+                perturb or [], actuator_gain or [], samples,
+                perturb_label="--perturb", actuator_label="--actuator-gain", samples_label="--samples",
+            ),
         )
 
         def work() -> Any:
@@ -802,7 +791,9 @@ def simulate(
     from .design.controller import default_gains, file_correction
     from .model.gains import parse_assignments as parse_gain_args
     from .model.gains import parse_numbers, with_damping
+    from .output.notes import gains_at
     from .output.render import simulate_text, to_json
+    from .output.render_correction import correction_line
 
     with _guard():
         if not t > 0:
@@ -850,7 +841,7 @@ def simulate(
                     progress=lambda now: bar.update(task, completed=now), gains=gains,
                 )
             if plot_path is not None:
-                plot_png(plot_path, names, T, X, U, f"{system.name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in gains.items()))
+                plot_png(plot_path, names, T, X, U, f"{system.name}: " + gains_at(gains))
             return system.name, names, result, corr
 
         sys_name, names, result, corr = _job(work, _seconds(deadline), file)
@@ -862,7 +853,7 @@ def simulate(
     else:
         lines = simulate_text(sys_name, result, names, csv_path, plot_path).splitlines()
         if corr is not None:
-            lines.insert(1, "  " + _correction_line(corr))
+            lines.insert(1, "  " + correction_line(corr))
         _out("\n".join(lines))
     raise typer.Exit(INTERRUPTED if result.interrupted else 0)
 
@@ -1023,20 +1014,6 @@ def region(
     raise typer.Exit(0)
 
 
-def _correction_line(corr: object) -> str:
-    """``corrected: u_C = u - C (q - q_d) with C = ...`` (exact text where C is exact)."""
-    from .analysis.correction import Correction, CorrectionSource
-
-    assert isinstance(corr, Correction)
-    rows = corr.C_text()
-    floats = "[" + ", ".join("[" + ", ".join(f"{x:.6g}" for x in row) + "]" for row in corr.C_float().tolist()) + "]"
-    text = floats if rows is None else "[" + ", ".join("[" + ", ".join(r) + "]" for r in rows) + "]"
-    if rows is not None and text != floats:
-        text += f" = {floats}"
-    where = "minimum-norm" if corr.source is CorrectionSource.MIN_NORM else "from the file"
-    return f"corrected: u_C = u - C (q - q_d) with C = {text} ({where})"
-
-
 # ---------------------------------------------------------------------------
 # sweep, merge, report (batch runs for CI)
 # ---------------------------------------------------------------------------
@@ -1119,9 +1096,11 @@ def sweep(
     product) or --points CSV.
     """
     from .analysis.performance import Thresholds
+    from .analysis.robust import uncertainty_box
     from .base.errors import UsageError
     from .model.gains import parse_assignments as parse_gain_args
     from .output.junit import sweep_junit
+    from .output.notes import require_lines
     from .sweeps.points import parse_grid, parse_shard
     from .sweeps.run import SweepRequest, render_outcome, run_sweep
     from .sweeps.writers import Format, Require
@@ -1134,7 +1113,10 @@ def sweep(
             raise UsageError(f"--require {require!r}: expected feasible or pass")
         if spot < 0:
             raise UsageError(f"--spot-checks {spot}: expected a number >= 0")
-        box = _box(perturb, actuator_gain, samples)
+        box = uncertainty_box(
+            perturb or [], actuator_gain or [], samples,
+            perturb_label="--perturb", actuator_label="--actuator-gain", samples_label="--samples",
+        )
         req = SweepRequest(
             path=file,
             grids=tuple(parse_grid(g) for g in grid or []),
@@ -1182,10 +1164,8 @@ def sweep(
         outcome, text = _job(work, _seconds(deadline), file)
         sys.stdout.write(text)
     _err(render_outcome(outcome, req.shard))
-    if req.require is not None and outcome.failure_count:
-        _err(f"--require {req.require.value}: {outcome.failure_count} point(s) fall short; the first {len(outcome.failures)}:")
-        for f in outcome.failures:
-            _err("  " + f.describe())
+    for line in require_lines(req.require.value, outcome.failure_count, outcome.failures) if req.require else []:
+        _err(line)
     _write_junit(junit, lambda: sweep_junit(str(file), outcome, require))
     raise typer.Exit(exit_code(outcome))
 
@@ -1214,6 +1194,7 @@ def merge(
 ) -> None:
     """Join the outputs of `sweep --shard I/N` into the output of one run (rows in index order)."""
     from .base.errors import UsageError
+    from .output.notes import merge_lines
     from .sweeps.merge import merge as merge_files
     from .sweeps.writers import Require
 
@@ -1233,16 +1214,8 @@ def merge(
 
         outcome, text = _job(work, _seconds(deadline), files[0] if len(files) == 1 else "merge")
         sys.stdout.write(text)
-    if outcome.unchecked:
-        _err(
-            f"merge: not checked: {', '.join(outcome.unchecked)} had no sidecar (--allow-missing-meta): the shards'"
-            " identity, row counts and digests were not checked" + (", and the output has no sidecar" if output else "")
-        )
-    _err(f"merged {outcome.rows} rows from {outcome.files} file(s)" + (f" into {output}" if output else ""))
-    if outcome.failure_count:
-        _err(f"--require {require}: {outcome.failure_count} point(s) fall short; the first {len(outcome.failures)}:")
-        for line in outcome.failures:
-            _err("  " + line)
+    for line in merge_lines(outcome, output, require):
+        _err(line)
     raise typer.Exit(exit_code(outcome))
 
 
@@ -1378,6 +1351,7 @@ def controller(
     )
     from .model.gains import parse_assignments as parse_gain_args
     from .model.gains import with_damping
+    from .output.notes import export_refusal_lines
     from .sweeps.writers import atomic_output
 
     with _guard():
@@ -1394,12 +1368,10 @@ def controller(
 
         code = _job(work, _seconds(deadline), file)
         if not code.exportable:
-            at = ", ".join(f"{k} = {v:.6g}" for k, v in code.gains.items())
+            for line in export_refusal_lines(file, code.gains, code.verdict.summary, allow_fail=allow_fail):
+                _err(line)
             if not allow_fail:
-                _err(f"{file}: refusing to export the law at {at}: its verdict is fail: {code.verdict.summary}")
-                _err("give --allow-fail to export it anyway")
-                raise typer.Exit(1)
-            _err(f"{file}: warning: exporting the law at {at} although its verdict is fail (--allow-fail)")
+                raise typer.Exit(FAIL)
         from contextlib import nullcontext
 
         # both files complete before either replaces anything (a failure leaves neither)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
@@ -67,6 +67,7 @@ __all__ = [
     "parse_perturb",
     "parse_threshold",
     "robustness",
+    "uncertainty_box",
     "worst_decay_rate",
     "worst_max_re",
 ]
@@ -79,6 +80,8 @@ PARAM_SEARCH = 0.5
 GAIN_SEARCH_HI = 10.0
 #: Interior samples of a box by default (scrambled Sobol, fixed seed).
 DEFAULT_SAMPLES = 1024
+#: The most interior samples a box may ask for.
+MAX_SAMPLES = 1_000_000
 #: The seed of the scrambled Sobol sequence (same input, same output).
 SOBOL_SEED = 20
 #: Most box dimensions (its 2^d vertices are all evaluated).
@@ -161,6 +164,45 @@ def _range(text: str, option: str) -> tuple[float, float, bool]:
     if lo > hi:
         raise UsageError(f"{option}: {text!r}: the lower end is above the upper end")
     return lo, hi, vals[0][1]
+
+
+def uncertainty_box(
+    perturb: Iterable[str],
+    actuator: Iterable[str],
+    samples: int,
+    *,
+    perturb_label: str = "perturb=",
+    actuator_label: str = "actuator_gain=",
+    samples_label: str = "samples=",
+) -> Box | None:
+    """The uncertainty box of perturbed-parameter and actuator-gain texts (None when nothing is perturbed).
+
+    Parameters
+    ----------
+    perturb
+        :func:`parse_perturb` texts, e.g. ``M_c=-10%:+10%``.
+    actuator
+        :func:`parse_actuator` texts, e.g. ``0.8:1.2`` or ``2=-20%:+20%``.
+    samples
+        Interior points of the box besides its vertices, 0 to :data:`MAX_SAMPLES`.
+    perturb_label, actuator_label, samples_label
+        Where each came from, for messages (the API's keywords by default; the CLI
+        passes its options).
+
+    Raises
+    ------
+    UsageError
+        For a malformed text or a number of samples out of range.
+    """
+    if isinstance(samples, bool) or not isinstance(samples, int) or not 0 <= samples <= MAX_SAMPLES:
+        sep = "" if samples_label.endswith("=") else " "
+        raise UsageError(f"{samples_label}{sep}{samples!r}: expected an integer from 0 to {MAX_SAMPLES}")
+    box = Box(
+        tuple(parse_perturb(t, perturb_label) for t in perturb),
+        tuple(parse_actuator(t, None, actuator_label) for t in actuator),
+        samples,
+    )
+    return None if box.empty else box
 
 
 def parse_perturb(text: str, option: str = "--perturb") -> ParamRange:

@@ -378,6 +378,23 @@ def summary_table(
     return _finish(con)
 
 
+def latex_text(r: CheckResult) -> str:
+    """``check --latex``: alpha_i of each gain and beta as LaTeX lines (empty without matrices)."""
+    cm = r.matrices
+    if cm is None:
+        return ""
+    lines = [f"\\alpha_{{{g}}} = {sp.latex(cm.alpha[g])}" for g in cm.gains]
+    lines.append(f"\\beta = {sp.latex(cm.beta)}")
+    return "\n".join(lines)
+
+
+def error_dict(schema: str, file: str, exc: Any) -> dict[str, Any]:
+    """The JSON document of a file that could not be read: ``validate`` lists the located
+    problems; ``check`` gives the error's message (``exc`` is then that text)."""
+    errors = exc if isinstance(exc, str) else [p.as_dict() for p in exc.problems]
+    return {"schema": schema, "file": file, "errors": errors}
+
+
 def classify_dict(r: RawClassification) -> dict[str, Any]:
     """JSON for ``idapbc classify``."""
     tbt = r.two_by_two

@@ -24,15 +24,15 @@ from typing import TYPE_CHECKING
 
 import sympy as sp
 
-from ..base.fmt import exact_and_float, matrix_text, num
+from ..base.fmt import exact_and_float, fmt_num, matrix_text, num
 from .figures_text import performance_lines
 
 if TYPE_CHECKING:
     from ..analysis.closed_loop import Linearization
-    from ..analysis.correction import CorrectionAnalysis
+    from ..analysis.correction import Correction, CorrectionAnalysis
 
 __all__ = [
-    "correction_markdown_lines", "correction_text_lines", "gains_text",
+    "correction_line", "correction_markdown_lines", "correction_text_lines", "gains_text",
     "linearization_text",
 ]
 
@@ -42,6 +42,19 @@ _LAW = "u_C = u - C (q - q_d)"
 def gains_text(gains: dict[str, float]) -> str:
     """``k = 1390.75`` / ``k1 = 2, k2 = 4`` (6 significant figures)."""
     return ", ".join(f"{g} = {num(v)}" for g, v in gains.items())
+
+
+def correction_line(corr: Correction) -> str:
+    """``corrected: u_C = u - C (q - q_d) with C = ...`` (exact text where C is exact), as ``simulate`` prints it."""
+    from ..analysis.correction import CorrectionSource
+
+    rows = corr.C_text()
+    floats = "[" + ", ".join("[" + ", ".join(fmt_num(x) for x in row) + "]" for row in corr.C_float().tolist()) + "]"
+    text = floats if rows is None else "[" + ", ".join("[" + ", ".join(r) + "]" for r in rows) + "]"
+    if rows is not None and text != floats:
+        text += f" = {floats}"
+    where = "minimum-norm" if corr.source is CorrectionSource.MIN_NORM else "from the file"
+    return f"corrected: {_LAW} with C = {text} ({where})"
 
 
 def _eig(z: complex) -> str:
