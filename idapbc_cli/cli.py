@@ -722,8 +722,7 @@ def table(
 ) -> None:
     """Print the markdown summary table of several designs (systems/README.md is made with it)."""
     from .analysis.check import CheckOptions
-    from .base.errors import UsageError
-    from .output.render import TABLE_BEGIN, TABLE_END, systems_table
+    from .output.render import splice_table, systems_table
 
     seconds = _seconds(deadline)
     with _guard():
@@ -736,20 +735,11 @@ def table(
         if update is None:
             _out(text)
             raise typer.Exit(code)
-        from .sweeps.writers import atomic_output, line_ending, read_text_as_is
+        from .sweeps.writers import atomic_output, read_text_as_is
 
-        doc = read_text_as_is(update, option="--update") if update.exists() else ""
-        if TABLE_BEGIN not in doc or TABLE_END not in doc:
-            raise UsageError(f"{update}: no table markers; add the lines {TABLE_BEGIN} and {TABLE_END}")
-        head, rest = doc.split(TABLE_BEGIN, 1)
-        if TABLE_END not in rest:
-            before = doc[: doc.index(TABLE_END)].replace("\r\n", "\n").replace("\r", "\n")
-            line, col = before.count("\n") + 1, len(before) - before.rfind("\n")
-            raise UsageError(f"{update}:{line}:{col}: the end marker comes before the begin marker {TABLE_BEGIN}")
-        _, tail = rest.split(TABLE_END, 1)
-        eol = line_ending(doc)
+        doc = splice_table(read_text_as_is(update, option="--update") if update.exists() else "", text, update)
         with atomic_output(update, option="--update") as fh:
-            fh.write(head + TABLE_BEGIN + eol + text.replace("\n", eol) + TABLE_END + tail)
+            fh.write(doc)
         _out(f"updated {update}")
     raise typer.Exit(code)
 
@@ -784,7 +774,7 @@ def simulate(
     """
 
     from .analysis.check import load_system
-    from .analysis.simulate import compile_field
+    from .analysis.simulate import compile_field, initial_state
     from .analysis.simulate import plot as plot_png
     from .analysis.simulate import simulate as run_sim
     from .base.errors import UsageError
@@ -792,8 +782,7 @@ def simulate(
     from .model.gains import parse_assignments as parse_gain_args
     from .model.gains import parse_numbers, with_damping
     from .output.notes import gains_at
-    from .output.render import simulate_text, to_json
-    from .output.render_correction import correction_line
+    from .output.render import simulate_dict, simulate_text, to_json
 
     with _guard():
         if not t > 0:
@@ -811,14 +800,10 @@ def simulate(
             names = [str(c) for c in system.q]
             corr = file_correction(system, force=correct)
             gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr, purpose="simulate")
-            qd = system.qd_floats()
-            given_q0 = parse_numbers(q0 or [], names, "--q0", system)
-            # --q0 sets the named coordinates and leaves the rest at q_d; without it, q_d + 0.02
-            offset = 0.0 if given_q0 else 0.02
-            q0v = {c: v + offset for c, v in zip(names, qd, strict=True)}
-            q0v.update(given_q0)
-            p0v = dict.fromkeys(names, 0.0)
-            p0v.update(parse_numbers(p0 or [], names, "--p0", system))
+            q0v, p0v = initial_state(
+                names, system.qd_floats(), parse_numbers(q0 or [], names, "--q0", system),
+                parse_numbers(p0 or [], names, "--p0", system),
+            )
             field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
             if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
                 raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
@@ -836,7 +821,7 @@ def simulate(
             ) as bar:
                 task = bar.add_task("simulating", total=t)
                 result, T, X, U = run_sim(
-                    field, [q0v[c] for c in names], [p0v[c] for c in names], t,
+                    field, q0v, p0v, t,
                     samples=samples, csv_file=handle, names=names,
                     progress=lambda now: bar.update(task, completed=now), gains=gains,
                 )
@@ -845,16 +830,7 @@ def simulate(
             return system.name, names, result, corr
 
         sys_name, names, result, corr = _job(work, _seconds(deadline), file)
-    if json_out:
-        doc = result.as_dict()
-        if corr is not None:
-            doc["correction"] = {"source": corr.source.value, "C": corr.as_dict()["C"], "C_exact": corr.C_text()}
-        _out(to_json(doc))
-    else:
-        lines = simulate_text(sys_name, result, names, csv_path, plot_path).splitlines()
-        if corr is not None:
-            lines.insert(1, "  " + correction_line(corr))
-        _out("\n".join(lines))
+    _out(to_json(simulate_dict(result, corr)) if json_out else simulate_text(sys_name, result, names, csv_path, plot_path, corr))
     raise typer.Exit(INTERRUPTED if result.interrupted else 0)
 
 

@@ -182,6 +182,36 @@ class ClosedLoopField:
         return self.evaluate(x)[0]
 
 
+#: Where a run starts without ``--q0``: q_d plus this in every coordinate (at rest).
+START_OFFSET = 0.02
+
+
+def initial_state(
+    names: Sequence[str], qd: Sequence[float], q0: Mapping[str, float], p0: Mapping[str, float]
+) -> tuple[list[float], list[float]]:
+    """The initial state ``(q0, p0)`` of a run, in the order of ``names``.
+
+    The given coordinates take their values and the others start at q_d; with no
+    coordinate given at all, every one starts at ``q_d + START_OFFSET``.  Momenta not
+    given are 0.
+
+    Parameters
+    ----------
+    names
+        The coordinates.
+    qd
+        The equilibrium, one value per coordinate.
+    q0, p0
+        Given coordinates and momenta by coordinate name.
+    """
+    offset = 0.0 if q0 else START_OFFSET
+    q = {c: float(v) + offset for c, v in zip(names, qd, strict=True)}
+    q.update(q0)
+    p = dict.fromkeys(names, 0.0)
+    p.update(p0)
+    return [q[c] for c in names], [p[c] for c in names]
+
+
 def _gain_values(system: System, gains: Mapping[str, float]) -> tuple[float, ...]:
     """One value per invariant (invariants that share a gain share its value)."""
     return tuple(float(gains[inv.gain]) for inv in system.invariants)
