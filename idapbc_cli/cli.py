@@ -536,10 +536,13 @@ def classify(
 def schema(
     name: Annotated[
         str,
-        typer.Argument(help="check, validate, sweep, invariants, tune or region (or the full id, e.g. idapbc.check/1).", show_default=False),
+        typer.Argument(
+            help="check, validate, sweep, invariants, tune, region or sweep-meta (or the full id, e.g. idapbc.check/1).",
+            show_default=False,
+        ),
     ],
 ) -> None:
-    """Print the JSON Schema of a JSON output: idapbc.check/1, idapbc.validate/1, idapbc.sweep/1, idapbc.invariants/1, idapbc.tune/1 or idapbc.region/1."""
+    """Print the JSON Schema of a JSON output: idapbc.check/1, idapbc.validate/1, idapbc.sweep/1, idapbc.invariants/1, idapbc.tune/1, idapbc.region/1, or idapbc.sweep-meta/1 (the sidecar OUT.meta.json of a CSV sweep)."""
     from .output.schema import schema_text
 
     with _guard():

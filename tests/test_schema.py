@@ -65,7 +65,7 @@ def test_unknown_schema_exits_2_with_the_list() -> None:
     assert err.strip() == (
         "schema 'idapbc.check/2': unknown; known schemas: check (idapbc.check/1),"
         " validate (idapbc.validate/1), sweep (idapbc.sweep/1), invariants (idapbc.invariants/1),"
-        " tune (idapbc.tune/1), region (idapbc.region/1)"
+        " tune (idapbc.tune/1), region (idapbc.region/1), sweep-meta (idapbc.sweep-meta/1)"
     )
 
 
@@ -169,6 +169,52 @@ def test_sweep_json_from_a_point_file(tmp_path: Path, validated: Counter[str]) -
 
 def _golden(name: str) -> dict:
     return json.loads((Path(__file__).parent / "golden" / name).read_text())
+
+
+def test_the_sidecar_of_a_csv_sweep_and_merge_is_valid(tmp_path: Path) -> None:
+    """``idapbc schema sweep-meta`` describes the OUT.meta.json a CSV sweep and a CSV merge
+    write (grid and point-file sources), and rejects a sidecar whose identity is not strings
+    or whose digest is not a sha256 (so the check can fail)."""
+    import hashlib
+
+    from jsonschema import Draft202012Validator
+
+    code, text, _ = run("schema", "sweep-meta")
+    assert code == 0
+    validator = Draft202012Validator(json.loads(text))
+    assert validator.schema == VALIDATORS["idapbc.sweep-meta/1"].schema
+    grid = ["--grid", "k=100:20000:5:log"]
+    shards = []
+    for i in range(2):
+        out = tmp_path / f"s{i}.csv"
+        code, _, _ = run("sweep", SYSTEMS / "pendubot.yaml", *grid, "--shard", f"{i}/2", "-o", out)
+        assert code == 0
+        shards.append(out)
+    pts = tmp_path / "points.csv"
+    pts.write_text("k,X0\n1000,27\n2000,40\n")
+    from_points = tmp_path / "p.csv"
+    assert run("sweep", SYSTEMS / "pendubot.yaml", "--points", pts, "-o", from_points)[0] == 0
+    merged = tmp_path / "all.csv"
+    assert run("merge", *shards, "-o", merged)[0] == 0
+    docs = {}
+    for csv_path in (*shards, from_points, merged):
+        doc = json.loads((tmp_path / (csv_path.name + ".meta.json")).read_text())
+        assert list(validator.iter_errors(doc)) == [], csv_path
+        # what the schema says of the digest and size holds for the file beside it
+        data = csv_path.read_bytes()
+        assert doc["digest"] == "sha256:" + hashlib.sha256(data).hexdigest() and doc["bytes"] == len(data)
+        assert doc["columns"] == data.decode().splitlines()[0].split(",")
+        docs[csv_path.name] = doc
+    # the grid of 5 points in 2 shards: 3 and 2 rows; the merged output is the run of one shard
+    assert [docs[f"s{i}.csv"]["sweep"]["rows"] for i in range(2)] == ["3", "2"]
+    assert docs["all.csv"]["sweep"]["shard"] == "0/1" and docs["all.csv"]["sweep"]["rows"] == "5"
+    assert "points" in docs["p.csv"]["source"] and "grid" in docs["s0.csv"]["source"]
+    bad = copy.deepcopy(docs["s0.csv"])
+    bad["sweep"]["rows"] = 3
+    assert list(validator.iter_errors(bad))
+    bad = copy.deepcopy(docs["s0.csv"])
+    bad["digest"] = "md5:abc"
+    assert list(validator.iter_errors(bad))
 
 
 def test_invariants_json_found_and_not_found_are_valid(validated: Counter[str]) -> None:

@@ -1,7 +1,9 @@
 """The JSON Schemas of idapbc's JSON outputs: which exist, and their text.
 
 This module owns the mapping from a schema name to the schema file shipped in
-:mod:`idapbc_cli.output.schemas` (package data).  ``idapbc schema NAME`` prints one.
+:mod:`idapbc_cli.output.schemas` (package data).  ``idapbc schema NAME`` prints one.  Besides the
+documents the commands print, ``idapbc.sweep-meta/1`` describes the sidecar
+``OUT.meta.json`` a CSV sweep or merge writes (:func:`idapbc_cli.sweeps.writers.sidecar_doc`).
 The formats are additive: every schema lists the keys that are always present
 as ``required`` and lets objects carry keys it does not name, so that a key
 added later (a sweep-identity header, an exactness correction) does not need a
@@ -25,6 +27,7 @@ SCHEMAS: dict[str, str] = {
     "idapbc.invariants/1": "invariants.json",
     "idapbc.tune/1": "tune.json",
     "idapbc.region/1": "region.json",
+    "idapbc.sweep-meta/1": "sweep-meta.json",
 }
 
 #: Short names accepted by ``idapbc schema`` next to the full ids.
@@ -35,6 +38,7 @@ ALIASES: dict[str, str] = {
     "invariants": "idapbc.invariants/1",
     "tune": "idapbc.tune/1",
     "region": "idapbc.region/1",
+    "sweep-meta": "idapbc.sweep-meta/1",
 }
 
 
