@@ -37,6 +37,7 @@ from .analysis.check import (
 from .analysis.performance import Thresholds
 from .base.deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, run
 from .base.errors import UsageError
+from .base.naming import API
 from .model.system import System
 from .output import render as _render  # noqa: F401 - str() of results (base.present)
 from .output import render_tune as _render_tune  # noqa: F401 - str() and markdown of ip.tune's result
@@ -142,7 +143,7 @@ def load(
     if not isinstance(path, str | Path) or isinstance(path, str) and not path:
         raise UsageError(f"path: expected a file name or a path, got {_found(path)}")
     overrides = {k: _text(v) for k, v in _mapping(set, "set").items()}
-    return run(lambda: load_system(path, overrides), seconds)
+    return run(lambda: load_system(path, overrides, label="set"), seconds)
 
 
 def check(
@@ -243,7 +244,7 @@ def check(
         set=dict(system.overrides), gains=given, force_lmi=flags["lmi"], objective=objective, k_max=bound,
         theorem_only=flags["theorem_only"], scan=flags["scan"], scan_range=rng, linearize=flags["linearize"],
         correct=flags["correct"], gain_label="gains=", box=box, fragile_threshold=threshold, margins=with_margins,
-        kv=kv, kv_label="kv=",
+        kv=kv, kv_label="kv=", naming=API,
         thresholds=Thresholds(slow_decay_factor, min_damping).validated("slow_decay_factor=", "min_damping="),
     )
     built = system
@@ -326,7 +327,7 @@ def _axes(grid: Any) -> list[tuple[str, np.ndarray]]:
     for text in grid:
         if not isinstance(text, str):
             raise UsageError(f"grid: expected {expected}, got the item {_found(text)}")
-    return [(g.name, g.values()) for g in (parse_grid(text) for text in grid)]
+    return [(g.name, g.values()) for g in (parse_grid(text, "grid") for text in grid)]
 
 
 def _chunk(value: Any) -> int:
@@ -447,14 +448,14 @@ def _sweep(
     model = prepare(
         system.spec, names, set_=dict(system.overrides),
         gains=dict(gains), linearize=linearize,
-        first_point={nm: float(values[nm][0]) for nm in names}, correct=correct, kv=kv,
+        first_point={nm: float(values[nm][0]) for nm in names}, correct=correct, kv=kv, naming=API,
         # A file's system is rebuilt from its spec when parameters are swept; one from
         # System.from_sympy has no spec to rebuild (its spec.M is empty): prepare refuses.
         system=None if swept_params and system.spec.M else system,
     )
     for g in model.swept_gains:
         check_positive(g, values[g], f"grid {g}")
-    robust = RobustColumns(model, box) if box is not None else None
+    robust = RobustColumns(model, box, naming=API) if box is not None else None
     spots = spot_indices(total, 3) if model.spot_ids else ()
     spot_status = {}
     for ix in spots:
@@ -553,7 +554,7 @@ def tune(
         opts = TuneOptions(
             correct=correct, free_correction=free_correction, kv_form=form, free=spans, k_max=k_max,
             k_min=k_min, kv_min=kv_min, kv_max=kv_max, c_max=c_max, margin=margin, objective=obj,
-            sigma_min=sigma_min, set=dict(built.overrides), box=box,
+            sigma_min=sigma_min, set=dict(built.overrides), box=box, naming=API,
         )
         return tune_system(built, opts)
 

@@ -36,6 +36,7 @@ from ..base.exact import (
     within_size,
 )
 from ..base.fmt import fmt_num
+from ..base.naming import CLI, Naming
 from ..base.reprs import short_repr
 from ..model.spec import Claim, load_spec
 from ..model.system import System, build_system
@@ -222,6 +223,9 @@ class CheckOptions:
     #: Thresholds of the ``slow-decay`` and ``low-damping`` warnings (docs/method.md,
     #: "Closed-loop figures"); they never change the verdict.
     thresholds: Thresholds = field(default_factory=Thresholds)
+    #: How messages name the other options: the CLI's (``--theorem-only``) or the API's
+    #: keywords (``theorem_only``; :mod:`idapbc_cli.base.naming`).
+    naming: Naming = CLI
 
 
 @dataclass(frozen=True)
@@ -342,9 +346,10 @@ def _exact_text(e: sp.Expr | float | None) -> str | None:
     return None
 
 
-def load_system(path: str | Path, overrides: Mapping[str, str] | None = None) -> System:
-    """Read and build a system file (raises :class:`~idapbc_cli.base.errors.SpecError`)."""
-    return build_system(load_spec(path, partial=True), overrides or {})
+def load_system(path: str | Path, overrides: Mapping[str, str] | None = None, *, label: str = "--set") -> System:
+    """Read and build a system file (raises :class:`~idapbc_cli.base.errors.SpecError`);
+    ``label`` names the overrides in messages (``--set``; ``ip.load``: ``set``)."""
+    return build_system(load_spec(path, partial=True), overrides or {}, label=label)
 
 
 def _given_gains(
@@ -448,7 +453,11 @@ def with_robustness(system: System, res: CheckResult, opts: CheckOptions) -> Che
         if box is None:
             return res
         if opts.theorem_only or not opts.linearize:
-            raise UsageError("--perturb/--actuator-gain judge the linearized closed loop: not with --theorem-only")
+            n = opts.naming
+            raise UsageError(
+                f"{n('perturb')}/{n('actuator_gain')} judge the linearized closed loop: not with {n('theorem_only')}"
+                + ("" if n.cli else " or linearize=False")
+            )
         from .robust import box_texts
 
         why = "no linearized closed loop to perturb (no admissible gain, or free parameters)"
@@ -970,7 +979,8 @@ def _solve_lmi(alphas: list[sp.Matrix], beta: sp.Matrix, opts: CheckOptions) -> 
         "feasible": Objective.FEASIBLE,
     }[opts.objective]
     if objective is Objective.MAX_MARGIN and opts.k_max is None:
-        raise UsageError("--objective max-margin needs --k-max (the bound on every gain)")
+        n = opts.naming
+        raise UsageError(f"{n.value('objective', 'max-margin')} needs {n('k_max')} (the bound on every gain)")
     # Per-gain infima come exactly from classify.per_gain_infimum, not from extra SDPs.
     return solve_lmi([to_numpy(a) for a in alphas], to_numpy(beta), objective, k_max=opts.k_max, with_infimum=False)
 

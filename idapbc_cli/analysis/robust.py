@@ -32,7 +32,7 @@ import itertools
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Any
 
@@ -117,12 +117,17 @@ class ParamRange:
 
 @dataclass(frozen=True)
 class ActuatorRange:
-    """Actuator gain ``lo..hi`` of input ``index`` (0-based), or of every input (None)."""
+    """Actuator gain ``lo..hi`` of input ``index`` (0-based), or of every input (None).
+
+    ``option`` is where it came from (``--actuator-gain``, ``actuator_gain=``): a message
+    about the input, found only once the system is known, names it.
+    """
 
     index: int | None
     lo: float
     hi: float
     text: str
+    option: str = field(default="--actuator-gain", compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -195,8 +200,9 @@ def uncertainty_box(
         For a malformed text or a number of samples out of range.
     """
     if isinstance(samples, bool) or not isinstance(samples, int) or not 0 <= samples <= MAX_SAMPLES:
-        sep = "" if samples_label.endswith("=") else " "
-        raise UsageError(f"{samples_label}{sep}{samples!r}: expected an integer from 0 to {MAX_SAMPLES}")
+        if samples_label.startswith("--"):  # an option: typed as an integer already
+            raise UsageError(f"{samples_label} {samples}: expected 0 to {MAX_SAMPLES}")
+        raise UsageError(f"{samples_label}{samples!r}: expected an integer from 0 to {MAX_SAMPLES}")
     box = Box(
         tuple(parse_perturb(t, perturb_label) for t in perturb),
         tuple(parse_actuator(t, None, actuator_label) for t in actuator),
@@ -253,7 +259,7 @@ def parse_actuator(text: str, m: int | None = None, option: str = "--actuator-ga
         lo, hi = 1 + lo, 1 + hi
     if lo < 0:
         raise UsageError(f"{option}: {text!r}: an actuator gain is not negative")
-    return ActuatorRange(index, lo, hi, text.strip())
+    return ActuatorRange(index, lo, hi, text.strip(), option)
 
 
 # ---------------------------------------------------------------------------
@@ -1153,7 +1159,7 @@ def robustness(
     if bx is not None:
         for a in bx.actuator:
             if a.index is not None and a.index >= model.m:
-                raise UsageError(f"--actuator-gain: input {a.index + 1} does not exist (the system has {model.m})")
+                raise UsageError(f"{a.option}: input {a.index + 1} does not exist (the system has {model.m})")
     design = Design.one(model, gains, Kv, C)
     nominal = closed_loops(model, design, model.nominal[None, :], np.ones((1, model.m)))
     mre = float(nominal.max_re[0, 0])

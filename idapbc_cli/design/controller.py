@@ -66,6 +66,7 @@ from ..analysis.correction import (
 from ..analysis.law import Block, law_terms
 from ..base.deadline import step
 from ..base.errors import Problem, SpecError, UsageError
+from ..base.naming import API, CLI, Naming
 from ..base.reprs import short_repr
 from ..model.spec import name_problem
 from ..model.system import MAX_GAIN, System
@@ -227,6 +228,7 @@ def default_gains(
     *,
     correction: Correction | None = None,
     purpose: str = "export",
+    naming: Naming = CLI,
 ) -> dict[str, float]:
     """The gains of the law: ``--gain`` values, else the file's ``gains:``, else the probe of ``check``.
 
@@ -248,6 +250,8 @@ def default_gains(
         The correction of the law, or None.
     purpose
         What the gains are for, in messages: ``"export"``, ``"simulate"``.
+    naming
+        How messages name ``--gain`` and ``--set`` (:mod:`idapbc_cli.base.naming`; the API: ``gains``, ``set``).
 
     Returns
     -------
@@ -263,8 +267,8 @@ def default_gains(
     step("default gains")
     from ..model.gains import resolve_gains
 
-    _require_numbers(system, purpose)
-    given = resolve_gains(system, gain_args, label="--gain")
+    _require_numbers(system, purpose, naming)
+    given = resolve_gains(system, gain_args, label=naming("gains"))
     if given is not None:
         return {k: float(sp.N(v, 30)) for k, v in given.items()}
     res = check_system(system, CheckOptions())
@@ -276,12 +280,16 @@ def default_gains(
         if probe is None:
             raise UsageError(
                 f"{system.spec.path}: no gains to {purpose}: condition (8) with beta_C has no verified solution;"
-                " give --gain NAME=VALUE"
+                f" give {_gains_hint(naming)}"
             )
         return probe
     if res.linearization is not None:
         return dict(res.linearization.gains)
-    raise UsageError(f"{system.spec.path}: no gains to {purpose} ({res.reason}); give --gain NAME=VALUE")
+    raise UsageError(f"{system.spec.path}: no gains to {purpose} ({res.reason}); give {_gains_hint(naming)}")
+
+
+def _gains_hint(naming: Naming) -> str:
+    return "--gain NAME=VALUE" if naming.cli else "gains={NAME: VALUE}"
 
 
 def _require_names(system: System) -> None:
@@ -298,21 +306,22 @@ def _require_names(system: System) -> None:
             raise UsageError(f"{system.spec.path}: {what} {value!r}: {problem}")
 
 
-def _require_numbers(system: System, purpose: str = "export") -> None:
+def _require_numbers(system: System, purpose: str = "export", naming: Naming = CLI) -> None:
     if system.free:
         free = ", ".join(map(str, system.free))
-        raise UsageError(f"{system.spec.path}: cannot {purpose} with free parameters {free}: give values with --set")
+        how = "--set" if naming.cli else "ip.load(..., set=...)"
+        raise UsageError(f"{system.spec.path}: cannot {purpose} with free parameters {free}: give values with {how}")
 
 
-def _gain_vector(system: System, gains: Mapping[str, float]) -> dict[str, float]:
+def _gain_vector(system: System, gains: Mapping[str, float], naming: Naming = CLI) -> dict[str, float]:
     unknown = [g for g in gains if g not in system.gain_names]
     if unknown:
         raise UsageError(
-            f"--gain {unknown[0]}: unknown gain '{unknown[0]}' (gains of {system.name}: {', '.join(system.gain_names)})"
+            f"{naming('gains')} {unknown[0]}: unknown gain '{unknown[0]}' (gains of {system.name}: {', '.join(system.gain_names)})"
         )
     missing = [g for g in system.gain_names if g not in gains]
     if missing:
-        raise UsageError(f"no value for gain(s) {', '.join(missing)}: give --gain NAME=VALUE or gains: in the file")
+        raise UsageError(f"no value for gain(s) {', '.join(missing)}: give {_gains_hint(naming)} or gains: in the file")
     out: dict[str, float] = {}
     for g in system.gain_names:
         v = float(gains[g])
@@ -827,9 +836,10 @@ _C_KEYWORDS = frozenset(
 )
 
 
-def _check_name(name: str) -> None:
+def _check_name(name: str, naming: Naming = CLI) -> None:
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) or name in _C_KEYWORDS or keyword.iskeyword(name):
-        raise UsageError(f"--name {name!r}: expected an identifier such as pendubot (letters, digits, _)")
+        shown = f"--name {name!r}" if naming.cli else f"name={name!r}"
+        raise UsageError(f"{shown}: expected an identifier such as pendubot (letters, digits, _)")
 
 
 def _c_source(law: _Law, head: list[str], name: str) -> tuple[str, str, int]:
@@ -1097,8 +1107,10 @@ def generate_controller(
     correction: Any = None,
     lang: Lang = Lang.PYTHON,
     name: str | None = None,
+    naming: Naming = CLI,
 ) -> ControllerCode:
-    """Export the control law of ``system`` at ``gains`` as code.
+    """Export the control law of ``system`` at ``gains`` as code (``naming``: how messages
+    name ``--gain``, ``--set`` and ``--name``; :mod:`idapbc_cli.base.naming`).
 
     Parameters
     ----------
@@ -1139,10 +1151,10 @@ def generate_controller(
         name = c_identifier(system.name)
         if keyword.iskeyword(name) or name in _C_KEYWORDS:
             name += "_"
-    _check_name(name)
+    _check_name(name, naming)
     _require_names(system)
-    _require_numbers(system)
-    g = _gain_vector(system, gains)
+    _require_numbers(system, naming=naming)
+    g = _gain_vector(system, gains, naming)
     Kv_arr = _float_matrix(Kv, m, m, "Kv") if Kv is not None else None
     if Kv_arr is not None and not np.max(np.abs(Kv_arr)) <= MAX_GAIN:
         raise UsageError(f"Kv: an entry is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
@@ -1249,14 +1261,14 @@ def controller(
     system = with_damping(system, kv, "kv=")
 
     def work() -> ControllerCode:
-        corr = file_correction(system, force=correct)
-        chosen = default_gains(system, {}, correction=corr) if gains is None else gains
-        return generate_controller(system, chosen, Kv=Kv, correction=corr, lang=Lang(lang), name=name)
+        corr = file_correction(system, force=correct, naming=API)
+        chosen = default_gains(system, {}, correction=corr, naming=API) if gains is None else gains
+        return generate_controller(system, chosen, Kv=Kv, correction=corr, lang=Lang(lang), name=name, naming=API)
 
     return run(work, seconds)
 
 
-def file_correction(system: System, *, force: bool = False) -> Correction | None:
+def file_correction(system: System, *, force: bool = False, naming: Naming = CLI) -> Correction | None:
     """:func:`idapbc_cli.analysis.correction.correction_for` at the system's q_d (None: no correction asked).
 
     Raises
@@ -1268,7 +1280,7 @@ def file_correction(system: System, *, force: bool = False) -> Correction | None
     """
     if system.correction_spec is None and not force:
         return None
-    _require_numbers(system)
+    _require_numbers(system, naming=naming)
     # C is built from the model at q_d: as check --correct does, only for a model that passes its checks
     from ..analysis.model_checks import CheckStatus, run_checks
 

@@ -61,6 +61,8 @@ from ..base import present
 from ..base.deadline import step
 from ..base.errors import IdapbcError, UsageError
 from ..base.exact import REL_TOL
+from ..base.fmt import fmt_num
+from ..base.naming import CLI, Naming
 from ..base.reprs import short_repr
 from ..model.system import MAX_GAIN, System
 
@@ -146,6 +148,8 @@ class TuneOptions:
         With a non-empty box, the objective is the worst decay rate over its vertices
         and ``box.samples`` Sobol points (:func:`idapbc_cli.analysis.robust.box_points`,
         the points ``check --perturb`` judges); ``TUNE_SAMPLES`` by default in the CLI.
+    naming
+        How messages name the options (:mod:`idapbc_cli.base.naming`; ``ip.tune`` passes ``API``).
     """
 
     correct: bool = False
@@ -167,6 +171,8 @@ class TuneOptions:
     set: Mapping[str, str] = field(default_factory=dict)
     #: The uncertainty box (``--perturb`` / ``--actuator-gain``): maximize the worst-case decay rate over it.
     box: Box | None = None
+    #: How messages name the options: the CLI's (``--k-max``) or the API's keywords (``k_max``).
+    naming: Naming = CLI
 
 
 @dataclass(frozen=True)
@@ -416,37 +422,40 @@ def parse_free(items: Sequence[str], label: str = "--free") -> tuple[tuple[str, 
 
 
 def _check_options(opts: TuneOptions) -> None:
-    def positive(name: str, v: float | None) -> None:
+    name = opts.naming
+
+    def positive(key: str, v: float | None) -> None:
         if v is None:
             return
         if not (math.isfinite(v) and 0 < v <= MAX_GAIN):
-            raise UsageError(f"{name} {v}: expected a positive number at most {MAX_GAIN:.0e}")
+            raise UsageError(f"{name.value(key, v)}: expected a positive number at most {MAX_GAIN:.0e}")
 
-    positive("--k-max", opts.k_max)
-    positive("--k-min", opts.k_min)
-    positive("--kv-min", opts.kv_min)
-    positive("--kv-max", opts.kv_max)
-    positive("--c-max", opts.c_max)
+    positive("k_max", opts.k_max)
+    positive("k_min", opts.k_min)
+    positive("kv_min", opts.kv_min)
+    positive("kv_max", opts.kv_max)
+    positive("c_max", opts.c_max)
     if opts.kv_min >= opts.kv_max:
-        raise UsageError(f"--kv-min {opts.kv_min} must be below --kv-max {opts.kv_max}")
+        raise UsageError(f"{name.value('kv_min', opts.kv_min)} must be below {name.value('kv_max', opts.kv_max)}")
     if opts.k_min is not None and opts.k_max is not None and opts.k_min >= opts.k_max:
-        raise UsageError(f"--k-min {opts.k_min} must be below --k-max {opts.k_max}")
+        raise UsageError(f"{name.value('k_min', opts.k_min)} must be below {name.value('k_max', opts.k_max)}")
     if not (math.isfinite(opts.margin) and 0 <= opts.margin <= 10):
-        raise UsageError(f"--margin {opts.margin}: expected a number in [0, 10]")
+        raise UsageError(f"{name.value('margin', opts.margin)}: expected a number in [0, 10]")
     if opts.sigma_min is not None and not (math.isfinite(opts.sigma_min) and opts.sigma_min > 0):
-        raise UsageError(f"--sigma-min {opts.sigma_min}: expected a positive number")
+        raise UsageError(f"{name.value('sigma_min', opts.sigma_min)}: expected a positive number")
     if not 1 <= opts.popsize <= 1000 or not 1 <= opts.maxiter <= 100000 or not 0 <= opts.local_maxfev <= 10**6:
-        raise UsageError("--popsize, --maxiter, --local-maxfev: out of range")
+        raise UsageError(f"{name('popsize')}, {name('maxiter')}, {name('local_maxfev')}: out of range")
     if not 2 <= opts.digits <= 12:
-        raise UsageError(f"--digits {opts.digits}: expected 2 to 12")
+        raise UsageError(f"{name.value('digits', opts.digits)}: expected 2 to 12")
     if opts.free and opts.free_correction:
-        raise UsageError("--free and --free-correction cannot be combined (yet): tune one, then the other")
+        raise UsageError(f"{name('free')} and {name('free_correction')} cannot be combined (yet): tune one, then the other")
     if opts.box is not None and not opts.box.empty:
+        box = f"{name('perturb')} / {name('actuator_gain')}"
         if opts.free:
-            raise UsageError("--perturb / --actuator-gain and --free cannot be combined (yet): the box is"
+            raise UsageError(f"{box} and {name('free')} cannot be combined (yet): the box is"
                              " relative to the file's parameters")
         if opts.objective is not TuneObjective.DECAY:
-            raise UsageError("--perturb / --actuator-gain tune the worst-case decay rate: use --objective decay")
+            raise UsageError(f"{box} tune the worst-case decay rate: use {name.value('objective', 'decay')}")
 
 
 # ---------------------------------------------------------------------------
@@ -933,9 +942,9 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     params = [nm for nm, _, _ in spec.parameters]
     for nm, _, _ in opts.free:
         if nm not in params:
-            raise UsageError(f"--free {nm}: unknown parameter (parameters: {', '.join(params) or '-'})")
+            raise UsageError(f"{opts.naming('free')} {nm}: unknown parameter (parameters: {', '.join(params) or '-'})")
         if nm in opts.set:
-            raise UsageError(f"--free {nm}: '{nm}' is also fixed by --set")
+            raise UsageError(f"{opts.naming('free')} {nm}: '{nm}' is also fixed by {opts.naming('set')}")
     step("tune: model")
     from ..sweeps.evaluate import evaluate
     from ..sweeps.prepare import prepare
@@ -949,7 +958,7 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
             start_params[nm] = v if a <= v <= b else (a + b) / 2
     model = prepare(
         spec, free_names, set_=dict(opts.set), linearize=True, correct=opts.correct,
-        first_point=start_params or None, system=None if opts.free else system,
+        first_point=start_params or None, system=None if opts.free else system, naming=opts.naming,
     )
     if model.all_fail is not None:
         raise UsageError(f"{spec.path}: the model check '{model.all_fail}' fails: fix the design before tuning it")
@@ -972,7 +981,7 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         if opts.k_min is not None:
             low = max(low, opts.k_min)
         if low >= k_max:
-            raise UsageError(f"--k-max {k_max:.6g}: below the admissible set of {g} (k > {bound[g]:.6g})")
+            raise UsageError(f"{opts.naming.value('k_max', fmt_num(k_max))}: below the admissible set of {g} (k > {fmt_num(bound[g])})")
         lo_k[g] = low
     # -- correction ------------------------------------------------------------------------
     C0: FloatArray | None = None
@@ -1045,7 +1054,7 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         loop = compile_loop(system, perturb=[r.name for r in box.params])
         for act in box.actuator:
             if act.index is not None and act.index >= loop.m:
-                raise UsageError(f"--actuator-gain: input {act.index + 1} does not exist (the system has {loop.m})")
+                raise UsageError(f"{act.option}: input {act.index + 1} does not exist (the system has {loop.m})")
         theta, lam, n_vertices = box_points(loop, box)
         pb.robust = (loop, theta, lam, tuple(gains.index(g) for g in loop.gains))
     Kv_start = blocks["Kv"][0]
@@ -1058,7 +1067,9 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     if opts.objective is TuneObjective.DAMPING:
         floor = opts.sigma_min if opts.sigma_min is not None else (start.sigma if start is not None else math.nan)
         if not (math.isfinite(floor) and floor > 0):
-            raise UsageError("--objective damping needs --sigma-min (the starting design does not decay)")
+            raise UsageError(
+                f"{opts.naming.value('objective', 'damping')} needs {opts.naming('sigma_min')} (the starting design does not decay)"
+            )
         pb.sigma_floor = floor
     pb.count = 0
     step("tune: global search")
@@ -1354,7 +1365,7 @@ def _verify(
     spec = parse_spec(text, path, partial=True)
     system = build_system(spec, dict(opts.set))
     box = opts.box if opts.box is not None and not opts.box.empty else None
-    res = check_system(system, CheckOptions(set=dict(opts.set), correct=opts.correct, box=box, margins=box is None))
+    res = check_system(system, CheckOptions(set=dict(opts.set), correct=opts.correct, box=box, margins=box is None, naming=opts.naming))
     lin = res.correction.linearization if res.correction is not None else res.linearization
     rob = None
     if box is not None and res.robustness is not None and res.robustness.box is not None:

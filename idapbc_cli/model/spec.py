@@ -694,15 +694,16 @@ def load_spec(
     return parse_spec(text, shown, partial=partial, require_invariants=require_invariants)
 
 
-def override_scalar(name: str, text: str) -> Scalar:
+def override_scalar(name: str, text: str, label: str = "--set") -> Scalar:
     """A ``--set NAME=VALUE`` value as a located scalar.
 
     Positions refer to the option, ``<--set NAME>:1:COL`` with COL the 1-based
-    column inside VALUE, so that an error in it does not point into the file.
+    column inside VALUE, so that an error in it does not point into the file
+    (``label`` names the option: ``--set``, or ``set`` for ``ip.load``).
     ``null``, ``~`` or an empty value make the parameter symbolic (``value``
     None); a decimal is a number; anything else is expression text.
     """
-    where = f"<--set {name}>"
+    where = f"<{label} {name}>"
     stripped = text.strip()
     lead = len(text) - len(text.lstrip())
     pos = Position(where, 1, 1)

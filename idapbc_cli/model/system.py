@@ -227,9 +227,10 @@ def inverse(Mx: sp.Matrix) -> sp.Matrix:
 
 
 class _Builder:
-    def __init__(self, spec: SystemSpec, overrides: Mapping[str, str]) -> None:
+    def __init__(self, spec: SystemSpec, overrides: Mapping[str, str], label: str = "--set") -> None:
         self.spec = spec
         self.overrides = dict(overrides)
+        self.label = label
         self.problems: list[Problem] = list(spec.problems)
         self.q = tuple(sp.Symbol(c, real=True) for c, _ in spec.coordinates)
         self.p = tuple(sp.Symbol(f"p{i + 1}", real=True) for i in range(len(self.q)))
@@ -361,7 +362,7 @@ class _Builder:
         return None
 
     def set_note(self, used: set[str], deps: Mapping[str, set[str]]) -> str:
-        """`` (with --set a=1, ...)`` for the overrides that ``used`` depends on."""
+        """`` (with --set a=1, ...)`` for the overrides that ``used`` depends on (``label`` names them)."""
         seen: set[str] = set()
         stack = list(used)
         while stack:
@@ -369,7 +370,7 @@ class _Builder:
             if name not in seen:
                 seen.add(name)
                 stack.extend(deps.get(name, ()))
-        shown = [f"--set {k}={v}" for k, v in self.overrides.items() if k in seen]
+        shown = [f"{self.label} {k}={v}" for k, v in self.overrides.items() if k in seen]
         return f" (with {', '.join(shown)})" if shown else ""
 
     def finite(
@@ -430,9 +431,9 @@ class _Builder:
             if name not in entries:
                 near = [n for n in entries]
                 hint = f" (parameters: {', '.join(near)})" if near else " (the file has no parameters)"
-                self.err(None, f"--set {name}: unknown parameter '{name}'{hint}")
+                self.err(None, f"{self.label} {name}: unknown parameter '{name}'{hint}")
                 continue
-            entries[name] = (override_scalar(name, text), entries[name][1])
+            entries[name] = (override_scalar(name, text, self.label), entries[name][1])
         deps: dict[str, set[str]] = {}
         broken: set[str] = set()
         coord_names = {str(c) for c in self.q}
@@ -661,7 +662,7 @@ def _check_correction(
                 )
 
 
-def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -> System:
+def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None, *, label: str = "--set") -> System:
     """Interpret a spec: resolve parameters and parse every expression.
 
     Parameters
@@ -670,6 +671,8 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
         The located raw file.
     overrides
         ``--set NAME=VALUE`` pairs: parameter name to expression text.
+    label
+        Where the overrides came from, for messages: ``--set`` (the CLI), ``set`` (``ip.load``).
 
     Raises
     ------
@@ -677,7 +680,7 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None) -
         With every problem found (unknown names, bad expressions, cycles).
     """
     step("loading")
-    b = _Builder(spec, overrides or {})
+    b = _Builder(spec, overrides or {}, label)
     b.check_names()
     values = b.resolve_parameters()
     V = b.parse(spec.V, b.names(), "V")

@@ -65,8 +65,11 @@ class Grid:
         return f"{self.name} = {self.start:.6g}..{self.stop:.6g} ({self.num} points{kind})"
 
 
-def parse_grid(text: str) -> Grid:
+def parse_grid(text: str, label: str = "--grid") -> Grid:
     """Parse ``NAME=START:STOP:NUM`` or ``NAME=START:STOP:NUM:log``.
+
+    ``label`` names where the text came from in messages: ``--grid`` (the CLI), or
+    ``grid`` (an entry of ``ip.sweep``'s ``grid``).
 
     Raises
     ------
@@ -79,32 +82,32 @@ def parse_grid(text: str) -> Grid:
     name = name.strip()
     parts = rest.split(":")
     if not sep or not _NAME.match(name) or len(parts) not in (3, 4):
-        raise UsageError(f"--grid {text!r}: {GRID_SYNTAX}")
+        raise UsageError(f"{label} {text!r}: {GRID_SYNTAX}")
     try:
         start, stop = float(parts[0]), float(parts[1])
     except ValueError:
         raise UsageError(
-            f"--grid {text!r}: START and STOP must be numbers, got {parts[0].strip()!r} and {parts[1].strip()!r}"
+            f"{label} {text!r}: START and STOP must be numbers, got {parts[0].strip()!r} and {parts[1].strip()!r}"
         ) from None
     if not (math.isfinite(start) and math.isfinite(stop)):
-        raise UsageError(f"--grid {text!r}: START and STOP must be finite numbers")
+        raise UsageError(f"{label} {text!r}: START and STOP must be finite numbers")
     try:
         num = int(parts[2])
     except ValueError:
         num = 0
     if num < 1:
-        raise UsageError(f"--grid {text!r}: NUM must be an integer >= 1, got {parts[2].strip()!r}")
+        raise UsageError(f"{label} {text!r}: NUM must be an integer >= 1, got {parts[2].strip()!r}")
     if num > MAX_POINTS:
-        raise UsageError(f"--grid {text!r}: NUM = {num} points; at most {MAX_POINTS:.0e} are accepted")
+        raise UsageError(f"{label} {text!r}: NUM = {num} points; at most {MAX_POINTS:.0e} are accepted")
     log = False
     if len(parts) == 4:
         if parts[3].strip() != "log":
             raise UsageError(
-                f"--grid {text!r}: the fourth field must be 'log' (leave it out for a linear grid),"
+                f"{label} {text!r}: the fourth field must be 'log' (leave it out for a linear grid),"
                 f" got {parts[3].strip()!r}"
             )
         if start <= 0 or stop <= 0:
-            raise UsageError(f"--grid {text!r}: a log grid needs START > 0 and STOP > 0")
+            raise UsageError(f"{label} {text!r}: a log grid needs START > 0 and STOP > 0")
         log = True
     return Grid(name, start, stop, num, log)
 

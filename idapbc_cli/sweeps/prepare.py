@@ -36,6 +36,7 @@ from ..analysis.model_checks import CheckStatus, run_checks
 from ..analysis.performance import Thresholds, plant_stiffness
 from ..base.deadline import step
 from ..base.errors import IdapbcError, UsageError
+from ..base.naming import CLI, Naming
 from ..model.spec import SystemSpec
 from ..model.system import System, build_system, with_annihilator
 
@@ -196,6 +197,7 @@ def prepare(
     correct: bool = False,
     kv: Any = None,
     thresholds: Thresholds | None = None,
+    naming: Naming = CLI,
 ) -> SweepModel:
     """Prepare a sweep of ``names`` over ``spec``: symbolic work once, compiled to numpy.
 
@@ -229,6 +231,9 @@ def prepare(
         check ``Kv_pd``, decided per point.
     thresholds
         Of the ``slow-decay`` and ``low-damping`` warnings (defaults when None).
+    naming
+        How messages name the arguments: the CLI's options (``--grid``, ``--set``) or
+        the API's keywords (``grid``, ``set``; :mod:`idapbc_cli.base.naming`).
 
     Raises
     ------
@@ -246,21 +251,22 @@ def prepare(
     )
     seen: set[str] = set()
     kv_names = tuple(nm for nm in names if _KV_NAME.match(nm))
+    grid = naming("grid")
     for nm in names:
         if nm in seen:
-            raise UsageError(f"--grid {nm}: '{nm}' is swept twice")
+            raise UsageError(f"{grid} {nm}: '{nm}' is swept twice")
         seen.add(nm)
         if nm in kv_names:
             continue
         if nm not in params and nm not in gain_names:
             raise UsageError(
-                f"--grid {nm}: unknown name '{nm}' (parameters: {', '.join(params) or '-'};"
+                f"{grid} {nm}: unknown name '{nm}' (parameters: {', '.join(params) or '-'};"
                 f" gains: {', '.join(gain_names) or '-'})"
             )
         if nm in set_:
-            raise UsageError(f"--grid {nm}: '{nm}' is both swept and fixed by --set")
+            raise UsageError(f"{grid} {nm}: '{nm}' is both swept and fixed by {naming('set')}")
         if nm in fixed_gains:
-            raise UsageError(f"--grid {nm}: '{nm}' is both swept and fixed by --gain")
+            raise UsageError(f"{grid} {nm}: '{nm}' is both swept and fixed by {naming('gains')}")
     swept_params = tuple(nm for nm in names if nm in params)
     swept_gains = tuple(nm for nm in names if nm in gain_names)
     overrides = dict(set_)
@@ -269,26 +275,26 @@ def prepare(
         raise UsageError(
             f"parameters {', '.join(swept_params)} can only be swept on a system read from a file"
         )
-    system = with_annihilator(system if system is not None else build_system(spec, overrides))
+    system = with_annihilator(system if system is not None else build_system(spec, overrides, label=naming("set")))
     syms = tuple(s for s in system.params if str(s) in swept_params)
     symset = set(syms)
     extra = [str(s) for s in system.free if s not in symset]
     if extra:
         raise UsageError(
-            f"parameter(s) {', '.join(extra)} of {spec.path} are null: sweep them (--grid) or"
-            " give values (--set NAME=VALUE)"
+            f"parameter(s) {', '.join(extra)} of {spec.path} are null: sweep them ({grid}) or"
+            f" give values ({naming('set')} NAME=VALUE)"
         )
 
     if kv is not None:
         from ..model.gains import with_damping
 
         system = with_damping(system, kv, "kv=")
-    kv_syms, kv_matrix = _swept_damping(system, kv_names, linearize)
+    kv_syms, kv_matrix = _swept_damping(system, kv_names, linearize, naming)
 
     # -- gains given per point: file, --gain, swept -------------------------------
     from ..model.gains import resolve_gains
 
-    gain_exprs = resolve_gains(system, fixed_gains, label="--gain", swept=swept_gains) or {}
+    gain_exprs = resolve_gains(system, fixed_gains, label=naming("gains"), swept=swept_gains) or {}
     given_names = set(gain_exprs) | set(swept_gains)
 
     # -- the check plan -------------------------------------------------------------
@@ -376,7 +382,7 @@ def is_kv_name(name: str) -> bool:
 
 
 def _swept_damping(
-    system: System, names: Sequence[str], linearize: bool
+    system: System, names: Sequence[str], linearize: bool, naming: Naming = CLI
 ) -> tuple[tuple[sp.Symbol, ...], sp.Matrix | None]:
     """The symbols of the swept Kv entries and the Kv they make (None when Kv is not swept).
 
@@ -386,14 +392,14 @@ def _swept_damping(
     if not names:
         return (), None
     m = system.m
+    grid = naming("grid")
     if not linearize:
-        raise UsageError(
-            f"--grid {names[0]}: Kv enters only the linearized closed loop: add --linearize (linearize=True)"
-        )
+        add = "--linearize (linearize=True)" if naming.cli else "linearize=True"
+        raise UsageError(f"{grid} {names[0]}: Kv enters only the linearized closed loop: add {add}")
     syms = tuple(sp.Symbol(nm) for nm in names)
     if "Kv" in names:
         if len(names) > 1:
-            raise UsageError(f"--grid Kv: sweep either Kv (Kv = x I) or its entries Kv[i,j], not both ({', '.join(names)})")
+            raise UsageError(f"{grid} Kv: sweep either Kv (Kv = x I) or its entries Kv[i,j], not both ({', '.join(names)})")
         return syms, sp.eye(m) * syms[0]
     K = sp.Matrix(system.kv_at_qd())
     done: dict[tuple[int, int], str] = {}
@@ -402,10 +408,10 @@ def _swept_damping(
         assert mt is not None
         i, j = int(mt.group(1)), int(mt.group(2))
         if not (i <= m and j <= m):
-            raise UsageError(f"--grid {nm}: Kv is {m} x {m}, so i and j are 1..{m}")
+            raise UsageError(f"{grid} {nm}: Kv is {m} x {m}, so i and j are 1..{m}")
         key = (min(i, j), max(i, j))
         if key in done:
-            raise UsageError(f"--grid {nm}: the same entry as {done[key]} (Kv is symmetric)")
+            raise UsageError(f"{grid} {nm}: the same entry as {done[key]} (Kv is symmetric)")
         done[key] = nm
         K[i - 1, j - 1] = x
         K[j - 1, i - 1] = x

@@ -28,6 +28,7 @@ from ..analysis.model_checks import CheckStatus
 from ..analysis.performance import Thresholds
 from ..base.errors import UsageError, display_path
 from ..base.exact import REL_TOL
+from ..base.naming import CLI, Naming
 from .evaluate import LIN_VERDICTS, column_names, evaluate, linearize_points
 from .points import CsvPoints, Grid, GridPoints, PointSource, shard_count
 from .prepare import DEFAULT_CHUNK, SweepModel, prepare, spot_statuses
@@ -270,23 +271,24 @@ class RobustColumns:
     The law is compiled once from the file's parameters, so only gains may be swept.
     """
 
-    def __init__(self, model: SweepModel, box: Any) -> None:
+    def __init__(self, model: SweepModel, box: Any, naming: Naming = CLI) -> None:
         from ..analysis import robust as rb
 
+        what = f"{'sweep ' if naming.cli else ''}{naming('perturb')}/{naming('actuator_gain')}"
         not_gains = [nm for nm in model.names if nm not in model.swept_gains]
         if not_gains:
             raise UsageError(
-                f"sweep --perturb/--actuator-gain: only gains may be swept ({', '.join(not_gains)} is a parameter;"
+                f"{what}: only gains may be swept ({', '.join(not_gains)} is a parameter;"
                 " the law is compiled once from the file's values)"
             )
         if not model.linearize:
-            raise UsageError("sweep --perturb/--actuator-gain need --linearize (the design is judged at its probe)")
+            raise UsageError(f"{what} need {naming('linearize')} (the design is judged at its probe)")
         self.rb = rb
         self.model = model
         self.loop = rb.compile_loop(model.system, perturb=[r.name for r in box.params])
         for a in box.actuator:
             if a.index is not None and a.index >= self.loop.m:
-                raise UsageError(f"--actuator-gain: input {a.index + 1} does not exist (the system has {self.loop.m})")
+                raise UsageError(f"{a.option}: input {a.index + 1} does not exist (the system has {self.loop.m})")
         self.theta, self.lam, _ = rb.box_points(self.loop, box)
         self.Kv = np.asarray(model.system.kv_floats(), dtype=float).reshape(1, self.loop.m, self.loop.m)
 
