@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 P = str(ROOT / "systems" / "pendubot.yaml")
 #: The parameters of pendubot.yaml, in the file's order (read off the file).
 PARAMS = "c1, c2, c3, c4, c5, g, a1, b1, X0, lam, s, eu, em, ep, delta1, delta2, delta4"
+SORTED = ", ".join(sorted(PARAMS.split(", ")))
 
 CASES: list[tuple[str, Callable[[], Any], list[str], str, str]] = [
     (
@@ -74,7 +75,7 @@ CASES: list[tuple[str, Callable[[], Any], list[str], str, str]] = [
         "sweep: an input the system lacks",
         lambda: ip.sweep(P, {"k": [1000.0]}, actuator_gain={3: (0.8, 1.2)}),
         ["sweep", P, "--grid", "k=1000:1000:1", "--actuator-gain", "3=0.8:1.2"],
-        "actuator_gain=: input 3 does not exist (the system has 1)",
+        "actuator_gain: input 3 does not exist (the system has 1)",
         "--actuator-gain: input 3 does not exist (the system has 1)",
     ),
     (
@@ -88,8 +89,22 @@ CASES: list[tuple[str, Callable[[], Any], list[str], str, str]] = [
         "check: an input the system lacks",
         lambda: ip.check(P, actuator_gain={3: (0.8, 1.2)}),
         ["check", P, "--actuator-gain", "3=0.8:1.2"],
-        "actuator_gain=: input 3 does not exist (the system has 1)",
+        "actuator_gain: input 3 does not exist (the system has 1)",
         "--actuator-gain: input 3 does not exist (the system has 1)",
+    ),
+    (
+        "check: an unknown parameter in the box",
+        lambda: ip.check(P, perturb=["zz=-10%:+10%"]),
+        ["check", P, "--perturb", "zz=-10%:+10%"],
+        f"perturb zz: unknown parameter 'zz' (parameters: {SORTED})",
+        f"--perturb zz: unknown parameter 'zz' (parameters: {SORTED})",
+    ),
+    (
+        "check: a parameter given twice in the box",
+        lambda: ip.check(P, perturb=["c1=-10%:+10%", "c1=-5%:+5%"]),
+        ["check", P, "--perturb", "c1=-10%:+10%", "--perturb", "c1=-5%:+5%"],
+        "perturb c1: given twice",
+        "--perturb c1: given twice",
     ),
     (
         "tune: margin out of range",

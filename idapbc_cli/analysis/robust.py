@@ -57,6 +57,7 @@ __all__ = [
     "ParamMargin",
     "ParamRange",
     "Robustness",
+    "box_option",
     "box_points",
     "box_texts",
     "closed_loops",
@@ -100,13 +101,18 @@ _NUMBER = re.compile(r"^\s*([+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?(?:/\d+
 
 @dataclass(frozen=True)
 class ParamRange:
-    """One perturbed parameter: ``lo..hi`` absolute, or relative (``-0.1..0.1`` for -10%:+10%)."""
+    """One perturbed parameter: ``lo..hi`` absolute, or relative (``-0.1..0.1`` for -10%:+10%).
+
+    ``option`` is where it came from (``--perturb``, ``perturb=``), for messages found
+    once the system is known.
+    """
 
     name: str
     lo: float
     hi: float
     relative: bool
     text: str
+    option: str = field(default="--perturb", compare=False, repr=False)
 
     def absolute(self, nominal: float) -> tuple[float, float]:
         """The range in the parameter's own units."""
@@ -171,13 +177,18 @@ def _range(text: str, option: str) -> tuple[float, float, bool]:
     return lo, hi, vals[0][1]
 
 
+def box_option(box: Box | None) -> str:
+    """The option (or keyword) the box's parameters came from, for messages: ``--perturb`` by default."""
+    return box.params[0].option if box is not None and box.params else "--perturb"
+
+
 def uncertainty_box(
     perturb: Iterable[str],
     actuator: Iterable[str],
     samples: int,
     *,
-    perturb_label: str = "perturb=",
-    actuator_label: str = "actuator_gain=",
+    perturb_label: str = "perturb",
+    actuator_label: str = "actuator_gain",
     samples_label: str = "samples=",
 ) -> Box | None:
     """The uncertainty box of perturbed-parameter and actuator-gain texts (None when nothing is perturbed).
@@ -226,7 +237,7 @@ def parse_perturb(text: str, option: str = "--perturb") -> ParamRange:
     lo, hi, rel = _range(rest, f"{option} {name}")
     if rel and lo <= -1:
         raise UsageError(f"{option} {name}: a relative error of -100% or less makes the parameter zero or negative")
-    return ParamRange(name, lo, hi, rel, text.strip())
+    return ParamRange(name, lo, hi, rel, text.strip(), option)
 
 
 def parse_threshold(text: str | float, option: str = "--fragile-threshold") -> float:
@@ -359,7 +370,7 @@ def _plant_values(system: System, extra: Sequence[str]) -> tuple[dict[sp.Symbol,
     return vals, leaves
 
 
-def compile_loop(system: System, *, perturb: Sequence[str] = ()) -> LoopModel:
+def compile_loop(system: System, *, perturb: Sequence[str] = (), option: str = "--perturb") -> LoopModel:
     """Compile the plant (its parameters free) and the nominal law of ``system`` for stacks.
 
     Parameters
@@ -368,7 +379,9 @@ def compile_loop(system: System, *, perturb: Sequence[str] = ()) -> LoopModel:
         A numeric system (no free parameters).
     perturb
         Names given to ``--perturb``; a derived parameter named here is perturbed
-        directly (its own inputs no longer enter it).  The designs (gains, Kv, C)
+        directly (its own inputs no longer enter it).
+    option
+        Where the names came from, for messages (``--perturb``, ``perturb=``).  The designs (gains, Kv, C)
         are not compiled in: they are the rows of :class:`Design`.
 
     Raises
@@ -380,7 +393,7 @@ def compile_loop(system: System, *, perturb: Sequence[str] = ()) -> LoopModel:
     for nm in perturb:
         if nm not in names:
             listed = ", ".join(sorted(names)) or "none"
-            raise UsageError(f"--perturb {nm}: unknown parameter '{nm}' (parameters: {listed})")
+            raise UsageError(f"{option} {nm}: unknown parameter '{nm}' (parameters: {listed})")
     pvals, leaves = _plant_values(system, perturb)
     q = list(system.q)
     n, m = system.n, system.m
@@ -391,7 +404,7 @@ def compile_loop(system: System, *, perturb: Sequence[str] = ()) -> LoopModel:
     for nm in perturb:
         if nm not in {str(s) for s in free}:
             raise UsageError(
-                f"--perturb {nm}: '{nm}' does not enter M, V or G (the plant); the law's parameters stay nominal"
+                f"{option} {nm}: '{nm}' does not enter M, V or G (the plant); the law's parameters stay nominal"
             )
     theta = list(free)
     nominal = np.array([float(sp.N(_nominal(system, s), 30)) for s in theta])
@@ -735,17 +748,17 @@ def _dims(model: LoopModel, box: Box) -> list[tuple[str, int, float, float]]:
     seen: set[str] = set()
     for r in box.params:
         if r.name in seen:
-            raise UsageError(f"--perturb {r.name}: given twice")
+            raise UsageError(f"{r.option} {r.name}: given twice")
         seen.add(r.name)
         j = model.params.index(r.name)
         if r.relative and model.nominal[j] == 0:
-            raise UsageError(f"--perturb {r.name}: the parameter is 0, so a relative error does not move it; give LO:HI")
+            raise UsageError(f"{r.option} {r.name}: the parameter is 0, so a relative error does not move it; give LO:HI")
         lo, hi = r.absolute(float(model.nominal[j]))
         dims.append(("p", j, min(lo, hi), max(lo, hi)))
     inputs: set[int] = set()
     for a in box.actuator:
         if a.index is None and (inputs or any(d[0] == "a" for d in dims)) or (a.index is not None and (a.index in inputs or any(d[0] == "a" and d[1] == -1 for d in dims))):
-            raise UsageError("--actuator-gain: an input is given twice (one range for all inputs, or one per input)")
+            raise UsageError(f"{a.option}: an input is given twice (one range for all inputs, or one per input)")
         if a.index is not None:
             inputs.add(a.index)
         dims.append(("a", -1 if a.index is None else a.index, a.lo, a.hi))
@@ -1154,7 +1167,7 @@ def robustness(
     if bx is None and nominal_hurwitz is False:
         return Robustness(None, None, float("nan") if nominal_max_re is None else nominal_max_re, _NOT_HURWITZ)
     requested = box_texts(bx) if bx is not None else ()
-    model = compile_loop(system, perturb=[r.name for r in bx.params] if bx else ())
+    model = compile_loop(system, perturb=[r.name for r in bx.params] if bx else (), option=box_option(bx))
     step("robustness")
     if bx is not None:
         for a in bx.actuator:

@@ -51,6 +51,7 @@ from ..analysis.robust import (
     Box,
     Design,
     LoopModel,
+    box_option,
     box_points,
     box_texts,
     closed_loops,
@@ -1051,7 +1052,7 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     n_vertices = 0
     if box is not None:
         step("tune: box")
-        loop = compile_loop(system, perturb=[r.name for r in box.params])
+        loop = compile_loop(system, perturb=[r.name for r in box.params], option=box_option(box))
         for act in box.actuator:
             if act.index is not None and act.index >= loop.m:
                 raise UsageError(f"{act.option}: input {act.index + 1} does not exist (the system has {loop.m})")

@@ -285,7 +285,7 @@ class RobustColumns:
             raise UsageError(f"{what} need {naming('linearize')} (the design is judged at its probe)")
         self.rb = rb
         self.model = model
-        self.loop = rb.compile_loop(model.system, perturb=[r.name for r in box.params])
+        self.loop = rb.compile_loop(model.system, perturb=[r.name for r in box.params], option=rb.box_option(box))
         for a in box.actuator:
             if a.index is not None and a.index >= self.loop.m:
                 raise UsageError(f"{a.option}: input {a.index + 1} does not exist (the system has {self.loop.m})")
