@@ -271,7 +271,8 @@ def test_sweep_over_a_kv_entry_refuses_a_non_definite_kv() -> None:
     assert list(cols["reason"]) == ["model:Kv_pd", "marginal-exact"]
     res = ip.check(system, kv=[[1, 0.5], [0.5, 1]])
     assert res.linearization.max_real_part == pytest.approx(cols["max_re"][1], abs=1e-12)
-    with pytest.raises(UsageError, match="needs --linearize|add --linearize"):
+    # the API names its keyword (the command line says --linearize: tests/test_naming.py)
+    with pytest.raises(UsageError, match=r"^grid Kv\[1,1\]: Kv enters only the linearized closed loop: add linearize=True$"):
         ip.sweep(system, {"Kv[1,1]": [1.0]})
     with pytest.raises(UsageError, match="the same entry as Kv"):
         ip.sweep(system, {"Kv[1,2]": [1.0], "Kv[2,1]": [1.0]}, linearize=True)
