@@ -25,7 +25,7 @@ import numpy as np
 import sympy as sp
 
 from ..base import present
-from ..base.errors import IdapbcError, InternalError, Position, UsageError
+from ..base.errors import IdapbcError, InternalError, Position, SpecError, UsageError
 from ..base.exact import (
     MAX_SYMBOLIC_NODES,
     REL_TOL,
@@ -51,6 +51,7 @@ from .classify import (
     per_gain_infimum,
 )
 from .condition import ConditionMatrices, condition_matrices
+from .domain import LawDomain
 from .model_checks import Check, CheckStatus, run_checks
 from .performance import Thresholds
 from .robust import FRAGILE_THRESHOLD, Box, Robustness
@@ -222,6 +223,8 @@ class CheckOptions:
     #: Thresholds of the ``slow-decay`` and ``low-damping`` warnings (docs/method.md,
     #: "Closed-loop figures"); they never change the verdict.
     thresholds: Thresholds = field(default_factory=Thresholds)
+    #: Find the law's domain (docs/method.md, "The law's domain"): the box around q_d in which it is defined.
+    domain: bool = True
 
 
 @dataclass(frozen=True)
@@ -265,6 +268,9 @@ class CheckResult:
     #: Margins and the sampled robust verdict of the judged design (docs/method.md, "Robustness");
     #: None without a linearization.
     robustness: Robustness | None = None
+    #: The box around q_d in which the law is defined (docs/method.md, "The law's domain"); None
+    #: with free parameters, with --theorem-only or when not asked for.  The corrected law has the same.
+    domain: LawDomain | None = None
 
     @property
     def robust_passed(self) -> bool | None:
@@ -427,7 +433,23 @@ def check_system(system: System, opts: CheckOptions) -> CheckResult:
     from ..model.gains import with_damping
 
     system = with_damping(system, opts.kv, opts.kv_label)
-    return with_robustness(system, _check_system(system, opts), opts)
+    return with_domain(system, with_robustness(system, _check_system(system, opts), opts), opts)
+
+
+def with_domain(system: System, res: CheckResult, opts: CheckOptions) -> CheckResult:
+    """``res`` with the law's domain (:func:`idapbc_cli.analysis.domain.law_domain`) when the law has numbers.
+
+    Nothing is added with free parameters, with ``--theorem-only`` or without ``opts.domain``;
+    a law whose terms cannot be evaluated (a SpecError of its blocks) gets none either.
+    """
+    if not opts.domain or opts.theorem_only or res.symbolic or res.matrices is None or system.free:
+        return res
+    from .domain import law_domain
+
+    try:
+        return replace(res, domain=law_domain(system))
+    except SpecError:
+        return res
 
 
 def with_robustness(system: System, res: CheckResult, opts: CheckOptions) -> CheckResult:

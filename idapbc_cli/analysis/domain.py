@@ -262,6 +262,33 @@ class LawDomain:
             ok &= (Q[:, j] > lo) & (Q[:, j] < hi)
         return ok
 
+    def as_dict(self) -> dict[str, object]:
+        """The JSON object of the ``domain`` key (schema ``idapbc.check/1``, additive)."""
+
+        def side(b: Bound) -> dict[str, object] | None:
+            if b.value is None:
+                return None
+            return {
+                "value": b.value, "exact": b.exact, "validity_only": b.validity_only,
+                "reasons": [{"kind": r.kind.name.lower(), "term": r.term, "text": r.describe} for r in b.reasons],
+            }  # fmt: skip
+
+        box = self.box()
+        return {
+            "box": [
+                {"coordinate": a.coordinate, "q_d": a.qd, "lo": None if math.isinf(lo) else lo, "hi": None if math.isinf(hi) else hi}
+                for a, (lo, hi) in zip(self.axes, box, strict=True)
+            ],
+            "axes": [{"coordinate": a.coordinate, "lo": side(a.lo), "hi": side(a.hi)} for a in self.axes],
+            "scan_range": self.scan_range,
+            "box_status": self.box_status.value,
+            "box_scale": self.box_scale,
+            "box_samples": self.box_samples,
+            "off_axis": None if self.off_axis is None else {"q": list(self.off_axis), "reason": self.off_axis_reason},
+            "at_q_d": [r.describe for r in self.at_qd],
+            "text": self.description,
+        }
+
     @property
     def description(self) -> str:
         """The box in one line, e.g. ``-pi/2 < q2 < pi/2`` (what ``region`` names)."""

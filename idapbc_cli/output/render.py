@@ -112,6 +112,7 @@ def check_dict(r: CheckResult, *, exit_code: int) -> dict[str, Any]:
     if r.correction is not None:
         out["correction"] = r.correction.as_dict()
     out["robustness"] = r.robustness.as_dict() if r.robustness is not None else None
+    out["domain"] = r.domain.as_dict() if r.domain is not None else None
     return out
 
 
@@ -307,6 +308,13 @@ def check_text(
         from .render_robust import robustness_lines
 
         title, *lines = robustness_lines(r.robustness)
+        con.print(Text(title, style="bold underline"))
+        for line in lines:
+            con.print(line, markup=False, highlight=False, soft_wrap=True)
+    if r.domain is not None:
+        from .render_domain import domain_lines
+
+        title, *lines = domain_lines(r.domain)
         con.print(Text(title, style="bold underline"))
         for line in lines:
             con.print(line, markup=False, highlight=False, soft_wrap=True)

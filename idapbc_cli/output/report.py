@@ -50,6 +50,7 @@ from ..base.exact import to_numpy
 from ..base.fmt import fmt_compact, md_cell, md_code, md_fence, md_inline, md_link, md_text
 from ..model.gains import with_damping
 from ..model.system import System, with_annihilator
+from .render_domain import domain_markdown
 from .render_robust import robustness_markdown
 
 __all__ = [
@@ -307,6 +308,7 @@ def _entry(i: int, e: ReportEntry, imgs: Mapping[str, str], t_sim: float | None 
     out += _lmi_section(r)
     out += _linearization_section(r)
     out += robustness_markdown(r.robustness)
+    out += domain_markdown(r.domain)
     out += _verdict_section(r, e.exit_code)
     if e.correction is not None:
         out += _correction_section(r, e.correction)
@@ -428,6 +430,7 @@ def check_markdown(r: CheckResult) -> str:
 
         out += correction_markdown_lines(r.correction)
     out += robustness_markdown(r.robustness)
+    out += domain_markdown(r.domain)
     out += _verdict_section(r, None)
     return "\n".join(out).rstrip("\n") + "\n"
 
