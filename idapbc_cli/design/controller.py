@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import keyword
+import math
 import os
 import re
 import stat
@@ -63,6 +64,7 @@ from ..analysis.correction import (
     correction_for,
     validate_correction,
 )
+from ..analysis.domain import LawDomain, law_domain
 from ..analysis.law import Block, law_terms
 from ..base.deadline import step
 from ..base.errors import Problem, SpecError, UsageError
@@ -197,6 +199,9 @@ class ControllerCode:
     sha256: str | None
     verdict: LawVerdict
     shared_subexpressions: int
+
+    #: The box around q_d in which the law is defined; the exported code refuses q outside it.
+    domain: LawDomain | None = None
 
     @property
     def corrected(self) -> bool:
@@ -1032,6 +1037,157 @@ def _c_source(law: _Law, head: list[str], name: str) -> tuple[str, str, int]:
 
 
 # ---------------------------------------------------------------------------
+# The law's domain: a header section and the guard of each export
+# ---------------------------------------------------------------------------
+
+#: Status codes of the C export's ``NAME_u`` (documented in its header comment).
+C_STATUS = {0: "OK", 1: "OUTSIDE_DOMAIN", 2: "NOT_FINITE"}
+
+
+def domain_header(domain: LawDomain, lang: Lang, name: str) -> list[str]:
+    """The header section on the law's domain (docs/method.md, "The law's domain"), wrapped like :func:`header_lines`.
+
+    Parameters
+    ----------
+    domain
+        The box (:func:`idapbc_cli.analysis.domain.law_domain`).
+    lang
+        The target language: it says how the code refuses q outside the box.
+    name
+        The C identifier prefix.
+
+    Returns
+    -------
+    list of str
+        Lines without comment markers.
+    """
+    from ..analysis.domain import BoxStatus, box_text
+
+    lines = [f"law's domain (the box around q_d in which u is defined): {box_text(domain)}"]
+    for a in domain.axes:
+        for side, b in (("below", a.lo), ("above", a.hi)):
+            if b.found:
+                why = "; ".join(r.describe for r in b.reasons[:2]) + (f" (+{len(b.reasons) - 2} more)" if len(b.reasons) > 2 else "")
+                lines.append(f"law's domain, {a.coordinate} {side} q_d: {b.exact or _fmt(b.value or 0.0)}: {why}")
+    status = {BoxStatus.CLEAN: "clean", BoxStatus.SHRUNK: f"shrunk about q_d by {domain.box_scale:.4g}", BoxStatus.UNRESOLVED: "not clean"}
+    lines.append(
+        f"law's domain found along each axis to q_d +- {domain.scan_range:.4g} and sampled in the box ({domain.box_samples}"
+        f" points, {status[domain.box_status]}): off-axis singularities between the samples are not excluded"
+    )
+    if lang is Lang.PYTHON:
+        lines.append("outside the law's domain: u(q, p) raises OutsideDomainError (a ValueError), also where its value is not finite")
+    elif lang is Lang.C:
+        lines.append(
+            f"outside the law's domain: {name}_u returns a status: 0 ({name.upper()}_OK) inside the box;"
+            f" 1 ({name.upper()}_OUTSIDE_DOMAIN) when q is outside the box or not a number; 2 ({name.upper()}_NOT_FINITE)"
+            " when the value is not finite (an off-axis singularity); u is written only with status 0"
+        )
+    out: list[str] = []
+    for line in lines:
+        out += textwrap.wrap(comment_text(line, lang), 96, subsequent_indent="    ", break_long_words=False, break_on_hyphens=False) or [""]
+    return out
+
+
+def _py_float(v: float) -> str:
+    return "numpy.inf" if v == math.inf else "-numpy.inf" if v == -math.inf else repr(float(v))
+
+
+def _py_guarded(source: str, domain: LawDomain) -> str:
+    """The Python export with the domain's box and its guard in ``u``."""
+    lo, hi = zip(*domain.box(), strict=True) if domain.axes else ((), ())
+    block = [
+        "#: The box around Q_D in which u is defined (-inf/inf: no edge found); see the header comment.",
+        f"DOMAIN_LO = numpy.array([{', '.join(_py_float(v) for v in lo)}], dtype=float)",
+        f"DOMAIN_HI = numpy.array([{', '.join(_py_float(v) for v in hi)}], dtype=float)",
+        f"DOMAIN = {domain.description!r}",
+        "",
+        "",
+        "class OutsideDomainError(ValueError):",
+        '    """q is outside the box in which the law is defined (DOMAIN_LO < q < DOMAIN_HI), or u is not finite."""',
+        "",
+        "",
+        "def _check_domain(q):",
+        "    for i in range(N):",
+        "        if not DOMAIN_LO[i] < q[i] < DOMAIN_HI[i]:",
+        "            raise OutsideDomainError(",
+        '                f"{COORDINATES[i]} = {float(q[i])!r} is outside the law\'s domain"',
+        '                f" {float(DOMAIN_LO[i])!r} < {COORDINATES[i]} < {float(DOMAIN_HI[i])!r} ({DOMAIN})"',
+        "            )",
+        "",
+        "",
+        "def u(q, p):",
+    ]
+    source = source.replace("\n\ndef u(q, p):", "\n" + "\n".join(block), 1)
+    source = source.replace(
+        "    p = numpy.asarray(p, dtype=float).reshape(N)\n",
+        "    p = numpy.asarray(p, dtype=float).reshape(N)\n    _check_domain(q)\n", 1,
+    )
+    tail = "    return numpy.linalg.solve(G.T @ G, G.T @ inner) - KV @ (G.T @ w) - C @ (q - Q_D)\n"
+    assert tail in source
+    return source.replace(tail, (
+        "    out = numpy.linalg.solve(G.T @ G, G.T @ inner) - KV @ (G.T @ w) - C @ (q - Q_D)\n"
+        "    if not numpy.all(numpy.isfinite(out)):\n"
+        "        raise OutsideDomainError(f'u is not finite at q = {q.tolist()!r} (inside the box: a singularity off the axes)')\n"
+        "    return out\n"
+    ), 1)
+
+
+def _c_guarded(source: str, header: str, domain: LawDomain, name: str, n: int, m: int) -> tuple[str, str]:
+    """The C export with the domain's box and ``int NAME_u`` returning a status (see :data:`C_STATUS`)."""
+
+    def c(v: float) -> str:
+        return "HUGE_VAL" if v == math.inf else "-HUGE_VAL" if v == -math.inf else _c_double(v)
+
+    lo, hi = zip(*domain.box(), strict=True)
+    sig = f"void {name}_u(const double q[{n}], const double p[{n}], double u[{m}])"
+    assert sig in source
+    source = source.replace(sig, f"static void {name}_law(const double q[{n}], const double p[{n}], double u[{m}])", 1)
+    U = name.upper()
+    consts = (
+        "/* the box in which the law is defined: lo < q < hi (HUGE_VAL: no edge found) */\n"
+        f"const double {name}_domain_lo[{n}] = {{{', '.join(c(v) for v in lo)}}};\n"
+        f"const double {name}_domain_hi[{n}] = {{{', '.join(c(v) for v in hi)}}};\n"
+    )
+    source = source.replace("/* the gain of each invariant z_i", consts + "/* the gain of each invariant z_i", 1)
+    source += "\n".join([
+        "",
+        f"int {name}_u(const double q[{n}], const double p[{n}], double u[{m}])",
+        "{",
+        f"    double v[{m}];",
+        "    int i;",
+        f"    for (i = 0; i < {n}; ++i)",
+        f"        if (!({name}_domain_lo[i] < q[i] && q[i] < {name}_domain_hi[i]))",
+        f"            return {U}_OUTSIDE_DOMAIN;",
+        f"    {name}_law(q, p, v);",
+        f"    for (i = 0; i < {m}; ++i)",
+        "        if (!isfinite(v[i]))",
+        f"            return {U}_NOT_FINITE;",
+        f"    for (i = 0; i < {m}; ++i)",
+        "        u[i] = v[i];",
+        f"    return {U}_OK;",
+        "}",
+        "",
+    ])
+    codes = "".join(f"#define {U}_{v} {k}\n" for k, v in C_STATUS.items())
+    source = source.replace("#include <math.h>\n", "#include <math.h>\n\n" + codes, 1)
+    old = (
+        "/* u(q, p): q the coordinates, p the momenta M(q) q'; writes the m inputs to u. */\n"
+        f"{sig};"
+    )
+    assert old in header
+    header = header.replace(old, (
+        f"/* status of {name}_u: 0 inside the law's domain; 1 q outside it or not a number; 2 u not finite */\n"
+        + "".join(f"#ifndef {U}_{v}\n#define {U}_{v} {k}\n#endif\n" for k, v in C_STATUS.items())
+        + f"extern const double {name}_domain_lo[{n}];\n"
+        f"extern const double {name}_domain_hi[{n}];\n\n"
+        "/* u(q, p): q the coordinates, p the momenta M(q) q'; writes the m inputs to u and returns 0, or\n"
+        f"   returns {U}_OUTSIDE_DOMAIN or {U}_NOT_FINITE and leaves u alone. */\n"
+        f"int {name}_u(const double q[{n}], const double p[{n}], double u[{m}]);"
+    ), 1)
+    return source, header
+
+
+# ---------------------------------------------------------------------------
 # LaTeX
 # ---------------------------------------------------------------------------
 
@@ -1158,14 +1314,19 @@ def generate_controller(
         exact_C = correction if isinstance(correction, sp.MatrixBase) else C
         corr = validate_correction(condition_matrices(sys_k), exact_C, with_target=False)
     law = _build_law(sys_k, g, Kv_used, C if C is not None else np.zeros((m, n)))
-    verdict, _ = law_verdict(sys_k, g, corr)
+    verdict, res = law_verdict(sys_k, g, corr)
+    domain = res.domain if res.domain is not None else law_domain(sys_k)
     sha = _sha256(system.spec.path)
     head = header_lines(sys_k, sha, g, Kv_used, C, verdict, lang)
+    last = max(i for i, line in enumerate(head) if line.startswith("generated by idapbc"))  # stays the last line
+    head = head[:last] + domain_header(domain, lang, name) + head[last:]
     header: str | None = None
     if lang is Lang.PYTHON:
         source, ncse = _python(law, head, sys_k, sha, g, C is not None, verdict)
+        source = _py_guarded(source, domain)
     elif lang is Lang.C:
         source, header, ncse = _c_source(law, head, name)
+        source, header = _c_guarded(source, header, domain, name, law.n, law.m)
     else:
         source, ncse = _latex(law, head, sys_k, g, C is not None), 0
     return ControllerCode(
@@ -1180,6 +1341,7 @@ def generate_controller(
         sha256=sha,
         verdict=verdict,
         shared_subexpressions=ncse,
+        domain=domain,
     )
 
 
@@ -1345,6 +1507,7 @@ __all__ = [
     "default_gains",
     "file_correction",
     "generate_controller",
+    "domain_header",
     "header_lines",
     "header_path",
     "law_verdict",
