@@ -1043,11 +1043,13 @@ def region(
 
     Every start is integrated at once (Dormand-Prince 5(4), an error control per start)
     and is converged (|x - x_d| < 1e-3 before the horizon), diverged (non-finite, beyond
-    |q - q_d|_inf <= 2 pi, |p| <= 1e6 or |u| <= 1e9, or a collapsed step size) or not settled. Also a
+    |q - q_d|_inf <= 2 pi, |p| <= 1e6 or |u| <= 1e9, a collapsed step size, or outside the box of
+    the law's domain, as check prints it) or not settled. Also a
     sampled Lyapunov estimate {V <= c} of the linearization's P: a sampled estimate, not
     a proof. Exit 0 when the map was made.
     """
     from .analysis.check import load_system
+    from .analysis.domain import law_domain
     from .analysis.region import linearization, region_map
     from .analysis.simulate import compile_field
     from .base.errors import UsageError
@@ -1092,9 +1094,10 @@ def region(
             gains = default_gains(system, given, correction=corr, purpose="map")
             field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
             A = linearization(system, gains, Kv, corr)
+            domain = law_domain(system)  # a start that leaves it has diverged (the corrected law has the same)
             return region_map(
                 field, A, file=display_path(file), system=system.name, coordinates=names, gains=gains,
-                axes=axes, p0=[p0v[c] for c in names], horizon=horizon, u_max=u_max,
+                axes=axes, p0=[p0v[c] for c in names], horizon=horizon, u_max=u_max, domain=domain,
             )  # fmt: skip
 
         res = _job(work, _seconds(deadline), file)

@@ -38,6 +38,7 @@ import numpy as np
 
 from ..base.deadline import step
 from ..base.errors import UsageError
+from .domain import LawDomain
 from .figures import spectral_figures
 from .simulate import ClosedLoopField
 
@@ -253,12 +254,14 @@ def integrate_starts(
 
         def classify(rows: FloatArray, Xr: FloatArray, Fr: FloatArray, Ur: FloatArray) -> FloatArray:
             """Diverged rows among ``rows`` (their state just accepted): set, and return the rest's mask."""
-            bad = ~(np.all(np.isfinite(Xr), axis=1) & np.all(np.isfinite(Fr), axis=1) & np.all(np.isfinite(Ur), axis=1))
-            out = ~bad & ((np.max(np.abs(Xr[:, :n] - xd[:n]), axis=1) > bound) | (np.max(np.abs(Xr[:, n:]), axis=1) > P_BOUND))
-            law = ~bad & ~out & (np.max(np.abs(Ur), axis=1, initial=0.0) > U_BOUND)
+            # A state outside the law's domain (finite coordinates beyond the box) has left it, whatever
+            # the law's value there (it is often not finite): the domain decides first.
             dom = np.zeros(len(rows), dtype=bool)
             if domain is not None:
-                dom = ~bad & ~out & ~law & ~np.asarray(domain.inside(Xr[:, :n]), dtype=bool)
+                dom = np.all(np.isfinite(Xr[:, :n]), axis=1) & ~np.asarray(domain.inside(Xr[:, :n]), dtype=bool)
+            bad = ~dom & ~(np.all(np.isfinite(Xr), axis=1) & np.all(np.isfinite(Fr), axis=1) & np.all(np.isfinite(Ur), axis=1))
+            out = ~dom & ~bad & ((np.max(np.abs(Xr[:, :n] - xd[:n]), axis=1) > bound) | (np.max(np.abs(Xr[:, n:]), axis=1) > P_BOUND))
+            law = ~dom & ~bad & ~out & (np.max(np.abs(Ur), axis=1, initial=0.0) > U_BOUND)
             for mask, why in ((bad, Divergence.NON_FINITE), (out, Divergence.BOUND), (law, Divergence.LAW), (dom, Divergence.DOMAIN)):
                 r = rows[mask]
                 outcome[r] = 1
@@ -549,6 +552,9 @@ class RegionResult:
     lyapunov: LyapunovEstimate
     #: V(x0) of each start (None when the estimate is not available).
     lyapunov_values: tuple[float, ...] | None
+    #: The box of the law's domain (``(lo, hi)`` per coordinate, +-inf without an edge) when the
+    #: domain is :class:`idapbc_cli.analysis.domain.LawDomain`; None otherwise.
+    domain_box: tuple[tuple[float, float], ...] | None = None
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -709,6 +715,7 @@ def region_map(
         t_converge=tuple(None if not np.isfinite(v) else float(v) for v in res.t_converge),
         peak_u=tuple(float(v) for v in res.peak_u), steps=tuple(int(s) for s in res.steps),
         evaluations=res.evaluations, lyapunov=lyap, lyapunov_values=values,
+        domain_box=domain.box() if isinstance(domain, LawDomain) else None,
     )  # fmt: skip
 
 

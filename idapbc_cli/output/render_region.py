@@ -76,6 +76,8 @@ def region_text(r: RegionResult) -> str:
         f"  converged: |x - x_d| < {_f(r.tol)}; diverged: non-finite, |q - q_d|_inf > {_f(r.bound)}, |p|_inf > {P_BOUND:g}, |u|_inf > {U_BOUND:g},"
         f" a collapsed step size{', or outside ' + r.domain if r.domain else ''}{sat}"
     )
+    if r.domain is not None:
+        lines.append(f"  law's domain (check's box around q_d): {r.domain}")
     total = r.total
     c, d, ns = (r.count(o) for o in Outcome)
     lines.append(f"  converged {c} of {total} ({100 * r.converged_fraction:.1f}%), diverged {d}, not settled {ns}")
@@ -131,6 +133,10 @@ def region_dict(r: RegionResult) -> dict[str, Any]:
         },
         "classification": {
             "tol": r.tol, "q_bound": r.bound, "p_bound": P_BOUND, "u_bound": U_BOUND, "u_max": r.u_max, "domain": r.domain,
+            "domain_box": None if r.domain_box is None else [
+                {"coordinate": c, "lo": None if math.isinf(lo) else lo, "hi": None if math.isinf(hi) else hi}
+                for c, (lo, hi) in zip(r.coordinates, r.domain_box, strict=True)
+            ],
         },  # fmt: skip
         "integrator": {"method": "Dormand-Prince 5(4), a step size per start", "rtol": r.rtol, "atol": r.atol, "evaluations": r.evaluations},
         "counts": {o.value: r.count(o) for o in Outcome},
