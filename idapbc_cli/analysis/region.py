@@ -120,7 +120,10 @@ class Domain(Protocol):
     a start whose accepted state leaves it is diverged (:attr:`Divergence.DOMAIN`).
     """
 
-    description: str
+    @property
+    def description(self) -> str:
+        """The domain in one line (named by the text and JSON)."""
+        ...
 
     def inside(self, Q: FloatArray) -> FloatArray:
         """True where the law is defined."""
