@@ -243,9 +243,12 @@ class LawDomain:
     def box(self) -> tuple[tuple[float, float], ...]:
         """The box's ``(lo, hi)`` per coordinate (``-inf``/``inf`` without an edge in the scan range)."""
         out = []
+        s = self.box_scale
+        # Shrunk: a side without an edge is the scaled scan range (only that much was sampled).
+        far = math.inf if self.box_status is BoxStatus.CLEAN else s * self.scan_range
         for a in self.axes:
-            lo = -math.inf if a.lo.value is None else a.qd + self.box_scale * (a.lo.value - a.qd)
-            hi = math.inf if a.hi.value is None else a.qd + self.box_scale * (a.hi.value - a.qd)
+            lo = a.qd - far if a.lo.value is None else a.qd + s * (a.lo.value - a.qd)
+            hi = a.qd + far if a.hi.value is None else a.qd + s * (a.hi.value - a.qd)
             out.append((lo, hi))
         return tuple(out)
 
@@ -308,6 +311,10 @@ def bound_text(b: Bound, scale: float, qd: float) -> str:
 
 def box_text(d: LawDomain) -> str:
     """The box's bounded coordinates as ``lo < q < hi`` joined by ``, `` ("no edge" when none)."""
+    from ..base.fmt import fmt_num
+
+    if d.box_status is not BoxStatus.CLEAN:  # shrunk about q_d: the box's numbers
+        return ", ".join(f"{fmt_num(lo)} < {a.coordinate} < {fmt_num(hi)}" for a, (lo, hi) in zip(d.axes, d.box(), strict=True))
     parts = []
     for a in d.axes:
         if not (a.lo.found or a.hi.found):
