@@ -44,7 +44,7 @@ def domain_lines(d: LawDomain) -> list[str]:
     free = [a.coordinate for a in d.axes if not (a.lo.found or a.hi.found)]
     if free:
         out.append(f"  no edge within q_d +- {fmt_num(d.scan_range, 4)}: {', '.join(free)}")
-    out.append(f"  {_status(d)}; {NOT_A_PROOF}")
+    out += [f"  {_status(d)}", f"  ({NOT_A_PROOF})"]
     for r in d.at_qd:
         out.append(f"  singular at q_d itself (a removable singularity of the printed law): {r.describe}")
     return out
