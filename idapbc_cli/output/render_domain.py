@@ -61,7 +61,8 @@ def domain_markdown(d: LawDomain | None) -> list[str]:
         for a in rows:
             out.append(f"| {md_cell(a.coordinate)} | {md_cell(edge_text(a.lo, d, a))} | {md_cell(edge_text(a.hi, d, a))} |")
         out.append("")
-    out += [md_text(_status(d) + "; " + NOT_A_PROOF) + ".", ""]
+    status = _status(d)
+    out += [md_text(status[:1].upper() + status[1:] + "; " + NOT_A_PROOF) + ".", ""]
     for r in d.at_qd:
         out += [md_text(f"Singular at q_d itself: {r.describe}."), ""]
     return out
