@@ -40,6 +40,7 @@ import numpy as np
 import sympy as sp
 
 from ..base.deadline import step
+from ..base.reprs import short_repr
 from ..model.system import System, with_annihilator
 from .law import LawTerms, law_terms
 
@@ -133,6 +134,10 @@ class Reason:
     expression: str
     function: str = ""
 
+    def __repr__(self) -> str:
+        """``Reason('sec pole of z_1: cos(q2) = 0')``, at most 200 characters."""
+        return short_repr("Reason", [], lead=self.describe)
+
     @property
     def describe(self) -> str:
         """E.g. ``sec pole of z_1: cos(q2) = 0``."""
@@ -173,6 +178,13 @@ class Bound:
     exact: str | None
     reasons: tuple[Reason, ...]
 
+    def __repr__(self) -> str:
+        """``Bound(1.5708, exact='pi/2', reason='sec pole of z_1: cos(q2) = 0', reasons=6)``, at most 200 characters."""
+        return short_repr("Bound", [
+            ("exact", self.exact), ("reason", self.reasons[0].describe if self.reasons else None),
+            ("reasons", len(self.reasons) or None),
+        ], lead=self.value)  # fmt: skip
+
     @property
     def found(self) -> bool:
         """An edge within the scan range."""
@@ -192,6 +204,14 @@ class AxisDomain:
     qd: float
     lo: Bound
     hi: Bound
+
+    def __repr__(self) -> str:
+        """``AxisDomain('q2', lo='-pi/2', hi='pi/2')``, at most 200 characters."""
+
+        def side(b: Bound) -> object:
+            return b.exact if b.exact is not None else b.value
+
+        return short_repr("AxisDomain", [("qd", self.qd), ("lo", side(self.lo)), ("hi", side(self.hi))], lead=self.coordinate)
 
 
 class BoxStatus(Enum):
@@ -234,6 +254,10 @@ class LawDomain:
     off_axis: tuple[float, ...] | None
     off_axis_reason: str | None
     at_qd: tuple[Reason, ...] = ()
+
+    def __repr__(self) -> str:
+        """``LawDomain('-pi/2 (-1.5708) < q2 < pi/2 (1.5708)', box_status=clean)``, at most 200 characters."""
+        return short_repr("LawDomain", [("box_status", self.box_status), ("box_scale", self.box_scale if self.box_scale != 1.0 else None)], lead=self.description)
 
     @property
     def coordinates(self) -> tuple[str, ...]:
