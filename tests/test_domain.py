@@ -118,6 +118,22 @@ def test_log_and_sqrt_arguments_give_exact_edges(tmp_path: Path) -> None:
     assert not _axis(d, "q2").lo.found
 
 
+def test_md_losing_positive_definiteness_is_an_edge(tmp_path: Path) -> None:
+    # M_d = [[a1, a2], [a2, a3 - q1^2]] with a1 = 1, a2 = -2, a3 = 5 (systems/inertia_wheel.yaml):
+    # det M_d = a1 (a3 - q1^2) - a2^2 = 1 - q1^2, zero at q1 = +-1, where the law's solve with
+    # M_d is singular and M_d stops being positive definite.
+    text = (SYSTEMS / "inertia_wheel.yaml").read_text()
+    assert 'Md: [["a1", "a2"], ["a2", "a3"]]' in text
+    path = tmp_path / "md_edge.yaml"
+    path.write_text(text.replace('Md: [["a1", "a2"], ["a2", "a3"]]', 'Md: [["a1", "a2"], ["a2", "a3 - q1**2"]]'))
+    d = law_domain(load_system(path))
+    q1 = _axis(d, "q1")
+    assert (q1.lo.exact, q1.hi.exact) == ("-1", "1") and (q1.lo.value, q1.hi.value) == (-1.0, 1.0)
+    for b in (q1.lo, q1.hi):
+        assert b.reasons[0].kind is Kind.MD_SINGULAR and b.reasons[0].describe == "M_d singular: det M_d = 0"
+    assert not _axis(d, "q2").lo.found
+
+
 def test_an_off_axis_singularity_shrinks_the_box(tmp_path: Path) -> None:
     # log(2 - q1*q2): defined on both axes (q1 q2 = 0) but not where q1 q2 >= 2, which the
     # axis scans cannot see; the sample of the box (+-2 pi on each axis) finds it.
