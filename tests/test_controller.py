@@ -407,9 +407,11 @@ def test_cli_passing_law_needs_no_flag_and_c_writes_its_header(tmp_path: Path) -
         assert f"sha256: {hashlib.sha256(path.read_bytes()).hexdigest()}" in head
         assert "gains: k1 = 10.0, k2 = 10.0" in head and "corrected: no" in head
         assert f"check at these gains: pass: {_reason(path)}" in head
-    # the law returns a status (0 inside the law's domain); the cable robot's law has no edge
+    # the law returns a status (0 inside the law's domain); the cable robot's law needs y < 0
+    # (at y = 0, x = 1, z = 0 both cables are horizontal and G^T G is singular; tests/test_domain.py)
     assert "int cable_robot_u(const double q[3], const double p[3], double u[2]);" in out.with_suffix(".h").read_text()
     assert "const double cable_robot_domain_lo[3] = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL};" in out.read_text()
+    assert "const double cable_robot_domain_hi[3] = {HUGE_VAL, 0.0, HUGE_VAL};" in out.read_text()
 
 
 def test_cli_latex_and_kv(tmp_path: Path) -> None:

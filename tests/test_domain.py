@@ -83,10 +83,22 @@ def test_cart_pole_law_needs_abs_q1_below_acos_4_5() -> None:
         assert arg(x) < 0
 
 
+def test_cable_robot_law_needs_y_below_the_anchors() -> None:
+    # systems/cable_robot.yaml, q_d = (1, -1, 0), b = 2: on the y axis (x = 1, z = 0) the columns
+    # of G are (1, y, 0)/l1 and (-1, y, 0)/l2 with l1 = l2 = sqrt(1 + y^2); their cross product
+    # is (0, 0, 2 y), so det G^T G = 4 y^2/(1 + y^2)^2: a double root at y = 0 (both cables
+    # horizontal), where (G^T G)^-1 of the law does not exist.  Nothing else on the axes.
+    d = _domain("cable_robot")
+    y = _axis(d, "y")
+    assert (y.hi.value, y.hi.exact) == (0.0, "0") and y.hi.reasons[0].kind is Kind.GTG_SINGULAR
+    assert not y.lo.found
+    assert not any(b.found for a in d.axes if a.coordinate != "y" for b in (a.lo, a.hi))
+
+
 def test_bundled_designs_without_edges() -> None:
-    # acrobot, inertia wheel, cable robot: constant M_d and polynomial/trig terms with no
-    # pole; ball and beam: M = diag(1, L^2 + q1^2) > 0, det M_d^-1 = lam phi exp(-kap^2 q1^2) > 0.
-    for name in ("acrobot", "inertia_wheel", "cable_robot", "ball_beam"):
+    # acrobot, inertia wheel: constant M_d and polynomial/trig terms with no pole;
+    # ball and beam: M = diag(1, L^2 + q1^2) > 0, det M_d^-1 = lam phi exp(-kap^2 q1^2) > 0.
+    for name in ("acrobot", "inertia_wheel", "ball_beam"):
         d = _domain(name)
         assert not d.bounded, name
         assert d.box_status is BoxStatus.CLEAN
@@ -116,6 +128,15 @@ def test_log_and_sqrt_arguments_give_exact_edges(tmp_path: Path) -> None:
     assert (q1.lo.value, q1.lo.exact) == (-1.0, "-1") and q1.lo.reasons[0].kind is Kind.LOG
     assert (q1.hi.value, q1.hi.exact) == (2.0, "2") and q1.hi.reasons[0].kind is Kind.ROOT
     assert not _axis(d, "q2").lo.found
+
+
+def test_a_denominator_that_touches_zero_without_changing_sign_is_an_edge(tmp_path: Path) -> None:
+    # 1 + cos(q1 - 1/3) >= 0 vanishes (a double root) at q1 = 1/3 +- pi; no grid point lands there.
+    d = law_domain(load_system(_variant(tmp_path, "1/(1 + cos(q1 - 1/3))")))
+    q1 = _axis(d, "q1")
+    assert q1.hi.value == pytest.approx(1 / 3 + math.pi, abs=1e-7)
+    assert q1.lo.value == pytest.approx(1 / 3 - math.pi, abs=1e-7)
+    assert q1.hi.reasons[0].kind is Kind.DENOMINATOR
 
 
 def test_md_losing_positive_definiteness_is_an_edge(tmp_path: Path) -> None:

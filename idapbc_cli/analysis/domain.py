@@ -78,6 +78,9 @@ MATCH = 1e-6
 MAX_MINOR_N = 3
 #: Sites whose expression has more operations than this are scanned but not named exactly.
 MAX_EXACT_OPS = 400
+#: A nonzero-only site whose margin's minimum along an axis is below this (relative to its size on
+#: the scan) touches 0 there: an edge, though it does not change sign.
+TOUCH_ZERO = 1e-12
 #: Bounds closer than this (relative to max(1, |t|)) are one edge with several reasons.
 SAME_EDGE = 1e-9
 #: A numeric edge (a term not finite, an eigenvalue of M or M_d at 0) this close before a site's
@@ -506,6 +509,8 @@ class _Checks:
 
     reasons: tuple[Reason, ...]
     ok: Callable[[FloatArray], FloatArray]
+    #: The sign-normalized margins of the sites that only need to be nonzero (N x sites; other columns nan).
+    touching: Callable[[FloatArray], FloatArray]
 
 
 def _checks(terms: LawTerms, sites: list[_Site], q: Sequence[sp.Symbol], p: Sequence[sp.Symbol], qd: FloatArray) -> _Checks:
@@ -539,7 +544,13 @@ def _checks(terms: LawTerms, sites: list[_Site], q: Sequence[sp.Symbol], p: Sequ
                 cols += [(eA > 0)[:, None], (eB > 0)[:, None]]
         return np.concatenate(cols, axis=1)
 
-    return _Checks(reasons, ok)
+    signed = np.array([s.signed for s in sites], dtype=bool)
+
+    def touching(Q: FloatArray) -> FloatArray:
+        m = margins(np.atleast_2d(Q)) * signs[None, :]
+        return np.where(signed[None, :], m, np.nan)
+
+    return _Checks(reasons, ok, touching)
 
 
 def _min_eig(A: FloatArray) -> FloatArray:
@@ -577,7 +588,48 @@ def _edges(checks: _Checks, qd: FloatArray, j: int, direction: float) -> list[tu
             else:
                 b = mid
         out.append((0.5 * (a + b), c))
+    # A nonzero-only site (a denominator, a pole) can touch 0 without changing sign (a double
+    # root such as 1 + cos q at q = pi): a grid minimum refined by golden section that reaches
+    # 0 to TOUCH_ZERO of the margin's size is an edge too.
+    first = {c: abs(tt) for tt, c in out}
+    m = checks.touching(_points(qd, j, t))
+    with np.errstate(invalid="ignore"):
+        for c in range(m.shape[1]):
+            col = m[:, c]
+            if not np.any(np.isfinite(col)):
+                continue
+            scale = float(np.nanmax(np.abs(col)))
+            inner = np.flatnonzero((col[1:-1] <= col[:-2]) & (col[1:-1] <= col[2:]) & (col[1:-1] > 0) & (col[1:-1] < 1e-3 * scale)) + 1
+            def at(v: float, c: int = c) -> float:
+                return float(checks.touching(_points(qd, j, np.array([v])))[0, c])
+
+            for k in (int(i) for i in inner):
+                if abs(float(t[k])) >= first.get(c, math.inf):
+                    break
+                x = _golden(at, float(t[k - 1]), float(t[k + 1]))
+                if at(x) <= TOUCH_ZERO * scale:
+                    out = [(tt, cc) for tt, cc in out if cc != c] + [(x, c)]
+                    break
     return out
+
+
+def _golden(f: Callable[[float], float], a: float, b: float) -> float:
+    """The minimum of f on [a, b] by golden-section search (deterministic, to a double's resolution)."""
+    g = (math.sqrt(5) - 1) / 2
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = f(c), f(d)
+    for _ in range(BISECTIONS * 2):
+        if not (abs(b - a) > 1e-15 * max(1.0, abs(a))):
+            break
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = f(d)
+    return 0.5 * (a + b)
 
 
 # ---------------------------------------------------------------------------
