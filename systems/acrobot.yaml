@@ -14,6 +14,9 @@ source: >
   from d2006further (Mahindrakar, Astolfi, Ortega, Viola 2006). The numbers are ours
   (illustrative; the paper prints none for the Acrobot). See systems/DERIVATIONS.md.
 coordinates: [q1, q2]
+units:   # angles; the numbers are illustrative, without units
+  coordinates: {q1: rad, q2: rad}
+  note: "q1, q2 are angles; the file states no unit of time or of the torque u (illustrative numbers)"
 parameters:
   c1: 4          # not printed for the Acrobot: illustrative, reuses the paper's Pendubot numbers (sqrt(c1/c2) = 2)
   c2: 1          # not printed for the Acrobot: illustrative (see c1)

@@ -17,6 +17,9 @@ source: >
   example, normalised). M_d, J2, invariant and numbers are ours, derived for Theorem 1 of
   Harandi & Taghirad (see systems/DERIVATIONS.md).
 coordinates: [q1, q2]
+units:   # normalised model: only the beam angle has a unit
+  coordinates: {q2: rad}
+  note: "normalised model (Ortega et al. 2002): the ball position q1 is in the unit of L; the file states no unit of time or of the input u"
 parameters:
   L: 1           # not printed: illustrative beam length parameter of the normalised model
   g: "981/100"   # not printed: gravity 9.81, exact

@@ -20,6 +20,11 @@ source: >
   Harandi & Taghirad Sec. IV.D (model from acosta2005interconnection, M_d^-1 structure);
   X(q1), J2, the invariant and all numbers are derived or chosen here (see systems/DERIVATIONS.md).
 coordinates: [q1, q2]
+units:   # l in m and the masses in kg (parameters): the model is the physical one divided by m_p l^2
+  coordinates: {q1: rad, q2: m}
+  time: s
+  inputs: ["1/(m*s^2)"]
+  note: "normalised model (acosta2005): the equations of motion are divided by m_p l^2 = 1/4 kg*m^2, so u is the cart force F in N divided by m_p l^2 (F = u/4 N)"
 parameters:
   l: "1/2"       # not printed: illustrative pendulum length (m)
   m_p: 1         # not printed: illustrative pendulum mass (kg), the paper's m

@@ -17,6 +17,9 @@ source: >
   against the original text). Theorem 1 of Harandi & Taghirad applied with V_d = V_dh only.
   All numbers are illustrative (see systems/DERIVATIONS.md).
 coordinates: [q1, q2]
+units:   # angles; the numbers are illustrative, without units
+  coordinates: {q1: rad, q2: rad}
+  note: "q1, q2 are angles; the file states no unit of time or of the motor torque u (illustrative numbers)"
 parameters:
   I1: 1          # not printed: illustrative pendulum inertia about the pivot
   I2: "1/10"     # not printed: illustrative disk inertia

@@ -21,6 +21,9 @@ source: >
   the printed alpha/beta. X(q2), J2, the invariant, c4, g, a1, X(0) are derived or chosen here
   (see systems/DERIVATIONS.md).
 coordinates: [q1, q2]
+units:   # angles; the file gives the paper's numbers c1..c5, g without units, so no time or torque unit
+  coordinates: {q1: rad, q2: rad}
+  note: "q1, q2 are angles; the file states no unit of time or of the torque u (c1..c5 and g are the paper's numbers, g = 10)"
 parameters:
   c1: 4
   c2: 1

@@ -18,6 +18,9 @@ source: >
   Harandi & Taghirad Sec. IV.E (model as printed, from acosta2005interconnection). M_d, the
   invariants and all numbers are ours (see systems/DERIVATIONS.md).
 coordinates: [q1, q2, q3]
+units:   # normalised ("modified dynamics", M = I3): only the angle has a unit
+  coordinates: {q3: rad}
+  note: "normalised PVTOL model (M = I3): q1, q2 are the model's normalised positions; the file states no unit of time or of the inputs"
 parameters:
   eps: "1/2"     # not printed: illustrative coupling coefficient epsilon
   g: "981/100"   # not printed: gravity 9.81, exact

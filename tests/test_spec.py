@@ -944,3 +944,50 @@ def test_several_independent_mistakes_are_all_reported() -> None:
         load_spec(DATA / "several_mistakes.yaml")
     assert len(info.value.problems) == 7
     assert {p.position.line for p in info.value.problems if p.position} == {2, 4, 5, 6, 11, 13, 15}
+
+
+# ----------------------------------------------------------------------------- units
+
+
+def test_units_are_read_in_coordinate_order() -> None:
+    text = BASE + 'units:\n  coordinates: {q2: m, q1: rad}\n  time: s\n  inputs: ["N*m"]\n  note: >\n    normalised\n    model\n'
+    u = parse_spec(text, "f.yaml").units
+    assert u is not None
+    assert u.coordinates == (("q1", "rad"), ("q2", "m"))  # the file's coordinate order, not the key order
+    assert (u.time, u.inputs, u.note) == ("s", ("N*m",), "normalised model")
+    assert u.coordinate("q2") == "m" and u.coordinate("q3") is None
+    assert parse_spec(BASE, "f.yaml").units is None  # the key is optional
+
+
+@pytest.mark.parametrize(
+    ("block", "expected"),
+    [
+        # positions counted on BASE (11 lines) + the block from line 12
+        ("units: {}\n", "f.yaml:12:8: units: the mapping is empty; give at least one of coordinates, time, inputs, note"),
+        ("units: rad\n", "f.yaml:12:8: units: expected a mapping (name: value)"),
+        ("units:\n  tme: s\n", "f.yaml:13:3: units: unknown key 'tme'; did you mean 'time'? (valid keys: coordinates, time, inputs, note)"),
+        ("units:\n  coordinates: {q3: rad}\n", "f.yaml:13:17: units.coordinates: 'q3' is not a coordinate (coordinates: q1, q2)"),
+        ("units:\n  time: \"s; rm\"\n", "f.yaml:13:9: units.time: 's; rm' is not a unit: expected 1 to 32 characters of letters,"
+         " digits, spaces and . * / ^ ( ) _ - % (e.g. rad, m, s, N*m, 1 for dimensionless)"),
+        ("units:\n  time:\n", "f.yaml:13:8: units.time: expected a unit such as rad, m, s or N*m (text)"),
+        ("units:\n  inputs: [N, N]\n", "f.yaml:13:11: units.inputs: 2 unit(s) for 1 input(s) (one per column of G)"),
+        ("units:\n  inputs: N\n", "f.yaml:13:11: units.inputs: expected a list"),
+        ("units:\n  coordinates: {q1: [rad]}\n", "f.yaml:13:21: units.coordinates 'q1': expected a unit such as rad, m, s or N*m (text)"),
+    ],
+)
+def test_bad_units_are_located(block: str, expected: str) -> None:
+    assert spec_problems(BASE + block) == [expected]
+
+
+def test_bad_units_exit_2_with_position(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from idapbc_cli.cli import app
+
+    f = tmp_path / "u.yaml"
+    f.write_text(BASE + "units:\n  coordinates: {q1: \"rad\\n\"}\n")
+    res = CliRunner().invoke(app, ["check", str(f)])
+    assert res.exit_code == 2
+    # the newline is refused (not stripped silently), at the value
+    assert f"{f}:13:21: units.coordinates 'q1': 'rad\\n' is not a unit" in res.output
+    assert "Traceback" not in res.output

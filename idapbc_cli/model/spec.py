@@ -17,9 +17,10 @@ hexadecimal and scientific notation are errors, and so are duplicate keys.
 from __future__ import annotations
 
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -58,6 +59,7 @@ KEYS: tuple[str, ...] = (
     "Vdn",
     "correction",
     "claim",
+    "units",
 )
 REQUIRED: tuple[str, ...] = ("name", "coordinates", "M", "V", "G", "invariants", "equilibrium")
 #: What a missing or empty ``invariants`` key adds to its error: the tool can derive them.
@@ -110,6 +112,39 @@ class InvariantSpec:
 
 CLAIM_VERDICTS = ("pass", "fail")
 
+#: The keys of ``units:``, in the order the documentation gives them.
+UNIT_KEYS: tuple[str, ...] = ("coordinates", "time", "inputs", "note")
+#: A unit: 1 to 32 characters of letters, digits, spaces and ``. * / ^ ( ) _ - %``.
+_UNIT = re.compile(r"^[A-Za-z0-9 .*/^()_%-]{1,32}$")
+#: Longest ``units.note``.
+MAX_UNITS_NOTE = 400
+
+
+@dataclass(frozen=True)
+class Units:
+    """``units:``: what the numbers of the file are measured in (docs/system-file.md, "Units").
+
+    Attributes
+    ----------
+    coordinates : tuple of (str, str)
+        Coordinate name and its unit, for the coordinates the file names (in file order).
+    time : str or None
+        The unit of time.
+    inputs : tuple of str or None
+        The unit of each input u_j (one per column of G).
+    note : str or None
+        Free text: the normalization, or why a unit is not stated (whitespace collapsed).
+    """
+
+    coordinates: tuple[tuple[str, str], ...] = ()
+    time: str | None = None
+    inputs: tuple[str, ...] | None = None
+    note: str | None = None
+
+    def coordinate(self, name: str) -> str | None:
+        """The unit of coordinate ``name``, or None when the file does not state it."""
+        return dict(self.coordinates).get(name)
+
 
 @dataclass(frozen=True)
 class Claim:
@@ -149,6 +184,8 @@ class SystemSpec:
     correction: Matrix | str | None = None
     #: Where the value of ``correction:`` begins (errors about C point here).
     correction_pos: Position | None = None
+    #: ``units:`` (None: the file states no units).
+    units: Units | None = None
 
 
 def _pos(path: str, mark: yaml.Mark) -> Position:
@@ -423,6 +460,90 @@ def _correction(rd: _Reader, node: yaml.Node | None) -> tuple[Matrix | str | Non
 _SURROGATE = re.compile("[\ud800-\udfff]")
 
 
+def _unit(rd: _Reader, node: yaml.Node, what: str) -> str | None:
+    if not isinstance(node, yaml.ScalarNode) or (node.style is None and node.value.strip() in _NULL):
+        rd.error(node, f"{what}: expected a unit such as rad, m, s or N*m (text)")
+        return None
+    text = str(node.value)
+    if not _UNIT.match(text) or text != text.strip():
+        shown = text if len(text) <= 40 else text[:37] + "..."
+        rd.error(
+            node,
+            f"{what}: {shown!r} is not a unit: expected 1 to 32 characters of letters, digits,"
+            " spaces and . * / ^ ( ) _ - % (e.g. rad, m, s, N*m, 1 for dimensionless)",
+        )
+        return None
+    return text
+
+
+def _units(
+    rd: _Reader, node: yaml.Node, coords: Sequence[tuple[str, Position]], m: int | None
+) -> Units | None:
+    """``units:`` read and validated: known keys, known coordinates, one unit per input."""
+    items = rd.mapping(node, "units")
+    if items is None:
+        return None
+    if not items:
+        rd.error(node, f"units: the mapping is empty; give at least one of {', '.join(UNIT_KEYS)}")
+        return None
+    order = [c for c, _ in coords]
+    out: dict[str, Any] = {}
+    ok = True
+    for k, v in items:
+        key = k.value if isinstance(k, yaml.ScalarNode) else ""
+        if key not in UNIT_KEYS:
+            rd.error(k, f"units: unknown key '{key}'{_closest(key, UNIT_KEYS)} (valid keys: {', '.join(UNIT_KEYS)})")
+            ok = False
+        elif key == "coordinates":
+            entries = rd.mapping(v, "units.coordinates")
+            if entries is None:
+                ok = False
+                continue
+            pairs = []
+            for ck, cv in entries:
+                cname = ck.value if isinstance(ck, yaml.ScalarNode) else ""
+                if cname not in order:
+                    rd.error(ck, f"units.coordinates: '{cname}' is not a coordinate (coordinates: {', '.join(order)})")
+                    ok = False
+                    continue
+                unit = _unit(rd, cv, f"units.coordinates '{cname}'")
+                if unit is None:
+                    ok = False
+                    continue
+                pairs.append((cname, unit))
+            out["coordinates"] = tuple(sorted(pairs, key=lambda kv: order.index(kv[0])))
+        elif key == "time":
+            unit = _unit(rd, v, "units.time")
+            ok = ok and unit is not None
+            out["time"] = unit
+        elif key == "inputs":
+            seq = rd.sequence(v, "units.inputs")
+            if seq is None:
+                ok = False
+                continue
+            found = [_unit(rd, e, f"units.inputs[{i + 1}]") for i, e in enumerate(seq)]
+            if any(u is None for u in found):
+                ok = False
+                continue
+            if m is not None and len(found) != m:
+                rd.error(v, f"units.inputs: {len(found)} unit(s) for {m} input(s) (one per column of G)")
+                ok = False
+                continue
+            out["inputs"] = tuple(str(u) for u in found)
+        else:
+            text = rd.text(v, "units.note")
+            if text is None:
+                ok = False
+                continue
+            note = " ".join(text.split())
+            if not note or len(note) > MAX_UNITS_NOTE or not note.isprintable():
+                rd.error(v, f"units.note: expected 1 to {MAX_UNITS_NOTE} printable characters, found {len(note)}")
+                ok = False
+                continue
+            out["note"] = note
+    return Units(**out) if ok else None
+
+
 def _iter_nodes(node: yaml.Node) -> Iterator[yaml.Node]:
     """Every distinct node once, in document order.
 
@@ -631,6 +752,7 @@ def parse_spec(
     Vdn = rd.scalar(nodes["Vdn"], "Vdn") if "Vdn" in nodes else None
     claim = rd.claim(nodes["claim"]) if "claim" in nodes else None
     correction, correction_pos = _correction(rd, nodes.get("correction"))
+    units = _units(rd, nodes["units"], coords, len(G[0]) if G else None) if "units" in nodes else None
     spec_kwargs = dict(
         G_perp=opt_matrix("G_perp"),
         Md=opt_matrix("Md"),
@@ -664,6 +786,7 @@ def parse_spec(
         key_pos=key_pos,
         correction=correction,
         correction_pos=correction_pos,
+        units=units,
         **spec_kwargs,  # type: ignore[arg-type]
     )
 
