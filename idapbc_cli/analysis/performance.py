@@ -19,6 +19,8 @@ This module owns (docs/method.md, "Closed-loop figures"):
 * the **plant's time scale** ``T = 1 / rho(A_open)`` (``rho`` the spectral
   radius).  A plant without one (``rho = 0``: no potential, or a chain of
   integrators such as the VTOL's) takes the closed loop's own ``1 / rho(A_cl)``;
+* the **effort**, the peak |u - u*| per unit initial offset of each coordinate of the
+  linearized loop ``A_cl = A_open - B K`` (:mod:`idapbc_cli.analysis.effort`);
 * two **warnings** on a hurwitz linearization that is not a usable design:
   ``slow-decay`` when the time constant ``1 / sigma`` exceeds
   ``slow_factor * T`` (default 100), and ``low-damping`` when ``zeta_min`` is
@@ -40,6 +42,7 @@ import sympy as sp
 
 from ..base.errors import UsageError
 from ..base.reprs import short_repr
+from .effort import Effort, closed_loop_matrix, effort
 from .figures import spectral_figures
 
 __all__ = [
@@ -302,6 +305,9 @@ class Performance:
         The two warnings.
     thresholds
         The thresholds they were judged with.
+    effort
+        The peak |u - u*| per unit offset of each coordinate
+        (:class:`idapbc_cli.analysis.effort.Effort`); None where sigma <= 0.
     """
 
     sigma: float
@@ -316,6 +322,7 @@ class Performance:
     slow_decay: bool
     low_damping: bool
     thresholds: Thresholds = field(default_factory=Thresholds)
+    effort: Effort | None = None
 
     def __repr__(self) -> str:
         return short_repr("Performance", [
@@ -369,6 +376,7 @@ class Performance:
             "K": self.feedback.as_dict(),
             "warnings": list(self.warning_codes),
             "thresholds": self.thresholds.as_dict(),
+            "effort": None if self.effort is None else self.effort.as_dict(),
         }
 
 
@@ -418,7 +426,9 @@ def performance(
     fig = spectral_figures(ev, max_re=np.array([max_re]))
     T, open_ok = time_scale(M, P, ev)
     slow, low = warning_flags(fig.sigma, fig.zeta_min, T, th)
-    ev_open = np.linalg.eigvals(open_loop_matrix(M, P))[0]
+    A_open = open_loop_matrix(M, P)
+    eff = effort(closed_loop_matrix(A_open, G, K_qp)[0], K_qp[0]) if fig.sigma[0] > 0 else None
+    ev_open = np.linalg.eigvals(A_open)[0]
     ev_open = ev_open[np.lexsort((-ev_open.imag, -ev_open.real))]
     Gt = G[0].T
     u_star = np.linalg.solve(Gt @ G[0], Gt @ _float(system.ground(sp.Matrix([sp.diff(system.V, x) for x in system.q]))).reshape(-1))
@@ -439,4 +449,5 @@ def performance(
         slow_decay=bool(slow[0]),
         low_damping=bool(low[0]),
         thresholds=th,
+        effort=eff,
     )
