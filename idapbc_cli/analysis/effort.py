@@ -168,12 +168,21 @@ class Effort:
         The grid step in seconds.
     resolved : bool
         False where the step cap coarsened the grid (the peak may be underestimated).
+    coordinates : tuple of str
+        The coordinate names (columns of ``peak``).
+    coordinate_units : tuple of (str or None)
+        The unit of each coordinate from the file's ``units:`` (None: not stated).
+    input_units : tuple of str or None
+        The unit of each input (rows of ``peak``), None when the file states none.
     """
 
     peak: tuple[tuple[float, ...], ...]
     horizon: float
     dt: float
     resolved: bool
+    coordinates: tuple[str, ...] = ()
+    coordinate_units: tuple[str | None, ...] = ()
+    input_units: tuple[str, ...] | None = None
 
     def __repr__(self) -> str:
         """``Effort(max=532.1, horizon=..., resolved=True)``, at most 200 characters."""
@@ -189,9 +198,12 @@ class Effort:
         return tuple(float(x) for x in np.max(np.array(self.peak), axis=0))
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON form ``{peak_u_per_offset, horizon, dt, resolved}``."""
+        """JSON form ``{peak_u_per_offset, coordinates, coordinate_units, input_units, horizon, dt, resolved}``."""
         return {
             "peak_u_per_offset": [[x if math.isfinite(x) else None for x in r] for r in self.peak],
+            "coordinates": list(self.coordinates),
+            "coordinate_units": list(self.coordinate_units),
+            "input_units": None if self.input_units is None else list(self.input_units),
             "horizon": self.horizon,
             "dt": self.dt,
             "resolved": self.resolved,

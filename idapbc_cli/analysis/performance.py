@@ -34,7 +34,7 @@ The figures themselves (sigma, time constant, settling, zeta_min) are
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -428,6 +428,15 @@ def performance(
     slow, low = warning_flags(fig.sigma, fig.zeta_min, T, th)
     A_open = open_loop_matrix(M, P)
     eff = effort(closed_loop_matrix(A_open, G, K_qp)[0], K_qp[0]) if fig.sigma[0] > 0 else None
+    if eff is not None:
+        names = tuple(str(x) for x in system.q)
+        units = getattr(getattr(system, "spec", None), "units", None)
+        eff = replace(
+            eff,
+            coordinates=names,
+            coordinate_units=tuple(None if units is None else units.coordinate(x) for x in names),
+            input_units=None if units is None else units.inputs,
+        )
     ev_open = np.linalg.eigvals(A_open)[0]
     ev_open = ev_open[np.lexsort((-ev_open.imag, -ev_open.real))]
     Gt = G[0].T

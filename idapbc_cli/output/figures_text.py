@@ -13,7 +13,7 @@ from typing import Any
 from ..analysis.performance import fmt_duration
 from ..base.fmt import num
 
-__all__ = ["feedback_text", "performance_lines"]
+__all__ = ["effort_text", "feedback_text", "performance_lines"]
 
 
 def _row_text(row: Sequence[float]) -> str:
@@ -26,6 +26,26 @@ def feedback_text(K: Sequence[Sequence[float]]) -> str:
     return rows[0] if len(rows) == 1 else "[" + ", ".join(rows) + "]"
 
 
+def effort_text(eff: Any) -> str:
+    """``574.2 per rad of q1, 339.9 per rad of q2`` (one input) or ``[9.62, 0] per unit of q1, ...``.
+
+    The peak |u - u*| per unit initial offset of each coordinate
+    (:class:`idapbc_cli.analysis.effort.Effort`), with the file's units where it states them.
+    """
+    parts = []
+    m = len(eff.peak)
+    for i, name in enumerate(eff.coordinates):
+        col = [eff.peak[j][i] for j in range(m)]
+        unit = eff.coordinate_units[i] if i < len(eff.coordinate_units) else None
+        per = f"per {unit or 'unit'} of {name}"
+        if m == 1:
+            value = num(col[0], 4) + (f" {eff.input_units[0]}" if eff.input_units else "")
+        else:
+            value = _row_text(col)
+        parts.append(f"{value} {per}")
+    return ", ".join(parts)
+
+
 def performance_lines(perf: Any, lead: str = "  ") -> list[str]:
     """The figures of a linearization (:class:`idapbc_cli.analysis.performance.Performance`), one string per line.
 
@@ -34,10 +54,17 @@ def performance_lines(perf: Any, lead: str = "  ") -> list[str]:
     """
     src = "open loop" if perf.time_scale_source == "open-loop" else "closed loop: the open loop has no nonzero eigenvalue"
     fb = perf.feedback
-    return [
+    eff = getattr(perf, "effort", None)
+    lines = [
         f"{lead}figures: sigma = {num(perf.sigma, 4)} 1/s, time constant {fmt_duration(perf.time_constant)},"
         f" 2% settling {fmt_duration(perf.settling)}; zeta_min = {num(perf.zeta_min, 3)}"
         f" (mode at {num(perf.omega_at_zeta_min, 4)} rad/s); plant time scale {fmt_duration(perf.plant_time_scale)} ({src})",
         f"{lead}K (u ~ u* - K dx): {feedback_text(fb.K_qqdot)} on (q, qdot), |K| = {num(fb.norm, 4)};"
         f" {feedback_text(fb.K_qp)} on (q, p)",
     ]
+    if eff is not None:
+        lines.append(
+            f"{lead}effort: peak |u - u*| per initial offset: {effort_text(eff)}"
+            f" (linearized loop from rest, over {fmt_duration(eff.horizon)})"
+        )
+    return lines
