@@ -53,6 +53,7 @@ __all__ = [
     "Thresholds",
     "feedback_matrix",
     "fmt_duration",
+    "linear_law",
     "open_loop_matrix",
     "performance",
     "plant_stiffness",
@@ -384,6 +385,76 @@ def _float(Mx: Any) -> np.ndarray:
     return np.array(sp.Matrix(Mx).evalf(30).tolist(), dtype=float)
 
 
+def _linear_law(system: Any, cm: Any, gains: Any, Kv: np.ndarray) -> tuple[np.ndarray, ...]:
+    """M, G, P, K_qp, K_qqdot, A_open (stacks of one) and u* of the law at (q_d, 0)."""
+    M, Md, G = (_float(X)[None] for X in (cm.M, cm.Md, cm.G))
+    n = M.shape[1]
+    H = np.zeros((1, n, n))
+    for g in cm.gains:
+        H = H + float(gains[g]) * _float(cm.alpha[g])[None]
+    P = _float(plant_stiffness(system))[None]
+    J2 = None if cm.J2 is None else _float(cm.J2)[None]
+    C = None if cm.C is None else _float(cm.C)[None]
+    Kv_ = np.asarray(Kv, float).reshape(1, G.shape[2], G.shape[2])
+    K_qp = feedback_matrix(M, Md, G, H, P, Kv_, J2=J2, C=C)
+    K_qqdot = qqdot_feedback(K_qp, M)
+    A_open = open_loop_matrix(M, P)
+    Gt = G[0].T
+    u_star = np.linalg.solve(Gt @ G[0], Gt @ _float(system.ground(sp.Matrix([sp.diff(system.V, x) for x in system.q]))).reshape(-1))
+    return M, G, P, K_qp, K_qqdot, A_open, u_star
+
+
+def _named_effort(system: Any, A_cl: np.ndarray, K_qp: np.ndarray) -> Effort | None:
+    """:func:`idapbc_cli.analysis.effort.effort` with the coordinates' names and the file's units."""
+    eff = effort(A_cl[0], K_qp[0])
+    if eff is None:
+        return None
+    names = tuple(str(x) for x in system.q)
+    units = getattr(getattr(system, "spec", None), "units", None)
+    return replace(
+        eff,
+        coordinates=names,
+        coordinate_units=tuple(None if units is None else units.coordinate(x) for x in names),
+        input_units=None if units is None else units.inputs,
+    )
+
+
+def linear_law(system: Any, cm: Any, gains: Any, Kv: np.ndarray) -> tuple[LinearFeedback, Effort | None]:
+    """The equivalent linear feedback and the effort of the law at ``gains`` (``controller``'s header).
+
+    The same assembly as :func:`performance` (which check prints), without the spectrum.
+
+    Parameters
+    ----------
+    system
+        The built system (numeric).
+    cm
+        Its condition matrices: the paper's law, or the corrected one
+        (:func:`idapbc_cli.analysis.condition.corrected`).
+    gains
+        Gain name -> float.
+    Kv
+        (m, m) damping gain.
+
+    Returns
+    -------
+    (LinearFeedback, Effort or None)
+        The effort is None where the linearized loop does not decay (sigma <= 0).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        Where G^T G (or M, M_d) is singular at q_d.
+    """
+    _, G, _, K_qp, K_qqdot, A_open, u_star = _linear_law(system, cm, gains, Kv)
+    fb = LinearFeedback(
+        tuple(tuple(float(x) for x in r) for r in K_qp[0]),
+        tuple(tuple(float(x) for x in r) for r in K_qqdot[0]),
+        tuple(float(x) for x in u_star),
+    )
+    return fb, _named_effort(system, closed_loop_matrix(A_open, G, K_qp), K_qp)
+
+
 def performance(
     system: Any,
     cm: Any,
@@ -411,36 +482,14 @@ def performance(
         The warnings' thresholds (defaults when None).
     """
     th = thresholds or Thresholds()
-    M, Md, G = (_float(X)[None] for X in (cm.M, cm.Md, cm.G))
-    n = M.shape[1]
-    H = np.zeros((1, n, n))
-    for g in cm.gains:
-        H = H + float(gains[g]) * _float(cm.alpha[g])[None]
-    P = _float(plant_stiffness(system))[None]
-    J2 = None if cm.J2 is None else _float(cm.J2)[None]
-    C = None if cm.C is None else _float(cm.C)[None]
-    Kv_ = np.asarray(Kv, float).reshape(1, G.shape[2], G.shape[2])
-    K_qp = feedback_matrix(M, Md, G, H, P, Kv_, J2=J2, C=C)
-    K_qqdot = qqdot_feedback(K_qp, M)
+    M, G, P, K_qp, K_qqdot, A_open, u_star = _linear_law(system, cm, gains, Kv)
     ev = np.array([list(eigenvalues)], dtype=complex)
     fig = spectral_figures(ev, max_re=np.array([max_re]))
     T, open_ok = time_scale(M, P, ev)
     slow, low = warning_flags(fig.sigma, fig.zeta_min, T, th)
-    A_open = open_loop_matrix(M, P)
-    eff = effort(closed_loop_matrix(A_open, G, K_qp)[0], K_qp[0]) if fig.sigma[0] > 0 else None
-    if eff is not None:
-        names = tuple(str(x) for x in system.q)
-        units = getattr(getattr(system, "spec", None), "units", None)
-        eff = replace(
-            eff,
-            coordinates=names,
-            coordinate_units=tuple(None if units is None else units.coordinate(x) for x in names),
-            input_units=None if units is None else units.inputs,
-        )
+    eff = _named_effort(system, closed_loop_matrix(A_open, G, K_qp), K_qp) if fig.sigma[0] > 0 else None
     ev_open = np.linalg.eigvals(A_open)[0]
     ev_open = ev_open[np.lexsort((-ev_open.imag, -ev_open.real))]
-    Gt = G[0].T
-    u_star = np.linalg.solve(Gt @ G[0], Gt @ _float(system.ground(sp.Matrix([sp.diff(system.V, x) for x in system.q]))).reshape(-1))
     return Performance(
         sigma=float(fig.sigma[0]),
         time_constant=float(fig.time_constant[0]),
