@@ -116,3 +116,29 @@ def test_linear_peak_is_the_small_offset_limit_of_the_nonlinear_peak(name: str) 
         linear = np.array(eff.peak)[:, i]
         scale = max(1.0, float(np.abs(np.array(eff.peak)).max()))
         assert nonlinear == pytest.approx(linear, rel=1e-2, abs=1e-3 * scale), (name, i)
+
+
+def test_effort_reaches_text_json_report_and_markdown_with_the_files_units() -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from idapbc_cli.cli import app
+
+    path = SYSTEMS / "cart_pole.yaml"
+    lin = _corrected("cart_pole")
+    eff = lin.performance.effort
+    assert eff is not None and eff.coordinate_units == ("rad", "m") and eff.input_units == ("1/(m*s^2)",)
+    a, b = eff.peak[0]
+    line = f"effort: peak |u - u*| per initial offset: {a:.4g} 1/(m*s^2) per rad of q1, {b:.4g} 1/(m*s^2) per m of q2"
+    runner = CliRunner()
+    text = runner.invoke(app, ["check", str(path), "--correct"])
+    assert line in " ".join(text.stdout.split())  # unwrapped
+    doc = json.loads(runner.invoke(app, ["check", str(path), "--correct", "--json"]).stdout)
+    fig = doc["correction"]["linearization"]["figures"]["effort"]
+    assert fig["peak_u_per_offset"] == [[pytest.approx(a, rel=1e-9), pytest.approx(b, rel=1e-9)]]
+    assert fig["coordinate_units"] == ["rad", "m"] and fig["input_units"] == ["1/(m*s^2)"]
+    import idapbc_cli as ip
+
+    md = ip.check(ip.load(path), correct=True)._repr_markdown_()  # Jupyter
+    assert line in " ".join(md.split())
