@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from ..base.fmt import num
 from ..base.reprs import short_repr
 
 __all__ = [
@@ -196,6 +197,25 @@ class Effort:
     def per_coordinate(self) -> tuple[float, ...]:
         """The largest input over the inputs, per coordinate (the inf-norm of u - u*)."""
         return tuple(float(x) for x in np.max(np.array(self.peak), axis=0))
+
+    def phrases(self) -> list[str]:
+        """One phrase per coordinate: ``574.2 per rad of q1`` (one input) or ``[9.621, 0] per unit of q1``.
+
+        Four significant digits; the input's unit follows the number when the file
+        states it and there is one input; "unit" stands for a coordinate unit not stated.
+        The one wording of ``check``'s effort line and the controller's header.
+        """
+        out = []
+        m = len(self.peak)
+        for i, name in enumerate(self.coordinates):
+            col = [self.peak[j][i] for j in range(m)]
+            unit = self.coordinate_units[i] if i < len(self.coordinate_units) else None
+            if m == 1:
+                value = num(col[0], 4) + (f" {self.input_units[0]}" if self.input_units else "")
+            else:
+                value = "[" + ", ".join(num(x, 4) for x in col) + "]"
+            out.append(f"{value} per {unit or 'unit'} of {name}")
+        return out
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form ``{peak_u_per_offset, coordinates, coordinate_units, input_units, horizon, dt, resolved}``."""

@@ -667,20 +667,11 @@ def bench_lines(system: System, gains: Mapping[str, float], Kv: FloatArray, corr
     if eff is None:
         lines.append("peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0)")
     else:
-        names = [str(x) for x in system.q]
         units = system.spec.units
-        parts = []
-        for i, x in enumerate(names):
-            col = [eff.peak[j][i] for j in range(len(eff.peak))]
-            per = (units.coordinate(x) if units is not None else None) or "unit"
-            value = _row(col) if len(col) > 1 else num(col[0], 4)
-            if len(col) == 1 and units is not None and units.inputs is not None:
-                value += f" {units.inputs[0]}"
-            parts.append(f"{value} per {per} of {x}")
         t_unit = units.time if units is not None and units.time is not None else "time units"
         lines.append(
             "peak |u - u*| per initial offset (linearized loop from rest, over "
-            f"{num(eff.horizon, 3)} {t_unit}): " + ", ".join(parts)
+            f"{num(eff.horizon, 3)} {t_unit}): " + ", ".join(eff.phrases())
         )
     return lines
 

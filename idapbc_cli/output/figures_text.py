@@ -32,18 +32,7 @@ def effort_text(eff: Any) -> str:
     The peak |u - u*| per unit initial offset of each coordinate
     (:class:`idapbc_cli.analysis.effort.Effort`), with the file's units where it states them.
     """
-    parts = []
-    m = len(eff.peak)
-    for i, name in enumerate(eff.coordinates):
-        col = [eff.peak[j][i] for j in range(m)]
-        unit = eff.coordinate_units[i] if i < len(eff.coordinate_units) else None
-        per = f"per {unit or 'unit'} of {name}"
-        if m == 1:
-            value = num(col[0], 4) + (f" {eff.input_units[0]}" if eff.input_units else "")
-        else:
-            value = _row_text(col)
-        parts.append(f"{value} {per}")
-    return ", ".join(parts)
+    return ", ".join(eff.phrases())
 
 
 def performance_lines(perf: Any, lead: str = "  ") -> list[str]:
