@@ -142,3 +142,28 @@ def test_effort_reaches_text_json_report_and_markdown_with_the_files_units() -> 
 
     md = ip.check(ip.load(path), correct=True)._repr_markdown_()  # Jupyter
     assert line in " ".join(md.split())
+
+
+def test_expm_agrees_with_scipy_and_check_loads_no_scipy() -> None:
+    import subprocess
+    import sys
+
+    import scipy.linalg
+
+    from idapbc_cli.analysis.effort import expm
+
+    rng = np.random.default_rng(5)
+    A = np.stack([rng.normal(size=(4, 4)) * s for s in (1e-3, 0.3, 1.0, 7.0, 40.0)])
+    A[0] = np.array([[0.0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 0], [0, 0, 0, -2.0]])  # defective (a Jordan block)
+    for a, e in zip(A, expm(A), strict=True):
+        ref = scipy.linalg.expm(a)
+        assert np.max(np.abs(e - ref)) <= 1e-12 * np.max(np.abs(ref)), a
+    # the effort of a passing one-gain check does not pull scipy into the process (issue 22)
+    code = (
+        "import sys\nfrom idapbc_cli.analysis.check import CheckOptions, check_system, load_system\n"
+        f"r = check_system(load_system({str(SYSTEMS / 'pendubot.yaml')!r}), CheckOptions(correct=True))\n"
+        "assert r.correction.result.linearization.performance.effort is not None\n"
+        "print('scipy' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr

@@ -17,7 +17,8 @@ with ``rho`` the spectral radius of A_cl, so the fastest mode turns by at most
 ``1 - cos(1/(2 STEPS_PER_RADIAN)) < 5e-4`` of its true peak).  At most MAX_STEPS
 steps are taken; a point that would need more takes ``dt = T / MAX_STEPS`` instead
 (reported as ``resolved = False``).  The transition matrix ``e^{A_cl dt}`` is formed once
-per point (``scipy.linalg.expm``), its powers up to a block of BLOCK steps once, and the
+per point (:func:`expm`, scaling and squaring of a Taylor series in numpy, so that
+check loads no scipy), its powers up to a block of BLOCK steps once, and the
 response is then advanced block by block for every point and every offset at once: one
 vectorized core for one design (N = 1) or a stack of them (N points of a sweep).
 Nothing depends on the machine or the clock.
@@ -30,7 +31,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from ..base.fmt import num
 from ..base.reprs import short_repr
@@ -44,6 +44,7 @@ __all__ = [
     "Effort",
     "closed_loop_matrix",
     "effort",
+    "expm",
     "peak_input_per_offset",
 ]
 
@@ -57,6 +58,42 @@ MIN_STEPS = 256
 MAX_STEPS = 1 << 17
 #: Steps advanced per vectorized block.
 BLOCK = 256
+
+
+#: Degree of the Taylor series of :func:`expm` (its argument is scaled to 1-norm <= 1/2).
+_TAYLOR = 18
+
+
+def expm(A: np.ndarray) -> np.ndarray:
+    """The matrix exponential of a stack ``(N, k, k)``: scaling and squaring of a Taylor series.
+
+    Each matrix is scaled by 2^-s_i so that its 1-norm is at most 1/2, the series is
+    summed to degree 18 (the remainder is below 0.5^19/19! ~ 1.6e-23 relative), and the
+    result is squared s_i times.
+
+    Parameters
+    ----------
+    A : numpy.ndarray, shape (N, k, k)
+        Finite matrices.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, k, k)
+    """
+    A = np.asarray(A, dtype=float)
+    k = A.shape[-1]
+    norm = np.max(np.sum(np.abs(A), axis=-2), axis=-1)  # the 1-norm of each matrix
+    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.5))).astype(int)
+    X = A / (2.0 ** s)[:, None, None]
+    eye = np.broadcast_to(np.eye(k), A.shape)
+    E = eye.copy()
+    term = eye.copy()
+    for j in range(1, _TAYLOR + 1):
+        term = term @ X / j
+        E = E + term
+    for r in range(int(s.max()) if s.size else 0):
+        E = np.where((s > r)[:, None, None], E @ E, E)
+    return E
 
 
 def closed_loop_matrix(A_open: np.ndarray, G: np.ndarray, K_qp: np.ndarray) -> np.ndarray:
@@ -130,7 +167,7 @@ def peak_input_per_offset(
     h = T / steps
     S = int(np.max(steps))  # every point takes S steps; one that needs fewer runs past T (a longer horizon)
     T_run = h * S
-    Phi = scipy.linalg.expm(A_cl[idx] * h[:, None, None])  # (k, 2n, 2n)
+    Phi = expm(A_cl[idx] * h[:, None, None])  # (k, 2n, 2n)
     B = min(BLOCK, S)
     powers = np.empty((idx.size, B, n2, n2))
     powers[:, 0] = np.eye(n2)
