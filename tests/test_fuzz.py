@@ -466,7 +466,7 @@ def _c_problems(out: Path) -> list[str]:
     nm = subprocess.run(["nm", "-g", "--defined-only", obj.name], capture_output=True, text=True, cwd=out.parent)
     symbols = {ln.split()[-1] for ln in nm.stdout.splitlines() if ln.strip()}
     prefixes = {s[: -len("_u")] for s in symbols if s.endswith("_u")}
-    allowed = {f"{p}_{x}" for p in prefixes for x in ("u", "K", "q_d", "z_star", "Kv", "C")}
+    allowed = {f"{p}_{x}" for p in prefixes for x in ("u", "u_qdot", "mass", "K", "q_d", "z_star", "Kv", "C")}
     if len(prefixes) != 1 or symbols - allowed:
         found.append(f"symbols defined: {sorted(symbols)}")
     for p in (obj, driver):
