@@ -236,3 +236,18 @@ def test_header_states_the_files_units_or_that_there_are_none(tmp_path: Path) ->
     assert "units: the file states no units (no units: key)" in text
     # the cable robot's loop is marginal: no peak over t >= 0 is promised
     assert "peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0)" in text
+
+
+def test_header_of_a_model_that_fails_its_checks_has_no_k_and_no_crash(tmp_path: Path) -> None:
+    # The fuzz campaign's case (tests/test_fuzz.py, seed 20261221): m = 0 makes M singular;
+    # the bench lines once formed K anyway and the export exited 4 (NonInvertibleMatrixError).
+    from typer.testing import CliRunner
+
+    from idapbc_cli.cli import app
+
+    out = tmp_path / "law.c"
+    args = ["controller", str(SYSTEMS / "cable_robot.yaml"), "--lang", "c", "--gain", "k1=1000000000000",
+            "--gain", "k2=1000000000000", "--set", "m=0", "--allow-fail", "-o", str(out)]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert "linear feedback at q_d: not available (model check 'M_pd' failed)" in out.read_text()

@@ -625,7 +625,9 @@ def _row(values: Sequence[float]) -> str:
     return "[" + ", ".join(num(x, 4) for x in values) + "]"
 
 
-def bench_lines(system: System, gains: Mapping[str, float], Kv: FloatArray, correction: Correction | None) -> list[str]:
+def bench_lines(
+    system: System, gains: Mapping[str, float], Kv: FloatArray, correction: Correction | None, result: CheckResult
+) -> list[str]:
     """The header's lines for a test bench: units, the linear feedback K at q_d and the effort.
 
     K and the effort are :func:`idapbc_cli.analysis.performance.linear_law`'s, of the
@@ -640,6 +642,9 @@ def bench_lines(system: System, gains: Mapping[str, float], Kv: FloatArray, corr
         The exported gains and damping.
     correction
         The exported correction, or None.
+    result
+        ``check`` at these gains (:func:`law_verdict`): K needs its condition
+        matrices and a model that passes its checks, as check's figures do.
 
     Returns
     -------
@@ -647,10 +652,15 @@ def bench_lines(system: System, gains: Mapping[str, float], Kv: FloatArray, corr
         Unwrapped lines.
     """
     from ..analysis.condition import corrected
+    from ..analysis.model_checks import CheckStatus
     from ..analysis.performance import linear_law
 
     lines = units_lines(system)
-    cm = condition_matrices(system)
+    cm = result.matrices
+    failed = next((c.id for c in result.checks if c.status is CheckStatus.FAIL), None)
+    if cm is None or cm.symbolic or failed is not None:
+        why = f"model check '{failed}' failed" if failed is not None else "no condition matrices at q_d"
+        return [*lines, f"linear feedback at q_d: not available ({why})"]
     if correction is not None:
         cm = corrected(cm, correction)
     try:
@@ -1350,9 +1360,9 @@ def generate_controller(
         exact_C = correction if isinstance(correction, sp.MatrixBase) else C
         corr = validate_correction(condition_matrices(sys_k), exact_C, with_target=False)
     law = _build_law(sys_k, g, Kv_used, C if C is not None else np.zeros((m, n)))
-    verdict, _ = law_verdict(sys_k, g, corr)
+    verdict, res = law_verdict(sys_k, g, corr)
     sha = _sha256(system.spec.path)
-    head = header_lines(sys_k, sha, g, Kv_used, C, verdict, lang, bench_lines(sys_k, g, Kv_used, corr))
+    head = header_lines(sys_k, sha, g, Kv_used, C, verdict, lang, bench_lines(sys_k, g, Kv_used, corr, res))
     header: str | None = None
     if lang is Lang.PYTHON:
         source, ncse = _python(law, head, sys_k, sha, g, C is not None, verdict)
