@@ -383,6 +383,13 @@ def test_cli_allow_fail_writes_the_header(tmp_path: Path) -> None:
         "Kv: [[1.0]]",
         "corrected: no",
         f"check at these gains: fail: {_reason(path)}",
+        # the bench lines (tests/test_controller_qdot.py checks K against the exported law)
+        "units (from the file): q1 [rad], q2 [rad]; time [not stated]; inputs: not stated",
+        "units note: q1, q2 are angles; the file states no unit of time or of the torque u"
+        " (c1..c5 and g are the paper's numbers, g = 10)",
+        head[10],
+        # unstable at the probe (max Re = +0.0846): no peak is promised
+        "peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0)",
         # the law's domain: |q2| < pi/2, the sec q2 of the invariant (systems/pendubot.yaml)
         "law's domain (the box around q_d in which u is defined): -pi/2 (-1.5708) < q2 < pi/2 (1.5708)",
         *[line for line in head if line.startswith("law's domain, q2 ")],
@@ -393,6 +400,7 @@ def test_cli_allow_fail_writes_the_header(tmp_path: Path) -> None:
     sides = [line for line in head if line.startswith("law's domain, q2 ")]
     assert [line.split(": ")[1] for line in sides] == ["-pi/2", "pi/2"]
     assert all("sec pole of z_1: cos(q2) = 0" in line for line in sides)
+    assert head[10].startswith("linear feedback at q_d: u ~ u* - K (x - x_d), x = (q, qdot): K = [")
     assert "although its verdict is fail (--allow-fail)" in r.stderr
 
 
