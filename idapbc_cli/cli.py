@@ -882,11 +882,9 @@ def simulate(
     """
 
     from .analysis.check import load_system
-    from .analysis.simulate import compile_field
     from .analysis.simulate import plot as plot_png
-    from .analysis.simulate import simulate as run_sim
     from .base.errors import UsageError
-    from .design.controller import default_gains, file_correction
+    from .design.runs import prepare_simulation, run_simulation
     from .model.gains import parse_assignments as parse_gain_args
     from .model.gains import with_damping
     from .output.render import simulate_text, to_json
@@ -905,17 +903,12 @@ def simulate(
         def work() -> tuple[str, list[str], Any, Any]:
             system = with_damping(load_system(file, parse_gain_args(set_ or [], "--set")), kv)
             names = [str(c) for c in system.q]
-            corr = file_correction(system, force=correct)
-            gains = default_gains(system, parse_gain_args(gain or [], "--gain"), correction=corr, purpose="simulate")
-            qd = system.qd_floats()
-            given_q0 = _assignments(q0, names, "--q0")
             # --q0 sets the named coordinates and leaves the rest at q_d; without it, q_d + 0.02
-            offset = 0.0 if given_q0 else 0.02
-            q0v = {c: v + offset for c, v in zip(names, qd, strict=True)}
-            q0v.update(given_q0)
-            p0v = dict.fromkeys(names, 0.0)
-            p0v.update(_assignments(p0, names, "--p0"))
-            field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
+            setup = prepare_simulation(
+                system, parse_gain_args(gain or [], "--gain"), correct=correct,
+                q0=_assignments(q0, names, "--q0"), p0=_assignments(p0, names, "--p0"),
+            )  # fmt: skip
+            gains, corr = setup.gains, setup.correction
             if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
                 raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
             from contextlib import nullcontext
@@ -931,77 +924,24 @@ def simulate(
                 transient=True, console=__import__("rich.console").console.Console(stderr=True), disable=json_out or t < 50
             ) as bar:
                 task = bar.add_task("simulating", total=t)
-                result, T, X, U = run_sim(
-                    field, [q0v[c] for c in names], [p0v[c] for c in names], t,
-                    samples=samples, csv_file=handle, names=names,
-                    progress=lambda now: bar.update(task, completed=now), gains=gains,
+                sim, T, X, U = run_simulation(
+                    system, setup, t, samples=samples, csv_file=handle,
+                    progress=lambda now: bar.update(task, completed=now),
                 )
             if plot_path is not None:
                 plot_png(plot_path, names, T, X, U, f"{system.name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in gains.items()))
-            return system.name, names, result, corr
+            return system.name, names, sim, corr
 
-        sys_name, names, result, corr = _job(work, _seconds(deadline), file)
+        sys_name, names, sim, corr = _job(work, _seconds(deadline), file)
+        result = sim.result
     if json_out:
-        doc = result.as_dict()
-        if corr is not None:
-            doc["correction"] = {"source": corr.source.value, "C": corr.as_dict()["C"], "C_exact": corr.C_text()}
-        _out(to_json(doc))
+        _out(to_json(sim.as_dict()))
     else:
         lines = simulate_text(sys_name, result, names, csv_path, plot_path).splitlines()
         if corr is not None:
             lines.insert(1, "  " + _correction_line(corr))
         _out("\n".join(lines))
     raise typer.Exit(130 if result.interrupted else 0)
-
-
-def _region_kv(text: str | None, system: Any) -> Any:
-    """``--kv`` of region: a number (Kv = KV * I) or rows split by ';', entries by ',' (e.g. '2,0;0,3').
-
-    The syntax of the ``--kv`` that branch perf gives check, simulate and controller;
-    entries are parsed with the expression parser (never evaluated), Kv must be m x m,
-    symmetric and positive definite.  Returns an (m, m) float array, or None.
-    """
-    import numpy as np
-
-    from .base.errors import ExpressionError, UsageError
-    from .model.expr import parse_expression
-
-    if text is None:
-        return None
-    names = {str(p): p for p in system.params}
-    rows: list[list[float]] = []
-    for row in text.split(";"):
-        vals = []
-        for entry in row.split(","):
-            e = entry.strip()
-            if not e:
-                raise UsageError("--kv: expected a number or the rows of Kv (e.g. 2,0;0,3), found an empty entry")
-            try:
-                v = parse_expression(e, names, exact_decimals=True).xreplace(system.param_values)
-            except ExpressionError as exc:
-                raise UsageError(f"--kv: entry {e!r}: {exc.message}") from None
-            if v.free_symbols or not v.is_number:
-                raise UsageError(f"--kv: entry {e!r}: expected a number")
-            try:
-                f = float(v)
-            except (TypeError, ValueError):
-                raise UsageError(f"--kv: entry {e!r}: expected a real number") from None
-            vals.append(f)
-        rows.append(vals)
-    m = system.m
-    if any(len(r) != len(rows[0]) for r in rows):
-        raise UsageError("--kv: the rows have different lengths")
-    Kv = np.eye(m) * rows[0][0] if len(rows) == 1 and len(rows[0]) == 1 else np.array(rows, dtype=float)
-    if Kv.shape != (m, m):
-        raise UsageError(f"--kv: Kv must be {m} x {m} ({system.name} has m = {m} inputs), found {Kv.shape[0]} x {Kv.shape[1]}")
-    if not np.all(np.isfinite(Kv)):
-        raise UsageError("--kv: Kv entries must be finite numbers")
-    if not np.array_equal(Kv, Kv.T):
-        raise UsageError(f"--kv: Kv is not symmetric: Kv = {text}")
-    ev = np.linalg.eigvalsh(Kv)
-    if not ev.min() > 0:
-        raise UsageError(f"--kv: Kv is not positive definite: eigenvalues {', '.join(f'{x:.4g}' for x in ev)}")
-    return Kv
 
 
 @app.command()
@@ -1021,10 +961,7 @@ def region(
         typer.Option("--gain", help="Gain of the law: NAME=VALUE (repeatable; default: the file's gains:, else check's probe)."),
     ] = None,
     set_: SetOpt = None,
-    kv: Annotated[
-        str | None,
-        typer.Option("--kv", help="Damping gain Kv: a number (Kv = KV * I) or rows split by ';', entries by ',' (e.g. '2,0;0,3'); SPD."),
-    ] = None,
+    kv: KvOpt = None,
     correct: Annotated[
         bool,
         typer.Option("--correct", help="Map the corrected law u - C (q - q_d): the file's correction C, else the minimum-norm C."),
@@ -1048,11 +985,10 @@ def region(
     a proof. Exit 0 when the map was made.
     """
     from .analysis.check import load_system
-    from .analysis.region import linearization, region_map
-    from .analysis.simulate import compile_field
     from .base.errors import UsageError
-    from .design.controller import default_gains, file_correction
+    from .design.runs import region_of
     from .model.gains import parse_assignments as parse_gain_args
+    from .model.gains import with_damping
     from .output.render import to_json
     from .output.render_region import (
         region_csv,
@@ -1077,24 +1013,12 @@ def region(
         overrides, given = parse_gain_args(set_ or [], "--set"), parse_gain_args(gain or [], "--gain")
 
         def work() -> Any:
-            system = load_system(file, overrides)
+            system = with_damping(load_system(file, overrides), kv)
             names = [str(c) for c in system.q]
-            Kv = _region_kv(kv, system)
-            p0v = dict.fromkeys(names, 0.0)
-            p0v.update(_assignments(p0, names, "--p0"))
-            axes = None
-            if grids:
-                from .analysis.region import check_axes
-
-                axes = [(g.name, tuple(float(x) for x in g.values())) for g in grids]
-                check_axes(names, axes)
-            corr = file_correction(system, force=correct)
-            gains = default_gains(system, given, correction=corr, purpose="map")
-            field = compile_field(system, gains, Kv, correction=None if corr is None else corr.C_float())
-            A = linearization(system, gains, Kv, corr)
-            return region_map(
-                field, A, file=display_path(file), system=system.name, coordinates=names, gains=gains,
-                axes=axes, p0=[p0v[c] for c in names], horizon=horizon, u_max=u_max,
+            axes = [(g.name, tuple(float(x) for x in g.values())) for g in grids] if grids else None
+            return region_of(
+                system, given, file=display_path(file), correct=correct, axes=axes,
+                p0=_assignments(p0, names, "--p0"), horizon=horizon, u_max=u_max,
             )  # fmt: skip
 
         res = _job(work, _seconds(deadline), file)

@@ -772,6 +772,7 @@ def _judge_design(
         lin = _linearize(system, cm, probe, exact_gains)
         _cross_check_linearization(system, cm, probe, lin)
         lin = _with_performance(system, cm, lin, opts.thresholds)
+        lin = _with_modes(system, cm, lin)
         perf = lin.performance
         if perf is not None:
             warnings.extend(Warning_(c, perf.warning_message(c)) for c in perf.warning_codes)
@@ -927,6 +928,20 @@ def _with_performance(system: System, cm: ConditionMatrices, lin: Linearization,
     except np.linalg.LinAlgError:
         return lin
     return replace(lin, performance=perf)
+
+
+def _with_modes(system: System, cm: ConditionMatrices, lin: Linearization) -> Linearization:
+    """``lin`` with its undamped modes named when it is marginal (:func:`idapbc_cli.analysis.modes.marginal_modes`)."""
+    from .closed_loop import Stability, cm_linearize
+    from .modes import marginal_modes
+
+    if lin.verdict is not Stability.MARGINAL:
+        return lin
+    A = cm_linearize(cm, lin.gains, np.array(lin.Kv, dtype=float))
+    modes = marginal_modes(
+        A, lin.eigenvalues, lin.zero_tol, to_numpy(cm.Md), to_numpy(cm.G), [str(c) for c in system.q]
+    )
+    return replace(lin, modes=modes)
 
 
 def _key_position(system: System, matrix: str) -> Position:

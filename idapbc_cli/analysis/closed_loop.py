@@ -121,6 +121,9 @@ class Linearization:
     #: Its figures, the equivalent linear feedback and the usability warnings
     #: (:class:`idapbc_cli.performance.Performance`; set by check, None elsewhere).
     performance: Any = None
+    #: The undamped modes of a marginal linearization, named
+    #: (:class:`idapbc_cli.analysis.modes.MarginalMode`; set by check, empty elsewhere).
+    modes: tuple[Any, ...] = ()
 
     def __repr__(self) -> str:
         """``Linearization(verdict=unstable, max_re=0.0846, eigenvalues=4, gains={k: 3000}, ...)``, at most 200 characters."""
@@ -149,6 +152,7 @@ class Linearization:
             "eigenvalues": [[z.real, z.imag] for z in self.eigenvalues],
             "verdict": self.verdict.value,
             "figures": None if self.performance is None else self.performance.as_dict(),
+            "marginal_modes": [mode.as_dict() for mode in self.modes],
         }
 
 

@@ -142,6 +142,10 @@ class UsageError(IdapbcError):
     """A command-line argument is invalid (bad ``--gain``, ``--grid``, ...)."""
 
 
+class MissingPackageError(UsageError):
+    """An optional package a call needs is not installed (the message names it and how to install it)."""
+
+
 class InternalError(Exception):
     """A bug in idapbc, not in the input: two methods disagree, or an invariant broke.
 

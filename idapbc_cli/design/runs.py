@@ -1,0 +1,221 @@
+"""One file's design run in time: the set-up of ``simulate`` and ``region``, shared by the CLI and the API.
+
+This module owns the defaults both the command line and ``ip.simulate`` /
+``ip.region`` apply before integrating the nonlinear closed loop:
+
+* the gains: the given ones, else the file's ``gains:``, else check's probe
+  (:func:`idapbc_cli.design.controller.default_gains`), with the correction's
+  probe when the law is corrected (``correct``, or the file's ``correction:``);
+* the start of a simulation: the named coordinates of ``q0`` set, the others at
+  q_d, or q_d + 0.02 in each coordinate when ``q0`` names none; momenta ``p0``
+  by coordinate name, 0 for the others;
+* the compiled field (:func:`idapbc_cli.analysis.simulate.compile_field`) at the
+  system's Kv (``with_damping`` has replaced it when ``--kv`` / ``kv=`` was given).
+
+:class:`Simulation` is what ``ip.simulate`` returns; the region map is
+:class:`idapbc_cli.analysis.region.RegionResult`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import IO, Any
+
+import numpy as np
+
+from ..analysis.simulate import ClosedLoopField, SimulationResult, compile_field
+from ..base import present
+from ..base.errors import UsageError
+from ..base.reprs import short_repr
+from ..model.system import System
+from .controller import default_gains, file_correction
+
+__all__ = ["DEFAULT_OFFSET", "Simulation", "SimulationSetup", "prepare_simulation", "region_of", "run_simulation"]
+
+#: Without ``q0``, each coordinate starts this far from q_d.
+DEFAULT_OFFSET = 0.02
+
+
+@dataclass(frozen=True)
+class SimulationSetup:
+    """A simulation ready to run: the names, the gains, the correction, the start and the field."""
+
+    names: tuple[str, ...]
+    gains: dict[str, float]
+    correction: Any
+    q0: tuple[float, ...]
+    p0: tuple[float, ...]
+    field: ClosedLoopField
+
+
+def _named(values: Mapping[str, float], names: Sequence[str], label: str) -> dict[str, float]:
+    for k in values:
+        if k not in names:
+            raise UsageError(f"{label} {k}: unknown name '{k}' (valid: {', '.join(names)})")
+    return {k: float(v) for k, v in values.items()}
+
+
+def prepare_simulation(
+    system: System,
+    given: Mapping[str, Any],
+    *,
+    correct: bool = False,
+    q0: Mapping[str, float] | None = None,
+    p0: Mapping[str, float] | None = None,
+    q0_label: str = "--q0",
+    p0_label: str = "--p0",
+) -> SimulationSetup:
+    """The gains, correction, start and field of a simulation of ``system`` (see the module docstring).
+
+    Parameters
+    ----------
+    system
+        A built system (its Kv already the one to use).
+    given
+        Gain name -> value (expression text or number); empty for the defaults.
+    correct
+        Integrate the corrected law (the file's C, else the minimum-norm C).
+    q0, p0
+        Initial coordinates and momenta by coordinate name.
+    q0_label, p0_label
+        Where they came from, for messages.
+    """
+    names = tuple(str(c) for c in system.q)
+    corr = file_correction(system, force=correct)
+    gains = default_gains(system, given, correction=corr, purpose="simulate")
+    qd = system.qd_floats()
+    given_q0 = _named(q0 or {}, names, q0_label)
+    offset = 0.0 if given_q0 else DEFAULT_OFFSET
+    q0v = {c: v + offset for c, v in zip(names, qd, strict=True)}
+    q0v.update(given_q0)
+    p0v = dict.fromkeys(names, 0.0)
+    p0v.update(_named(p0 or {}, names, p0_label))
+    field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
+    return SimulationSetup(names, gains, corr, tuple(q0v[c] for c in names), tuple(p0v[c] for c in names), field)
+
+
+@dataclass(frozen=True, eq=False)
+class Simulation:
+    """What ``ip.simulate`` returns: the summary of ``idapbc simulate`` and the samples.
+
+    Attributes
+    ----------
+    system
+        The system's name.
+    coordinates
+        The names of q.
+    result
+        The summary (:class:`idapbc_cli.analysis.simulate.SimulationResult`; ``as_dict()``
+        is ``idapbc simulate --json``'s document without the correction).
+    correction
+        The corrected law's C, ``{source, C, C_exact}`` as in ``idapbc simulate --json``, or None.
+    t, x, u
+        Read-only arrays: sample times (N,), states ``(q, p)`` (N, 2n) and inputs (N, m).
+    """
+
+    system: str
+    coordinates: tuple[str, ...]
+    result: SimulationResult
+    correction: dict[str, Any] | None
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+
+    @property
+    def q(self) -> np.ndarray:
+        """The coordinates, (N, n)."""
+        return self.x[:, : len(self.coordinates)]
+
+    @property
+    def p(self) -> np.ndarray:
+        """The momenta, (N, n)."""
+        return self.x[:, len(self.coordinates) :]
+
+    def as_dict(self) -> dict[str, Any]:
+        """``idapbc.simulate/1``: the summary, with ``correction`` when the law is corrected."""
+        doc = self.result.as_dict()
+        if self.correction is not None:
+            doc["correction"] = dict(self.correction)
+        return doc
+
+    def __repr__(self) -> str:
+        r = self.result
+        return short_repr("Simulation", [
+            ("stop", r.stop_reason), ("t_end", r.t_end), ("final_distance", r.final_distance),
+            ("max_abs_u", r.max_abs_u), ("Hd_decreased", r.Hd_decreased), ("samples", r.samples),
+        ], lead=self.system)
+
+    def __str__(self) -> str:
+        return present.text(self)
+
+    def _repr_markdown_(self) -> str:
+        return present.markdown(self)
+
+
+def _frozen(X: Any) -> np.ndarray:
+    A = np.array(X, dtype=float)
+    A.setflags(write=False)
+    return A
+
+
+def run_simulation(
+    system: System,
+    setup: SimulationSetup,
+    t_final: float,
+    *,
+    samples: int = 2001,
+    csv_file: IO[str] | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> tuple[Simulation, np.ndarray, np.ndarray, np.ndarray]:
+    """Integrate a prepared simulation (:func:`idapbc_cli.analysis.simulate.simulate`).
+
+    Returns
+    -------
+    (Simulation, t, X, U)
+    """
+    from ..analysis.simulate import simulate
+
+    result, T, X, U = simulate(
+        setup.field, list(setup.q0), list(setup.p0), t_final, samples=samples, csv_file=csv_file,
+        names=list(setup.names), progress=progress, gains=setup.gains,
+    )  # fmt: skip
+    corr = setup.correction
+    C = None if corr is None else {"source": corr.source.value, "C": corr.as_dict()["C"], "C_exact": corr.C_text()}
+    return Simulation(system.name, setup.names, result, C, _frozen(T), _frozen(X), _frozen(U)), T, X, U
+
+
+def region_of(
+    system: System,
+    given: Mapping[str, Any],
+    *,
+    file: str,
+    correct: bool = False,
+    axes: Sequence[tuple[str, Sequence[float]]] | None = None,
+    p0: Mapping[str, float] | None = None,
+    horizon: float | None = None,
+    u_max: float | None = None,
+    p0_label: str = "--p0",
+) -> Any:
+    """The region map of ``system``'s design (:func:`idapbc_cli.analysis.region.region_map`).
+
+    The gains and correction as for a simulation; the linearization of the (corrected)
+    law at the system's Kv gives the default horizon and the Lyapunov estimate.
+    """
+    from ..analysis.region import check_axes, linearization, region_map
+
+    names = [str(c) for c in system.q]
+    p0v = dict.fromkeys(names, 0.0)
+    p0v.update(_named(p0 or {}, names, p0_label))
+    axes_t = None
+    if axes is not None:
+        axes_t = [(a, tuple(float(x) for x in v)) for a, v in axes]
+        check_axes(names, axes_t)
+    corr = file_correction(system, force=correct)
+    gains = default_gains(system, given, correction=corr, purpose="map")
+    field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
+    A = linearization(system, gains, None, corr)
+    return region_map(
+        field, A, file=file, system=system.name, coordinates=names, gains=gains,
+        axes=axes_t, p0=[p0v[c] for c in names], horizon=horizon, u_max=u_max,
+    )  # fmt: skip
