@@ -2,7 +2,8 @@
 
 The Python API (``import idapbc_cli as ip``): :func:`ip.load <idapbc_cli.api.load>`,
 :func:`ip.check <idapbc_cli.api.check>`, :func:`ip.sweep <idapbc_cli.api.sweep>`,
-:func:`ip.tune <idapbc_cli.api.tune>`,
+:func:`ip.tune <idapbc_cli.api.tune>`, :func:`ip.linearize <idapbc_cli.api.linearize>`,
+:func:`ip.simulate <idapbc_cli.api.simulate>`, :func:`ip.region <idapbc_cli.api.region>`,
 :func:`ip.controller <idapbc_cli.design.controller.controller>` and ``ip.System.from_sympy``.
 They are imported on first use (module ``__getattr__``), so that ``import idapbc_cli``
 stays cheap for the command line.
@@ -31,12 +32,12 @@ __version__ = "0.1.0"
 
 __all__ = [
     "CheckResult", "DeadlineExpired", "IdapbcError", "InternalError", "SweepResult", "System", "TuneResult",
-    "UsageError", "check", "controller", "load", "sweep", "tune",
+    "UsageError", "check", "controller", "linearize", "load", "region", "simulate", "sweep", "tune",
 ]
 
 if TYPE_CHECKING:
     from .analysis.check import CheckResult
-    from .api import check, load, sweep, tune
+    from .api import check, linearize, load, region, simulate, sweep, tune
     from .base.deadline import DeadlineExpired
     from .base.errors import IdapbcError, InternalError, UsageError
     from .design.controller import controller
@@ -49,6 +50,9 @@ _LAZY = {
     "check": ("api", "check"),
     "sweep": ("api", "sweep"),
     "tune": ("api", "tune"),
+    "linearize": ("api", "linearize"),
+    "simulate": ("api", "simulate"),
+    "region": ("api", "region"),
     "TuneResult": ("design.tune", "TuneResult"),
     "controller": ("design.controller", "controller"),
     "System": ("model.system", "System"),

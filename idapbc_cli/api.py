@@ -2,8 +2,10 @@
 
 This module owns the functions a notebook or script calls instead of the command
 line: :func:`load` (a system file), :func:`check` (the full analysis of one
-system, the same result ``idapbc check`` renders) and :func:`sweep` (the columns
-of ``idapbc sweep`` as numpy arrays).  ``System.from_sympy`` builds a system
+system, the same result ``idapbc check`` renders), :func:`sweep` (the columns
+of ``idapbc sweep`` as numpy arrays), :func:`linearize` (the linear model at q_d
+for python-control), :func:`simulate` and :func:`region` (``idapbc simulate`` and
+``idapbc region``).  ``System.from_sympy`` builds a system
 without a file (:mod:`idapbc_cli.model.fromsympy`).  Results render themselves:
 ``str(result)`` is the text report and ``result._repr_markdown_()`` the markdown
 Jupyter shows.  Messages name keywords of these functions, not command-line options.
@@ -39,11 +41,12 @@ from .base.deadline import DEFAULT_DEADLINE, DeadlineExpired, check_deadline, ru
 from .base.errors import UsageError
 from .model.system import System
 from .output import render as _render  # noqa: F401 - str() of results (base.present)
+from .output import render_interop as _render_interop  # noqa: F401 - str() and markdown of linearize, simulate, region
 from .output import render_tune as _render_tune  # noqa: F401 - str() and markdown of ip.tune's result
 from .output import report as _report  # noqa: F401 - Jupyter markdown of results (base.present)
 from .sweeps.result import SweepResult
 
-__all__ = ["SweepResult", "check", "load", "sweep", "tune"]
+__all__ = ["SweepResult", "check", "linearize", "load", "region", "simulate", "sweep", "tune"]
 
 
 def _text(value: Any) -> str:
@@ -563,5 +566,203 @@ def tune(
             sigma_min=sigma_min, set=dict(built.overrides), box=box,
         )
         return tune_system(built, opts)
+
+    return run(job, seconds)
+
+
+def _given_gains(gains: Any) -> dict[str, Any]:
+    """``gains=`` as check takes it: numbers as their text, expression text and sympy numbers as they are."""
+    return {k: (v if not isinstance(v, int | float) else _text(v)) for k, v in _mapping(gains, "gains").items()}
+
+
+def _numbers(value: Any, what: str) -> dict[str, float]:
+    """``value`` (None or a mapping coordinate name -> finite number) as floats."""
+    out = {}
+    for k, v in _mapping(value, what).items():
+        if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating) or not math.isfinite(float(v)):
+            raise UsageError(f"{what}[{k!r}]: expected a finite number, got {_found(v)}")
+        out[k] = float(v)
+    return out
+
+
+def linearize(
+    system: System | str | Path,
+    gains: Mapping[str, Any] | None = None,
+    *,
+    kv: Any = None,
+    correct: bool = False,
+    deadline: float | None = DEFAULT_DEADLINE,
+) -> Any:
+    """The design linearized at ``(q_d, 0)`` as numpy arrays (and ``control.StateSpace`` objects).
+
+    The matrices are check's (docs/method.md, "Linearized closed loop" and
+    "Closed-loop figures"), written in the state ``x = (q - q_d, qdot)``:
+    ``x' = A_cl x``, the open loop ``x' = A_open x + B du`` and the equivalent
+    feedback ``u ~ u* - K x``, with ``A_cl = A_open - B K``.
+
+    Parameters
+    ----------
+    system
+        From :func:`load` or ``System.from_sympy`` (a path is loaded first).
+    gains, kv, correct
+        As for :func:`check`: the gains (default: the file's, else check's probe), the
+        damping gain instead of the system's, and the corrected law ``u - C (q - q_d)``.
+    deadline
+        Seconds the whole call may take; None or 0: no deadline.
+
+    Returns
+    -------
+    LinearModel
+        ``A_cl``, ``A_open``, ``B``, ``K`` (read-only arrays, state order
+        ``(q - q_d, qdot)``), ``eigenvalues``, ``verdict``, ``modes`` (named undamped
+        modes when marginal); with python-control installed ``closed_loop``,
+        ``open_loop`` and ``loop`` (``K (sI - A_open)^-1 B``) are ``control.StateSpace``.
+
+    Raises
+    ------
+    NotLinearizable
+        When check finds no linearization (a failed model check, no admissible gain, ...).
+    DeadlineExpired
+        When the deadline ran out.
+    """
+    from .analysis.linear import linear_model
+    from .model.gains import with_damping
+
+    seconds = check_deadline(deadline, "deadline=")
+    system = _path_or_system(system)
+    given = _given_gains(gains)
+    corrected = _flag(correct, "correct")
+
+    def job() -> Any:
+        built = system if isinstance(system, System) else load_system(system)
+        opts = CheckOptions(
+            set=dict(built.overrides), gains=given, correct=corrected, gain_label="gains=", margins=False,
+            kv=kv, kv_label="kv=",
+        )
+        res = check_system(built, opts)
+        return linear_model(with_damping(built, kv, "kv="), res)
+
+    return run(job, seconds)
+
+
+def simulate(
+    system: System | str | Path,
+    gains: Mapping[str, Any] | None = None,
+    *,
+    q0: Mapping[str, float] | None = None,
+    p0: Mapping[str, float] | None = None,
+    horizon: float = 10.0,
+    samples: int = 2001,
+    kv: Any = None,
+    correct: bool = False,
+    deadline: float | None = DEFAULT_DEADLINE,
+) -> Any:
+    """Integrate the plant (1) under the law (3), as ``idapbc simulate`` does.
+
+    Parameters
+    ----------
+    system
+        From :func:`load` (a path is loaded first).
+    gains
+        Gain values (default: the file's ``gains:``, else check's probe; with the
+        correction, the corrected design's probe).
+    q0
+        Initial coordinates by name; the others start at q_d.  None (or empty):
+        q_d + 0.02 in each coordinate.
+    p0
+        Initial momenta by coordinate name (default 0).
+    horizon
+        Simulated seconds (the command's ``--t``).
+    samples
+        Output samples (at least 2).
+    kv, correct
+        As for :func:`check`.
+    deadline
+        Seconds the whole call may take; None or 0: no deadline.
+
+    Returns
+    -------
+    Simulation
+        ``result`` (the summary: ``as_dict()`` is ``idapbc simulate --json``), and the
+        samples ``t``, ``x`` (``q``, ``p``) and ``u`` as read-only arrays.
+    """
+    from .design.runs import prepare_simulation, run_simulation
+    from .model.gains import with_damping
+
+    seconds = check_deadline(deadline, "deadline=")
+    system = _path_or_system(system)
+    given = _given_gains(gains)
+    T = _positive(horizon, "horizon")
+    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 2:
+        raise UsageError(f"samples: expected a whole number >= 2, got {_found(samples)}")
+    start, momenta = _numbers(q0, "q0"), _numbers(p0, "p0")
+    corrected = _flag(correct, "correct")
+
+    def job() -> Any:
+        built = with_damping(system if isinstance(system, System) else load_system(system), kv, "kv=")
+        setup = prepare_simulation(built, given, correct=corrected, q0=start, p0=momenta, q0_label="q0", p0_label="p0")
+        return run_simulation(built, setup, T, samples=int(samples))[0]
+
+    return run(job, seconds)
+
+
+def region(
+    system: System | str | Path,
+    gains: Mapping[str, Any] | None = None,
+    *,
+    grid: Mapping[str, Any] | Sequence[str] | None = None,
+    p0: Mapping[str, float] | None = None,
+    horizon: float | None = None,
+    u_max: float | None = None,
+    kv: Any = None,
+    correct: bool = False,
+    deadline: float | None = 120.0,
+) -> Any:
+    """Map where the nonlinear closed loop converges, as ``idapbc region`` does.
+
+    Parameters
+    ----------
+    system
+        From :func:`load` (a path is loaded first).
+    gains, kv, correct
+        As for :func:`simulate`.
+    grid
+        One or two coordinates: a mapping name -> values, or grid texts
+        ``"q1=-1:1:41"``; default the first two coordinates over q_d +- 1, 41 points each.
+    p0
+        Initial momenta by coordinate name (default 0).
+    horizon
+        Seconds per start (default: ten time constants of the linearization, at most 300 s).
+    u_max
+        Saturate each input to ``[-u_max, u_max]``.
+    deadline
+        Seconds the whole call may take (120 as the command); None or 0: no deadline.
+
+    Returns
+    -------
+    RegionResult
+        ``converged_fraction``, ``outcomes``, ``t_converge``, ``peak_u``, ``lyapunov``;
+        ``str()`` is the command's text.
+    """
+    from .design.runs import region_of
+    from .model.gains import with_damping
+
+    seconds = check_deadline(deadline, "deadline=")
+    system = _path_or_system(system)
+    given = _given_gains(gains)
+    axes = None if grid is None else [(a, tuple(float(x) for x in v)) for a, v in _axes(grid)]
+    T = None if horizon is None else _positive(horizon, "horizon")
+    U = None if u_max is None else _positive(u_max, "u_max")
+    momenta = _numbers(p0, "p0")
+    corrected = _flag(correct, "correct")
+
+    def job() -> Any:
+        built = with_damping(system if isinstance(system, System) else load_system(system), kv, "kv=")
+        from .base.errors import display_path
+
+        file = display_path(built.spec.path) if built.spec.path else built.name
+        return region_of(
+            built, given, file=file, correct=corrected, axes=axes, p0=momenta, horizon=T, u_max=U, p0_label="p0",
+        )  # fmt: skip
 
     return run(job, seconds)

@@ -144,16 +144,18 @@ class Linearization:
         return f" (|Re| <= {fmt(self.zero_tol)})"
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON form: ``{gains, Kv, max_real_part, eigenvalues: [[re, im], ...], verdict}``."""
-        return {
+        """JSON form: ``{gains, Kv, max_real_part, eigenvalues: [[re, im], ...], verdict, figures}``, and ``marginal_modes`` when there are any."""
+        out = {
             "gains": dict(self.gains),
             "Kv": [list(row) for row in self.Kv],
             "max_real_part": self.max_real_part,
             "eigenvalues": [[z.real, z.imag] for z in self.eigenvalues],
             "verdict": self.verdict.value,
             "figures": None if self.performance is None else self.performance.as_dict(),
-            "marginal_modes": [mode.as_dict() for mode in self.modes],
         }
+        if self.modes:  # a marginal linearization's named modes (docs/method.md, "Marginal modes")
+            out["marginal_modes"] = [mode.as_dict() for mode in self.modes]
+        return out
 
 
 @dataclass(frozen=True)

@@ -57,7 +57,10 @@ def to_qqdot(M: np.ndarray, A: np.ndarray, B: np.ndarray, K: np.ndarray) -> tupl
     T[n:, n:] = M
     Tinv = np.eye(2 * n)
     Tinv[n:, n:] = np.linalg.inv(M)
-    return Tinv @ A @ T, Tinv @ B, K @ T
+    A_x = Tinv @ A @ T
+    # q' = M^-1 p is qdot' s definition: the top block row is exactly [0, I] (M^-1 M would round)
+    A_x[:n, :n], A_x[:n, n:] = A[:n, :n], np.eye(n)
+    return A_x, Tinv @ B, K @ T
 
 
 @dataclass(frozen=True, eq=False)

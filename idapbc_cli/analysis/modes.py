@@ -15,8 +15,8 @@ on the imaginary axis (``|Re| <= zero_tol``, the tolerance of
   ``y = G^T M_d^-1 p`` that the damping feeds back.  When ``C_y v = 0`` the
   eigenvector stays an eigenvector, with the same eigenvalue, for *every* Kv: no
   damping gain can move the mode.  ``coupling = |G^T M_d^-1 v_p| / (|G^T M_d^-1|_2 |v_p|)``
-  (in [0, 1]; 0 when ``v_p = 0``, a static mode) measures it, and the mode is
-  reached when ``coupling > REACH_TOL``.
+  (in [0, 1]; 0 when ``v_p = 0``, a static mode, and below 64 eps, the rounding of
+  the float eigenvector) measures it, and the mode is reached when ``coupling > REACH_TOL``.
 
 The eigenvector is the right singular vector of the smallest singular value of
 ``A_cl - lambda I`` (float A_cl, the 50-digit lambda), so a repeated eigenvalue
@@ -40,6 +40,8 @@ __all__ = ["DOMINANT", "REACH_TOL", "MarginalMode", "marginal_modes"]
 DOMINANT = 0.1
 #: The mode is reached by Kv when the coupling of its eigenvector is above this.
 REACH_TOL = 1e-8
+#: A coupling below this is the rounding of the float eigenvector (64 eps) and is reported as 0.
+_NOISE = 64 * float(np.finfo(float).eps)
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,9 @@ class MarginalMode:
         w = num(self.frequency, 4)
         ev = "0" if self.frequency == 0 else f"0 +- {w}i"
         rep = f" (x{self.multiplicity})" if self.multiplicity > 1 else ""
-        moves = ", ".join(f"{c} ({num(self.shape_of(c), 3)})" for c in self.coordinates)
+        moves = ", ".join(
+            f"{c} ({num(self.shape_of(c), 3)})" if len(self.coordinates) > 1 else c for c in self.coordinates
+        )
         reach = (
             f"Kv reaches it (coupling {num(self.coupling, 3)})" if self.reached
             else "Kv cannot reach it (G^T M_d^-1 v_p = 0: no damping gain moves it)"
@@ -164,7 +168,7 @@ def marginal_modes(
         vq, vp = v[:n], v[n:]
         big = int(np.argmax(np.abs(vq)))
         shape = (vq / vq[big]).real if abs(vq[big]) > 0 else np.zeros(n)
-        shape = np.where(np.abs(shape) < 1e-12, 0.0, shape) + 0.0
+        shape = np.clip(np.where(np.abs(shape) < 1e-12, 0.0, shape), -1.0, 1.0) + 0.0
         order = sorted(range(n), key=lambda i: (-abs(shape[i]), i))
         named = tuple(coordinates[i] for i in order if abs(shape[i]) >= DOMINANT)
         pnorm = float(np.linalg.norm(vp))
@@ -172,6 +176,8 @@ def marginal_modes(
         if pnorm > 1e-12 * float(np.linalg.norm(v)) and ynorm > 0:
             coupling = float(np.linalg.norm(Y @ vp)) / (ynorm * pnorm)
         coupling = min(1.0, coupling) if math.isfinite(coupling) else 0.0
+        if coupling < _NOISE:  # the rounding of the eigenvector, not a coupling
+            coupling = 0.0
         out.append(MarginalMode(
             eigenvalue=lam, frequency=float(lam.imag), multiplicity=mult, names=tuple(coordinates),
             shape=tuple(float(x) for x in shape), coordinates=named, coupling=coupling,

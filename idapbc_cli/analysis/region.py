@@ -550,6 +550,26 @@ class RegionResult:
     #: V(x0) of each start (None when the estimate is not available).
     lyapunov_values: tuple[float, ...] | None
 
+    def __repr__(self) -> str:
+        """``RegionResult('pendubot', converged=0.43, starts=1681, horizon=..., ...)``, at most 200 characters."""
+        from ..base.reprs import short_repr
+
+        return short_repr("RegionResult", [
+            ("converged", self.converged_fraction), ("starts", self.total),
+            ("diverged", self.count(Outcome.DIVERGED)), ("horizon", self.horizon),
+            ("lyapunov_c", self.lyapunov.c if self.lyapunov.available else None), ("gains", self.gains),
+        ], lead=self.system)
+
+    def __str__(self) -> str:
+        from ..base import present
+
+        return present.text(self)  # region's text (idapbc_cli.output.render_interop)
+
+    def _repr_markdown_(self) -> str:
+        from ..base import present
+
+        return present.markdown(self)
+
     @property
     def shape(self) -> tuple[int, ...]:
         """The grid's shape (one entry per axis)."""

@@ -286,6 +286,11 @@ def check_text(
             for line in performance_lines(lin.performance, ""):
                 label, body = line.split(": ", 1)
                 con.print(_labelled(label + ":", body, indent=2))
+        from .modes_text import modes_lines
+
+        for line in modes_lines(lin.modes, ""):
+            label, body = line.split(": ", 1)
+            con.print(_labelled(label + ":", body, indent=2))
     if r.scan is not None:
         con.print(f"  scan: {r.scan.describe()}")
     for w in r.warnings:

@@ -140,6 +140,9 @@ def correction_text_lines(a: CorrectionAnalysis) -> list[str]:
         out.append("  eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues))
         if lin.performance is not None:
             out += performance_lines(lin.performance)
+        from .modes_text import modes_lines
+
+        out += modes_lines(lin.modes)
     if a.result is not None and a.result.scan is not None:
         out.append(f"  scan (corrected A_cl): {a.result.scan.describe()}")
     out.append(f"  verdict (corrected): {str(a.verdict).upper()}  {a.reason}")
@@ -195,5 +198,8 @@ def correction_markdown_lines(a: CorrectionAnalysis, heading: str | None = "### 
         out.append("- eigenvalues: " + ", ".join(_eig(z) for z in lin.eigenvalues))
         if lin.performance is not None:
             out += performance_lines(lin.performance, "- ")
+        from .modes_text import modes_lines
+
+        out += ["- " + line for line in modes_lines(lin.modes, "")]
     out += ["", f"Corrected verdict: **{str(a.verdict).upper()}**: {a.reason}", ""]
     return out

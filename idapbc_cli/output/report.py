@@ -561,6 +561,10 @@ def _linearization_section(r: CheckResult) -> list[str]:
         from .figures_text import performance_lines
 
         out += [*performance_lines(lin.performance, "- "), ""]
+    if lin.modes:
+        from .modes_text import modes_lines
+
+        out += [*("- " + md_inline(line) for line in modes_lines(lin.modes, "")), ""]
     if r.scan is not None:
         out += [f"Scan: {r.scan.describe()}", ""]
     return out
