@@ -560,11 +560,13 @@ def _linearization_section(r: CheckResult) -> list[str]:
     if lin.performance is not None:
         from .figures_text import performance_lines
 
-        out += [*performance_lines(lin.performance, "- "), ""]
+        out += performance_lines(lin.performance, "- ")
     if lin.modes:
         from .modes_text import modes_lines
 
-        out += [*("- " + md_inline(line) for line in modes_lines(lin.modes, "")), ""]
+        out += ["- " + md_inline(line) for line in modes_lines(lin.modes, "")]
+    if lin.performance is not None or lin.modes:
+        out.append("")
     if r.scan is not None:
         out += [f"Scan: {r.scan.describe()}", ""]
     return out
