@@ -700,7 +700,7 @@ def simulate(
 
     def job() -> Any:
         built = with_damping(system if isinstance(system, System) else load_system(system), kv, "kv=")
-        setup = prepare_simulation(built, given, correct=corrected, q0=start, p0=momenta, q0_label="q0", p0_label="p0")
+        setup = prepare_simulation(built, given, correct=corrected, q0=start, p0=momenta, q0_label="q0=", p0_label="p0=")
         return run_simulation(built, setup, T, samples=int(samples))[0]
 
     return run(job, seconds)
@@ -762,7 +762,8 @@ def region(
 
         file = display_path(built.spec.path) if built.spec.path else built.name
         return region_of(
-            built, given, file=file, correct=corrected, axes=axes, p0=momenta, horizon=T, u_max=U, p0_label="p0",
+            built, given, file=file, correct=corrected, axes=axes, p0=momenta, horizon=T, u_max=U, p0_label="p0=",
+            grid_label="grid=",
         )  # fmt: skip
 
     return run(job, seconds)

@@ -177,3 +177,20 @@ def test_region_kv_errors_are_checks(kv: str) -> None:
     assert check.exit_code == region.exit_code == 2
     line = [ln for ln in check.output.splitlines() if "--kv" in ln]
     assert line and line == [ln for ln in region.output.splitlines() if "--kv" in ln]
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda: ip.simulate("systems/pendubot.yaml", q0={"q9": 0.1}), r"^q0= q9: unknown name 'q9' \(valid: q1, q2\)"),
+        (lambda: ip.simulate("systems/pendubot.yaml", p0={"q1": "x"}), r"^p0\['q1'\]: expected a finite number"),
+        (lambda: ip.simulate("systems/pendubot.yaml", horizon=-1), r"^horizon: expected a finite number > 0"),
+        (lambda: ip.simulate("systems/pendubot.yaml", samples=1), r"^samples: expected a whole number >= 2"),
+        (lambda: ip.region("systems/pendubot.yaml", grid={"q9": [0.0]}), r"^grid= q9: unknown coordinate 'q9'"),
+        (lambda: ip.region("systems/pendubot.yaml", u_max=0), r"^u_max: expected a finite number > 0"),
+        (lambda: ip.linearize("systems/pendubot.yaml", kv="1,2;3"), r"^kv=: the rows have different lengths"),
+    ],
+)
+def test_api_arguments_are_named_in_messages(call: Any, message: str) -> None:
+    with pytest.raises(ip.UsageError, match=message):
+        call()

@@ -612,25 +612,25 @@ def grid_states(
     return X
 
 
-def check_axes(coordinates: Sequence[str], axes: Sequence[tuple[str, Sequence[float]]]) -> None:
+def check_axes(coordinates: Sequence[str], axes: Sequence[tuple[str, Sequence[float]]], label: str = "--grid") -> None:
     """One or two axes, each a coordinate named once.
 
     Raises
     ------
     UsageError
-        Naming ``--grid``.
+        Naming ``label`` (``--grid``; the API's ``grid=``).
     """
     if not 1 <= len(axes) <= 2:
-        raise UsageError(f"--grid: give one or two coordinates (found {len(axes)})")
+        raise UsageError(f"{label}: give one or two coordinates (found {len(axes)})")
     seen: set[str] = set()
     for name, values in axes:
         if name not in coordinates:
-            raise UsageError(f"--grid {name}: unknown coordinate '{name}' (coordinates: {', '.join(coordinates)})")
+            raise UsageError(f"{label} {name}: unknown coordinate '{name}' (coordinates: {', '.join(coordinates)})")
         if name in seen:
-            raise UsageError(f"--grid {name}: '{name}' is given twice")
+            raise UsageError(f"{label} {name}: '{name}' is given twice")
         seen.add(name)
         if len(values) < 1:
-            raise UsageError(f"--grid {name}: no points")
+            raise UsageError(f"{label} {name}: no points")
 
 
 def default_axes(coordinates: Sequence[str], qd: Sequence[float], num: int = 41) -> tuple[tuple[str, tuple[float, ...]], ...]:

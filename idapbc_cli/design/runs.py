@@ -196,6 +196,7 @@ def region_of(
     horizon: float | None = None,
     u_max: float | None = None,
     p0_label: str = "--p0",
+    grid_label: str = "--grid",
 ) -> Any:
     """The region map of ``system``'s design (:func:`idapbc_cli.analysis.region.region_map`).
 
@@ -210,7 +211,7 @@ def region_of(
     axes_t = None
     if axes is not None:
         axes_t = [(a, tuple(float(x) for x in v)) for a, v in axes]
-        check_axes(names, axes_t)
+        check_axes(names, axes_t, grid_label)
     corr = file_correction(system, force=correct)
     gains = default_gains(system, given, correction=corr, purpose="map")
     field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
