@@ -887,7 +887,8 @@ def simulate(
     from .design.runs import prepare_simulation, run_simulation
     from .model.gains import parse_assignments as parse_gain_args
     from .model.gains import with_damping
-    from .output.render import simulate_text, to_json
+    from .output.render import to_json
+    from .output.render_interop import simulation_text
 
     with _guard():
         if not t > 0:
@@ -900,7 +901,7 @@ def simulate(
             except ImportError:
                 raise UsageError("--plot needs matplotlib: pip install 'idapbc[plot]'") from None
 
-        def work() -> tuple[str, list[str], Any, Any]:
+        def work() -> Any:
             system = with_damping(load_system(file, parse_gain_args(set_ or [], "--set")), kv)
             names = [str(c) for c in system.q]
             # --q0 sets the named coordinates and leaves the rest at q_d; without it, q_d + 0.02
@@ -908,7 +909,7 @@ def simulate(
                 system, parse_gain_args(gain or [], "--gain"), correct=correct,
                 q0=_assignments(q0, names, "--q0"), p0=_assignments(p0, names, "--p0"),
             )  # fmt: skip
-            gains, corr = setup.gains, setup.correction
+            gains = setup.gains
             if plot_path is not None and not (plot_path.parent if str(plot_path.parent) else Path(".")).is_dir():
                 raise UsageError(f"--plot {plot_path}: the directory {plot_path.parent} does not exist")
             from contextlib import nullcontext
@@ -930,18 +931,14 @@ def simulate(
                 )
             if plot_path is not None:
                 plot_png(plot_path, names, T, X, U, f"{system.name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in gains.items()))
-            return system.name, names, sim, corr
+            return sim
 
-        sys_name, names, sim, corr = _job(work, _seconds(deadline), file)
-        result = sim.result
+        sim = _job(work, _seconds(deadline), file)
     if json_out:
         _out(to_json(sim.as_dict()))
     else:
-        lines = simulate_text(sys_name, result, names, csv_path, plot_path).splitlines()
-        if corr is not None:
-            lines.insert(1, "  " + _correction_line(corr))
-        _out("\n".join(lines))
-    raise typer.Exit(130 if result.interrupted else 0)
+        _out(simulation_text(sim, csv_path, plot_path))
+    raise typer.Exit(130 if sim.result.interrupted else 0)
 
 
 @app.command()
@@ -1031,20 +1028,6 @@ def region(
     if output is not None:
         _err(f"wrote {display_path(output)}")
     raise typer.Exit(0)
-
-
-def _correction_line(corr: object) -> str:
-    """``corrected: u_C = u - C (q - q_d) with C = ...`` (exact text where C is exact)."""
-    from .analysis.correction import Correction, CorrectionSource
-
-    assert isinstance(corr, Correction)
-    rows = corr.C_text()
-    floats = "[" + ", ".join("[" + ", ".join(f"{x:.6g}" for x in row) + "]" for row in corr.C_float().tolist()) + "]"
-    text = floats if rows is None else "[" + ", ".join("[" + ", ".join(r) + "]" for r in rows) + "]"
-    if rows is not None and text != floats:
-        text += f" = {floats}"
-    where = "minimum-norm" if corr.source is CorrectionSource.MIN_NORM else "from the file"
-    return f"corrected: u_C = u - C (q - q_d) with C = {text} ({where})"
 
 
 # ---------------------------------------------------------------------------

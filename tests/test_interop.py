@@ -154,6 +154,8 @@ def test_ip_simulate_is_the_commands_simulation(args: list[str]) -> None:
             kw[key] = {name: float(value)}
     sim = ip.simulate("systems/pendubot.yaml", **kw)
     assert to_json(sim.as_dict()) == out.stdout.strip()
+    text = runner.invoke(app, ["simulate", "systems/pendubot.yaml", "--t", "2", "--samples", "21", *args])
+    assert str(sim) == text.stdout.rstrip("\n")  # the corrected law's line included
     # --q0 sets only q1: q2 starts at q_d (0), the issue-21 fix, in the API too
     if "--q0" in args:
         assert sim.result.q0 == (0.1, 0.0)

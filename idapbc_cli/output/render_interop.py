@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..analysis.linear import LinearModel
@@ -18,7 +20,7 @@ from ..base.fmt import md_code, md_inline, num
 from ..design.runs import Simulation
 from .modes_text import modes_lines
 
-__all__ = ["linear_markdown", "linear_text", "region_markdown", "simulation_markdown", "simulation_text"]
+__all__ = ["correction_line", "linear_markdown", "linear_text", "region_markdown", "simulation_markdown", "simulation_text"]
 
 
 def _matrix(A: np.ndarray) -> list[str]:
@@ -55,16 +57,30 @@ def linear_markdown(r: LinearModel) -> str:
     return "\n".join(out) + "\n"
 
 
-def simulation_text(r: Simulation) -> str:
-    """``idapbc simulate``'s text of the run."""
+def correction_line(doc: dict[str, Any]) -> str:
+    """``corrected: u_C = u - C (q - q_d) with C = ...`` from a simulation's ``correction`` (exact text where C is exact)."""
+    rows = doc.get("C_exact")
+    floats = "[" + ", ".join("[" + ", ".join(f"{x:.6g}" for x in row) + "]" for row in doc["C"]) + "]"
+    text = floats if rows is None else "[" + ", ".join("[" + ", ".join(r) + "]" for r in rows) + "]"
+    if rows is not None and text != floats:
+        text += f" = {floats}"
+    where = "minimum-norm" if doc["source"] == "min-norm" else "from the file"
+    return f"corrected: u_C = u - C (q - q_d) with C = {text} ({where})"
+
+
+def simulation_text(r: Simulation, csv_path: Any = None, plot_path: Any = None) -> str:
+    """``idapbc simulate``'s text of the run (with the corrected law's line when corrected)."""
     from .render import simulate_text
 
-    return simulate_text(r.system, r.result, list(r.coordinates), None, None)
+    lines = simulate_text(r.system, r.result, list(r.coordinates), csv_path, plot_path).splitlines()
+    if r.correction is not None:
+        lines.insert(1, "  " + correction_line(r.correction))
+    return "\n".join(lines)
 
 
 def simulation_markdown(r: Simulation) -> str:
     """Markdown for Jupyter: the text in a code block."""
-    return "```text\n" + simulation_text(r) + "```\n"
+    return "```text\n" + simulation_text(r) + "\n```\n"
 
 
 def region_markdown(r: RegionResult) -> str:
