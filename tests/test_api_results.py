@@ -84,7 +84,7 @@ def test_repr_of_a_corrected_check_shows_the_corrected_figures(pendubot: ip.Syst
     ("path", "kw", "classes"),
     [
         (SYSTEMS / "pendubot.yaml", {"correct": True}, {"CorrectionAnalysis", "Correction", "TwoByTwo", "Linearization"}),
-        (SYSTEMS / "cable_robot.yaml", {}, {"LmiResult", "FinslerResult"}),
+        (SYSTEMS / "cable_robot.yaml", {}, {"LmiResult", "FinslerResult", "MarginalMode"}),
         (SYSTEMS / "acrobot.yaml", {"correct": True}, {"Warning_", "ExactBound", "GainBound"}),
         (ROOT / "tests" / "data" / "coupled_4dof_no_correction.yaml", {"correct": True}, {"TargetInertia"}),
         (ROOT / "tests" / "data" / "marginal_rounding.yaml", {"scan": True}, {"ScanResult", "Interval"}),
