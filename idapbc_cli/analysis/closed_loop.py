@@ -121,6 +121,9 @@ class Linearization:
     #: Its figures, the equivalent linear feedback and the usability warnings
     #: (:class:`idapbc_cli.performance.Performance`; set by check, None elsewhere).
     performance: Any = None
+    #: The undamped modes of a marginal linearization, named
+    #: (:class:`idapbc_cli.analysis.modes.MarginalMode`; set by check, empty elsewhere).
+    modes: tuple[Any, ...] = ()
 
     def __repr__(self) -> str:
         """``Linearization(verdict=unstable, max_re=0.0846, eigenvalues=4, gains={k: 3000}, ...)``, at most 200 characters."""
@@ -141,8 +144,8 @@ class Linearization:
         return f" (|Re| <= {fmt(self.zero_tol)})"
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON form: ``{gains, Kv, max_real_part, eigenvalues: [[re, im], ...], verdict}``."""
-        return {
+        """JSON form: ``{gains, Kv, max_real_part, eigenvalues: [[re, im], ...], verdict, figures}``, and ``marginal_modes`` when there are any."""
+        out = {
             "gains": dict(self.gains),
             "Kv": [list(row) for row in self.Kv],
             "max_real_part": self.max_real_part,
@@ -150,6 +153,9 @@ class Linearization:
             "verdict": self.verdict.value,
             "figures": None if self.performance is None else self.performance.as_dict(),
         }
+        if self.modes:  # a marginal linearization's named modes (docs/method.md, "Marginal modes")
+            out["marginal_modes"] = [mode.as_dict() for mode in self.modes]
+        return out
 
 
 @dataclass(frozen=True)

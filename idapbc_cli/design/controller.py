@@ -74,8 +74,8 @@ from ..analysis.domain import LawDomain, law_domain
 from ..analysis.law import Block, law_terms
 from ..base.deadline import step
 from ..base.errors import Problem, SpecError, UsageError
-from ..base.naming import API, CLI, Naming
 from ..base.fmt import num
+from ..base.naming import API, CLI, Naming
 from ..base.reprs import short_repr
 from ..model.spec import name_problem
 from ..model.system import MAX_GAIN, System

@@ -287,6 +287,11 @@ def check_text(
             for line in performance_lines(lin.performance, ""):
                 label, body = line.split(": ", 1)
                 con.print(_labelled(label + ":", body, indent=2))
+        from .modes_text import modes_lines
+
+        for line in modes_lines(lin.modes, ""):
+            label, body = line.split(": ", 1)
+            con.print(_labelled(label + ":", body, indent=2))
     if r.scan is not None:
         con.print(f"  scan: {r.scan.describe()}")
     for w in r.warnings:
@@ -444,14 +449,6 @@ def classify_text(r: RawClassification, *, color: bool = False, width: int = 100
         exact = f"  (= {b})" if isinstance(b, sp.Basic) and b.is_Rational and not b.is_Integer else ""
         con.print(Text.assemble("admissible: ", (f"k > {num(b)}", "bold"), exact))
     return _finish(con)
-
-
-def simulate_dict(r: Any, correction: Any = None) -> dict[str, Any]:
-    """The JSON document of ``idapbc simulate``: the run, and the correction of the law when there is one."""
-    doc: dict[str, Any] = r.as_dict()
-    if correction is not None:
-        doc["correction"] = {"source": correction.source.value, "C": correction.as_dict()["C"], "C_exact": correction.C_text()}
-    return doc
 
 
 def simulate_text(
