@@ -61,7 +61,7 @@ def simulation_text(r: Simulation, csv_path: Any = None, plot_path: Any = None) 
     """``idapbc simulate``'s text of the run (with the corrected law's line when corrected)."""
     from .render import simulate_text
 
-    return simulate_text(r.system, r.result, list(r.coordinates), csv_path, plot_path, r.correction)
+    return simulate_text(r.system, r.result, list(r.coordinates), csv_path, plot_path, r.correction).rstrip("\n")
 
 
 def simulation_markdown(r: Simulation) -> str:
