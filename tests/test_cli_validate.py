@@ -1,7 +1,7 @@
 """Tests of ``idapbc validate`` (and the global options) through typer's CliRunner.
 
-The installed typer (0.29, with its own copy of click) always captures stdout and
-stderr separately (``result.stdout`` / ``result.stderr``; ``result.output`` is both
+typer (0.28, pinned in pyproject.toml, with its own copy of click; 0.29 alike) always
+captures stdout and stderr separately (``result.stdout`` / ``result.stderr``; ``result.output`` is both
 interleaved); there is no ``mix_stderr`` argument.  Expected message lines are
 written out with positions counted by hand on the fixture files under tests/data/.
 """

@@ -3,7 +3,9 @@
 The figures of the cold start are in bench/bench_cold.py and docs/benchmarks.md (no
 timed test here).  What is asserted is the set of heavy modules a command loads: the
 LMI stack (cvxpy, scipy) only on the LMI route, no plotting or round-trip YAML, and
-no multiprocessing for the deadline's worker (a fork and a pipe are all it needs).
+no multiprocessing for the deadline's worker (a fork and a pipe are all it needs), and
+no pydantic (typer 0.29 builds a pydantic TypeAdapter for every option it parses, about
+a fifth of a cold one-gain check: pyproject.toml pins typer below 0.29).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("cvxpy", "scipy", "matplotlib", "ruamel", "multiprocessing")
+HEAVY = ("cvxpy", "scipy", "matplotlib", "ruamel", "multiprocessing", "pydantic")
 
 _RUN = """
 import sys
