@@ -35,6 +35,7 @@ from ..base.exact import (
 )
 from ..base.fmt import fmt_num
 from ..base.reprs import short_repr
+from ..model.expr import numeric_function
 from ..model.system import (
     System,
     inverse,
@@ -137,7 +138,7 @@ def _free_params(s: System, exprs: Iterable[sp.Expr]) -> set[sp.Basic]:
 def _numeric_sampler(
     exprs: Sequence[sp.Expr], syms: Sequence[sp.Symbol]
 ) -> Callable[[Sequence[float]], list[complex]]:
-    fn = sp.lambdify(list(syms), list(exprs), modules="mpmath", dummify=True)
+    fn = numeric_function(list(syms), list(exprs), modules="mpmath")
 
     def call(point: Sequence[float]) -> list[complex]:
         import mpmath
@@ -661,8 +662,8 @@ def kinetic_check(system: System, points: int = 8) -> Check:
 
     pieces = [M, *[d(M, x) for x in qs], Mdx, *[d(Mdx, x) for x in qs], Gp]
     try:
-        f_q = sp.lambdify(qs, pieces, modules="mpmath", dummify=True)
-        f_j2 = sp.lambdify([*qs, *s.p], J2, modules="mpmath", dummify=True)
+        f_q = numeric_function(qs, pieces, modules="mpmath")
+        f_j2 = numeric_function([*qs, *s.p], J2, modules="mpmath")
     except Exception:  # noqa: BLE001 - lambdify cannot translate it: nothing evaluated
         return Check("kinetic_pde", CheckStatus.UNDECIDED, "(4) could not be evaluated near q_d")
     worst, used = 0.0, 0

@@ -42,6 +42,7 @@ import sympy as sp
 from ..base.errors import UsageError
 from ..base.exact import as_expr
 from ..base.reprs import short_repr
+from ..model.expr import numeric_function
 from ..model.system import System
 from .numeric import AMBIGUOUS_RTOL
 
@@ -276,7 +277,7 @@ def _unpack(values: list[Any], shapes: tuple[tuple[str, tuple[int, ...]], ...], 
 
 def _compile(args: Sequence[sp.Symbol], blocks: Sequence[tuple[str, tuple[int, ...], list[sp.Expr]]]) -> tuple[Callable[..., list[Any]], tuple[tuple[str, tuple[int, ...]], ...]]:
     flat = [e for _, _, es in blocks for e in es]
-    fn = sp.lambdify(list(args), flat, modules="numpy", cse=True)
+    fn = numeric_function(list(args), flat, modules="numpy", cse=True)
     return fn, tuple((name, shape) for name, shape, _ in blocks)
 
 

@@ -28,10 +28,10 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-import sympy as sp
 
 from ..base.deadline import step
 from ..base.errors import UsageError
+from ..model.expr import numeric_function
 from ..model.system import System, with_annihilator
 from .law import law_terms
 
@@ -220,11 +220,11 @@ def compile_field(
     q = list(s.q)
     terms = law_terms(s)
     q_blocks = terms.q_blocks
-    f_q = sp.lambdify(q, [e for b in q_blocks for e in b.entries], modules="numpy", dummify=True, cse=True)
+    f_q = numeric_function(q, [e for b in q_blocks for e in b.entries], modules="numpy", cse=True)
     f_qp = None
     j2 = terms.block("J2")
     if j2 is not None:
-        f_qp = sp.lambdify([*q, *s.p], list(j2.entries), modules="numpy", dummify=True, cse=True)
+        f_qp = numeric_function([*q, *s.p], list(j2.entries), modules="numpy", cse=True)
     qd = np.array(s.qd_floats())
     z_star = terms.z_star_floats
     if Kv is None:

@@ -737,7 +737,7 @@ def frobenius(s: System, gamma: sp.Matrix) -> Frobenius:
         return Frobenius(r == k, r, f"rank of the rows of Gamma and their Lie brackets at q_d: {r}")
     import numpy as np
 
-    fn = sp.lambdify(list(s.q), aug, modules="mpmath")
+    fn = expr_mod.numeric_function(list(s.q), aug, modules="mpmath")
     from ..analysis.model_checks import points_near_qd
 
     ranks = []
@@ -894,7 +894,7 @@ def compare_with_given(s: System, zs: Sequence[sp.Expr], points: int = 50) -> Co
 
     from ..analysis.model_checks import points_near_qd
 
-    fn = sp.lambdify(list(s.q), rows, modules="mpmath")
+    fn = expr_mod.numeric_function(list(s.q), rows, modules="mpmath")
     ranks: set[int] = set()
     used = 0
     for t, pt in enumerate(points_near_qd(s, 50)):

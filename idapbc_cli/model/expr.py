@@ -9,6 +9,12 @@ sympy object is built, and every power is checked before sympy evaluates it, so
 inputs such as ``9**9**9**9`` are refused in milliseconds.  Errors are
 :class:`~idapbc_cli.base.errors.ExpressionError` with ``col_offset`` set to the
 0-based character offset of the offending construct inside the text.
+
+It also owns the one route from expressions to generated code,
+:func:`numeric_function` (every ``lambdify`` of the package goes through it): the
+symbols are renamed to names of its own in the order of the arguments, so the
+generated code neither depends on sympy's global ``Dummy`` counter nor meets a
+declared name.
 """
 
 from __future__ import annotations
@@ -21,8 +27,9 @@ import keyword
 import math
 import re
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from fractions import Fraction
+from typing import Any
 
 import sympy
 
@@ -59,7 +66,9 @@ _GROWING = frozenset({"exp", "sinh", "cosh"})
 #: language, names sympy treats specially (``I`` is sympy's imaginary unit,
 #: ``S``/``N``/``O``/``Q`` are sympy objects), Python keywords, builtins and the modules
 #: generated code refers to.  (``e``, which generated code prints for Euler's number, stays
-#: allowed: every ``lambdify`` call passes ``dummify=True``.)
+#: allowed: :func:`numeric_function` renames every symbol before ``lambdify`` prints it.
+#: The modules and builtins stay reserved for the exported controller code, which prints
+#: the declared names.)
 RESERVED: dict[str, str] = {
     **{n: "a Python builtin" for n in dir(builtins) if n[:1].isalpha()},
     **{n: "a Python keyword" for n in [*keyword.kwlist, *keyword.softkwlist] if n[:1].isalpha()},
@@ -466,3 +475,61 @@ def free_names(text: str) -> set[str]:
     dummies = {n: sympy.Symbol(n) for n in src.names if n not in _CONSTANTS}
     _Builder(src, dummies, exact=False).build(src.root)
     return set(src.names)  # a copy: the parsed text is shared (:func:`_source`)
+
+
+def _renamed(obj: Any, names: Mapping[sympy.Basic, sympy.Basic]) -> Any:
+    """``obj`` (an expression, a matrix, or nested lists and tuples of them) with ``names`` replaced."""
+    if isinstance(obj, list | tuple):
+        return type(obj)(_renamed(o, names) for o in obj)
+    if isinstance(obj, sympy.Basic | sympy.MatrixBase):
+        return obj.xreplace(names)
+    return obj
+
+
+def _free(obj: Any) -> set[sympy.Basic]:
+    if isinstance(obj, list | tuple):
+        return set().union(*(_free(o) for o in obj))
+    if isinstance(obj, sympy.Basic | sympy.MatrixBase):
+        return set(obj.free_symbols)
+    return set()
+
+
+def numeric_function(
+    args: Sequence[sympy.Basic], exprs: Any, *, modules: str, cse: bool = False
+) -> Callable[..., Any]:
+    """``sympy.lambdify(args, exprs)`` with names the package controls.
+
+    The i-th argument is renamed ``_x{i}`` (keeping a symbol's assumptions, so the
+    expressions rebuild as they were) and any other free symbol ``_u{j}`` in sympy's
+    sort order, which stays unbound (calling the function raises ``NameError``, as an
+    undeclared name did before).  The code is printed with ``dummify=False``: no name
+    from sympy's global ``Dummy`` counter, whose text order (``_Dummy_100`` before
+    ``_Dummy_99``) used to set the order of the printed terms and so the last bits of
+    30-digit values, and no declared name (a coordinate ``mpf`` or ``sin``) beside the
+    printer's unqualified module names.
+
+    Parameters
+    ----------
+    args : sequence of sympy.Basic
+        The arguments of the function, in order (symbols or function applications).
+    exprs : sympy expression, matrix, or nested lists or tuples of them
+        What the function returns, in that shape.
+    modules : str
+        ``"mpmath"`` or ``"numpy"``, as for ``sympy.lambdify``.
+    cse : bool
+        Common-subexpression elimination, as for ``sympy.lambdify``.
+
+    Returns
+    -------
+    Callable
+        The generated function.
+    """
+    args = list(args)
+    names: dict[sympy.Basic, sympy.Basic] = {}
+    for i, a in enumerate(args):
+        assumptions = a.assumptions0 if isinstance(a, sympy.Symbol) else {}
+        names[a] = sympy.Symbol(f"_x{i}", **assumptions)
+    rest = sorted(_free(exprs) - set(args), key=sympy.default_sort_key)
+    names.update({s: sympy.Symbol(f"_u{j}") for j, s in enumerate(rest)})
+    new_args = [names[a] for a in args]
+    return sympy.lambdify(new_args, _renamed(exprs, names), modules=modules, dummify=False, cse=cse)

@@ -11,7 +11,8 @@ Preparation (once per sweep)
     so they stay free symbols, also through the parameters that depend on them.
     :func:`~idapbc_cli.analysis.condition.condition_matrices` gives alpha, beta, J, M,
     M_d, G, G_perp and Jg at q_d as expressions of the swept symbols, compiled
-    once by ``sympy.lambdify(..., cse=True)`` into one numpy function evaluated
+    once by ``lambdify(..., cse=True)`` (through
+    :func:`~idapbc_cli.model.expr.numeric_function`) into one numpy function evaluated
     on whole chunks of points.  Gains enter no expression: alpha is per unit gain.
     The list of model checks comes from :func:`~idapbc_cli.analysis.model_checks.run_checks` at
     the first point (numbers, seeded sampling: the same in every shard), not on
@@ -36,6 +37,7 @@ from ..analysis.model_checks import CheckStatus, run_checks
 from ..analysis.performance import Thresholds, plant_stiffness
 from ..base.deadline import step
 from ..base.errors import IdapbcError, UsageError
+from ..model.expr import numeric_function
 from ..model.spec import SystemSpec
 from ..model.system import System, build_system, with_annihilator
 
@@ -529,7 +531,7 @@ def _compile(model: SweepModel, blocks: Mapping[str, sp.Matrix], syms: tuple[sp.
         # Nothing swept but gains: numbers rounded once from the exact values, as check does.
         model._const = np.array([_to_float(e) for e in flat], dtype=float)
         return
-    model._fn = sp.lambdify(list(syms), flat, modules="numpy", dummify=True, cse=True)
+    model._fn = numeric_function(list(syms), flat, modules="numpy", cse=True)
 
 
 def _to_float(e: sp.Expr) -> float:
