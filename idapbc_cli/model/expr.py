@@ -499,8 +499,10 @@ def numeric_function(
 ) -> Callable[..., Any]:
     """``sympy.lambdify(args, exprs)`` with names the package controls.
 
-    The i-th argument is renamed ``_x{i}`` (keeping a symbol's assumptions, so the
-    expressions rebuild as they were) and any other free symbol ``_u{j}`` in sympy's
+    The i-th argument is renamed ``_x{i}`` (a symbol without assumptions, as the
+    dummies of ``dummify=True`` were, so the expressions rebuild as they did under it;
+    the order of the names is that of the dummies unless the counter crossed a power
+    of ten) and any other free symbol ``_u{j}`` in sympy's
     sort order, which stays unbound (calling the function raises ``NameError``, as an
     undeclared name did before).  The code is printed with ``dummify=False``: no name
     from sympy's global ``Dummy`` counter, whose text order (``_Dummy_100`` before
@@ -527,8 +529,7 @@ def numeric_function(
     args = list(args)
     names: dict[sympy.Basic, sympy.Basic] = {}
     for i, a in enumerate(args):
-        assumptions = a.assumptions0 if isinstance(a, sympy.Symbol) else {}
-        names[a] = sympy.Symbol(f"_x{i}", **assumptions)
+        names[a] = sympy.Symbol(f"_x{i}")
     rest = sorted(_free(exprs) - set(args), key=sympy.default_sort_key)
     names.update({s: sympy.Symbol(f"_u{j}") for j, s in enumerate(rest)})
     new_args = [names[a] for a in args]
