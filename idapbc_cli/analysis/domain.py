@@ -41,6 +41,7 @@ import sympy as sp
 
 from ..base.deadline import step
 from ..base.reprs import short_repr
+from ..model.expr import numeric_function
 from ..model.system import System, with_annihilator
 from .law import LawTerms, law_terms
 
@@ -484,7 +485,7 @@ def _vector(q: Sequence[sp.Symbol], exprs: Sequence[sp.Expr]) -> Callable[[Float
     """``F(Q)``: the expressions at the rows of Q (N x n), as an N x len(exprs) float array (nan off the reals)."""
     if not exprs:
         return lambda Q: np.zeros((np.asarray(Q).shape[0], 0))
-    f = sp.lambdify(list(q), list(exprs), modules="numpy", dummify=True, cse=True)
+    f = numeric_function(list(q), list(exprs), modules="numpy", cse=True)
 
     def F(Q: FloatArray) -> FloatArray:
         Q = np.asarray(Q, dtype=float)
