@@ -13,16 +13,13 @@ from __future__ import annotations
 import ast
 import ctypes
 import hashlib
-import importlib.util
-import shutil
-import subprocess
 from functools import cache
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 import pytest
 import sympy as sp
+from exported import CC, build_c, import_python
 from scipy.integrate import solve_ivp
 from typer.testing import CliRunner, Result
 
@@ -45,8 +42,6 @@ SYSTEMS = ROOT / "systems"
 FILES = sorted(SYSTEMS.glob("*.yaml"))
 POINTS = 200
 REL = 1e-12
-CC = shutil.which("cc") or shutil.which("gcc")
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
 
 
 def invoke(*args: str | Path) -> Result:
@@ -77,16 +72,6 @@ def _code(path: Path, corrected: bool, lang: Lang) -> ControllerCode:
     return generate_controller(s, dict(_gains(path)), correction=C, lang=lang)
 
 
-def _import(code: ControllerCode, tmp: Path, stem: str) -> ModuleType:
-    path = tmp / f"{stem}.py"
-    path.write_text(code.source)
-    spec = importlib.util.spec_from_file_location(stem, path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def _points(field: ClosedLoopField, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
     rng = np.random.default_rng(seed)
     n = field.n
@@ -111,7 +96,7 @@ def test_python_export_equals_simulate_law(path: Path, corrected: bool, tmp_path
     imported = {a.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names}
     imported |= {node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module}
     assert imported == {"numpy"}  # no dependency beyond numpy (issue 12)
-    mod = _import(code, tmp_path, f"{path.stem}_law")
+    mod = import_python(code, tmp_path, f"{path.stem}_law")
     field = _field(path, corrected)
     worst = max(_rel(mod.u(q, p), field.evaluate(np.concatenate([q, p]))[1]) for q, p in _points(field, 1))
     assert worst <= REL
@@ -131,7 +116,7 @@ def test_python_export_equals_the_law_from_finite_differences_of_h_and_hd(path: 
     #   u = (G^T G)^-1 G^T (grad_q H - M_d M^-1 grad_q H_d + J2 M_d^-1 p) - Kv G^T M_d^-1 p.
     s = _system(path)
     pv = s.param_values
-    mod = _import(_code(path, False, Lang.PYTHON), tmp_path, f"{path.stem}_fd")
+    mod = import_python(_code(path, False, Lang.PYTHON), tmp_path, f"{path.stem}_fd")
 
     def lam(e: sp.Basic) -> object:
         return sp.lambdify(s.q, e.xreplace(pv), modules="numpy")
@@ -180,7 +165,7 @@ def test_cable_robot_law_equals_the_hand_written_law(tmp_path: Path) -> None:
     # hand from systems/cable_robot.yaml (m = 1, g = 9.81, b = 2, q_d = (1, -1, 0),
     # k1 = k2 = 10, Kv = I).  M_d = M is constant, so the kinetic terms of (3) cancel and
     # u = (G^T G)^-1 G^T (grad V - grad V_dh) - G^T p, the first term a least-squares solve.
-    mod = _import(_code(SYSTEMS / "cable_robot.yaml", False, Lang.PYTHON), tmp_path, "cable_hand")
+    mod = import_python(_code(SYSTEMS / "cable_robot.yaml", False, Lang.PYTHON), tmp_path, "cable_hand")
     m, g, b, k1, k2, y_d = 1.0, 9.81, 2.0, 10.0, 10.0, -1.0
     rng = np.random.default_rng(7)
     for _ in range(50):
@@ -200,30 +185,13 @@ def test_cable_robot_law_equals_the_hand_written_law(tmp_path: Path) -> None:
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
 def test_correction_is_minus_c_times_offset(path: Path, tmp_path: Path) -> None:
     # Two exports, one with C: their difference is -C (q - q_d) at every point.
-    plain = _import(_code(path, False, Lang.PYTHON), tmp_path, f"{path.stem}_plain")
-    corr = _import(_code(path, True, Lang.PYTHON), tmp_path, f"{path.stem}_corr")
+    plain = import_python(_code(path, False, Lang.PYTHON), tmp_path, f"{path.stem}_plain")
+    corr = import_python(_code(path, True, Lang.PYTHON), tmp_path, f"{path.stem}_corr")
     C = _correction(_system(path))
     for q, p in _points(_field(path, False), 2)[:20]:
         diff = corr.u(q, p) - plain.u(q, p)
         expect = -C @ (q - plain.Q_D)
         assert np.allclose(diff, expect, rtol=1e-9, atol=1e-12 * np.max(np.abs(plain.u(q, p))))
-
-
-def _build_c(code: ControllerCode, tmp: Path) -> ctypes.CDLL:
-    assert CC is not None
-    src = tmp / f"{code.name}.c"
-    src.write_text(code.source)
-    assert code.header is not None
-    (tmp / f"{code.name}.h").write_text(code.header)
-    lib = tmp / f"lib{code.name}.so"
-    res = subprocess.run([CC, *CFLAGS, "-O2", "-shared", "-fPIC", "-o", str(lib), str(src), "-lm"], capture_output=True, text=True)
-    assert res.returncode == 0, res.stderr
-    # The header's declarations agree with the definitions (one translation unit).
-    driver = tmp / "driver.c"
-    driver.write_text(f'#include "{code.name}.h"\n#include "{code.name}.c"\nint main(void) {{ return 0; }}\n')
-    res = subprocess.run([CC, *CFLAGS, "-fsyntax-only", str(driver)], capture_output=True, text=True, cwd=tmp)
-    assert res.returncode == 0, res.stderr
-    return ctypes.CDLL(str(lib))
 
 
 @pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")
@@ -233,10 +201,10 @@ def test_c_export_compiles_and_equals_python(path: Path, corrected: bool, tmp_pa
     code = _code(path, corrected, Lang.C)
     assert "#include <math.h>" in code.source and "malloc" not in code.source
     assert [line for line in code.source.splitlines() if line.startswith("#include")] == ["#include <math.h>"]
-    lib = _build_c(code, tmp_path)
+    lib = build_c(code, tmp_path)
     fn = getattr(lib, f"{code.name}_u")
     fn.restype = None
-    mod = _import(_code(path, corrected, Lang.PYTHON), tmp_path, f"{path.stem}_py")
+    mod = import_python(_code(path, corrected, Lang.PYTHON), tmp_path, f"{path.stem}_py")
     s = _system(path)
     D = ctypes.c_double
     worst = 0.0
@@ -267,7 +235,7 @@ def _plant_rhs(field: ClosedLoopField, law: object) -> object:
 @pytest.mark.parametrize("corrected", [False, True], ids=["plain", "corrected"])
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
 def test_closed_loop_with_exported_law_follows_the_same_trajectory(path: Path, corrected: bool, tmp_path: Path) -> None:
-    mod = _import(_code(path, corrected, Lang.PYTHON), tmp_path, f"{path.stem}_sim")
+    mod = import_python(_code(path, corrected, Lang.PYTHON), tmp_path, f"{path.stem}_sim")
     field = _field(path, corrected)
     x0 = np.concatenate([field.qd + 0.02, np.full(field.n, 0.01)])
     t = np.linspace(0.0, 1.0, 51)
@@ -285,7 +253,7 @@ def test_kv_is_folded_in(tmp_path: Path) -> None:
     s = _system(path)
     Kv = np.array([[2.0, 0.5], [0.5, 3.0]])
     code = generate_controller(s, dict(_gains(path)), Kv=Kv)
-    mod = _import(code, tmp_path, "vtol_kv")
+    mod = import_python(code, tmp_path, "vtol_kv")
     field = compile_field(s, dict(_gains(path)), Kv)
     for q, p in _points(field, 4)[:50]:
         assert _rel(mod.u(q, p), field.evaluate(np.concatenate([q, p]))[1]) <= REL
@@ -491,8 +459,8 @@ def test_every_whitelisted_function_prints_in_python_and_c(tmp_path: Path) -> No
     gains = {"k": 3.0}
     py = generate_controller(s, gains, lang=Lang.PYTHON)
     assert not py.exportable  # q_d is no longer an equilibrium: the caller must allow it
-    mod = _import(py, tmp_path, "funcs_law")
-    lib = _build_c(generate_controller(s, gains, lang=Lang.C, name="funcs"), tmp_path)
+    mod = import_python(py, tmp_path, "funcs_law")
+    lib = build_c(generate_controller(s, gains, lang=Lang.C, name="funcs"), tmp_path)
     field = compile_field(s, gains)
     D = ctypes.c_double
     for q, p in _points(field, 5):

@@ -19,11 +19,7 @@ Independent figures:
 from __future__ import annotations
 
 import ctypes
-import importlib.util
 import re
-import shutil
-import subprocess
-import sys
 from functools import cache
 from pathlib import Path
 from types import ModuleType
@@ -31,6 +27,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 import sympy as sp
+from exported import CC, build_c, import_python
 from oracle import build, correction, plant, plant_field
 from scipy.integrate import solve_ivp
 
@@ -40,25 +37,12 @@ from idapbc_cli.design.controller import ControllerCode, Lang, controller
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
 FILES = sorted(SYSTEMS.glob("*.yaml"))
-CC = shutil.which("cc") or shutil.which("gcc")
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
 POINTS = 40
 
 
 @cache
 def _code(path: Path, corrected: bool, lang: Lang) -> ControllerCode:
     return controller(load_system(path), lang=lang, correct=corrected)
-
-
-def _import(code: ControllerCode, tmp: Path, stem: str) -> ModuleType:
-    f = tmp / f"{stem}.py"
-    f.write_text(code.source)
-    spec = importlib.util.spec_from_file_location(stem, f)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.pop(stem, None)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @cache
@@ -80,7 +64,7 @@ def _close(a: np.ndarray, b: np.ndarray, scale: float) -> bool:
 @pytest.mark.parametrize("corrected", [False, True], ids=["plain", "corrected"])
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
 def test_python_u_qdot_is_u_at_the_oracle_momenta(path: Path, corrected: bool, tmp_path: Path) -> None:
-    mod = _import(_code(path, corrected, Lang.PYTHON), tmp_path, f"qd_{path.stem}_{corrected}")
+    mod = import_python(_code(path, corrected, Lang.PYTHON), tmp_path, f"qd_{path.stem}_{corrected}")
     assert mod.CORRECTED is corrected
     Mo = _oracle_mass(path)
     for q, qdot in _points(mod, 21):
@@ -91,31 +75,16 @@ def test_python_u_qdot_is_u_at_the_oracle_momenta(path: Path, corrected: bool, t
         assert np.allclose(mod.mass(q), Mo(q), rtol=1e-14, atol=1e-14 * np.abs(Mo(q)).max())
 
 
-def _build_c(code: ControllerCode, tmp: Path) -> ctypes.CDLL:
-    assert CC is not None and code.header is not None
-    src = tmp / f"{code.name}.c"
-    src.write_text(code.source)
-    (tmp / f"{code.name}.h").write_text(code.header)
-    lib = tmp / f"lib{code.name}.so"
-    res = subprocess.run([CC, *CFLAGS, "-O2", "-shared", "-fPIC", "-o", str(lib), str(src), "-lm"], capture_output=True, text=True)
-    assert res.returncode == 0, res.stderr
-    driver = tmp / "driver.c"  # the header's declarations agree with the definitions
-    driver.write_text(f'#include "{code.name}.h"\n#include "{code.name}.c"\nint main(void) {{ return 0; }}\n')
-    res = subprocess.run([CC, *CFLAGS, "-fsyntax-only", str(driver)], capture_output=True, text=True, cwd=tmp)
-    assert res.returncode == 0, res.stderr
-    return ctypes.CDLL(str(lib))
-
-
 @pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")
 @pytest.mark.parametrize("corrected", [False, True], ids=["plain", "corrected"])
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
 def test_c_u_qdot_is_u_at_the_oracle_momenta(path: Path, corrected: bool, tmp_path: Path) -> None:
     code = _code(path, corrected, Lang.C)
-    lib = _build_c(code, tmp_path)
+    lib = build_c(code, tmp_path)
     u_c, uq_c, mass_c = (getattr(lib, f"{code.name}_{f}") for f in ("u", "u_qdot", "mass"))
     for fn in (u_c, uq_c, mass_c):
         fn.restype = None
-    mod = _import(_code(path, corrected, Lang.PYTHON), tmp_path, f"qdc_{path.stem}_{corrected}")
+    mod = import_python(_code(path, corrected, Lang.PYTHON), tmp_path, f"qdc_{path.stem}_{corrected}")
     n, m = mod.N, mod.M
     D = ctypes.c_double
     Mo = _oracle_mass(path)
@@ -161,7 +130,7 @@ def _lagrange_plant(path: Path):  # type: ignore[no-untyped-def]
 @pytest.mark.parametrize("name", CONVERGING)
 def test_u_qdot_closed_on_a_lagrangian_plant_converges_as_u_does(name: str, tmp_path: Path) -> None:
     path = SYSTEMS / f"{name}.yaml"
-    mod = _import(_code(path, True, Lang.PYTHON), tmp_path, f"cl_{name}")
+    mod = import_python(_code(path, True, Lang.PYTHON), tmp_path, f"cl_{name}")
     assert mod.VERDICT == "pass"
     field, n = _lagrange_plant(path)
     o = build(path)
@@ -209,7 +178,7 @@ def _header(code: ControllerCode) -> str:
 @pytest.mark.parametrize("name", ["pendubot", "cart_pole", "vtol"])
 def test_header_k_is_minus_the_derivative_of_the_exported_u_qdot(name: str, tmp_path: Path) -> None:
     code = _code(SYSTEMS / f"{name}.yaml", True, Lang.PYTHON)
-    mod = _import(code, tmp_path, f"hk_{name}")
+    mod = import_python(code, tmp_path, f"hk_{name}")
     text = _header(code)
     found = re.search(r"x = \(q, qdot\): K = (.*?) \(\|K\|", text)
     assert found is not None, text

@@ -18,17 +18,15 @@ Hand derivations (the figures asserted below):
 from __future__ import annotations
 
 import ctypes
-import importlib.util
 import math
-import shutil
 import subprocess
 from functools import cache
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 import pytest
 import sympy as sp
+from exported import CC, import_python
 
 from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
 from idapbc_cli.analysis.domain import BoxStatus, Kind, LawDomain, law_domain
@@ -39,7 +37,6 @@ from idapbc_cli.output.render import check_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = ROOT / "systems"
-CC = shutil.which("cc") or shutil.which("gcc")
 ACOS45 = math.acos(0.8)
 
 
@@ -192,20 +189,10 @@ def _export(name: str, lang: Lang, corrected: bool = False) -> ControllerCode:
     return generate_controller(s, gains, correction=C, lang=lang)
 
 
-def _import(code: ControllerCode, tmp: Path, stem: str) -> ModuleType:
-    path = tmp / f"{stem}.py"
-    path.write_text(code.source)
-    spec = importlib.util.spec_from_file_location(stem, path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.mark.parametrize("corrected", [False, True], ids=["plain", "corrected"])
 def test_python_export_raises_outside_the_cart_pole_domain_and_agrees_inside(corrected: bool, tmp_path: Path) -> None:
     code = _export("cart_pole", Lang.PYTHON, corrected)
-    mod = _import(code, tmp_path, f"cp_{corrected}")
+    mod = import_python(code, tmp_path, f"cp_{corrected}")
     s = load_system(SYSTEMS / "cart_pole.yaml")
     field = compile_field(s, dict(code.gains), correction=None if code.correction is None else np.array(code.correction))
     p = np.array([0.1, -0.2])
@@ -222,7 +209,7 @@ def test_python_export_raises_outside_the_cart_pole_domain_and_agrees_inside(cor
 
 
 def test_python_export_of_the_pendubot_raises_beyond_pi_over_2(tmp_path: Path) -> None:
-    mod = _import(_export("pendubot", Lang.PYTHON, corrected=True), tmp_path, "pend")
+    mod = import_python(_export("pendubot", Lang.PYTHON, corrected=True), tmp_path, "pend")
     assert np.all(np.isfinite(mod.u([0.2, 1.5], [0.0, 0.0])))
     with pytest.raises(ValueError, match=r"q2 = 1\.6 is outside the law's domain"):
         mod.u([0.2, 1.6], [0.0, 0.0])
@@ -243,7 +230,7 @@ def test_c_export_returns_a_status_outside_the_cart_pole_domain(tmp_path: Path) 
     lib = ctypes.CDLL(str(lib_path))
     fn = lib.cart_pole_u
     fn.restype = ctypes.c_int
-    mod = _import(_export("cart_pole", Lang.PYTHON), tmp_path, "cp_py")
+    mod = import_python(_export("cart_pole", Lang.PYTHON), tmp_path, "cp_py")
     D = ctypes.c_double
     p = [0.1, -0.2]
     for q in ([0.3, 0.4], [ACOS45 - 1e-3, 0.0]):

@@ -848,15 +848,20 @@ def _mass_block(law: _Law) -> Block:
     return next(b for b in law.blocks if b.name == "Mq")
 
 
-def _python_qdot(law: _Law, pr: _PyPrinter) -> list[str]:
-    """``mass(q)`` (the nominal M, from the law's own ``Mq`` block) and ``u_qdot(q, qdot)``."""
-    blk = _mass_block(law)
-    reps, reduced = sp.cse(list(blk.entries), symbols=sp.numbered_symbols("w_"), order="none")
+def _mass_cse(law: _Law) -> tuple[list[tuple[sp.Symbol, sp.Expr]], list[sp.Expr], set[sp.Symbol]]:
+    """The law's ``Mq`` block after common-subexpression elimination, and the symbols it uses."""
+    reps, reduced = sp.cse(list(_mass_block(law).entries), symbols=sp.numbered_symbols("w_"), order="none")
     used: set[sp.Symbol] = set()
     for _, e in reps:
         used |= e.free_symbols  # type: ignore[arg-type]
     for e in reduced:
         used |= e.free_symbols  # type: ignore[arg-type]
+    return reps, reduced, used
+
+
+def _python_qdot(law: _Law, pr: _PyPrinter) -> list[str]:
+    """``mass(q)`` (the nominal M, from the law's own ``Mq`` block) and ``u_qdot(q, qdot)``."""
+    reps, reduced, used = _mass_cse(law)
     out = [
         "",
         "def mass(q):",
@@ -1005,13 +1010,7 @@ def _check_name(name: str, naming: Naming = CLI) -> None:
 def _c_qdot(law: _Law, name: str, pr: _CPrinter) -> list[str]:
     """``<name>_mass(q, Mq)`` (the law's own ``Mq`` block) and ``<name>_u_qdot(q, qdot, u)``."""
     n = law.n
-    blk = _mass_block(law)
-    reps, reduced = sp.cse(list(blk.entries), symbols=sp.numbered_symbols("w_"), order="none")
-    used: set[sp.Symbol] = set()
-    for _, e in reps:
-        used |= e.free_symbols  # type: ignore[arg-type]
-    for e in reduced:
-        used |= e.free_symbols  # type: ignore[arg-type]
+    reps, reduced, used = _mass_cse(law)
     out = ["", f"void {name}_mass(const double q[{n}], double Mq[{n * n}])", "{"]
     for i, (qs, nm) in enumerate(zip(law.q, law.names, strict=True)):
         if qs in used:
