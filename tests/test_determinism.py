@@ -186,6 +186,33 @@ def test_the_api_deadline_gives_an_inconclusive_result() -> None:
     assert ip.load(ROOT / "systems" / "vtol.yaml", deadline=None).name == system.name
 
 
+def _answer_then_hold_the_pipe() -> int:
+    """A job that answers at once, but leaves a grandchild holding the worker's pipe for 2 s.
+
+    So the worker's end of the pipe closes 2 s after the answer: the parent must not wait
+    for it under the deadline.
+    """
+    import os
+    import time
+
+    if os.fork() == 0:
+        time.sleep(2.0)
+        os._exit(0)
+    return 42
+
+
+def test_a_job_that_answered_is_not_also_expired() -> None:
+    # The fuzz campaign of invariants (--deadline 0.05) met an internal error "too many values
+    # to unpack (expected 1)": the job's answer had come, and while the parent waited for the
+    # worker's end of the pipe the deadline passed, so one job got two outcomes (its value and
+    # DeadlineExpired).  The grandchild makes that wait 2 s long, far beyond the 0.5 s deadline.
+    from idapbc_cli.base.deadline import run, run_each
+
+    assert run(_answer_then_hold_the_pipe, 0.5) == 42
+    outcomes = list(run_each([_answer_then_hold_the_pipe, _answer_then_hold_the_pipe], 0.5))
+    assert [o.get() for o in outcomes] == [42, 42]
+
+
 def test_errors_raised_in_the_worker_come_back_unchanged(tmp_path: Path) -> None:
     # A located input error (SpecError, several problems) and a usage error, raised in the
     # worker, print the same lines and exit codes as without a worker (--deadline 0).

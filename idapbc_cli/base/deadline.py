@@ -465,6 +465,11 @@ def _one_worker(jobs: Sequence[Callable[[], T]], start: int, deadline: float) ->
                     raise exc
                 yield current, Outcome(error=exc)
                 current += 1
+            if current >= len(jobs):
+                # Every job has its outcome: nothing more is waited for.  (Waiting for the
+                # worker's end of the pipe under the deadline made a job that had answered
+                # a moment before the deadline get a second, expired outcome.)
+                return
     finally:
         receive.close()
         if worker.is_alive():
