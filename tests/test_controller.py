@@ -357,7 +357,8 @@ def test_cli_allow_fail_writes_the_header(tmp_path: Path) -> None:
         " (c1..c5 and g are the paper's numbers, g = 10)",
         head[10],
         # unstable at the probe (max Re = +0.0846): no peak is promised
-        "peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0)",
+        "peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0,"
+        " or its response leaves float64's range)",
         # the law's domain: |q2| < pi/2, the sec q2 of the invariant (systems/pendubot.yaml)
         "law's domain (the box around q_d in which u is defined): -pi/2 (-1.5708) < q2 < pi/2 (1.5708)",
         *[line for line in head if line.startswith("law's domain, q2 ")],

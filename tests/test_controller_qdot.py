@@ -204,7 +204,10 @@ def test_header_states_the_files_units_or_that_there_are_none(tmp_path: Path) ->
     text = _header(_code(SYSTEMS / "cable_robot.yaml", False, Lang.PYTHON))
     assert "units: the file states no units (no units: key)" in text
     # the cable robot's loop is marginal: no peak over t >= 0 is promised
-    assert "peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0)" in text
+    assert (
+        "peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0,"
+        " or its response leaves float64's range)" in text
+    )
 
 
 def test_header_of_a_model_that_fails_its_checks_has_no_k_and_no_crash(tmp_path: Path) -> None:

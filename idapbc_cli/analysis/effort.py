@@ -133,8 +133,8 @@ def peak_input_per_offset(
     Returns
     -------
     peak : numpy.ndarray, shape (N, m, n)
-        ``E[j, i]``; NaN where sigma <= 0 (no finite peak over t >= 0 is promised) or
-        where A_cl is not finite.
+        ``E[j, i]``; NaN where sigma <= 0 (no finite peak over t >= 0 is promised),
+        where A_cl is not finite, or where the response leaves float64's range.
     horizon : numpy.ndarray, shape (N,)
         T in seconds (NaN where there is no figure).
     dt : numpy.ndarray, shape (N,)
@@ -167,17 +167,32 @@ def peak_input_per_offset(
     h = T / steps
     S = int(np.max(steps))  # every point takes S steps; one that needs fewer runs past T (a longer horizon)
     T_run = h * S
-    Phi = expm(A_cl[idx] * h[:, None, None])  # (k, 2n, 2n)
+    with np.errstate(over="ignore", invalid="ignore"):  # a response beyond float64 is no figure (NaN), not a warning
+        best = _peaks(A_cl[idx], K_qp[idx], h, S, n)
+    best[~np.all(np.isfinite(best.reshape(idx.size, -1)), axis=1)] = np.nan
+    peak[idx] = best
+    horizon[idx] = T_run
+    dt[idx] = h
+    resolved[idx] = need <= MAX_STEPS
+    return peak, horizon, dt, resolved
+
+
+def _peaks(A: np.ndarray, K_qp: np.ndarray, h: np.ndarray, S: int, n: int) -> np.ndarray:
+    """max over the steps 0..S of |K_qp Phi^s x_i| with Phi = exp(A h): (k, m, n)."""
+    n2 = 2 * n
+    m = K_qp.shape[1]
+    Phi = expm(A * h[:, None, None])  # (k, 2n, 2n)
     B = min(BLOCK, S)
-    powers = np.empty((idx.size, B, n2, n2))
+    k = A.shape[0]
+    powers = np.empty((k, B, n2, n2))
     powers[:, 0] = np.eye(n2)
     for b in range(1, B):
         powers[:, b] = Phi @ powers[:, b - 1]
     jump = Phi @ powers[:, B - 1]  # Phi^B
-    X = np.zeros((idx.size, n2, n))
+    X = np.zeros((k, n2, n))
     X[:, :n, :] = np.eye(n)  # the columns are the starts x_i = (e_i, 0)
-    KP = K_qp[idx][:, None] @ powers  # (k, B, m, 2n): u at the steps of a block, per unit start state
-    best = np.zeros((idx.size, m, n))
+    KP = K_qp[:, None] @ powers  # (k, B, m, 2n): u at the steps of a block, per unit start state
+    best = np.zeros((k, m, n))
     done = 0
     while done <= S:
         U = np.abs(KP @ X[:, None])  # (k, B, m, n)
@@ -185,11 +200,7 @@ def peak_input_per_offset(
         best = np.maximum(best, U[:, :count].max(axis=1))
         done += B
         X = jump @ X
-    peak[idx] = best
-    horizon[idx] = T_run
-    dt[idx] = h
-    resolved[idx] = need <= MAX_STEPS
-    return peak, horizon, dt, resolved
+    return best
 
 
 @dataclass(frozen=True)
@@ -268,7 +279,7 @@ class Effort:
 
 
 def effort(A_cl: np.ndarray, K_qp: np.ndarray) -> Effort | None:
-    """:func:`peak_input_per_offset` for one design; None where there is no figure (sigma <= 0).
+    """:func:`peak_input_per_offset` for one design; None where there is no figure (sigma <= 0, or not finite).
 
     Parameters
     ----------

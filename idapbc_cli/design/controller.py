@@ -689,7 +689,10 @@ def bench_lines(
         " coordinate unit per time unit (qdot columns)"
     )
     if eff is None:
-        lines.append("peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0)")
+        lines.append(
+            "peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0,"
+            " or its response leaves float64's range)"
+        )
     else:
         units = system.spec.units
         t_unit = units.time if units is not None and units.time is not None else "time units"
