@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import ctypes
 import math
-import subprocess
 from functools import cache
 from pathlib import Path
 
 import numpy as np
 import pytest
 import sympy as sp
-from exported import CC, import_python
+from exported import CC, build_c, import_python
 
 from idapbc_cli.analysis.check import CheckOptions, check_system, load_system
 from idapbc_cli.analysis.domain import BoxStatus, Kind, LawDomain, law_domain
@@ -219,15 +218,7 @@ def test_python_export_of_the_pendubot_raises_beyond_pi_over_2(tmp_path: Path) -
 def test_c_export_returns_a_status_outside_the_cart_pole_domain(tmp_path: Path) -> None:
     code = _export("cart_pole", Lang.C)
     assert code.header is not None
-    (tmp_path / f"{code.name}.c").write_text(code.source)
-    (tmp_path / f"{code.name}.h").write_text(code.header)
-    lib_path = tmp_path / "libcp.so"
-    res = subprocess.run(
-        [str(CC), "-std=c99", "-Wall", "-Wextra", "-Werror", "-O1", "-shared", "-fPIC", "-o", str(lib_path), f"{code.name}.c", "-lm"],
-        capture_output=True, text=True, cwd=tmp_path,
-    )  # fmt: skip
-    assert res.returncode == 0, res.stderr
-    lib = ctypes.CDLL(str(lib_path))
+    lib = build_c(code, tmp_path)
     fn = lib.cart_pole_u
     fn.restype = ctypes.c_int
     mod = import_python(_export("cart_pole", Lang.PYTHON), tmp_path, "cp_py")
