@@ -573,22 +573,31 @@ def _edges(checks: _Checks, qd: FloatArray, j: int, direction: float) -> list[tu
     """The first violation of each condition along axis j in one direction: (offset t, condition index)."""
     t = direction * SCAN_RANGE * np.arange(1, SCAN_POINTS + 1) / SCAN_POINTS
     ok = checks.ok(_points(qd, j, t))
-    out = []
+    conds, lo, hi = [], [], []
     for c in range(ok.shape[1]):
         bad = np.flatnonzero(~ok[:, c])
         if bad.size == 0:
             continue
         k = int(bad[0])
-        a, b = (0.0 if k == 0 else float(t[k - 1])), float(t[k])
-        for _ in range(BISECTIONS):
-            mid = 0.5 * (a + b)
-            if mid in (a, b):
-                break
-            if checks.ok(_points(qd, j, np.array([mid])))[0, c]:
-                a = mid
-            else:
-                b = mid
-        out.append((0.5 * (a + b), c))
+        conds.append(c)
+        lo.append(0.0 if k == 0 else float(t[k - 1]))
+        hi.append(float(t[k]))
+    # Every condition's bracket is bisected at once: one evaluation of all conditions
+    # at the brackets' midpoints per step (a condition's value at a point does not
+    # depend on the other points), each bracket until its midpoint is one of its ends.
+    a, b = np.array(lo), np.array(hi)
+    cols = np.array(conds, dtype=int)
+    live = np.ones(cols.size, dtype=bool)
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (a + b)
+        live &= (mid != a) & (mid != b)
+        idx = np.flatnonzero(live)
+        if idx.size == 0:
+            break
+        good = checks.ok(_points(qd, j, mid[idx]))[np.arange(idx.size), cols[idx]]
+        a[idx] = np.where(good, mid[idx], a[idx])
+        b[idx] = np.where(good, b[idx], mid[idx])
+    out = [(float(0.5 * (a[i] + b[i])), c) for i, c in enumerate(conds)]
     # A nonzero-only site (a denominator, a pole) can touch 0 without changing sign (a double
     # root such as 1 + cos q at q = pi): a grid minimum refined by golden section that reaches
     # 0 to TOUCH_ZERO of the margin's size is an edge too.

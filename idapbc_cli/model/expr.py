@@ -533,4 +533,22 @@ def numeric_function(
     rest = sorted(_free(exprs) - set(args), key=sympy.default_sort_key)
     names.update({s: sympy.Symbol(f"_u{j}") for j, s in enumerate(rest)})
     new_args = [names[a] for a in args]
-    return sympy.lambdify(new_args, _renamed(exprs, names), modules=modules, dummify=False, cse=cse)
+    return sympy.lambdify(new_args, _renamed(exprs, names), modules=_namespaces(modules), dummify=False, cse=cse)
+
+
+def _namespaces(modules: str) -> Any:
+    """What ``lambdify`` is given for ``modules``: numpy as its module objects, not its name.
+
+    Given the name, sympy builds its numpy namespace once per process by ``from numpy
+    import *``, which under numpy 2 imports every submodule in ``numpy.__all__``
+    (``f2py``, ``testing``, ``random``, ``polynomial``, ``ma``, ...): 0.08 s of the
+    first check of a cold process.  Given the modules, it reads their ``__dict__``; the
+    printer (``NumPyPrinter``, chosen by the module's ``__name__``) and so the printed
+    code are the same.
+    """
+    if modules == "numpy":
+        import numpy
+        import numpy.linalg
+
+        return [numpy, numpy.linalg]
+    return modules
