@@ -17,7 +17,7 @@ where one of them is:
 
 Each is scanned along every coordinate axis from ``q_d`` (the other coordinates at
 ``q_d``, momenta 0) in both directions up to :data:`SCAN_RANGE`, on a fixed grid of
-:data:`SCAN_POINTS` points, and the first violation is refined by bisection.  An edge is
+:data:`SCAN_POINTS` points, and the first violation is refined by a 32-ary search.  An edge is
 then named exactly where a closed form (a rational multiple of pi, ``acos``/``atan`` of a
 rational, a rational or the square root of one) makes the site's expression vanish to
 :data:`VERIFY_DIGITS` digits.  The box of the axis bounds is then sampled (corners, faces
@@ -64,8 +64,10 @@ FloatArray = np.ndarray
 SCAN_RANGE = 2 * math.pi
 #: Grid points of the scan in each direction (a step of SCAN_RANGE / SCAN_POINTS, 1.5e-3).
 SCAN_POINTS = 4096
-#: Bisection steps refining an edge (the bracket shrinks to far below a double's resolution).
+#: Steps refining an edge, at most (each shrinks the bracket SPLIT-fold; the last far below a double's resolution), and of the golden-section search (twice as many).
 BISECTIONS = 64
+#: Points per bracket and step of the edge search (see :func:`_edges`).
+SPLIT = 32
 #: Points of the box's sample (corners, faces and interior), about this many.
 BOX_SAMPLES = 4096
 #: Rounds of shrinking the box about q_d after an off-axis violation.
@@ -522,9 +524,10 @@ def _checks(terms: LawTerms, sites: list[_Site], q: Sequence[sp.Symbol], p: Sequ
     ones = dict.fromkeys(p, sp.S.One)
     entries = [e.xreplace(ones) for b in terms.blocks for e in b.entries]
     blocks = _vector(q, entries)
-    matrices = _vector(q, [*terms.M, *terms.Md_x])
     md = "M_d^-1" if terms.md_inverse else "M_d"
     eig = n > MAX_MINOR_N
+    # Up to MAX_MINOR_N, M and M_d are decided by their minors (sites): no eigenvalues.
+    matrices = _vector(q, [*terms.M, *terms.Md_x]) if eig else None
     reasons = (
         *(s.reason for s in sites),
         Reason(Kind.NOT_FINITE, "the law's terms", ""),
@@ -538,7 +541,7 @@ def _checks(terms: LawTerms, sites: list[_Site], q: Sequence[sp.Symbol], p: Sequ
         finite = np.all(np.isfinite(blocks(Q)), axis=1)
         with np.errstate(invalid="ignore"):
             cols = [m > 0, finite[:, None]]
-            if eig:
+            if matrices is not None:
                 mats = matrices(Q)
                 eA = _min_eig(mats[:, : n * n].reshape(N, n, n))
                 eB = _min_eig(mats[:, n * n :].reshape(N, n, n))
@@ -582,21 +585,29 @@ def _edges(checks: _Checks, qd: FloatArray, j: int, direction: float) -> list[tu
         conds.append(c)
         lo.append(0.0 if k == 0 else float(t[k - 1]))
         hi.append(float(t[k]))
-    # Every condition's bracket is bisected at once: one evaluation of all conditions
-    # at the brackets' midpoints per step (a condition's value at a point does not
-    # depend on the other points), each bracket until its midpoint is one of its ends.
+    # Every condition's bracket is refined at once, by a SPLIT-ary search: each step
+    # evaluates all conditions at SPLIT - 1 points inside every live bracket (one call;
+    # a condition's value at a point does not depend on the other points), and the
+    # bracket becomes the cell before the first failing point.  A bracket stops when no
+    # double lies strictly inside it; it shrinks SPLIT-fold a step, so a scan cell of
+    # 1.5e-3 needs about 9 steps where bisection took about 43.
     a, b = np.array(lo), np.array(hi)
     cols = np.array(conds, dtype=int)
-    live = np.ones(cols.size, dtype=bool)
+    frac = np.arange(1, SPLIT) / SPLIT
     for _ in range(BISECTIONS):
-        mid = 0.5 * (a + b)
-        live &= (mid != a) & (mid != b)
-        idx = np.flatnonzero(live)
-        if idx.size == 0:
+        inner = a[:, None] + (b - a)[:, None] * frac[None, :]
+        live = np.flatnonzero(np.any((inner != a[:, None]) & (inner != b[:, None]), axis=1))
+        if live.size == 0:
             break
-        good = checks.ok(_points(qd, j, mid[idx]))[np.arange(idx.size), cols[idx]]
-        a[idx] = np.where(good, mid[idx], a[idx])
-        b[idx] = np.where(good, b[idx], mid[idx])
+        pts = inner[live].ravel()
+        res = checks.ok(_points(qd, j, pts))[np.arange(pts.size), np.repeat(cols[live], SPLIT - 1)]
+        good = res.reshape(live.size, SPLIT - 1)
+        # ends: [a, inner..., b]; a is good and b is bad; the first bad point closes the bracket
+        grid = np.concatenate([a[live, None], inner[live], b[live, None]], axis=1)
+        flags = np.concatenate([np.ones((live.size, 1), bool), good, np.zeros((live.size, 1), bool)], axis=1)
+        k = np.argmin(flags, axis=1)  # the first bad index (>= 1)
+        rows = np.arange(live.size)
+        a[live], b[live] = grid[rows, k - 1], grid[rows, k]
     out = [(float(0.5 * (a[i] + b[i])), c) for i, c in enumerate(conds)]
     # A nonzero-only site (a denominator, a pole) can touch 0 without changing sign (a double
     # root such as 1 + cos q at q = pi): a grid minimum refined by golden section that reaches
