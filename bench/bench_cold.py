@@ -56,7 +56,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = ["-c", "import sys; from idapbc_cli.cli import main; sys.argv[0] = 'idapbc'; main()"]
+#: ``-P``: the working directory (ROOT) is not put first on ``sys.path``; without it every
+#: variant ran ROOT's package whatever its PYTHONPATH said, so ``--before DIR`` compared the
+#: package with itself (found 2026-12-21; the typer 0.28/0.29 comparison, which changed the
+#: interpreter and not the package, was unaffected).
+CLI = ["-P", "-c", "import sys; from idapbc_cli.cli import main; sys.argv[0] = 'idapbc'; main()"]
 ONE_GAIN = ("acrobot", "ball_beam", "cart_pole", "inertia_wheel", "pendubot")
 LMI = ("vtol", "cable_robot")
 REFERENCES = {"sympy": "import sympy, numpy", "cvxpy": "import cvxpy"}
