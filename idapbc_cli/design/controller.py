@@ -740,7 +740,10 @@ def _py_array(a: FloatArray) -> str:
     return "numpy.array(" + repr(np.asarray(a, dtype=float).tolist()) + ", dtype=float)"
 
 
-def _python(law: _Law, head: list[str], system: System, sha: str | None, gains: Mapping[str, float], corrected: bool, verdict: LawVerdict) -> tuple[str, int]:
+def _python(
+    law: _Law, head: list[str], system: System, sha: str | None, gains: Mapping[str, float], corrected: bool,
+    verdict: LawVerdict, domain: LawDomain,
+) -> tuple[str, int]:
     reps, reduced = _cse(law)
     pr = _PyPrinter()
     n, m = law.n, law.m
@@ -805,6 +808,7 @@ def _python(law: _Law, head: list[str], system: System, sha: str | None, gains: 
         names.append(b.name)
     out.append(f"    return {', '.join(names)}")
     j2 = " + J2 @ w" if law.has_j2 else ""
+    out += ["", *_py_domain(domain)]
     out += [
         "",
         "",
@@ -822,6 +826,7 @@ def _python(law: _Law, head: list[str], system: System, sha: str | None, gains: 
         '    """',
         "    q = numpy.asarray(q, dtype=float).reshape(N)",
         "    p = numpy.asarray(p, dtype=float).reshape(N)",
+        "    _check_domain(q)",
         f"    {', '.join(names)} = _model(q, p)",
         "    a = numpy.linalg.solve(Mq, p)  # M^-1 p",
         "    dH = numpy.array([-0.5 * a @ dM[j] @ a for j in range(N)]) + gradV",
@@ -840,7 +845,10 @@ def _python(law: _Law, head: list[str], system: System, sha: str | None, gains: 
             f"    inner = dH - Mdx @ numpy.linalg.solve(Mq, dHd){j2}",
         ]
     out += [
-        "    return numpy.linalg.solve(G.T @ G, G.T @ inner) - KV @ (G.T @ w) - C @ (q - Q_D)",
+        "    out = numpy.linalg.solve(G.T @ G, G.T @ inner) - KV @ (G.T @ w) - C @ (q - Q_D)",
+        "    if not numpy.all(numpy.isfinite(out)):",
+        "        raise OutsideDomainError(f'u is not finite at q = {q.tolist()!r} (inside the box: a singularity off the axes)')",
+        "    return out",
         "",
     ]
     out += _python_qdot(law, pr)
@@ -1043,14 +1051,15 @@ def _c_qdot(law: _Law, name: str, pr: _CPrinter) -> list[str]:
     return out
 
 
-def _c_source(law: _Law, head: list[str], name: str) -> tuple[str, str, int]:
+def _c_source(law: _Law, head: list[str], name: str, domain: LawDomain) -> tuple[str, str, int]:
     reps, reduced = _cse(law)
     pr = _CPrinter()
     n, m, nz = law.n, law.m, law.nz
     comment = ["/*"] + [f" * {h}".rstrip() for h in head] + [" */"]
     used = _used_symbols(law, reps, reduced)
     body: list[str] = []
-    body.append(f"void {name}_u(const double q[{n}], const double p[{n}], double u[{m}])")
+    # the law itself; NAME_u (_c_guard) calls it inside the domain
+    body.append(f"static void {name}_law(const double q[{n}], const double p[{n}], double u[{m}])")
     body.append("{")
     for i, (qs, nm) in enumerate(zip(law.q, law.names, strict=True)):
         if qs in used:
@@ -1185,6 +1194,7 @@ def _c_source(law: _Law, head: list[str], name: str) -> tuple[str, str, int]:
         "}",
     ]
     consts = [
+        *_c_domain_consts(domain, name, n),
         "/* the gain of each invariant z_i (invariants sharing a gain name share its value) */",
         f"const double {name}_K[{max(nz, 1)}] = {_c_array(law.K)};",
         f"const double {name}_q_d[{n}] = {_c_array(law.qd)};",
@@ -1204,10 +1214,13 @@ def _c_source(law: _Law, head: list[str], name: str) -> tuple[str, str, int]:
             "   the declarations are in the header written beside this file (-o OUT.c: OUT.h). */",
             "#include <math.h>",
             "",
+            *(f"#define {name.upper()}_{v} {k}" for k, v in C_STATUS.items()),
+            "",
         ]
         + consts
         + ["", _C_SOLVE.format(name=name)]
         + body
+        + ["", "", *_c_guard(name, n, m)]  # before NAME_mass and NAME_u_qdot, which calls it (C99 needs it declared first)
         + _c_qdot(law, name, pr)
     ) + "\n"
     guard = f"{name.upper()}_U_H"
@@ -1231,8 +1244,7 @@ def _c_source(law: _Law, head: list[str], name: str) -> tuple[str, str, int]:
             f"extern const double {name}_Kv[{m * m}];",
             f"extern const double {name}_C[{m * n}];",
             "",
-            "/* u(q, p): q the coordinates, p the momenta M(q) q'; writes the m inputs to u. */",
-            f"void {name}_u(const double q[{n}], const double p[{n}], double u[{m}]);",
+            *_c_header_u(name, n, m),
             "",
             f"/* M(q): the nominal inertia matrix of the law, {n} x {n} row-major, written to Mq. */",
             f"void {name}_mass(const double q[{n}], double Mq[{n * n}]);",
@@ -1307,10 +1319,10 @@ def _py_float(v: float) -> str:
     return "numpy.inf" if v == math.inf else "-numpy.inf" if v == -math.inf else repr(float(v))
 
 
-def _py_guarded(source: str, domain: LawDomain) -> str:
-    """The Python export with the domain's box and its guard in ``u``."""
+def _py_domain(domain: LawDomain) -> list[str]:
+    """The Python export's lines before ``u``: the domain's box, ``OutsideDomainError`` and ``_check_domain``."""
     lo, hi = zip(*domain.box(), strict=True) if domain.axes else ((), ())
-    block = [
+    return [
         "#: The box around Q_D in which u is defined (-inf/inf: no edge found); see the header comment.",
         f"DOMAIN_LO = numpy.array([{', '.join(_py_float(v) for v in lo)}], dtype=float)",
         f"DOMAIN_HI = numpy.array([{', '.join(_py_float(v) for v in hi)}], dtype=float)",
@@ -1328,44 +1340,27 @@ def _py_guarded(source: str, domain: LawDomain) -> str:
         '                f"{COORDINATES[i]} = {float(q[i])!r} is outside the law\'s domain"',
         '                f" {float(DOMAIN_LO[i])!r} < {COORDINATES[i]} < {float(DOMAIN_HI[i])!r} ({DOMAIN})"',
         "            )",
-        "",
-        "",
-        "def u(q, p):",
     ]
-    source = source.replace("\n\ndef u(q, p):", "\n" + "\n".join(block), 1)
-    source = source.replace(
-        "    p = numpy.asarray(p, dtype=float).reshape(N)\n",
-        "    p = numpy.asarray(p, dtype=float).reshape(N)\n    _check_domain(q)\n", 1,
-    )
-    tail = "    return numpy.linalg.solve(G.T @ G, G.T @ inner) - KV @ (G.T @ w) - C @ (q - Q_D)\n"
-    assert tail in source
-    return source.replace(tail, (
-        "    out = numpy.linalg.solve(G.T @ G, G.T @ inner) - KV @ (G.T @ w) - C @ (q - Q_D)\n"
-        "    if not numpy.all(numpy.isfinite(out)):\n"
-        "        raise OutsideDomainError(f'u is not finite at q = {q.tolist()!r} (inside the box: a singularity off the axes)')\n"
-        "    return out\n"
-    ), 1)
 
 
-def _c_guarded(source: str, header: str, domain: LawDomain, name: str, n: int, m: int) -> tuple[str, str]:
-    """The C export with the domain's box and ``int NAME_u`` returning a status (see :data:`C_STATUS`)."""
+def _c_domain_consts(domain: LawDomain, name: str, n: int) -> list[str]:
+    """The C export's box constants ``NAME_domain_lo`` and ``NAME_domain_hi``."""
 
     def c(v: float) -> str:
         return "HUGE_VAL" if v == math.inf else "-HUGE_VAL" if v == -math.inf else _c_double(v)
 
     lo, hi = zip(*domain.box(), strict=True)
-    sig = f"void {name}_u(const double q[{n}], const double p[{n}], double u[{m}])"
-    assert sig in source
-    source = source.replace(sig, f"static void {name}_law(const double q[{n}], const double p[{n}], double u[{m}])", 1)
+    return [
+        "/* the box in which the law is defined: lo < q < hi (HUGE_VAL: no edge found) */",
+        f"const double {name}_domain_lo[{n}] = {{{', '.join(c(v) for v in lo)}}};",
+        f"const double {name}_domain_hi[{n}] = {{{', '.join(c(v) for v in hi)}}};",
+    ]
+
+
+def _c_guard(name: str, n: int, m: int) -> list[str]:
+    """``int NAME_u``: the law (``NAME_law``) inside the box, else a status (see :data:`C_STATUS`)."""
     U = name.upper()
-    consts = (
-        "/* the box in which the law is defined: lo < q < hi (HUGE_VAL: no edge found) */\n"
-        f"const double {name}_domain_lo[{n}] = {{{', '.join(c(v) for v in lo)}}};\n"
-        f"const double {name}_domain_hi[{n}] = {{{', '.join(c(v) for v in hi)}}};\n"
-    )
-    source = source.replace("/* the gain of each invariant z_i", consts + "/* the gain of each invariant z_i", 1)
-    guarded = "\n".join([
-        "",
+    return [
         f"int {name}_u(const double q[{n}], const double p[{n}], double u[{m}])",
         "{",
         f"    double v[{m}];",
@@ -1381,29 +1376,23 @@ def _c_guarded(source: str, header: str, domain: LawDomain, name: str, n: int, m
         "        u[i] = v[i];",
         f"    return {U}_OK;",
         "}",
+    ]
+
+
+def _c_header_u(name: str, n: int, m: int) -> list[str]:
+    """The header's status codes, box constants and declaration of ``int NAME_u``."""
+    U = name.upper()
+    out = [f"/* status of {name}_u: 0 inside the law's domain; 1 q outside it or not a number; 2 u not finite */"]
+    for k, v in C_STATUS.items():
+        out += [f"#ifndef {U}_{v}", f"#define {U}_{v} {k}", "#endif"]
+    return out + [
+        f"extern const double {name}_domain_lo[{n}];",
+        f"extern const double {name}_domain_hi[{n}];",
         "",
-    ])
-    # before NAME_mass and NAME_u_qdot, which calls it (C99 needs it declared first)
-    mass = f"\nvoid {name}_mass("
-    at = source.find(mass)
-    source = source + guarded if at < 0 else source[:at] + "\n" + guarded + source[at:]
-    codes = "".join(f"#define {U}_{v} {k}\n" for k, v in C_STATUS.items())
-    source = source.replace("#include <math.h>\n", "#include <math.h>\n\n" + codes, 1)
-    old = (
-        "/* u(q, p): q the coordinates, p the momenta M(q) q'; writes the m inputs to u. */\n"
-        f"{sig};"
-    )
-    assert old in header
-    header = header.replace(old, (
-        f"/* status of {name}_u: 0 inside the law's domain; 1 q outside it or not a number; 2 u not finite */\n"
-        + "".join(f"#ifndef {U}_{v}\n#define {U}_{v} {k}\n#endif\n" for k, v in C_STATUS.items())
-        + f"extern const double {name}_domain_lo[{n}];\n"
-        f"extern const double {name}_domain_hi[{n}];\n\n"
-        "/* u(q, p): q the coordinates, p the momenta M(q) q'; writes the m inputs to u and returns 0, or\n"
-        f"   returns {U}_OUTSIDE_DOMAIN or {U}_NOT_FINITE and leaves u alone. */\n"
-        f"int {name}_u(const double q[{n}], const double p[{n}], double u[{m}]);"
-    ), 1)
-    return source, header
+        "/* u(q, p): q the coordinates, p the momenta M(q) q'; writes the m inputs to u and returns 0, or",
+        f"   returns {U}_OUTSIDE_DOMAIN or {U}_NOT_FINITE and leaves u alone. */",
+        f"int {name}_u(const double q[{n}], const double p[{n}], double u[{m}]);",
+    ]
 
 
 # ---------------------------------------------------------------------------
@@ -1542,11 +1531,9 @@ def generate_controller(
     head = header_lines(sys_k, sha, g, Kv_used, C, verdict, lang, more)
     header: str | None = None
     if lang is Lang.PYTHON:
-        source, ncse = _python(law, head, sys_k, sha, g, C is not None, verdict)
-        source = _py_guarded(source, domain)
+        source, ncse = _python(law, head, sys_k, sha, g, C is not None, verdict, domain)
     elif lang is Lang.C:
-        source, header, ncse = _c_source(law, head, name)
-        source, header = _c_guarded(source, header, domain, name, law.n, law.m)
+        source, header, ncse = _c_source(law, head, name, domain)
     else:
         source, ncse = _latex(law, head, sys_k, g, C is not None), 0
     return ControllerCode(
