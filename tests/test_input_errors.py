@@ -215,6 +215,18 @@ def test_a_file_kv_beyond_the_gains_limit_is_a_located_error(tmp_path: Path, cmd
     ]
 
 
+def test_a_file_kv_far_beyond_the_limit_is_shown_short(tmp_path: Path) -> None:
+    """10^64 (65 digits) is named as 1e+64 at its located key, as --kv names its values."""
+    text = KV_MATRIX.read_text().replace("  kv: 2", '  kv: "10**64"')
+    f = tmp_path / "kv.yaml"
+    f.write_text(text)
+    line, col = _line_of(text, '"kv", "1/2"')
+    r = _invoke("check", f)
+    assert (r.exit_code, r.stderr.splitlines()) == (
+        2, [f"{f}:{line}:{col}: Kv[1,1]: 1e+64 is out of range (the limit is 1e+12, as for the gains)"]
+    )
+
+
 def test_kv_at_the_limit_is_accepted_and_the_option_has_the_same_limit(tmp_path: Path) -> None:
     import idapbc_cli as ip
     from idapbc_cli.analysis.check import load_system
@@ -235,6 +247,26 @@ def test_kv_at_the_limit_is_accepted_and_the_option_has_the_same_limit(tmp_path:
             [q1, q2], sp.eye(2), sp.cos(q2), sp.Matrix([[1], [0]]), Md=sp.Matrix([[2, 1], [1, 3]]),
             invariants=[(3 * q1 - q2, "k")], gains={"k": 5}, Kv=sp.Matrix([[10**12 + 1]]), name="toy",
         )
+
+
+@pytest.mark.parametrize(
+    ("kv", "shown"),
+    [
+        # 10^999, -10^999 and 10^5000 by hand: one significant figure, the exponent in full
+        ("1e999", "1e+999"),
+        ("-1e999", "-1e+999"),
+        ("1e5000", "1e+5000"),  # beyond Python's 4300-digit int-to-text limit: was an internal error (exit 4)
+        # 123456789012345678 x 10^990 = 1.23456789012345678e+1007, rounded to 12 significant figures
+        ("123456789012345678e990", "1.23456789012e+1007"),
+        # e^1000 = 1.97007111401704699...e434 (decimal.Decimal(1000).exp()): was shown as "inf"
+        ("exp(1000)", "1.97007111402e+434"),
+    ],
+)
+def test_a_kv_beyond_float64_is_shown_short_in_its_error(kv: str, shown: str) -> None:
+    """An exact --kv entry beyond a double is named in at most 12 significant figures, not by its
+    hundreds of digits (issue: ``check --kv 1e999`` printed all 1000)."""
+    r = _invoke("check", PENDUBOT, "--kv", kv)
+    assert (r.exit_code, r.stderr.splitlines()) == (2, [f"--kv: Kv entries must be finite real numbers, found {shown}"])
 
 
 # ---------------------------------------------------------------------------- no traceback at exit

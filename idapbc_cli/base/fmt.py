@@ -2,7 +2,8 @@
 
 Numbers: :func:`fmt_num` (exact rationals as ``p/q``, others to significant
 figures), :func:`num` (integers as such) and :func:`fmt_compact` (short
-exponents) serve the text, markdown and JSON renderers and the golden files.
+exponents) serve the text, markdown and JSON renderers and the golden files;
+:func:`fmt_short` names a value of any magnitude (``1e+999``) in a message.
 
 Markdown: this module owns how a file's own text (its ``name``, ``description`` and
 ``source``, a file name, an error message) is put into ``report``, ``report
@@ -15,6 +16,7 @@ structure is returned unchanged, so reports of ordinary files keep their bytes.
 
 from __future__ import annotations
 
+import decimal
 import math
 import os
 import re
@@ -22,7 +24,7 @@ from urllib.parse import quote
 
 import sympy as sp
 
-__all__ = ["cell", "exact_and_float", "fmt_compact", "fmt_num", "matrix_text", "md_cell", "md_code", "md_fence", "md_inline", "md_link", "md_text", "num"]
+__all__ = ["cell", "exact_and_float", "fmt_compact", "fmt_num", "fmt_short", "matrix_text", "md_cell", "md_code", "md_fence", "md_inline", "md_link", "md_text", "num"]
 
 _LINE_BREAKS = re.compile(r"\r\n|[\r\n\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029]")
 #: A line that begins like a block: heading, list item, fence, rule, table row, quote, link definition.
@@ -128,6 +130,48 @@ def fmt_num(x: sp.Expr | float, digits: int = 6) -> str:
         if v.imag != 0:
             return f"{v.real:.{digits}g}{v.imag:+.{digits}g}i"
         x = v.real
+    return f"{float(x):.{digits}g}"
+
+
+#: Exact rationals whose text is at most this long print as they are in :func:`fmt_short`.
+_SHORT_EXACT = 15
+
+
+def fmt_short(x: sp.Expr | float, digits: int = 12) -> str:
+    """A number of any magnitude in at most ``digits`` significant figures, for messages.
+
+    Exact rationals of at most 15 characters print as they are (``1000000000001``,
+    ``1/3``); other exact rationals are divided out in decimal arithmetic, so a
+    value beyond a double prints as ``1e+999`` or ``-1.23456789012e+1007``, never
+    as its digits (a 5000-digit integer cannot even be turned into text) nor as
+    ``inf``; other real numbers (``exp(1000)``) are evaluated to ``digits`` figures
+    first.  Floats print as ``f"{x:.{digits}g}"``; anything else (complex, not finite,
+    symbolic) as :func:`fmt_num`.
+
+    Parameters
+    ----------
+    x
+        A sympy number or a float.
+    digits
+        Significant figures (at most).
+
+    Returns
+    -------
+    str
+        One short line.
+    """
+    if isinstance(x, sp.Basic):
+        with decimal.localcontext() as ctx:
+            ctx.prec, ctx.Emax, ctx.Emin = digits, decimal.MAX_EMAX, decimal.MIN_EMIN
+            if x.is_Rational:
+                p, q = int(x.p), int(x.q)
+                if abs(p) < 10**_SHORT_EXACT and q < 10**_SHORT_EXACT and len(str(x)) <= _SHORT_EXACT:
+                    return str(x)
+                return format((decimal.Decimal(p) / decimal.Decimal(q)).normalize(), "g")
+            v = sp.N(x, digits) if x.is_number and not x.has(*_NOT_FINITE) else None
+            if isinstance(v, sp.Float):  # a real number of any magnitude, such as exp(1000)
+                return format((+decimal.Decimal(str(v))).normalize(), "g")
+        return fmt_num(x, digits)
     return f"{float(x):.{digits}g}"
 
 

@@ -21,7 +21,7 @@ import sympy as sp
 from sympy.core.function import AppliedUndef
 
 from ..base.errors import IdapbcError, Position
-from ..base.fmt import fmt_num
+from ..base.fmt import fmt_short
 from .expr import ALLOWED_FUNCTIONS, MAX_EXPONENT, MAX_NUMBER_BITS, MAX_TREE_NODES, tree_size
 from .parts import MAX_GAIN, Invariant, kv_beyond_range
 from .spec import Scalar, SystemSpec, name_problem
@@ -215,7 +215,7 @@ def system_fields(
     Mdm, Mdi = matrix(Md, "Md"), matrix(Md_inv, "Md_inv")
     Kvm = matrix(Kv, "Kv", coords=False)
     for i, j, v in kv_beyond_range(Kvm, values) if Kvm is not None else ():
-        raise FromSympyError(f"Kv[{i + 1},{j + 1}]: {fmt_num(v)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
+        raise FromSympyError(f"Kv[{i + 1},{j + 1}]: {fmt_short(v)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
     Gp = matrix(G_perp, "G_perp")
     spec = SystemSpec(
         path=f"<{name}>",

@@ -360,7 +360,7 @@ def damping_matrix(system: System, value: object, label: str = "--kv") -> sp.Mat
         matrix (with its eigenvalues), or an entry out of range.
     """
     from ..base.exact import eigenvalues_at, positive_definite
-    from ..base.fmt import fmt_num
+    from ..base.fmt import fmt_num, fmt_short
     from .system import MAX_GAIN
 
     names = {str(s): s for s in system.params}
@@ -383,7 +383,7 @@ def damping_matrix(system: System, value: object, label: str = "--kv") -> sp.Mat
         except (TypeError, ValueError, OverflowError):
             v = complex("nan")
         if v.imag != 0 or not math.isfinite(v.real):
-            raise UsageError(f"{label}: Kv entries must be finite real numbers, found {e}")
+            raise UsageError(f"{label}: Kv entries must be finite real numbers, found {fmt_short(e)}")
         if abs(v.real) > MAX_GAIN:
             raise UsageError(f"{label}: Kv entry {fmt_num(v.real, 10)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)")
     if any(sp.simplify(Kv[i, j] - Kv[j, i]) != 0 for i in range(m) for j in range(i + 1, m)):

@@ -25,7 +25,7 @@ import sympy as sp
 from ..base.deadline import step
 from ..base.errors import ExpressionError, Position, Problem, SpecError
 from ..base.exact import defect, sign_of
-from ..base.fmt import fmt_num
+from ..base.fmt import fmt_num, fmt_short
 from ..base.reprs import short_repr
 from . import expr as expr_mod
 from .parts import MAX_GAIN, MAX_MAGNITUDE, Invariant, kv_beyond_range
@@ -752,7 +752,7 @@ def build_system(spec: SystemSpec, overrides: Mapping[str, str] | None = None, *
         for i, j, v in kv_beyond_range(Kv, values):
             b.err(
                 spec.Kv[i][j].pos,
-                f"Kv[{i + 1},{j + 1}]: {fmt_num(v)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)",
+                f"Kv[{i + 1},{j + 1}]: {fmt_short(v)} is out of range (the limit is {MAX_GAIN:.0e}, as for the gains)",
             )
     if b.problems:
         raise SpecError(_in_file_order(b.problems))
