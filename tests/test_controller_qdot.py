@@ -210,6 +210,20 @@ def test_header_states_the_files_units_or_that_there_are_none(tmp_path: Path) ->
     )
 
 
+def test_an_exactly_marginal_loop_promises_no_peak_although_its_float_matrix_rounds_hurwitz() -> None:
+    """tests/data/marginal_rounding.yaml: A_cl's characteristic polynomial is
+    (s^2 + s + k)(s^2 + 1/3) by hand, +-i/sqrt(3) on the axis, but the rotated float A_cl
+    has max Re = -3.9e-17.  The header's effort is check's (decided at 50 digits): none.
+    It once re-assembled the loop in floats and promised a peak over 7.59e+16 time units."""
+    code = controller(load_system(ROOT / "tests" / "data" / "marginal_rounding.yaml"), lang=Lang.PYTHON)
+    text = _header(code)
+    assert (
+        "peak |u - u*| per initial offset: none (the linearized loop does not decay, sigma <= 0,"
+        " or its response leaves float64's range)" in text
+    ), text
+    assert "linear feedback at q_d: u ~ u* - K (x - x_d)" in text  # K is still given
+
+
 def test_header_of_a_model_that_fails_its_checks_has_no_k_and_no_crash(tmp_path: Path) -> None:
     # The fuzz campaign's case (tests/test_fuzz.py, seed 20261221): m = 0 makes M singular;
     # the bench lines once formed K anyway and the export exited 4 (NonInvertibleMatrixError).

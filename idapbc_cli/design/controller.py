@@ -403,12 +403,20 @@ def law_verdict(
     (LawVerdict, CheckResult)
         The verdict for the header, and the full check result (uncorrected law).
     """
+    verdict, res, _ = _law_check(system, gains, correction)
+    return verdict, res
+
+
+def _law_check(
+    system: System, gains: Mapping[str, float], correction: Correction | None
+) -> tuple[LawVerdict, CheckResult, CheckResult | None]:
+    """:func:`law_verdict`, and ``check_corrected``'s result at these gains (None without a correction)."""
     res = check_system(system, CheckOptions(gains={g: _gain_text(v) for g, v in gains.items()}))
     if correction is None:
-        return LawVerdict(res.verdict, res.reason, res.verdict), res
+        return LawVerdict(res.verdict, res.reason, res.verdict), res, None
     cm = res.matrices
     if cm is None or cm.symbolic:
-        return LawVerdict(res.verdict, res.reason, res.verdict, None), res
+        return LawVerdict(res.verdict, res.reason, res.verdict, None), res, None
     from ..analysis.check import check_corrected
 
     res_c = check_corrected(system, cm, correction, CheckOptions(gains={g: _gain_text(v) for g, v in gains.items()}), checks=res.checks)
@@ -416,7 +424,7 @@ def law_verdict(
     lc = res_c.linearization or corrected_linearization(cm, correction, gains, _kv_values(system))
     lin = CorrectedLinearization(lc.verdict, lc.max_real_part)
     reason = CorrectionAnalysis(correction, res_c, None).reason
-    return LawVerdict(res_c.verdict, res.reason, res.verdict, lin, reason), res
+    return LawVerdict(res_c.verdict, res.reason, res.verdict, lin, reason), res, res_c
 
 
 # ---------------------------------------------------------------------------
@@ -640,13 +648,20 @@ def _row(values: Sequence[float]) -> str:
 
 
 def bench_lines(
-    system: System, gains: Mapping[str, float], Kv: FloatArray, correction: Correction | None, result: CheckResult
+    system: System,
+    gains: Mapping[str, float],
+    Kv: FloatArray,
+    correction: Correction | None,
+    result: CheckResult,
+    corrected_result: CheckResult | None = None,
 ) -> list[str]:
     """The header's lines for a test bench: units, the linear feedback K at q_d and the effort.
 
-    K and the effort are :func:`idapbc_cli.analysis.performance.linear_law`'s, of the
-    exported law (the corrected one when ``correction`` is given), the figures ``check``
-    prints (docs/method.md, "Closed-loop figures" and "Effort").
+    K and the effort are the figures ``check`` prints for the exported law
+    (docs/method.md, "Closed-loop figures" and "Effort"): read from the check
+    result's linearization (``corrected_result``'s when ``correction`` is given);
+    where check formed none (it decided before linearizing, e.g. the gains violate
+    (8)), assembled by :func:`idapbc_cli.analysis.performance.linear_law`.
 
     Parameters
     ----------
@@ -659,6 +674,8 @@ def bench_lines(
     result
         ``check`` at these gains (:func:`law_verdict`): K needs its condition
         matrices and a model that passes its checks, as check's figures do.
+    corrected_result
+        ``check_corrected`` at these gains (with ``correction``), or None.
 
     Returns
     -------
@@ -675,12 +692,18 @@ def bench_lines(
     if cm is None or cm.symbolic or failed is not None:
         why = f"model check '{failed}' failed" if failed is not None else "no condition matrices at q_d"
         return [*lines, f"linear feedback at q_d: not available ({why})"]
-    if correction is not None:
-        cm = corrected(cm, correction)
-    try:
-        fb, eff = linear_law(system, cm, gains, Kv)
-    except np.linalg.LinAlgError:
-        return [*lines, "linear feedback at q_d: not available (G^T G, M or M_d is singular at q_d)"]
+    judged = result if correction is None else corrected_result
+    lin = judged.linearization if judged is not None else None
+    perf = lin.performance if lin is not None else None
+    if perf is not None:
+        fb, eff = perf.feedback, perf.effort
+    else:
+        if correction is not None:
+            cm = corrected(cm, correction)
+        try:
+            fb, eff = linear_law(system, cm, gains, Kv)
+        except np.linalg.LinAlgError:
+            return [*lines, "linear feedback at q_d: not available (G^T G, M or M_d is singular at q_d)"]
     K = np.array(fb.K_qqdot)
     rows = "; ".join(_row(r) for r in K)
     lines.append(
@@ -1524,10 +1547,10 @@ def generate_controller(
         exact_C = correction if isinstance(correction, sp.MatrixBase) else C
         corr = validate_correction(condition_matrices(sys_k), exact_C, with_target=False)
     law = _build_law(sys_k, g, Kv_used, C if C is not None else np.zeros((m, n)))
-    verdict, res = law_verdict(sys_k, g, corr)
+    verdict, res, res_c = _law_check(sys_k, g, corr)
     domain = res.domain if res.domain is not None else law_domain(sys_k)
     sha = _sha256(system.spec.path)
-    more = [*bench_lines(sys_k, g, Kv_used, corr, res), *domain_header(domain, lang, name)]
+    more = [*bench_lines(sys_k, g, Kv_used, corr, res, res_c), *domain_header(domain, lang, name)]
     head = header_lines(sys_k, sha, g, Kv_used, C, verdict, lang, more)
     header: str | None = None
     if lang is Lang.PYTHON:
