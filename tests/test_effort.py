@@ -67,12 +67,17 @@ def test_a_stack_gives_row_by_row_what_each_gives_alone() -> None:
     A = np.stack([a for a, _ in loops])
     K = np.stack([k for _, k in loops])
     peak, T, dt, res = peak_input_per_offset(A, K)
+    sigmas = [0.5, None, 1.5]  # -max Re of q'' + kp q' + w0^2 q = 0 (underdamped): kp / 2
     for i, (a, k) in enumerate(loops):
         one = peak_input_per_offset(a[None], k[None])
-        # the stack runs every row for the largest row's number of steps: a longer horizon
-        # can only add samples after 10 time constants, where the response has died out
-        np.testing.assert_allclose(peak[i], one[0][0], rtol=1e-9, equal_nan=True)
+        # each row is followed over its own horizon, 10 / sigma: its figure does not depend on
+        # the other rows (a tune population judges each candidate as check judges it alone)
+        np.testing.assert_array_equal(peak[i], one[0][0])
+        np.testing.assert_array_equal(T[i], one[1][0])
         assert np.isnan(dt[i]) == np.isnan(one[2][0])
+        s = sigmas[i]
+        if s is not None:
+            assert T[i] == pytest.approx(HORIZON_TIME_CONSTANTS / s, rel=1e-12)
 
 
 DESIGNS = ["pendubot", "acrobot", "cart_pole", "inertia_wheel", "ball_beam", "vtol"]  # cable robot: marginal

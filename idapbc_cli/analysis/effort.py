@@ -20,7 +20,9 @@ steps are taken; a point that would need more takes ``dt = T / MAX_STEPS`` inste
 per point (:func:`expm`, scaling and squaring of a Taylor series in numpy, so that
 check loads no scipy), its powers up to a block of BLOCK steps once, and the
 response is then advanced block by block for every point and every offset at once: one
-vectorized core for one design (N = 1) or a stack of them (N points of a sweep).
+vectorized core for one design (N = 1) or a stack of them (N points of a sweep, a
+population of ``tune``).  Each point is followed over its own horizon and steps, so its
+figure does not depend on the other points of the stack.
 Nothing depends on the machine or the clock.
 """
 
@@ -163,24 +165,28 @@ def peak_input_per_offset(
     idx = np.flatnonzero(ok)
     T = HORIZON_TIME_CONSTANTS / sigma[idx]
     need = np.maximum(MIN_STEPS, np.ceil(T * STEPS_PER_RADIAN * rho[idx]))
-    steps = np.minimum(need, MAX_STEPS)
+    steps = np.minimum(need, MAX_STEPS).astype(np.int64)
     h = T / steps
-    S = int(np.max(steps))  # every point takes S steps; one that needs fewer runs past T (a longer horizon)
-    T_run = h * S
     with np.errstate(over="ignore", invalid="ignore"):  # a response beyond float64 is no figure (NaN), not a warning
-        best = _peaks(A_cl[idx], K_qp[idx], h, S, n)
+        best = _peaks(A_cl[idx], K_qp[idx], h, steps, n)
     best[~np.all(np.isfinite(best.reshape(idx.size, -1)), axis=1)] = np.nan
     peak[idx] = best
-    horizon[idx] = T_run
+    horizon[idx] = h * steps
     dt[idx] = h
     resolved[idx] = need <= MAX_STEPS
     return peak, horizon, dt, resolved
 
 
-def _peaks(A: np.ndarray, K_qp: np.ndarray, h: np.ndarray, S: int, n: int) -> np.ndarray:
-    """max over the steps 0..S of |K_qp Phi^s x_i| with Phi = exp(A h): (k, m, n)."""
+def _peaks(A: np.ndarray, K_qp: np.ndarray, h: np.ndarray, steps: np.ndarray, n: int) -> np.ndarray:
+    """max over the steps 0..steps_i of |K_qp Phi^s x_i| with Phi = exp(A h): (k, m, n).
+
+    Each point is followed over its own step count (a point's figure does not depend on
+    the other points of the stack, so a tune population or a sweep gives each design
+    the figure check gives it alone); points whose steps are done leave the stack.
+    """
     n2 = 2 * n
     m = K_qp.shape[1]
+    S = int(np.max(steps))
     Phi = expm(A * h[:, None, None])  # (k, 2n, 2n)
     B = min(BLOCK, S)
     k = A.shape[0]
@@ -193,11 +199,17 @@ def _peaks(A: np.ndarray, K_qp: np.ndarray, h: np.ndarray, S: int, n: int) -> np
     X[:, :n, :] = np.eye(n)  # the columns are the starts x_i = (e_i, 0)
     KP = K_qp[:, None] @ powers  # (k, B, m, 2n): u at the steps of a block, per unit start state
     best = np.zeros((k, m, n))
+    act = np.arange(k)  # the points still being followed
+    block = np.arange(B)
     done = 0
     while done <= S:
-        U = np.abs(KP @ X[:, None])  # (k, B, m, n)
-        count = min(B, S + 1 - done)
-        best = np.maximum(best, U[:, :count].max(axis=1))
+        live = steps[act] >= done
+        if not live.all():  # drop the points whose steps are done
+            act, KP, X, jump = act[live], KP[live], X[live], jump[live]
+        U = np.abs(KP @ X[:, None])  # (a, B, m, n)
+        count = np.minimum(B, steps[act] + 1 - done)  # steps of this block inside each point's horizon
+        U = np.where((block[None, :] < count[:, None])[:, :, None, None], U, 0.0)
+        best[act] = np.maximum(best[act], U.max(axis=1))
         done += B
         X = jump @ X
     return best
