@@ -500,6 +500,7 @@ def tune(
     margin: float = 1e-3,
     objective: str = "decay",
     sigma_min: float | None = None,
+    effort_max: float | None = None,
     perturb: Mapping[str, Any] | Sequence[str] | None = None,
     actuator_gain: Any = None,
     samples: int = 64,
@@ -514,6 +515,10 @@ def tune(
     correct, free_correction, kv_form, k_max, k_min, kv_min, kv_max, c_max, margin, objective, sigma_min
         As the options of ``idapbc tune`` (``kv_form``: scalar, diagonal or full;
         ``objective``: decay or damping).
+    effort_max
+        Bound on the tuned design's effort, the peak ``|u - u*|`` per unit initial offset
+        (check's effort figure, largest over inputs and coordinates), held inside the search;
+        None: no bound.
     free
         Parameter name -> ``(low, high)``: parameters of the file to search.
     perturb, actuator_gain, samples
@@ -557,7 +562,7 @@ def tune(
         opts = TuneOptions(
             correct=correct, free_correction=free_correction, kv_form=form, free=spans, k_max=k_max,
             k_min=k_min, kv_min=kv_min, kv_max=kv_max, c_max=c_max, margin=margin, objective=obj,
-            sigma_min=sigma_min, set=dict(built.overrides), box=box, naming=API,
+            sigma_min=sigma_min, set=dict(built.overrides), box=box, naming=API, effort_max=effort_max,
         )
         return tune_system(built, opts)
 

@@ -620,6 +620,14 @@ def tune(
         float | None,
         typer.Option("--sigma-min", help="damping: the floor on sigma (default: the starting design's sigma)."),
     ] = None,
+    effort_max: Annotated[
+        float | None,
+        typer.Option(
+            "--effort-max",
+            help="Bound on the effort: the peak |u - u*| per unit initial offset of the linearized loop (check's"
+            " effort figure, largest over inputs and coordinates, in the file's units); a constraint of the search.",
+        ),
+    ] = None,
     perturb: PerturbOpt = None,
     actuator_gain: ActuatorOpt = None,
     samples: Annotated[
@@ -670,7 +678,7 @@ def tune(
         opts = TuneOptions(
             correct=correct, free_correction=free_correction, kv_form=form, free=parse_free(free or []),
             k_max=k_max, k_min=k_min, kv_min=kv_min, kv_max=kv_max, c_max=c_max, margin=margin, objective=obj,
-            sigma_min=sigma_min, popsize=popsize, maxiter=maxiter, set=overrides,
+            sigma_min=sigma_min, popsize=popsize, maxiter=maxiter, set=overrides, effort_max=effort_max,
             box=uncertainty_box(
                 perturb or [], actuator_gain or [], samples,
                 perturb_label="--perturb", actuator_label="--actuator-gain", samples_label="--samples",

@@ -121,7 +121,7 @@ def closed_loop_matrix(A_open: np.ndarray, G: np.ndarray, K_qp: np.ndarray) -> n
 
 
 def peak_input_per_offset(
-    A_cl: np.ndarray, K_qp: np.ndarray
+    A_cl: np.ndarray, K_qp: np.ndarray, *, stop_above: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The peak |u - u*| per unit initial offset of each coordinate (see the module docstring).
 
@@ -131,6 +131,11 @@ def peak_input_per_offset(
         The linearized closed loop in ``(q - q_d, p)``.
     K_qp : numpy.ndarray, shape (N, m, 2n)
         The equivalent linear feedback, ``u = u* - K_qp x``.
+    stop_above : float, optional
+        A bound on the figure (``tune --effort-max``): a point whose peak so far, largest
+        over inputs and coordinates, exceeds it is followed no further, and its ``peak``
+        is then the peak up to that step, a lower bound of its figure that already breaks
+        the bound.  Points that hold the bound get the full figure, the same as without it.
 
     Returns
     -------
@@ -168,7 +173,7 @@ def peak_input_per_offset(
     steps = np.minimum(need, MAX_STEPS).astype(np.int64)
     h = T / steps
     with np.errstate(over="ignore", invalid="ignore"):  # a response beyond float64 is no figure (NaN), not a warning
-        best = _peaks(A_cl[idx], K_qp[idx], h, steps, n)
+        best = _peaks(A_cl[idx], K_qp[idx], h, steps, n, stop_above)
     best[~np.all(np.isfinite(best.reshape(idx.size, -1)), axis=1)] = np.nan
     peak[idx] = best
     horizon[idx] = h * steps
@@ -177,12 +182,15 @@ def peak_input_per_offset(
     return peak, horizon, dt, resolved
 
 
-def _peaks(A: np.ndarray, K_qp: np.ndarray, h: np.ndarray, steps: np.ndarray, n: int) -> np.ndarray:
+def _peaks(
+    A: np.ndarray, K_qp: np.ndarray, h: np.ndarray, steps: np.ndarray, n: int, stop_above: float | None = None
+) -> np.ndarray:
     """max over the steps 0..steps_i of |K_qp Phi^s x_i| with Phi = exp(A h): (k, m, n).
 
     Each point is followed over its own step count (a point's figure does not depend on
     the other points of the stack, so a tune population or a sweep gives each design
-    the figure check gives it alone); points whose steps are done leave the stack.
+    the figure check gives it alone); points whose steps are done leave the stack, and
+    so do those whose peak so far exceeds ``stop_above``.
     """
     n2 = 2 * n
     m = K_qp.shape[1]
@@ -204,8 +212,12 @@ def _peaks(A: np.ndarray, K_qp: np.ndarray, h: np.ndarray, steps: np.ndarray, n:
     done = 0
     while done <= S:
         live = steps[act] >= done
+        if stop_above is not None:
+            live &= ~(best[act].reshape(act.size, -1).max(axis=1) > stop_above)
         if not live.all():  # drop the points whose steps are done
             act, KP, X, jump = act[live], KP[live], X[live], jump[live]
+        if act.size == 0:
+            break
         U = np.abs(KP @ X[:, None])  # (a, B, m, n)
         count = np.minimum(B, steps[act] + 1 - done)  # steps of this block inside each point's horizon
         U = np.where((block[None, :] < count[:, None])[:, :, None, None], U, 0.0)

@@ -91,6 +91,13 @@ TUNE_SAMPLES = 64
 NO_EQUILIBRIUM = 1e20
 #: Infeasible candidates score at least this (a finite penalty keeps Nelder-Mead's simplex finite).
 PENALTY = 1e30
+#: Admissible candidates above ``effort_max`` score ``EFFORT_PENALTY (1 + log(effort / effort_max))``
+#: (graded, so the search is pushed back inside), those without an effort figure (no decay)
+#: ``EFFORT_PENALTY (1e3 + ...)``: between NO_EQUILIBRIUM and PENALTY.
+EFFORT_PENALTY = 1e24
+#: The search holds the effort bound with this relative margin, so that check's own figure on
+#: the written file (computed from the exact route's floats) does not cross it by rounding.
+EFFORT_MARGIN = 1e-6
 
 
 class TuneObjective(StrEnum):
@@ -151,6 +158,10 @@ class TuneOptions:
         the points ``check --perturb`` judges); ``TUNE_SAMPLES`` by default in the CLI.
     naming
         How messages name the options (:mod:`idapbc_cli.base.naming`; ``ip.tune`` passes ``API``).
+    effort_max
+        Bound on the tuned design's effort: the peak ``|u - u*|`` per unit initial offset
+        (:mod:`idapbc_cli.analysis.effort`, the largest over inputs and coordinates, the figure
+        check prints), a constraint of the search (None: no bound).
     """
 
     correct: bool = False
@@ -174,6 +185,8 @@ class TuneOptions:
     box: Box | None = None
     #: How messages name the options: the CLI's (``--k-max``) or the API's keywords (``k_max``).
     naming: Naming = CLI
+    #: Bound on the peak |u - u*| per unit initial offset (max over inputs and coordinates); None: none.
+    effort_max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -194,6 +207,10 @@ class TuneDesign:
         where it was not computed.
     text
         Exact decimal text of each value written to the file (tuned design only).
+    effort
+        The peak ``|u - u*|`` per unit initial offset, largest over inputs and coordinates
+        (:mod:`idapbc_cli.analysis.effort`): the start's from the search's evaluation (the same
+        core), the tuned design's from the verifying check; None where the loop does not decay.
     """
 
     gains: dict[str, float]
@@ -207,6 +224,7 @@ class TuneDesign:
     omega_at_zeta_min: float
     text: dict[str, Any] | None = None
     K_norm: float | None = None
+    effort: float | None = None
 
     def __repr__(self) -> str:
         return short_repr("TuneDesign", [
@@ -231,6 +249,7 @@ class TuneDesign:
             "zeta_min": num(self.zeta_min),
             "omega_at_zeta_min": num(self.omega_at_zeta_min),
             "K_norm": None if self.K_norm is None else num(self.K_norm),
+            "effort": None if self.effort is None else num(self.effort),
         }
 
 
@@ -348,6 +367,10 @@ class TuneResult:
     free_correction: bool = False
     #: The worst case over the box of a robust tune (None without a box).
     robust: TuneRobust | None = None
+    #: The bound on the effort (None: no bound).
+    effort_max: float | None = None
+    #: check's effort figure on the written file (largest peak |u - u*| per unit offset; None: not reached).
+    check_effort: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The ``idapbc.tune/1`` document."""
@@ -364,7 +387,13 @@ class TuneResult:
             "bounds": {k: [float(a), float(b)] for k, (a, b) in self.bounds.items()},
             "start": None if self.start is None else self.start.as_dict(),
             "tuned": None if self.tuned is None else self.tuned.as_dict(),
-            "verification": {"verdict": self.verdict, "reason": self.reason, "max_re": self.max_re},
+            "effort_max": self.effort_max,
+            "verification": {
+                "verdict": self.verdict, "reason": self.reason, "max_re": self.max_re,
+                "effort": self.check_effort,
+                "effort_within": None if self.effort_max is None or self.check_effort is None
+                else bool(self.check_effort <= self.effort_max),
+            },
             "evaluations": {
                 "total": self.evaluations, "global": self.global_evaluations, "local": self.local_evaluations,
             },
@@ -436,6 +465,10 @@ def _check_options(opts: TuneOptions) -> None:
     positive("kv_min", opts.kv_min)
     positive("kv_max", opts.kv_max)
     positive("c_max", opts.c_max)
+    e_max = opts.effort_max
+    if e_max is not None and (isinstance(e_max, bool) or not isinstance(e_max, int | float)
+                              or not (math.isfinite(e_max) and e_max > 0)):
+        raise UsageError(f"{name.value('effort_max', opts.effort_max)}: expected a positive finite number")
     if opts.kv_min >= opts.kv_max:
         raise UsageError(f"{name.value('kv_min', opts.kv_min)} must be below {name.value('kv_max', opts.kv_max)}")
     if opts.k_min is not None and opts.k_max is not None and opts.k_min >= opts.k_max:
@@ -488,6 +521,8 @@ class _Problem:
     count: int = 0
     #: Robust objective: the loop model, the box points (theta, lam) and the column order of the gains.
     robust: tuple[LoopModel, FloatArray, FloatArray, tuple[int, ...]] | None = None
+    #: The bound on the effort (None: no bound), held with EFFORT_MARGIN.
+    effort_max: float | None = None
 
     # -- layout of the search vector ---------------------------------------------------
     @property
@@ -531,7 +566,21 @@ class _Problem:
         return dict(self.model.blocks(E))
 
     def evaluate(self, X: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Scores (lower is better), sigma, zeta_min and feasibility of candidates X (N, d)."""
+        """Scores (lower is better), sigma, zeta_min and feasibility (of (8) and the model) of candidates X (N, d)."""
+        score, sigma, zeta, ok, _ = self.evaluate_effort(X)
+        return score, sigma, zeta, ok
+
+    def evaluate_effort(
+        self, X: FloatArray, *, with_effort: bool = False
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`evaluate`, and the effort of each candidate (NaN where not computed).
+
+        With ``effort_max``, the effort (:func:`idapbc_cli.analysis.effort.peak_input_per_offset`,
+        the core check uses, on the stack of ``(A_cl, K_qp)`` of the admissible decaying rows;
+        largest over inputs and coordinates) is a constraint: a row above
+        ``effort_max (1 - EFFORT_MARGIN)`` or without a figure scores in the EFFORT_PENALTY tier.
+        ``with_effort`` computes the full figure, also without a bound (a design's reported effort).
+        """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         N = X.shape[0]
         self.count += N
@@ -588,8 +637,51 @@ class _Problem:
             floor_ok = ok & (fig.sigma >= self.sigma_floor)
             short = (self.sigma_floor - fig.sigma) / self.sigma_floor
             score = np.where(floor_ok, -fig.zeta_min, np.where(ok, 2.0 + short, PENALTY))
+        effort = np.full(N, np.nan)
+        if self.effort_max is not None or with_effort:
+            effort, over = self.effort_of(A, blk, k, Kv, C, fig.sigma, ok & (fig.sigma > 0), full=with_effort)
+            score = np.where(ok & np.isfinite(over), np.maximum(score, over), score)
         score = np.where(np.isfinite(score), score, PENALTY * 3)
-        return score, sigma, zeta, ok
+        return score, sigma, zeta, ok, effort
+
+    def effort_of(
+        self, A: FloatArray, blk: Mapping[str, FloatArray], k: FloatArray, Kv: FloatArray, C: FloatArray | None,
+        sigma: FloatArray, rows: np.ndarray, *, full: bool = False,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The effort of the ``rows`` (NaN elsewhere), and the penalty of each row that breaks the
+        bound (NaN where it holds): graded by ``log(effort / effort_max)`` above it, and by max Re
+        where there is no figure (no decay, or a response beyond float64).  Above the bound the
+        effort may be the core's lower bound (its ``stop_above``: the response is followed only
+        until it breaks the bound) unless ``full``: a design's reported effort comes from
+        :func:`_eval_figs` (full) or check, never from a row of the search that broke the bound."""
+        from ..analysis.effort import peak_input_per_offset
+        from ..analysis.performance import feedback_matrix
+
+        N = A.shape[0]
+        effort = np.full(N, np.nan)
+        idx = np.flatnonzero(rows)
+        if idx.size:
+            M, Md, G, P = (np.asarray(blk[key], dtype=float)[idx] for key in ("M", "Md", "G", "P"))
+            H = np.zeros((idx.size, self.n, self.n))
+            for i, g in enumerate(self.gains):
+                H = H + k[idx, i, None, None] * np.asarray(blk[f"alpha:{g}"], dtype=float)[idx]
+            J2 = np.asarray(blk["J2"], dtype=float)[idx] if "J2" in blk else None
+            with np.errstate(all="ignore"):
+                K_qp = feedback_matrix(M, Md, G, H, P, Kv[idx], J2=J2, C=None if C is None else C[idx])
+            stop = None if self.effort_max is None or full else self.effort_max * (1 - EFFORT_MARGIN)
+            peak = peak_input_per_offset(A[idx], K_qp, stop_above=stop)[0]
+            effort[idx] = np.max(peak.reshape(idx.size, -1), axis=1)  # NaN stays NaN (no figure)
+        if self.effort_max is None:
+            return effort, np.full(N, np.nan)
+        bound = self.effort_max * (1 - EFFORT_MARGIN)
+        with np.errstate(all="ignore"):
+            max_re = -np.asarray(sigma, dtype=float)
+            over = np.where(
+                np.isfinite(effort),
+                np.where(effort > bound, EFFORT_PENALTY * (1 + np.log(effort / bound)), np.nan),
+                EFFORT_PENALTY * (1e3 + max_re / (1 + np.abs(max_re))),
+            )
+        return effort, over
 
     def worst_sigma(self, k: FloatArray, Kv: FloatArray, C: FloatArray | None, ok: np.ndarray) -> FloatArray:
         """The worst decay rate over the box points of the rows ``ok`` (``-inf`` elsewhere), in one stack."""
@@ -885,8 +977,12 @@ def _figs_of(ev: Sequence[complex]) -> tuple[float, float, float, float, float]:
             float(f.omega_at_zeta_min[0]))
 
 
-def _eval_figs(pb: _Problem, x: FloatArray) -> tuple[float, tuple[float, float, float, float, float], bool]:
-    score, _, _, ok = pb.evaluate(x[None])
+def _eval_figs(
+    pb: _Problem, x: FloatArray
+) -> tuple[float, tuple[float, float, float, float, float], bool, float | None]:
+    """Score, spectral figures, feasibility of (8) and effort (None: no figure) of one candidate."""
+    score, _, _, ok, eff = pb.evaluate_effort(x[None], with_effort=True)
+    effort = float(eff[0]) if math.isfinite(float(eff[0])) else None
     xg, xkv, xc, xp = pb.split(x[None])
     blk = pb.design_blocks(xp)
     from ..analysis.acl import closed_loop_matrix
@@ -900,8 +996,8 @@ def _eval_figs(pb: _Problem, x: FloatArray) -> tuple[float, tuple[float, float, 
         A = closed_loop_matrix(M, Md, G, Gp, Jg, np.asarray(H), pb.kv_matrix(xkv), J2=J2, C=C)
     if not np.isfinite(A).all():
         nan = math.nan
-        return float(score[0]), (nan, nan, nan, nan, nan), False
-    return float(score[0]), _figs_of(list(np.linalg.eigvals(A[0]))), bool(ok[0])
+        return float(score[0]), (nan, nan, nan, nan, nan), False, None
+    return float(score[0]), _figs_of(list(np.linalg.eigvals(A[0]))), bool(ok[0]), effort
 
 
 def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = None) -> TuneResult:
@@ -1047,6 +1143,7 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         model=model, gains=gains, n=n, m=m, blocks=blocks, kv_form=opts.kv_form, free=opts.free, C0=C0,
         basis=basis, lo=np.array(lo), hi=np.array(hi), names=tuple(names), margin=opts.margin,
         kv_min=opts.kv_min, kv_max=opts.kv_max, objective=opts.objective, sigma_floor=1.0,
+        effort_max=opts.effort_max,
     )
     box = opts.box if opts.box is not None and not opts.box.empty else None
     n_vertices = 0
@@ -1062,9 +1159,9 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     x_start = _start_vector(pb, start_gain, Kv_start, start_params)
     start: TuneDesign | None = None
     if x_start is not None:
-        _, fig0, _ = _eval_figs(pb, x_start)
+        _, fig0, _, effort0 = _eval_figs(pb, x_start)
         k0 = float(cols["K_norm"].values[0]) if "K_norm" in cols else math.nan
-        start = replace(_design(pb, x_start, fig0), K_norm=k0 if math.isfinite(k0) else None)
+        start = replace(_design(pb, x_start, fig0), K_norm=k0 if math.isfinite(k0) else None, effort=effort0)
     if opts.objective is TuneObjective.DAMPING:
         floor = opts.sigma_min if opts.sigma_min is not None else (start.sigma if start is not None else math.nan)
         if not (math.isfinite(floor) and floor > 0):
@@ -1084,13 +1181,19 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     base: dict[str, Any] = dict(path=spec.path, system=system.name, objective=opts.objective, variables=tuple(names),
                 bounds=bounds, start=start, evaluations=evaluations, global_evaluations=n_global,
                 local_evaluations=n_local, corrected=model.corrected, kv_form=opts.kv_form,
-                free_correction=opts.free_correction)
-    score_best, _, ok_best = _eval_figs(pb, best)
+                free_correction=opts.free_correction, effort_max=opts.effort_max)
+    score_best, fig_best, ok_best, effort_best = _eval_figs(pb, best)
     if not ok_best:
         return TuneResult(status=TuneStatus.NOT_FOUND, tuned=None, verdict=None, reason=None, max_re=None,
                           seconds=time.perf_counter() - t0, yaml=None,
                           message="no candidate within the bounds satisfies (8) with the margin", **base)
+    e_max = opts.effort_max
+    if e_max is not None and (effort_best is None or effort_best > e_max * (1 - EFFORT_MARGIN)):
+        return TuneResult(status=TuneStatus.NOT_FOUND, tuned=None, verdict=None, reason=None, max_re=None,
+                          seconds=time.perf_counter() - t0, yaml=None,
+                          message=_effort_not_met(opts, effort_best, fig_best[0]), **base)
     last_fail: tuple[str | None, str | None, float | None] | None = None
+    effort_fail: float | None = None
     for digits in range(opts.digits, 13):
         snapped = _snap(pb, best, digits, basis_exact, corr_exact)
         if best_fixed is not None:
@@ -1101,17 +1204,24 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
         if snapped is None:
             continue
         x_s, texts = snapped
-        sc, fig_s, ok_s = _eval_figs(pb, x_s)
+        sc, fig_s, ok_s, _ = _eval_figs(pb, x_s)
         if not ok_s or (sc > score_best + 1e-3 * abs(score_best) + 1e-12 and digits < 12):
             continue
         new_text = tuned_text(
             file_text, spec.path, gains=texts["gains"], Kv=texts["Kv"], correction=texts["correction"],
             params=texts["params"],
         )
-        verdict, reason, max_re, eig, rob_check, k_norm = _verify(new_text, spec.path, opts)
+        verdict, reason, max_re, eig, rob_check, k_norm, effort_v = _verify(new_text, spec.path, opts)
+        if verdict == "pass" and eig is not None and e_max is not None and not (
+            effort_v is not None and effort_v <= e_max
+        ):
+            # check's own figure on the written (rounded) design breaks the bound: not a pass
+            last_fail, effort_fail = (verdict, reason, max_re), (math.inf if effort_v is None else effort_v)
+            continue
         if verdict == "pass" and eig is not None:
             fig_v = _figs_of(eig)
-            design = replace(_design(pb, x_s, fig_v, texts), K_norm=k_norm)
+            design = replace(_design(pb, x_s, fig_v, texts), K_norm=k_norm, effort=effort_v)
+            base["check_effort"] = effort_v
             if box is not None:
                 rob = replace(_robust_figures(pb, box, x_s, fig_v[0], x_start, n_vertices, rob_check), design=design)
                 if not (rob.hurwitz and rob.check_verdict == "pass"):
@@ -1130,13 +1240,37 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
                 seconds=time.perf_counter() - t0, yaml=new_text,
                 message=_message(opts.objective, start, design), **base,
             )
-        last_fail = (verdict, reason, max_re)
+        last_fail, effort_fail = (verdict, reason, max_re), None
     fv, fr, fmr = last_fail if last_fail is not None else (None, None, None)
+    if effort_fail is not None:
+        assert e_max is not None
+        bound = opts.naming.value("effort_max", f"{e_max:g}")
+        message = (
+            f"check passes the rounded design, but its linearization does not decay, so it has no effort"
+            f" figure and {bound} is not confirmed: no design is reported" if math.isinf(effort_fail)
+            else f"check passes the rounded design, but its effort on the written file, {effort_fail:.6g},"
+            f" breaks {bound}: no design is reported"
+        )
+        return TuneResult(
+            status=TuneStatus.NOT_FOUND, tuned=None, verdict=fv, reason=fr, max_re=fmr,
+            seconds=time.perf_counter() - t0, yaml=None,
+            check_effort=None if math.isinf(effort_fail) else effort_fail, message=message, **base,
+        )
     return TuneResult(
         status=TuneStatus.NOT_FOUND, tuned=None, verdict=fv, reason=fr, max_re=fmr,
         seconds=time.perf_counter() - t0, yaml=None,
         message=_not_found(fv, fr, fmr, model.corrected), **base,
     )
+
+
+def _effort_not_met(opts: TuneOptions, effort: float | None, sigma: float) -> str:
+    """The outcome when no candidate found holds the effort bound."""
+    bound = opts.naming.value("effort_max", f"{opts.effort_max:g}")
+    if effort is None:
+        return (f"no candidate within the bounds meets {bound}: none found has a decaying linearization,"
+                " so none has an effort figure")
+    return (f"no candidate within the bounds meets {bound}: the best found needs a peak |u - u*| of"
+            f" {effort:.6g} per unit offset (decay rate {sigma:.4g})")
 
 
 def _robust_figures(
@@ -1355,10 +1489,10 @@ def _exact_entry(e: sp.Expr) -> str:
 
 def _verify(
     text: str, path: str, opts: TuneOptions
-) -> tuple[str, str, float | None, list[complex] | None, tuple[str, float] | None, float | None]:
+) -> tuple[str, str, float | None, list[complex] | None, tuple[str, float] | None, float | None, float | None]:
     """check on the tuned file's text: verdict, reason code, max Re and eigenvalues of its linearization,
-    with a box check's robust verdict and worst max Re over it (check's own route), and |K| of the
-    linearization (None where check has no figures)."""
+    with a box check's robust verdict and worst max Re over it (check's own route), |K| of the
+    linearization and its effort (largest over inputs and coordinates; None where check has no figure)."""
     from ..analysis.check import CheckOptions, check_system
     from ..model.spec import parse_spec
     from ..model.system import build_system
@@ -1373,7 +1507,8 @@ def _verify(
         bx = res.robustness.box
         rob = ("pass" if bx.passed else "fail", float(bx.worst_max_re))
     if lin is None:
-        return res.verdict.value, res.reason_code, None, None, rob, None
+        return res.verdict.value, res.reason_code, None, None, rob, None, None
     perf = lin.performance
     k_norm = None if perf is None else float(perf.feedback.norm)
-    return res.verdict.value, res.reason_code, float(lin.max_real_part), list(lin.eigenvalues), rob, k_norm
+    effort = None if perf is None or perf.effort is None else float(perf.effort.largest)
+    return res.verdict.value, res.reason_code, float(lin.max_real_part), list(lin.eigenvalues), rob, k_norm, effort

@@ -51,6 +51,7 @@ def _design_lines(d: TuneDesign) -> list[tuple[str, str]]:
     ]
     if d.K_norm is not None:
         rows.append(("|K| on (q, qdot)", _f(d.K_norm)))
+    rows.append(("peak |u - u*|/offset", "-" if d.effort is None else _f(d.effort)))
     return rows
 
 
@@ -73,7 +74,8 @@ def tune_text(r: TuneResult) -> str:
         f"{r.path}: {r.system}: tune ({r.objective.value}) of {law}",
         f"  variables: {', '.join(r.variables)}; Kv {r.kv_form.value}"
         + ("; free correction" if r.free_correction else ""),
-        "  bounds: " + "; ".join(f"{k} in [{_f(a, 6)}, {_f(b, 6)}]" for k, (a, b) in r.bounds.items()),
+        "  bounds: " + "; ".join(f"{k} in [{_f(a, 6)}, {_f(b, 6)}]" for k, (a, b) in r.bounds.items())
+        + ("" if r.effort_max is None else f"; effort <= {_f(r.effort_max, 6)}"),
     ]
     lines = head + _table(r)
     lines.append(
@@ -82,10 +84,20 @@ def tune_text(r: TuneResult) -> str:
     )
     if r.verdict is not None:
         mre = "" if r.max_re is None else f" (max Re = {_f(r.max_re, 6)})"
-        lines.append(f"  check on the tuned file: {r.verdict} ({r.reason}){mre}")
+        lines.append(f"  check on the tuned file: {r.verdict} ({r.reason}){mre}{_effort_check(r)}")
     lines += _robust_lines(r)
     lines.append(f"{r.status.value}: {r.message}")
     return "\n".join(lines) + "\n"
+
+
+def _effort_check(r: TuneResult) -> str:
+    """check's own effort figure on the written file against the bound (empty without a bound)."""
+    if r.effort_max is None or r.verdict is None:
+        return ""
+    if r.check_effort is None:
+        return f"; effort: no figure, bound {_f(r.effort_max, 6)} not confirmed"
+    held = r.check_effort <= r.effort_max
+    return f"; effort {_f(r.check_effort, 6)} {'<=' if held else '>'} {_f(r.effort_max, 6)}: bound {'held' if held else 'broken'}"
 
 
 def _robust_lines(r: TuneResult) -> list[str]:
