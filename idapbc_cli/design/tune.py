@@ -97,7 +97,7 @@ PENALTY = 1e30
 EFFORT_PENALTY = 1e24
 #: The search holds the effort bound with this relative margin, so that check's own figure on
 #: the written file (computed from the exact route's floats) does not cross it by rounding.
-EFFORT_MARGIN = 1e-6
+EFFORT_MARGIN = 5e-4
 
 
 class TuneObjective(StrEnum):
