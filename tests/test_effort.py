@@ -80,6 +80,21 @@ def test_a_stack_gives_row_by_row_what_each_gives_alone() -> None:
             assert T[i] == pytest.approx(HORIZON_TIME_CONSTANTS / s, rel=1e-12)
 
 
+def test_stop_above_leaves_a_point_once_it_breaks_the_bound() -> None:
+    """tune's bound: rows that hold it get the full figure; rows that break it a lower bound
+    above it (the hand-derived peak of the oscillator is the figure either side)."""
+    loops = [_oscillator(2.0, 1.0), _oscillator(5.0, 3.0)]
+    A = np.stack([a for a, _ in loops])
+    K = np.stack([k for _, k in loops])
+    hand = [_hand_peak(2.0, 1.0), _hand_peak(5.0, 3.0)]
+    full = peak_input_per_offset(A, K)[0]
+    bound = (hand[0] + hand[1]) / 2
+    lo, hi = (0, 1) if hand[0] < hand[1] else (1, 0)
+    cut = peak_input_per_offset(A, K, stop_above=bound)[0]
+    np.testing.assert_array_equal(cut[lo], full[lo])  # holds the bound: the same figure
+    assert bound < cut[hi][0, 0] <= full[hi][0, 0] <= hand[hi] * (1 + 1e-12)
+
+
 DESIGNS = ["pendubot", "acrobot", "cart_pole", "inertia_wheel", "ball_beam", "vtol"]  # cable robot: marginal
 
 
