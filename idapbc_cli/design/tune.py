@@ -1244,12 +1244,12 @@ def tune_system(system: System, opts: TuneOptions, *, file_text: str | None = No
     fv, fr, fmr = last_fail if last_fail is not None else (None, None, None)
     if effort_fail is not None:
         assert e_max is not None
-        bound = opts.naming.value("effort_max", f"{e_max:g}")
+        bound_text = opts.naming.value("effort_max", f"{e_max:g}")
         message = (
             f"check passes the rounded design, but its linearization does not decay, so it has no effort"
-            f" figure and {bound} is not confirmed: no design is reported" if math.isinf(effort_fail)
+            f" figure and {bound_text} is not confirmed: no design is reported" if math.isinf(effort_fail)
             else f"check passes the rounded design, but its effort on the written file, {effort_fail:.6g},"
-            f" breaks {bound}: no design is reported"
+            f" breaks {bound_text}: no design is reported"
         )
         return TuneResult(
             status=TuneStatus.NOT_FOUND, tuned=None, verdict=fv, reason=fr, max_re=fmr,
