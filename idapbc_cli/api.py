@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -153,6 +154,7 @@ def check(
     system: System | str | Path,
     gains: Mapping[str, Any] | None = None,
     *,
+    set: Mapping[str, Any] | None = None,  # noqa: A002 - the CLI's --set
     lmi: bool = False,
     objective: str = "min-gain",
     k_max: float | None = None,
@@ -180,9 +182,14 @@ def check(
     gains
         Gain values to check (numbers, sympy numbers or expression text); every
         gain or none.  Default: the file's ``gains:``, else the probe.
+    set
+        Parameter overrides as for :func:`load` (name -> number, expression text or
+        None), applied on top of the system's own (a System read from a file is
+        rebuilt from it; one from ``System.from_sympy`` has no file and refuses them).
     lmi, objective, k_max, theorem_only, scan, scan_range, linearize
         As the options of ``idapbc check`` (``objective``: min-gain, max-margin
-        with ``k_max``, or feasible).
+        with ``k_max``, or feasible).  ``lmi``, ``objective`` and ``k_max`` choose
+        the probe's gains when none are given.
     correct
         Judge the corrected law u - C (q - q_d) (docs/method.md, "The exactness
         correction"); its verdict becomes the result's, and ``result.correction``
@@ -222,39 +229,102 @@ def check(
         ``rho``, ``bounds`` and ``linearization`` hold the figures.
     """
     seconds = check_deadline(deadline, "deadline=")
-    system = _path_or_system(system)
+    design = _design(system, set, gains, lmi=lmi, objective=objective, k_max=k_max, correct=correct, kv=kv)
     flags = {
         what: _flag(value, what)
-        for what, value in (("lmi", lmi), ("theorem_only", theorem_only), ("scan", scan),
-                            ("linearize", linearize), ("correct", correct))
+        for what, value in (("theorem_only", theorem_only), ("scan", scan), ("linearize", linearize))
     }
+    rng = _scan_range(scan_range)
+    box, threshold = _box(perturb, actuator_gain, samples), _threshold(fragile_threshold)
+    with_margins = _flag(margins, "margins")
+    try:
+        built = design.built(seconds)
+    except DeadlineExpired as exc:
+        return out_of_time(*design.identity(), exc.message)
+    opts = design.options(
+        built, theorem_only=flags["theorem_only"], scan=flags["scan"], scan_range=rng, linearize=flags["linearize"],
+        box=box, fragile_threshold=threshold, margins=with_margins,
+        thresholds=Thresholds(slow_decay_factor, min_damping).validated("slow_decay_factor=", "min_damping="),
+    )
+    try:
+        return run(lambda: check_system(built, opts), seconds)
+    except DeadlineExpired as exc:
+        return out_of_time(built.spec.path, built.name, built.n, built.m, built.gain_names, exc.message)
+
+
+@dataclass(frozen=True)
+class _Design:
+    """The design :func:`check` and :func:`linearize` judge: the system, ``set``, and the options that pick the gains.
+
+    Made by :func:`_design` (every argument checked before anything is loaded);
+    :meth:`built` loads or rebuilds the system, :meth:`options` are check's options.
+    """
+
+    system: System | str | Path
+    overrides: dict[str, str]
+    gains: dict[str, Any]
+    lmi: bool
+    objective: str
+    k_max: float | None
+    correct: bool
+    kv: Any
+
+    def built(self, seconds: float | None) -> System:
+        """The system with ``set`` applied: a path loaded, a System from a file rebuilt from its spec.
+
+        Raises
+        ------
+        UsageError
+            When ``set`` is given for a system built by ``System.from_sympy`` (no file to rebuild).
+        DeadlineExpired
+            When loading ran out of time.
+        """
+        system = self.system
+        if not isinstance(system, System):
+            return load(system, self.overrides, deadline=seconds)
+        if not self.overrides:
+            return system
+        if not system.spec.M:  # System.from_sympy keeps no file's entries (tests/test_api_results.py)
+            raise UsageError(
+                f"set: {system.name} was built by System.from_sympy, which has no file to apply overrides to;"
+                " give the values in its params="
+            )
+        from .model.system import build_system
+
+        merged = {**system.overrides, **self.overrides}
+        spec = system.spec
+        return run(lambda: build_system(spec, merged, label="set"), seconds)
+
+    def identity(self) -> tuple[str, str, int, int, tuple[str, ...]]:
+        """Path, name, n, m and gains for :func:`~idapbc_cli.analysis.check.out_of_time` when loading ran out."""
+        s = self.system
+        if isinstance(s, System):
+            return s.spec.path, s.name, s.n, s.m, s.gain_names
+        return identity_of(s)
+
+    def options(self, built: System, **more: Any) -> CheckOptions:
+        """check's options for ``built``: the design's, and ``more`` (the rest of :class:`CheckOptions`)."""
+        return CheckOptions(
+            set=dict(built.overrides), gains=self.gains, force_lmi=self.lmi, objective=self.objective,
+            k_max=self.k_max, correct=self.correct, gain_label="gains=", kv=self.kv, kv_label="kv=", naming=API,
+            **more,
+        )
+
+
+def _design(
+    system: Any, set: Any, gains: Any, *, lmi: Any, objective: Any, k_max: Any, correct: Any, kv: Any  # noqa: A002
+) -> _Design:
+    """The design-selecting arguments of :func:`check` and :func:`linearize`, checked (one place for both)."""
+    target = _path_or_system(system)
+    overrides = {k: _text(v) for k, v in _mapping(set, "set").items()}
+    with_lmi = _flag(lmi, "lmi")
     if objective not in ("min-gain", "max-margin", "feasible"):
         raise UsageError(f"objective: expected 'min-gain', 'max-margin' or 'feasible', got {_found(objective)}")
     if objective == "max-margin" and k_max is None:
         raise UsageError("objective='max-margin' needs k_max (the bound on every gain), got k_max=None")
     bound = None if k_max is None else _positive(k_max, "k_max")
-    given = {k: (v if not isinstance(v, int | float) else _text(v)) for k, v in _mapping(gains, "gains").items()}
-    rng = _scan_range(scan_range)
-    box, threshold = _box(perturb, actuator_gain, samples), _threshold(fragile_threshold)
-    with_margins = _flag(margins, "margins")
-    if not isinstance(system, System):
-        path = system
-        try:
-            system = load(path, deadline=seconds)
-        except DeadlineExpired as exc:
-            return out_of_time(*identity_of(path), exc.message)
-    opts = CheckOptions(
-        set=dict(system.overrides), gains=given, force_lmi=flags["lmi"], objective=objective, k_max=bound,
-        theorem_only=flags["theorem_only"], scan=flags["scan"], scan_range=rng, linearize=flags["linearize"],
-        correct=flags["correct"], gain_label="gains=", box=box, fragile_threshold=threshold, margins=with_margins,
-        kv=kv, kv_label="kv=", naming=API,
-        thresholds=Thresholds(slow_decay_factor, min_damping).validated("slow_decay_factor=", "min_damping="),
-    )
-    built = system
-    try:
-        return run(lambda: check_system(built, opts), seconds)
-    except DeadlineExpired as exc:
-        return out_of_time(built.spec.path, built.name, built.n, built.m, built.gain_names, exc.message)
+    given = _given_gains(gains)
+    return _Design(target, overrides, given, with_lmi, objective, bound, _flag(correct, "correct"), kv)
 
 
 def _range_text(v: Any, what: str) -> str:
@@ -583,8 +653,12 @@ def linearize(
     system: System | str | Path,
     gains: Mapping[str, Any] | None = None,
     *,
+    set: Mapping[str, Any] | None = None,  # noqa: A002 - the CLI's --set
     kv: Any = None,
     correct: bool = False,
+    lmi: bool = False,
+    objective: str = "min-gain",
+    k_max: float | None = None,
     deadline: float | None = DEFAULT_DEADLINE,
 ) -> Any:
     """The design linearized at ``(q_d, 0)`` as numpy arrays (and ``control.StateSpace`` objects).
@@ -598,9 +672,11 @@ def linearize(
     ----------
     system
         From :func:`load` or ``System.from_sympy`` (a path is loaded first).
-    gains, kv, correct
-        As for :func:`check`: the gains (default: the file's, else check's probe), the
-        damping gain instead of the system's, and the corrected law ``u - C (q - q_d)``.
+    gains, set, kv, correct, lmi, objective, k_max
+        As for :func:`check` (the same code reads them): the gains (default: the file's,
+        else check's probe, which ``lmi``, ``objective`` and ``k_max`` choose), parameter
+        overrides, the damping gain instead of the system's, and the corrected law
+        ``u - C (q - q_d)``.
     deadline
         Seconds the whole call may take; None or 0: no deadline.
 
@@ -623,17 +699,11 @@ def linearize(
     from .model.gains import with_damping
 
     seconds = check_deadline(deadline, "deadline=")
-    system = _path_or_system(system)
-    given = _given_gains(gains)
-    corrected = _flag(correct, "correct")
+    design = _design(system, set, gains, lmi=lmi, objective=objective, k_max=k_max, correct=correct, kv=kv)
+    built = design.built(seconds)
 
     def job() -> Any:
-        built = system if isinstance(system, System) else load_system(system)
-        opts = CheckOptions(
-            set=dict(built.overrides), gains=given, correct=corrected, gain_label="gains=", margins=False,
-            kv=kv, kv_label="kv=",
-        )
-        res = check_system(built, opts)
+        res = check_system(built, design.options(built, margins=False))
         return linear_model(with_damping(built, kv, "kv="), res)
 
     return run(job, seconds)

@@ -196,3 +196,67 @@ def test_region_kv_errors_are_checks(kv: str) -> None:
 def test_api_arguments_are_named_in_messages(call: Any, message: str) -> None:
     with pytest.raises(ip.UsageError, match=message):
         call()
+
+
+# ---------------------------------------------------------------------------- the design linearize judges
+
+
+def test_linearize_set_is_the_file_edited_by_hand(tmp_path: Any) -> None:
+    """``set=`` (on a path, and on top of a loaded System's own overrides) is the file with those values written in."""
+    text = open("systems/pendubot.yaml", encoding="utf-8").read()
+    # the two parameter lines, edited by hand: X0 27 -> 30 (it enters Md at q_d), c4 5 -> 6 (only the open loop)
+    assert text.count("\n  X0: 27 ") == 1 and text.count("\n  c4: 5 ") == 1
+    edited = tmp_path / "pendubot.yaml"
+    edited.write_text(text.replace("\n  X0: 27 ", "\n  X0: 30 ").replace("\n  c4: 5 ", "\n  c4: 6 "), encoding="utf-8")
+    by_hand = ip.linearize(str(edited), correct=True)
+    nominal = ip.linearize("systems/pendubot.yaml", correct=True)
+    assert not np.allclose(by_hand.A_cl, nominal.A_cl) and not np.allclose(by_hand.A_open, nominal.A_open)
+    for lm in (
+        ip.linearize("systems/pendubot.yaml", set={"X0": 30, "c4": "6"}, correct=True),
+        ip.linearize(ip.load("systems/pendubot.yaml", set={"c4": 6}), set={"X0": 30}, correct=True),
+    ):
+        for name in ("A_cl", "A_open", "B", "K"):
+            assert np.array_equal(getattr(lm, name), getattr(by_hand, name)), name
+        assert lm.gains == by_hand.gains and lm.eigenvalues == by_hand.eigenvalues
+    # check takes the same set= (one code path): its linearization is the edited file's too
+    r = ip.check("systems/pendubot.yaml", set={"X0": 30, "c4": 6}, correct=True, margins=False)
+    assert r.correction is not None and r.correction.result is not None
+    assert r.correction.result.linearization.gains == by_hand.gains
+
+
+def test_linearize_lmi_picks_checks_probe() -> None:
+    """Without gains the probe is twice the bound: the exact 36855/53 (by hand, tests/test_check_correct.py)
+    by default, the LMI's gain (just above it) with ``lmi=True``, as ``ip.check(lmi=True)`` judges."""
+    plain = ip.linearize("systems/pendubot.yaml", correct=True)
+    assert plain.gains["k"] == pytest.approx(2 * 36855 / 53, rel=1e-12)
+    lmi = ip.linearize("systems/pendubot.yaml", correct=True, lmi=True)
+    assert 2 * 36855 / 53 < lmi.gains["k"] < 2 * 36855 / 53 * (1 + 1e-4)
+    r = ip.check("systems/pendubot.yaml", correct=True, lmi=True, margins=False)
+    assert r.correction is not None and r.correction.result is not None
+    assert lmi.gains == r.correction.result.linearization.gains
+    assert not np.array_equal(lmi.A_cl, plain.A_cl)
+
+
+def test_set_on_a_system_without_a_file_is_refused() -> None:
+    q1, q2, g = sp.symbols("q1 q2 g")
+    s = ip.System.from_sympy([q1, q2], sp.eye(2), g * sp.cos(q2), sp.Matrix([[1], [0]]), Md=sp.Matrix([[2, 1], [1, 3]]),
+                             invariants=[(3 * q1 - q2, "k")], params={g: 1}, name="toy")
+    for call in (ip.linearize, ip.check):
+        with pytest.raises(ip.UsageError, match=r"^set: toy was built by System.from_sympy, which has no file"):
+            call(s, set={"g": 2})
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"set": [1]}, r"^set: expected a mapping of name to value \(a dict\), got \[1\] \(list\)$"),
+        ({"lmi": "yes"}, r"^lmi: expected True or False, got 'yes'$"),
+        ({"objective": "fast"}, r"^objective: expected 'min-gain', 'max-margin' or 'feasible', got 'fast'$"),
+        ({"objective": "max-margin"}, r"^objective='max-margin' needs k_max .*, got k_max=None$"),
+        ({"objective": "max-margin", "k_max": -1}, r"^k_max: expected a finite number > 0, got -1$"),
+    ],
+)
+def test_linearize_checks_its_design_arguments_as_check_does(kw: dict[str, Any], message: str) -> None:
+    for call in (ip.linearize, ip.check):
+        with pytest.raises(ip.UsageError, match=message):
+            call("systems/pendubot.yaml", **kw)
