@@ -4,7 +4,10 @@ The Python API (``import idapbc_cli as ip``): :func:`ip.load <idapbc_cli.api.loa
 :func:`ip.check <idapbc_cli.api.check>`, :func:`ip.sweep <idapbc_cli.api.sweep>`,
 :func:`ip.tune <idapbc_cli.api.tune>`, :func:`ip.linearize <idapbc_cli.api.linearize>`,
 :func:`ip.simulate <idapbc_cli.api.simulate>`, :func:`ip.region <idapbc_cli.api.region>`,
-:func:`ip.controller <idapbc_cli.design.controller.controller>` and ``ip.System.from_sympy``.
+:func:`ip.controller <idapbc_cli.design.controller.controller>` and ``ip.System.from_sympy``;
+the types of their results (``ip.CheckResult``, ``ip.SweepResult``, ``ip.TuneResult``,
+``ip.LinearModel``, ``ip.Simulation``, ``ip.RegionResult``, ``ip.ControllerCode``) and
+errors (``ip.IdapbcError``, ``ip.UsageError``, ``ip.NotLinearizable``, ...) for ``isinstance``.
 They are imported on first use (module ``__getattr__``), so that ``import idapbc_cli``
 stays cheap for the command line.
 
@@ -31,16 +34,20 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 __all__ = [
-    "CheckResult", "DeadlineExpired", "IdapbcError", "InternalError", "SweepResult", "System", "TuneResult",
-    "UsageError", "check", "controller", "linearize", "load", "region", "simulate", "sweep", "tune",
+    "CheckResult", "ControllerCode", "DeadlineExpired", "IdapbcError", "InternalError", "LinearModel",
+    "NotLinearizable", "RegionResult", "Simulation", "SweepResult", "System", "TuneResult", "UsageError",
+    "check", "controller", "linearize", "load", "region", "simulate", "sweep", "tune",
 ]
 
 if TYPE_CHECKING:
     from .analysis.check import CheckResult
+    from .analysis.linear import LinearModel, NotLinearizable
+    from .analysis.region import RegionResult
     from .api import check, linearize, load, region, simulate, sweep, tune
     from .base.deadline import DeadlineExpired
     from .base.errors import IdapbcError, InternalError, UsageError
-    from .design.controller import controller
+    from .design.controller import ControllerCode, controller
+    from .design.runs import Simulation
     from .design.tune import TuneResult
     from .model.system import System
     from .sweeps.result import SweepResult
@@ -57,6 +64,11 @@ _LAZY = {
     "controller": ("design.controller", "controller"),
     "System": ("model.system", "System"),
     "CheckResult": ("analysis.check", "CheckResult"),
+    "LinearModel": ("analysis.linear", "LinearModel"),
+    "NotLinearizable": ("analysis.linear", "NotLinearizable"),
+    "RegionResult": ("analysis.region", "RegionResult"),
+    "Simulation": ("design.runs", "Simulation"),
+    "ControllerCode": ("design.controller", "ControllerCode"),
     "DeadlineExpired": ("base.deadline", "DeadlineExpired"),
     "IdapbcError": ("base.errors", "IdapbcError"),
     "InternalError": ("base.errors", "InternalError"),

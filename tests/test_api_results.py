@@ -113,6 +113,52 @@ def test_repr_of_the_lmi_and_controller_results(pendubot: ip.System) -> None:
     assert len(repr(code.verdict)) <= MAX_REPR and repr(code.verdict).startswith("LawVerdict(verdict=fail")
 
 
+def _results() -> list[tuple[str, Any]]:
+    """(ip name of its type, result) for each ip.* function that returns a result."""
+    pendubot = ip.load(PENDUBOT)
+    return [
+        ("System", pendubot),
+        ("CheckResult", ip.check(pendubot, correct=True)),
+        ("SweepResult", ip.sweep(pendubot, {"k": [3000.0]})),
+        ("LinearModel", ip.linearize(SYSTEMS / "cable_robot.yaml")),  # marginal: with its named modes
+        ("LinearModel", ip.linearize(pendubot, correct=True)),
+        ("Simulation", ip.simulate(pendubot, correct=True, horizon=1.0, samples=11)),
+        # hurwitz: the Lyapunov estimate is available (its P is 4 x 4)
+        ("RegionResult", ip.region(pendubot, correct=True, grid={"q1": [-0.05, 0.05], "q2": [0.0]}, horizon=2.0)),
+        ("ControllerCode", ip.controller(pendubot, lang="python", gains={"k": 3000})),
+    ]
+
+
+def test_every_result_type_of_the_api_is_an_ip_name() -> None:
+    """``isinstance(ip.linearize(...), ip.LinearModel)``: each result's type (and the error
+    ip.linearize raises) is a name of the package, in ``__all__`` and ``dir(ip)``.  Before,
+    LinearModel, Simulation, RegionResult, ControllerCode and NotLinearizable were not."""
+    for name, result in _results():
+        assert type(result) is getattr(ip, name), name
+        assert name in ip.__all__ and name in dir(ip), name
+    assert issubclass(ip.NotLinearizable, ip.IdapbcError) and "NotLinearizable" in ip.__all__
+    with pytest.raises(ip.NotLinearizable):
+        ip.linearize(ip.load(PENDUBOT, set={"a1": None}))
+    assert sorted(ip.__all__) == ip.__all__ and {n for n in ip.__all__ if n[0].isupper()} <= set(dir(ip))
+    for name in ip.__all__:
+        assert getattr(ip, name) is not None, name
+
+
+def test_every_result_reachable_from_the_api_has_a_short_repr() -> None:
+    """Each result of ip.*, and every dataclass in it, has a repr of at most 200 characters
+    (issue 22); the SimulationResult in a Simulation was 474 characters, the LyapunovEstimate
+    in a RegionResult 449 (its P spelled out)."""
+    found: list[tuple[str, str]] = []
+    for name, result in _results():
+        # a System's spec is the parsed file (its reprs are the dataclasses'; not a result): its own repr only
+        found += [(name, repr(result))] if name == "System" else _reprs(result)
+        if name not in ("System", "ControllerCode"):
+            assert str(result).strip() and result._repr_markdown_().strip(), name
+    assert {"SimulationResult", "LyapunovEstimate", "Correction", "MarginalMode"} <= {n for n, _ in found}
+    long = [(n, len(t)) for n, t in found if len(t) > MAX_REPR]
+    assert not long, long
+
+
 def test_short_repr_drops_what_does_not_fit() -> None:
     fields = [(f"f{i}", "x" * 40) for i in range(10)]  # 10 fields of 45 characters each (fN='...')
     text = short_repr("Thing", fields)

@@ -445,6 +445,16 @@ class LyapunovEstimate:
     capped: bool = False
     reason: str = ""
 
+    def __repr__(self) -> str:
+        """``LyapunovEstimate(c=0.01, n_states=4, ...)``, at most 200 characters (the dataclass's spelled out P)."""
+        from ..base.reprs import short_repr
+
+        return short_repr("LyapunovEstimate", [
+            ("available", self.available), ("c", self.c), ("capped", self.capped or None),
+            ("n_states", len(self.P) or None), ("samples", self.samples), ("rounds", self.rounds),
+            ("reason", self.reason or None),
+        ])  # fmt: skip
+
     def value(self, X: FloatArray, xd: FloatArray) -> FloatArray:
         """``V`` at the rows of ``X`` (N x 2n)."""
         D = np.asarray(X, dtype=float) - xd

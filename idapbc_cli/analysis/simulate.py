@@ -315,6 +315,16 @@ class SimulationResult:
             "final_state": list(self.final_state),
         }
 
+    def __repr__(self) -> str:
+        """``SimulationResult(stop='completed', t_end=10, ...)``, at most 200 characters (the dataclass's was 470)."""
+        from ..base.reprs import short_repr
+
+        return short_repr("SimulationResult", [
+            ("stop", self.stop_reason), ("t_end", self.t_end), ("final_distance", self.final_distance),
+            ("max_abs_u", self.max_abs_u), ("Hd_decreased", self.Hd_decreased), ("samples", self.samples),
+            ("gains", self.gains),
+        ])  # fmt: skip
+
 
 def simulate(
     field: ClosedLoopField,
