@@ -478,6 +478,9 @@ def sweep(
     axes = _axes(grid)
     if not axes:
         raise UsageError(f"grid: expected at least one name, got {_found(grid)}")
+    from .sweeps.points import grid_size
+
+    grid_size([(nm, len(v)) for nm, v in axes], API)  # before the mesh is made (it was a MemoryError)
     fixed = {k: _text(v) for k, v in _mapping(gains, "gains").items()}
     box = _box(perturb, actuator_gain, samples)
     options = (_flag(linearize, "linearize") or box is not None, _chunk(chunk), _flag(correct, "correct"))
@@ -764,7 +767,9 @@ def simulate(
 
     def job() -> Any:
         built = with_damping(system if isinstance(system, System) else load_system(system), kv, "kv=")
-        setup = prepare_simulation(built, given, correct=corrected, q0=start, p0=momenta, q0_label="q0=", p0_label="p0=")
+        setup = prepare_simulation(
+            built, given, correct=corrected, q0=start, p0=momenta, q0_label="q0=", p0_label="p0=", naming=API
+        )
         return run_simulation(built, setup, T, samples=int(samples))[0]
 
     return run(job, seconds)
@@ -827,7 +832,7 @@ def region(
         file = display_path(built.spec.path) if built.spec.path else built.name
         return region_of(
             built, given, file=file, correct=corrected, axes=axes, p0=momenta, horizon=T, u_max=U, p0_label="p0=",
-            grid_label="grid=",
+            grid_label="grid=", naming=API,
         )  # fmt: skip
 
     return run(job, seconds)

@@ -28,6 +28,7 @@ import numpy as np
 from ..analysis.simulate import ClosedLoopField, SimulationResult, compile_field, initial_state
 from ..base import present
 from ..base.errors import UsageError
+from ..base.naming import CLI, Naming
 from ..base.reprs import short_repr
 from ..model.system import System
 from .controller import default_gains, file_correction
@@ -66,6 +67,7 @@ def prepare_simulation(
     p0: Mapping[str, float] | None = None,
     q0_label: str = "--q0",
     p0_label: str = "--p0",
+    naming: Naming = CLI,
 ) -> SimulationSetup:
     """The gains, correction, start and field of a simulation of ``system`` (see the module docstring).
 
@@ -81,10 +83,13 @@ def prepare_simulation(
         Initial coordinates and momenta by coordinate name.
     q0_label, p0_label
         Where they came from, for messages.
+    naming
+        How messages name the gains and the overrides (``--gain``, ``--set``; the API's
+        ``gains``, ``ip.load(..., set=...)``; :mod:`idapbc_cli.base.naming`).
     """
     names = tuple(str(c) for c in system.q)
-    corr = file_correction(system, force=correct)
-    gains = default_gains(system, given, correction=corr, purpose="simulate")
+    corr = file_correction(system, force=correct, naming=naming)
+    gains = default_gains(system, given, correction=corr, purpose="simulate", naming=naming)
     q0v, p0v = initial_state(names, system.qd_floats(), _named(q0 or {}, names, q0_label), _named(p0 or {}, names, p0_label))
     field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
     return SimulationSetup(names, gains, corr, tuple(q0v), tuple(p0v), field)
@@ -193,11 +198,13 @@ def region_of(
     u_max: float | None = None,
     p0_label: str = "--p0",
     grid_label: str = "--grid",
+    naming: Naming = CLI,
 ) -> Any:
     """The region map of ``system``'s design (:func:`idapbc_cli.analysis.region.region_map`).
 
-    The gains and correction as for a simulation; the linearization of the (corrected)
-    law at the system's Kv gives the default horizon and the Lyapunov estimate.
+    The gains and correction as for a simulation (``naming`` as for
+    :func:`prepare_simulation`); the linearization of the (corrected) law at the
+    system's Kv gives the default horizon and the Lyapunov estimate.
     """
     from ..analysis.domain import law_domain
     from ..analysis.region import check_axes, linearization, region_map
@@ -209,8 +216,8 @@ def region_of(
     if axes is not None:
         axes_t = [(a, tuple(float(x) for x in v)) for a, v in axes]
         check_axes(names, axes_t, grid_label)
-    corr = file_correction(system, force=correct)
-    gains = default_gains(system, given, correction=corr, purpose="map")
+    corr = file_correction(system, force=correct, naming=naming)
+    gains = default_gains(system, given, correction=corr, purpose="map", naming=naming)
     field = compile_field(system, gains, correction=None if corr is None else corr.C_float())
     A = linearization(system, gains, None, corr)
     return region_map(

@@ -20,6 +20,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..base.errors import Position, UsageError
+from ..base.naming import CLI, Naming
 
 FloatArray = np.ndarray
 #: Largest sweep accepted: about ten minutes of CSV output on a small machine.  Checked
@@ -123,6 +124,32 @@ def parse_shard(text: str) -> tuple[int, int]:
     return i, n
 
 
+def grid_size(sizes: Sequence[tuple[str, int]], naming: Naming = CLI) -> int:
+    """The number of points of the Cartesian product of axes ``(name, number of values)``.
+
+    Parameters
+    ----------
+    sizes
+        Each swept name and its number of values, in the grid's order.
+    naming
+        How the message names the grid: ``--grid NAME=...:NUM`` per axis (the CLI), or
+        ``grid NAME (NUM values)`` (``ip.sweep``; :mod:`idapbc_cli.base.naming`).
+
+    Raises
+    ------
+    UsageError
+        When the product has more than :data:`MAX_POINTS` points.
+    """
+    total = math.prod(num for _, num in sizes)
+    if total > MAX_POINTS:
+        if naming.cli:
+            shown = " ".join(f"{naming('grid')} {name}=...:{num}" for name, num in sizes)
+        else:
+            shown = f"{naming('grid')} " + ", ".join(f"{name} ({num} values)" for name, num in sizes)
+        raise UsageError(f"{shown}: the product has {total:.3g} points; at most {MAX_POINTS:.0e} are accepted")
+    return total
+
+
 Chunk = tuple[np.ndarray, dict[str, FloatArray]]
 
 
@@ -144,12 +171,7 @@ class GridPoints:
             seen.add(g.name)
         self.grids = tuple(grids)
         self.names = tuple(g.name for g in grids)
-        self.total = math.prod(g.num for g in grids)
-        if self.total > MAX_POINTS:
-            shown = " ".join(f"--grid {g.name}=...:{g.num}" for g in grids)
-            raise UsageError(
-                f"{shown}: the product has {self.total:.3g} points; at most {MAX_POINTS:.0e} are accepted"
-            )
+        self.total = grid_size([(g.name, g.num) for g in grids])
         self._values = [g.values() for g in grids]
         self._shape = tuple(g.num for g in grids)
 
