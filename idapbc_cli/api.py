@@ -517,6 +517,8 @@ def _sweep(
             raise UsageError(f"grid: expected each name once, got {nm!r} {names.count(nm)} times")
         if nm in gains:
             raise UsageError(f"grid: {nm!r} is both swept and fixed by gains=; expected one of them")
+        if nm == "Kv" and kv is not None:  # Kv = x I would replace kv= whole (Kv[i,j] keeps its other entries)
+            raise UsageError("grid: 'Kv' is both swept and fixed by kv=; expected one of them")
     mesh = np.meshgrid(*[v for _, v in axes], indexing="ij")
     values = {nm: m.ravel() for nm, m in zip(names, mesh, strict=True)}
     total = len(values[names[0]])

@@ -296,6 +296,8 @@ BAD_SWEEP = [
     ({"gains": [1]}, r"^gains: expected a mapping of name to value \(a dict\), got \[1\] \(list\)$"),
     ({"linearize": "yes"}, r"^linearize: expected True or False, got 'yes'$"),
     ({"correct": 1}, r"^correct: expected True or False, got 1$"),
+    # kv= was dropped without a word when Kv (Kv = x I) was swept too
+    ({"grid": {"Kv": [1.0]}, "kv": 2, "linearize": True}, r"^grid: 'Kv' is both swept and fixed by kv=; expected one of them$"),
 ]
 
 
