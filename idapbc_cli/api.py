@@ -269,31 +269,42 @@ class _Design:
     correct: bool
     kv: Any
 
-    def built(self, seconds: float | None) -> System:
-        """The system with ``set`` applied: a path loaded, a System from a file rebuilt from its spec.
+    def build(self) -> System:
+        """The system with ``set`` applied (no deadline of its own): a path loaded, a System from a file
+        rebuilt from its spec, on top of its own overrides.
 
         Raises
         ------
         UsageError
             When ``set`` is given for a system built by ``System.from_sympy`` (no file to rebuild).
-        DeadlineExpired
-            When loading ran out of time.
+        IdapbcError
+            When the file or an override is invalid.
         """
         system = self.system
         if not isinstance(system, System):
-            return load(system, self.overrides, deadline=seconds)
+            return load_system(system, self.overrides, label="set")
         if not self.overrides:
             return system
-        if not system.spec.M:  # System.from_sympy keeps no file's entries (tests/test_api_results.py)
+        if not system.spec.M:  # System.from_sympy keeps no file's entries (tests/test_interop.py)
             raise UsageError(
                 f"set: {system.name} was built by System.from_sympy, which has no file to apply overrides to;"
                 " give the values in its params="
             )
         from .model.system import build_system
 
-        merged = {**system.overrides, **self.overrides}
-        spec = system.spec
-        return run(lambda: build_system(spec, merged, label="set"), seconds)
+        return build_system(system.spec, {**system.overrides, **self.overrides}, label="set")
+
+    def built(self, seconds: float | None) -> System:
+        """:meth:`build` under its own deadline (in a worker; a System without ``set`` as it is).
+
+        Raises
+        ------
+        DeadlineExpired
+            When loading ran out of time.
+        """
+        if isinstance(self.system, System) and not self.overrides:
+            return self.system
+        return run(self.build, seconds)
 
     def identity(self) -> tuple[str, str, int, int, tuple[str, ...]]:
         """Path, name, n, m and gains for :func:`~idapbc_cli.analysis.check.out_of_time` when loading ran out."""
@@ -705,9 +716,9 @@ def linearize(
 
     seconds = check_deadline(deadline, "deadline=")
     design = _design(system, set, gains, lmi=lmi, objective=objective, k_max=k_max, correct=correct, kv=kv)
-    built = design.built(seconds)
 
     def job() -> Any:
+        built = design.build()  # in the one worker, under the one deadline
         res = check_system(built, design.options(built, margins=False))
         return linear_model(with_damping(built, kv, "kv="), res)
 

@@ -260,3 +260,13 @@ def test_linearize_checks_its_design_arguments_as_check_does(kw: dict[str, Any],
     for call in (ip.linearize, ip.check):
         with pytest.raises(ip.UsageError, match=message):
             call("systems/pendubot.yaml", **kw)
+
+
+def test_set_on_a_system_runs_under_the_deadline() -> None:
+    """Rebuilding a System with ``set=`` is loading: out of time, check's result is inconclusive
+    (the rebuild of the Pendubot takes well over a millisecond: sympy parses its 17 parameters)."""
+    s = ip.load("systems/pendubot.yaml")
+    r = ip.check(s, set={"X0": 30}, deadline=1e-3)
+    assert (r.reason_code, r.system, r.verdict.value) == ("out-of-time", "pendubot", "inconclusive")
+    with pytest.raises(ip.DeadlineExpired):
+        ip.linearize(s, set={"X0": 30}, deadline=1e-3)
