@@ -257,7 +257,8 @@ class _Design:
     """The design :func:`check` and :func:`linearize` judge: the system, ``set``, and the options that pick the gains.
 
     Made by :func:`_design` (every argument checked before anything is loaded);
-    :meth:`built` loads or rebuilds the system, :meth:`options` are check's options.
+    :meth:`build` loads or rebuilds the system (:meth:`built`: under a deadline of its
+    own, for check's out-of-time result), :meth:`options` are check's options.
     """
 
     system: System | str | Path
