@@ -70,3 +70,23 @@ def test_main_turns_the_collector_back_on(args: list[str], monkeypatch: pytest.M
         cli.main()
     assert exc.value.code == (0 if args == ["--help"] else 2)
     assert gc.isenabled()
+
+
+def test_lambdify_does_not_import_numpys_submodules() -> None:
+    # Given modules="numpy", sympy's lambdify builds its namespace by "from numpy import *",
+    # which under numpy 2 imports every submodule named in numpy.__all__ (f2py, testing,
+    # random, polynomial, ma, fft, ...): 0.08 s of a cold check (docs/benchmarks.md).
+    # model.expr.numeric_function hands lambdify numpy's module objects instead.
+    code = (
+        "import sys\n"
+        "from idapbc_cli.cli import main\n"
+        "sys.argv = ['idapbc', 'check', 'systems/pendubot.yaml', '--deadline', '0']\n"
+        "try:\n    main()\nexcept SystemExit as exc:\n    print('EXIT', exc.code, file=sys.stderr)\n"
+        "print('NUMPY', ','.join(sorted(m for m in sys.modules if m.startswith('numpy.'))), file=sys.stderr)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=False)
+    lines = done.stderr.strip().splitlines()
+    assert lines[-2] == "EXIT 1", done.stderr  # Pendubot: unstable at the probe (systems/README.md)
+    loaded = set(lines[-1].split(" ", 1)[1].split(","))
+    assert "numpy.linalg" in loaded  # the law's code does use it
+    assert not loaded & {"numpy.f2py", "numpy.testing", "numpy.random", "numpy.polynomial", "numpy.ma", "numpy.fft"}
