@@ -159,6 +159,25 @@ def test_every_result_reachable_from_the_api_has_a_short_repr() -> None:
     assert not long, long
 
 
+def test_a_robust_tune_and_everything_in_it_have_short_reprs(tmp_path: Path) -> None:
+    """ip.tune over an uncertainty box: TuneResult, its TuneDesigns and its TuneRobust stay
+    within 200 characters (TuneRobust's dataclass repr was 375: the whole design and box)."""
+    import shutil
+
+    f = tmp_path / "inertia_wheel.yaml"
+    shutil.copy(SYSTEMS / "inertia_wheel.yaml", f)  # tune writes the tuned gains back
+    res = ip.tune(f, correct=True, perturb=["m3=-10%:+10%"], samples=8)
+    assert res.status == "tuned" and res.robust is not None
+    found = _reprs(res)
+    assert {"TuneResult", "TuneDesign", "TuneRobust"} <= {n for n, _ in found}
+    long = [(n, len(t)) for n, t in found if len(t) > MAX_REPR]
+    assert not long, long
+    # m3 +-10%: 2 vertices and 8 interior points; the worst case is below the nominal decay rate
+    text = repr(res.robust)
+    assert text.startswith("TuneRobust(worst_sigma=") and "points=10" in text and "box='m3=-10%:+10%'" in text
+    assert res.robust.worst_sigma < res.robust.nominal_sigma
+
+
 def test_short_repr_drops_what_does_not_fit() -> None:
     fields = [(f"f{i}", "x" * 40) for i in range(10)]  # 10 fields of 45 characters each (fN='...')
     text = short_repr("Thing", fields)

@@ -293,6 +293,15 @@ class TuneRobust:
     #: The design judged (with a status not-found, the best design found, which is not written).
     design: TuneDesign | None = None
 
+    def __repr__(self) -> str:
+        """``TuneRobust(worst_sigma=..., nominal_sigma=..., ...)``, at most 200 characters
+        (the dataclass's spelled out the design and the box: 375 for a one-range box)."""
+        return short_repr("TuneRobust", [
+            ("worst_sigma", self.worst_sigma), ("nominal_sigma", self.nominal_sigma),
+            ("hurwitz", self.hurwitz), ("check_verdict", self.check_verdict),
+            ("points", self.points), ("box", ", ".join(self.box)),
+        ])  # fmt: skip
+
     def as_dict(self) -> dict[str, Any]:
         """JSON form (non-finite numbers as null)."""
 
