@@ -648,14 +648,14 @@ class _Problem:
             score = np.where(floor_ok, -fig.zeta_min, np.where(ok, 2.0 + short, PENALTY))
         effort = np.full(N, np.nan)
         if self.effort_max is not None or with_effort:
-            effort, over = self.effort_of(A, blk, k, Kv, C, fig.sigma, ok & (fig.sigma > 0), full=with_effort)
+            effort, over = self.effort_of(A, blk, H, J2, Kv, C, fig.sigma, ok & (fig.sigma > 0), full=with_effort)
             score = np.where(ok & np.isfinite(over), np.maximum(score, over), score)
         score = np.where(np.isfinite(score), score, PENALTY * 3)
         return score, sigma, zeta, ok, effort
 
     def effort_of(
-        self, A: FloatArray, blk: Mapping[str, FloatArray], k: FloatArray, Kv: FloatArray, C: FloatArray | None,
-        sigma: FloatArray, rows: np.ndarray, *, full: bool = False,
+        self, A: FloatArray, blk: Mapping[str, FloatArray], H: FloatArray, J2: FloatArray | None, Kv: FloatArray,
+        C: FloatArray | None, sigma: FloatArray, rows: np.ndarray, *, full: bool = False,
     ) -> tuple[FloatArray, FloatArray]:
         """The effort of the ``rows`` (NaN elsewhere), and the penalty of each row that breaks the
         bound (NaN where it holds): graded by ``log(effort / effort_max)`` above it, and by max Re
@@ -671,12 +671,9 @@ class _Problem:
         idx = np.flatnonzero(rows)
         if idx.size:
             M, Md, G, P = (np.asarray(blk[key], dtype=float)[idx] for key in ("M", "Md", "G", "P"))
-            H = np.zeros((idx.size, self.n, self.n))
-            for i, g in enumerate(self.gains):
-                H = H + k[idx, i, None, None] * np.asarray(blk[f"alpha:{g}"], dtype=float)[idx]
-            J2 = np.asarray(blk["J2"], dtype=float)[idx] if "J2" in blk else None
             with np.errstate(all="ignore"):
-                K_qp = feedback_matrix(M, Md, G, H, P, Kv[idx], J2=J2, C=None if C is None else C[idx])
+                K_qp = feedback_matrix(M, Md, G, H[idx], P, Kv[idx], J2=None if J2 is None else J2[idx],
+                                       C=None if C is None else C[idx])
             stop = None if self.effort_max is None or full else self.effort_max * (1 - EFFORT_MARGIN)
             peak = peak_input_per_offset(A[idx], K_qp, stop_above=stop)[0]
             effort[idx] = np.max(peak.reshape(idx.size, -1), axis=1)  # NaN stays NaN (no figure)
